@@ -1,0 +1,282 @@
+"""Holonomic constraints ``F(q) = 0`` on a robot frame (paper eq. (2)-(4)).
+
+Each constraint is a small object with a dimension ``m`` and a method
+``expr(kin)`` returning the SX column ``F`` given a :class:`FrameKinematics`.
+Geometric constraints are scaled to a unit gradient on the surface so that the
+multiplier ``lam`` is the contact force in newtons (or a torque in N·m for the
+orientation constraint), positive when the surface pushes the tool towards the
+free side (the side the normal points to).
+
+Registry: :data:`CONSTRAINTS` maps the task-file ``type`` to the class.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from .errors import ConstraintError
+
+__all__ = ["FrameKinematics", "Constraint", "Plane", "Sphere", "Cylinder", "Line", "Point",
+           "AxisAlignment", "Expression", "Stack", "CONSTRAINTS", "make_constraint", "orthonormal_complement"]
+
+
+class FrameKinematics:
+    """Lazily built symbolic placements of frames at the symbolic configuration ``q``.
+
+    Parameters
+    ----------
+    robot : hybridgen.robot.Robot
+    q : casadi.SX
+        Joint coordinates (n x 1).
+    default_frame : str
+    """
+
+    def __init__(self, robot, q, default_frame: str):
+        self.robot = robot
+        self.q = q
+        self.default_frame = default_frame
+        self._cache: dict[str, tuple] = {}
+
+    def placement(self, frame: str | None = None):
+        frame = frame or self.default_frame
+        if frame not in self._cache:
+            self._cache[frame] = self.robot.symbolic().frame_placement(frame, self.q)
+        return self._cache[frame]
+
+    def names(self, frame: str | None = None) -> dict:
+        """Names available to user expressions: x y z p, r00..r22, q and q0..q{n-1}."""
+        R, p = self.placement(frame)
+        out = {"x": p[0], "y": p[1], "z": p[2], "p": p, "q": self.q}
+        for i in range(3):
+            for j in range(3):
+                out[f"r{i}{j}"] = R[i, j]
+        for k in range(self.q.numel()):
+            out[f"q{k}"] = self.q[k]
+        return out
+
+
+def _vec3(value, what: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ConstraintError(f"{what} must be 3 finite numbers, got {value!r}")
+    return arr
+
+
+def _unit(value, what: str) -> np.ndarray:
+    v = _vec3(value, what)
+    nrm = np.linalg.norm(v)
+    if nrm < 1e-12:
+        raise ConstraintError(f"{what} must be a non-zero vector, got {value!r}")
+    return v / nrm
+
+
+def _positive(value, what: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConstraintError(f"{what} must be a number, got {value!r}") from None
+    if not np.isfinite(v) or v <= 0:
+        raise ConstraintError(f"{what} must be positive, got {value!r}")
+    return v
+
+
+def orthonormal_complement(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors ``e1, e2`` with ``(e1, e2, d)`` a right-handed orthonormal basis."""
+    d = d / np.linalg.norm(d)
+    helper = np.eye(3)[int(np.argmin(np.abs(d)))]
+    e1 = np.cross(helper, d)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(d, e1)
+
+
+@dataclass
+class Constraint:
+    """Base class: ``m`` equations on frame ``frame`` (None: the task's frame)."""
+
+    frame: str | None = field(default=None, kw_only=True)
+    m = 1
+
+    def expr(self, kin: FrameKinematics):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        return type(self).__name__.lower()
+
+
+@dataclass
+class Plane(Constraint):
+    """``n . (p - p0) = 0``; ``normal`` points to the free side (lam > 0: pressing)."""
+
+    point: Sequence[float] = (0.0, 0.0, 0.0)
+    normal: Sequence[float] = (0.0, 0.0, 1.0)
+
+    def __post_init__(self):
+        self._p0 = _vec3(self.point, "plane point")
+        self._n = _unit(self.normal, "plane normal")
+
+    def expr(self, kin):
+        _, p = kin.placement(self.frame)
+        return ca.dot(ca.SX(self._n), p - ca.SX(self._p0))
+
+
+@dataclass
+class Sphere(Constraint):
+    """``(|p - c|^2 - r^2) / (2 r) = 0``: the tool on a sphere, touching from outside
+    (``inside = false``, lam > 0 pushes outward) or from inside (``inside = true``)."""
+
+    center: Sequence[float] = (0.0, 0.0, 0.0)
+    radius: float = 1.0
+    inside: bool = False
+
+    def __post_init__(self):
+        self._c = _vec3(self.center, "sphere center")
+        self._r = _positive(self.radius, "sphere radius")
+
+    def expr(self, kin):
+        _, p = kin.placement(self.frame)
+        d = p - ca.SX(self._c)
+        f = (ca.dot(d, d) - self._r ** 2) / (2 * self._r)
+        return -f if self.inside else f
+
+
+@dataclass
+class Cylinder(Constraint):
+    """Distance to the axis through ``point`` along ``axis`` equals ``radius`` (unit gradient)."""
+
+    point: Sequence[float] = (0.0, 0.0, 0.0)
+    axis: Sequence[float] = (0.0, 0.0, 1.0)
+    radius: float = 1.0
+    inside: bool = False
+
+    def __post_init__(self):
+        self._c = _vec3(self.point, "cylinder point")
+        self._a = _unit(self.axis, "cylinder axis")
+        self._r = _positive(self.radius, "cylinder radius")
+
+    def expr(self, kin):
+        _, p = kin.placement(self.frame)
+        d = p - ca.SX(self._c)
+        a = ca.SX(self._a)
+        d = d - ca.dot(d, a) * a
+        f = (ca.dot(d, d) - self._r ** 2) / (2 * self._r)
+        return -f if self.inside else f
+
+
+@dataclass
+class Line(Constraint):
+    """The frame origin stays on a line (m = 2): ``[e1; e2] . (p - p0) = 0``."""
+
+    point: Sequence[float] = (0.0, 0.0, 0.0)
+    direction: Sequence[float] = (1.0, 0.0, 0.0)
+    m = 2
+
+    def __post_init__(self):
+        self._p0 = _vec3(self.point, "line point")
+        self._e = orthonormal_complement(_unit(self.direction, "line direction"))
+
+    def expr(self, kin):
+        _, p = kin.placement(self.frame)
+        d = p - ca.SX(self._p0)
+        return ca.vertcat(*[ca.dot(ca.SX(e), d) for e in self._e])
+
+
+@dataclass
+class Point(Constraint):
+    """The frame origin is fixed at a point (m = 3)."""
+
+    point: Sequence[float] = (0.0, 0.0, 0.0)
+    m = 3
+
+    def __post_init__(self):
+        self._p0 = _vec3(self.point, "point")
+
+    def expr(self, kin):
+        _, p = kin.placement(self.frame)
+        return p - ca.SX(self._p0)
+
+
+@dataclass
+class AxisAlignment(Constraint):
+    """A tool axis (in the frame) is kept along a world direction (m = 2).
+
+    ``F = [e1; e2] . (R a)`` with ``e1, e2`` orthogonal to ``direction``; lam are
+    torques (N·m) about ``e2`` and ``-e1`` for a unit axis.
+    """
+
+    axis: Sequence[float] = (0.0, 0.0, 1.0)
+    direction: Sequence[float] = (0.0, 0.0, -1.0)
+    m = 2
+
+    def __post_init__(self):
+        self._a = _unit(self.axis, "tool axis")
+        self._e = orthonormal_complement(_unit(self.direction, "axis direction"))
+
+    def expr(self, kin):
+        R, _ = kin.placement(self.frame)
+        aw = ca.mtimes(R, ca.SX(self._a))
+        return ca.vertcat(*[ca.dot(ca.SX(e), aw) for e in self._e])
+
+
+@dataclass
+class Expression(Constraint):
+    """User expression(s) of ``x y z p r00..r22 q q0..``, one per equation."""
+
+    expressions: Sequence[str] = ()
+
+    def __post_init__(self):
+        if isinstance(self.expressions, str):
+            self.expressions = [self.expressions]
+        if not self.expressions:
+            raise ConstraintError("expression constraint needs at least one expression")
+        self.m = len(self.expressions)
+
+    def expr(self, kin):
+        from .expr import parse
+        names = kin.names(self.frame)
+        rows = []
+        for k, text in enumerate(self.expressions):
+            e = parse(text, names, what=f"constraint expression {k}")
+            if e.numel() != 1:
+                raise ConstraintError(f"constraint expression {k} ({text!r}) must be scalar, "
+                                      f"got {e.numel()} entries; use one string per equation")
+            rows.append(e)
+        return ca.vertcat(*rows)
+
+
+@dataclass
+class Stack(Constraint):
+    """Several constraints stacked: ``F = [F_1; F_2; ...]``."""
+
+    parts: Sequence[Constraint] = ()
+
+    def __post_init__(self):
+        if not self.parts:
+            raise ConstraintError("a constraint stack needs at least one constraint")
+        self.m = sum(p.m for p in self.parts)
+
+    def expr(self, kin):
+        return ca.vertcat(*[p.expr(kin) for p in self.parts])
+
+    def describe(self) -> str:
+        return " + ".join(p.describe() for p in self.parts)
+
+
+CONSTRAINTS = {"plane": Plane, "sphere": Sphere, "cylinder": Cylinder, "line": Line, "point": Point,
+               "axis": AxisAlignment, "expression": Expression}
+
+
+def make_constraint(kind: str, **params) -> Constraint:
+    """Build a constraint from its registry name and parameters (raises on unknown keys)."""
+    if kind not in CONSTRAINTS:
+        raise ConstraintError(f"unknown constraint type {kind!r}; known types: {', '.join(CONSTRAINTS)}")
+    cls = CONSTRAINTS[kind]
+    try:
+        return cls(**params)
+    except TypeError as exc:
+        import dataclasses
+        allowed = [f.name for f in dataclasses.fields(cls)]
+        raise ConstraintError(f"constraint {kind!r}: {exc}; allowed keys: {', '.join(allowed)}") from None

@@ -1,0 +1,183 @@
+"""Task coordinates ``s1(q)`` along the constraint manifold (paper eq. (19)).
+
+``z = s(q) = [s1(q); F(q)]`` must have a non-singular Jacobian ``S = [S1; J]``
+along the task: choose ``n - m`` coordinates that, together with the constraint,
+fix the configuration locally (e.g. the two in-plane positions of a tool on a
+table, plus joint coordinates to fix the redundancy of a 7-DoF arm).
+
+Registry: :data:`COORDINATES` maps the task-file ``type`` to the class.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from .constraint import FrameKinematics, _unit, _vec3, orthonormal_complement
+from .errors import ConstraintError
+
+__all__ = ["Coordinate", "Position", "Orientation", "SphereAngle", "CylinderCoordinate", "JointCoordinate",
+           "ExpressionCoordinate", "COORDINATES", "make_coordinate"]
+
+_AXIS_NAMES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+
+
+@dataclass
+class Coordinate:
+    """Base class: ``size`` scalar coordinates on frame ``frame`` (None: the task's frame)."""
+
+    frame: str | None = field(default=None, kw_only=True)
+    size = 1
+
+    def expr(self, kin: FrameKinematics):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+@dataclass
+class Position(Coordinate):
+    """Position of the frame origin along ``axis`` ('x', 'y', 'z' or a vector), relative to ``origin``."""
+
+    axis: object = "x"
+    origin: Sequence[float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        if isinstance(self.axis, str):
+            if self.axis not in _AXIS_NAMES:
+                raise ConstraintError(f"position axis must be 'x', 'y', 'z' or a vector, got {self.axis!r}")
+            self._d = np.array(_AXIS_NAMES[self.axis])
+        else:
+            self._d = _unit(self.axis, "position axis")
+        self._o = _vec3(self.origin, "position origin")
+
+    def expr(self, kin):
+        _, p = kin.placement(self.frame)
+        return ca.dot(ca.SX(self._d), p - ca.SX(self._o))
+
+
+@dataclass
+class Orientation(Coordinate):
+    """An angle of the frame's orientation: ``roll``, ``pitch`` or ``yaw`` (Z-Y-X Euler angles)."""
+
+    angle: str = "yaw"
+
+    def __post_init__(self):
+        if self.angle not in ("roll", "pitch", "yaw"):
+            raise ConstraintError(f"orientation angle must be 'roll', 'pitch' or 'yaw', got {self.angle!r}")
+
+    def expr(self, kin):
+        R, _ = kin.placement(self.frame)
+        if self.angle == "yaw":
+            return ca.atan2(R[1, 0], R[0, 0])
+        if self.angle == "pitch":
+            return ca.atan2(-R[2, 0], ca.sqrt(R[0, 0] ** 2 + R[1, 0] ** 2))
+        return ca.atan2(R[2, 1], R[2, 2])
+
+
+@dataclass
+class SphereAngle(Coordinate):
+    """Azimuth (about z) or elevation (from the x-y plane) of the frame seen from ``center``."""
+
+    center: Sequence[float] = (0.0, 0.0, 0.0)
+    angle: str = "azimuth"
+
+    def __post_init__(self):
+        self._c = _vec3(self.center, "sphere center")
+        if self.angle not in ("azimuth", "elevation"):
+            raise ConstraintError(f"sphere angle must be 'azimuth' or 'elevation', got {self.angle!r}")
+
+    def expr(self, kin):
+        _, p = kin.placement(self.frame)
+        d = p - ca.SX(self._c)
+        if self.angle == "azimuth":
+            return ca.atan2(d[1], d[0])
+        return ca.atan2(d[2], ca.sqrt(d[0] ** 2 + d[1] ** 2))
+
+
+@dataclass
+class CylinderCoordinate(Coordinate):
+    """Angle about (``angle``) or height along (``height``) a cylinder's axis.
+
+    The angle is measured from ``reference`` (default world x, or world y if the axis
+    is close to x) projected onto the plane normal to the axis, positive about the
+    axis; put the reference where the tool works to keep away from the +-pi cut.
+    """
+
+    point: Sequence[float] = (0.0, 0.0, 0.0)
+    axis: Sequence[float] = (0.0, 0.0, 1.0)
+    which: str = "angle"
+    reference: Sequence[float] | None = None
+
+    def __post_init__(self):
+        self._c = _vec3(self.point, "cylinder point")
+        self._a = _unit(self.axis, "cylinder axis")
+        if self.reference is None:
+            ref = np.array([1.0, 0.0, 0.0]) if abs(self._a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        else:
+            ref = _unit(self.reference, "cylinder reference direction")
+        e1 = ref - np.dot(ref, self._a) * self._a
+        if np.linalg.norm(e1) < 1e-9:
+            raise ConstraintError("cylinder reference direction must not be parallel to the axis")
+        e1 /= np.linalg.norm(e1)
+        self._e = (e1, np.cross(self._a, e1))
+        if self.which not in ("angle", "height"):
+            raise ConstraintError(f"cylinder coordinate must be 'angle' or 'height', got {self.which!r}")
+
+    def expr(self, kin):
+        _, p = kin.placement(self.frame)
+        d = p - ca.SX(self._c)
+        if self.which == "height":
+            return ca.dot(ca.SX(self._a), d)
+        return ca.atan2(ca.dot(ca.SX(self._e[1]), d), ca.dot(ca.SX(self._e[0]), d))
+
+
+@dataclass
+class JointCoordinate(Coordinate):
+    """A joint coordinate ``q_i`` (by name or index), e.g. to fix a 7-DoF arm's redundancy."""
+
+    joint: object = 0
+
+    def expr(self, kin):
+        names = kin.robot.joint_names
+        if isinstance(self.joint, str):
+            if self.joint not in names:
+                raise ConstraintError(f"joint coordinate: no joint {self.joint!r} (joints: {', '.join(names)})")
+            k = names.index(self.joint)
+        else:
+            k = int(self.joint)
+            if not 0 <= k < len(names):
+                raise ConstraintError(f"joint coordinate: index {k} out of range 0..{len(names) - 1}")
+        return kin.q[k]
+
+
+@dataclass
+class ExpressionCoordinate(Coordinate):
+    """A user expression of ``x y z p r00..r22 q q0..``."""
+
+    expression: str = ""
+
+    def expr(self, kin):
+        from .expr import parse
+        e = parse(self.expression, kin.names(self.frame), what="coordinate expression")
+        if e.numel() != 1:
+            raise ConstraintError(f"coordinate expression {self.expression!r} must be scalar")
+        return e
+
+
+COORDINATES = {"position": Position, "orientation": Orientation, "sphere": SphereAngle,
+               "cylinder": CylinderCoordinate, "joint": JointCoordinate, "expression": ExpressionCoordinate}
+
+
+def make_coordinate(kind: str, **params) -> Coordinate:
+    """Build a coordinate from its registry name and parameters."""
+    if kind not in COORDINATES:
+        raise ConstraintError(f"unknown coordinate type {kind!r}; known types: {', '.join(COORDINATES)}")
+    cls = COORDINATES[kind]
+    try:
+        return cls(**params)
+    except TypeError as exc:
+        import dataclasses
+        allowed = [f.name for f in dataclasses.fields(cls)]
+        raise ConstraintError(f"coordinate {kind!r}: {exc}; allowed keys: {', '.join(allowed)}") from None

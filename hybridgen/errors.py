@@ -1,0 +1,90 @@
+"""Typed exceptions of hybridgen.
+
+Every error subclasses a builtin exception so that callers can catch either the
+precise hybridgen type or the builtin one (python-control style).  Messages name
+what is wrong and how to fix it.
+"""
+
+from __future__ import annotations
+
+
+class HybridgenError(Exception):
+    """Base class of every error raised by hybridgen."""
+
+
+class RobotError(HybridgenError, ValueError):
+    """A robot description cannot be loaded or used (unknown name, bad joint...)."""
+
+
+class UnsupportedJointError(RobotError):
+    """The model contains a joint type hybridgen cannot represent symbolically."""
+
+
+class FrameError(HybridgenError, KeyError):
+    """A frame name does not exist in the robot model."""
+
+    def __str__(self) -> str:  # KeyError quotes its message; keep it readable
+        return str(self.args[0]) if self.args else ""
+
+
+class DimensionError(HybridgenError, ValueError):
+    """An array or expression has the wrong shape."""
+
+
+class ExpressionError(HybridgenError, ValueError):
+    """A user expression is malformed or uses something outside the safe subset.
+
+    Attributes
+    ----------
+    position : tuple of int or None
+        ``(line, column)`` of the offending token, 1-based, when known.
+    """
+
+    def __init__(self, message: str, position: tuple[int, int] | None = None):
+        self.position = position
+        if position is not None:
+            message = f"{message} (line {position[0]}, column {position[1]})"
+        super().__init__(message)
+
+
+class TaskError(HybridgenError, ValueError):
+    """A task file is invalid; the message names the key path."""
+
+    def __init__(self, message: str, key: str | None = None):
+        self.key = key
+        if key:
+            message = f"{key}: {message}"
+        super().__init__(message)
+
+
+class ConstraintError(HybridgenError, ValueError):
+    """A constraint is ill-posed (rank-deficient J, bad parameters...)."""
+
+
+class SingularityError(HybridgenError, ArithmeticError):
+    """A matrix that must be invertible (J J^T, A, S) is singular or ill-conditioned."""
+
+
+class ConvergenceError(HybridgenError, ArithmeticError):
+    """An iterative solve (Newton projection) did not converge; carries the residual."""
+
+    def __init__(self, message: str, residual: float | None = None):
+        self.residual = residual
+        super().__init__(message)
+
+
+class GainError(HybridgenError, ValueError):
+    """Controller gains violate positivity or stability conditions."""
+
+
+class BuildError(HybridgenError, RuntimeError):
+    """Compiling a generated package failed."""
+
+
+class RuntimeStatusError(HybridgenError, RuntimeError):
+    """A generated C function returned a non-zero status code."""
+
+    def __init__(self, function: str, code: int, text: str):
+        self.function = function
+        self.code = code
+        super().__init__(f"{function} returned status {code}: {text}")

@@ -1,0 +1,94 @@
+"""Small dense symbolic factorisations on CasADi SX.
+
+Never form a symbolic inverse: these return solves, with expression size
+``O(n^3)`` in scalar operations and no pivoting logic.
+
+* :func:`spd_solve` -- LDL^T of a symmetric positive-definite matrix (``D``, ``A``).
+* :func:`qr_solve` -- Householder QR of a general non-singular square matrix (``S``),
+  backward stable without pivoting.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+__all__ = ["ldl", "ldl_solve", "spd_solve", "qr_solve"]
+
+
+def ldl(A):
+    """``A = L diag(d) L^T`` with unit lower-triangular ``L``; returns ``(L, d)`` as lists."""
+    n = A.shape[0]
+    L = [[None] * n for _ in range(n)]
+    d = [None] * n
+    for j in range(n):
+        dj = A[j, j]
+        for k in range(j):
+            dj = dj - L[j][k] * L[j][k] * d[k]
+        d[j] = dj
+        for i in range(j + 1, n):
+            lij = A[i, j]
+            for k in range(j):
+                lij = lij - L[i][k] * L[j][k] * d[k]
+            L[i][j] = lij / dj
+    return L, d
+
+
+def ldl_solve(L, d, B):
+    """Solve ``L diag(d) L^T X = B`` for a factorisation from :func:`ldl`."""
+    n = len(d)
+    cols = []
+    for c in range(B.shape[1]):
+        y = [None] * n
+        for i in range(n):
+            yi = B[i, c]
+            for k in range(i):
+                yi = yi - L[i][k] * y[k]
+            y[i] = yi
+        z = [y[i] / d[i] for i in range(n)]
+        x = [None] * n
+        for i in range(n - 1, -1, -1):
+            xi = z[i]
+            for k in range(i + 1, n):
+                xi = xi - L[k][i] * x[k]
+            x[i] = xi
+        cols.append(ca.vertcat(*x))
+    return ca.horzcat(*cols)
+
+
+def spd_solve(A, B):
+    """``A^-1 B`` for symmetric positive-definite ``A`` (LDL^T, no square roots)."""
+    L, d = ldl(A)
+    return ldl_solve(L, d, B)
+
+
+def qr_solve(S, B):
+    """``S^-1 B`` by Householder QR (reflector sign chosen to avoid cancellation)."""
+    n = S.shape[0]
+    R = [[S[i, j] for j in range(n)] for i in range(n)]
+    Y = [[B[i, c] for c in range(B.shape[1])] for i in range(n)]
+    for k in range(n - 1):
+        x = [R[i][k] for i in range(k, n)]
+        norm = ca.sqrt(sum(xi * xi for xi in x[1:]) + x[0] * x[0])
+        sgn = 2 * (x[0] >= 0) - 1
+        v = [x[0] + sgn * norm] + x[1:]
+        vtv = sum(vi * vi for vi in v)
+        beta = 2 / vtv
+        # apply H = I - beta v v^T to columns k.. of R and to Y
+        for j in range(k, n):
+            w = beta * sum(v[i - k] * R[i][j] for i in range(k, n))
+            for i in range(k, n):
+                R[i][j] = R[i][j] - w * v[i - k]
+        for c in range(len(Y[0])):
+            w = beta * sum(v[i - k] * Y[i][c] for i in range(k, n))
+            for i in range(k, n):
+                Y[i][c] = Y[i][c] - w * v[i - k]
+    cols = []
+    for c in range(len(Y[0])):
+        x = [None] * n
+        for i in range(n - 1, -1, -1):
+            xi = Y[i][c]
+            for k in range(i + 1, n):
+                xi = xi - R[i][k] * x[k]
+            x[i] = xi / R[i][i]
+        cols.append(ca.vertcat(*x))
+    return ca.horzcat(*cols)

@@ -1,0 +1,168 @@
+"""Task-specification projection operators and the decoupled dynamics (paper sec. 3).
+
+:class:`TaskModel` holds, for one task, the symbols ``q, qd`` and the SX
+expressions every other layer builds on:
+
+=============  ===================================================  =========
+name           meaning                                              paper
+=============  ===================================================  =========
+``F``          constraint ``F(q)``                                  (4)
+``J``          ``dF/dq``                                            (5)
+``Jdot_qd``    ``Jdot q' = d(J q')/dq q'`` (``jtimes``)             (23)
+``D``, ``c``   inertia and ``c(q, q')`` (nle)                       (1)
+``A``          ``J D^-1 J^T``                                       (15)
+``Ptilde``     ``D^-1 J^T A^-1 J``                                  (9)
+``P``          ``I - Ptilde``                                       (9)
+``S``          ``[S1; J]``, ``S1 = ds1/dq``                         (19)
+``Q1``         first ``n - m`` columns of ``S^-1`` (basis of ker J) (14)
+``Q1inv``      ``(Q1^T D Q1)^-1 Q1^T D``                            (14)
+``Q2``         ``D^-1 J^T A^-1``                                    (15)
+``m``          ``S1 Q1`` (= I with this choice of Q1)               (19)
+``S1dot_qd``   ``S1dot q'``                                         (28)
+=============  ===================================================  =========
+
+and the decoupled dynamics (28), (29) in exact form (see ``docs/derivation.md``)::
+
+    utilde = D^-1 (u - c),  u1 = Q1inv utilde,  u2 = J utilde
+    z1'' = m u1 + (S1dot - S1 Q2 Jdot) q'        (28)
+    A lam = -(u2 + Jdot q')                      (29)
+
+``D^-1`` never appears as a matrix: products with it are LDL^T solves, and
+``S^-1`` is a Householder QR solve (:mod:`hybridgen.linalg`).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from .constraint import FrameKinematics
+from .linalg import qr_solve, spd_solve
+
+__all__ = ["TaskModel"]
+
+
+class TaskModel:
+    """Symbolic model of a task: constraint, coordinates, dynamics and operators.
+
+    Parameters
+    ----------
+    task : hybridgen.task.Task
+    """
+
+    def __init__(self, task):
+        self.task = task
+        n, m = task.n, task.m
+        self.n, self.m, self.nz = n, m, n - m
+        self.q = q = ca.SX.sym("q", n)
+        self.qd = qd = ca.SX.sym("qd", n)
+        self.sym = task.robot.symbolic()
+        self.kin = FrameKinematics(task.robot, q, task.frame)
+        self.F = task.F(self.kin)
+        self.s1 = task.s1(self.kin)
+        self.J = ca.jacobian(self.F, q)
+        self.S1 = ca.jacobian(self.s1, q)
+        self.S = ca.vertcat(self.S1, self.J)
+        self.Jqd = ca.mtimes(self.J, qd)
+        self.Jdot_qd = ca.jtimes(self.Jqd, q, qd)
+        self.z1dot = ca.mtimes(self.S1, qd)
+        self.S1dot_qd = ca.jtimes(self.z1dot, q, qd)
+        self._cache = {}
+
+    # ------------------------------------------------------------------ lazily built pieces
+    def _get(self, key, build):
+        if key not in self._cache:
+            self._cache[key] = build()
+        return self._cache[key]
+
+    @property
+    def D(self):
+        return self._get("D", lambda: self.sym.crba(self.q))
+
+    @property
+    def c(self):
+        return self._get("c", lambda: self.sym.nle(self.q, self.qd))
+
+    @property
+    def DinvJT(self):
+        return self._get("DinvJT", lambda: spd_solve(self.D, self.J.T))
+
+    @property
+    def A(self):
+        return self._get("A", lambda: ca.mtimes(self.J, self.DinvJT))
+
+    @property
+    def Q2(self):
+        return self._get("Q2", lambda: spd_solve(self.A, self.DinvJT.T).T)
+
+    @property
+    def Ptilde(self):
+        return self._get("Ptilde", lambda: ca.mtimes(self.Q2, self.J))
+
+    @property
+    def P(self):
+        return self._get("P", lambda: ca.SX.eye(self.n) - self.Ptilde)
+
+    @property
+    def Sinv_cols(self):
+        """``S^-1`` as a whole (used by the operator functions only)."""
+        return self._get("Sinv", lambda: qr_solve(self.S, ca.SX.eye(self.n)))
+
+    @property
+    def Q1(self):
+        return self._get("Q1", lambda: self.Sinv_cols[:, :self.nz])
+
+    @property
+    def Q1inv(self):
+        def build():
+            DQ1 = ca.mtimes(self.D, self.Q1)
+            return spd_solve(ca.mtimes(self.Q1.T, DQ1), DQ1.T)
+        return self._get("Q1inv", build)
+
+    @property
+    def mq(self):
+        return self._get("m", lambda: ca.mtimes(self.S1, self.Q1))
+
+    # ------------------------------------------------------------------ control building blocks
+    def accel_from_task(self, z1dd_cmd):
+        """Joint acceleration realising ``z1'' = z1dd_cmd`` and ``F'' = 0``: ``S^-1 [a - S1dot q'; -Jdot q']``."""
+        rhs = ca.vertcat(z1dd_cmd - self.S1dot_qd, -self.Jdot_qd)
+        return qr_solve(self.S, rhs)
+
+    def torque(self, qdd, lam_cmd):
+        """``u = D qdd + c - J^T lam_cmd`` with one Newton-Euler pass (no D matrix)."""
+        return self.sym.rnea(self.q, self.qd, qdd) - ca.mtimes(self.J.T, lam_cmd)
+
+    def jdot_times(self, w):
+        """``Jdot(q, q') w`` for a vector ``w`` (bilinear, via ``jtimes`` on a free symbol)."""
+        x = ca.SX.sym("w_free", self.n)
+        e = ca.jtimes(ca.mtimes(self.J, x), self.q, self.qd)
+        return ca.substitute(e, x, w)
+
+    # ------------------------------------------------------------------ decoupled dynamics
+    def decoupled(self, u):
+        """Exact (28), (29): returns ``(z1dd, lam, qdd, u1, u2)`` for torques ``u``."""
+        ut = spd_solve(self.D, u - self.c)
+        u1 = ca.mtimes(self.Q1inv, ut)
+        u2 = ca.mtimes(self.J, ut)
+        Q2Jd = ca.mtimes(self.Q2, self.Jdot_qd)
+        z1dd = ca.mtimes(self.mq, u1) + self.S1dot_qd - ca.mtimes(self.S1, Q2Jd)
+        lam = -spd_solve(self.A, u2 + self.Jdot_qd)
+        qdd = ca.mtimes(self.Q1, u1) - Q2Jd
+        return z1dd, lam, qdd, u1, u2
+
+    def operators(self) -> dict:
+        """Named CasADi Functions of every operator (analysis and tests; not generated as C)."""
+        q, qd = self.q, self.qd
+        u = ca.SX.sym("u", self.n)
+        z1dd, lam, qdd, u1, u2 = self.decoupled(u)
+        fq = {"F": self.F, "J": self.J, "A": self.A, "Ptilde": self.Ptilde, "P": self.P, "Q1": self.Q1,
+              "Q1inv": self.Q1inv, "Q2": self.Q2, "m": self.mq, "S": self.S, "S1": self.S1, "D": self.D,
+              "s": ca.vertcat(self.s1, self.F), "Q": ca.horzcat(self.Q1, self.Q2),
+              "Qinv": ca.vertcat(self.Q1inv, self.J)}
+        out = {k: ca.Function(k, [q], [v], ["q"], [k]) for k, v in fq.items()}
+        out["Jdot_qd"] = ca.Function("Jdot_qd", [q, qd], [self.Jdot_qd], ["q", "qd"], ["Jdot_qd"])
+        out["S1dot_qd"] = ca.Function("S1dot_qd", [q, qd], [self.S1dot_qd], ["q", "qd"], ["S1dot_qd"])
+        out["c"] = ca.Function("c", [q, qd], [self.c], ["q", "qd"], ["c"])
+        out["decoupled"] = ca.Function("decoupled", [q, qd, u], [z1dd, lam, qdd, u1, u2],
+                                       ["q", "qd", "u"], ["z1dd", "lam", "qdd", "u1", "u2"])
+        return out
