@@ -61,8 +61,12 @@ def spd_solve(A, B):
     return ldl_solve(L, d, B)
 
 
-def qr_solve(S, B):
-    """``S^-1 B`` by Householder QR (reflector sign chosen to avoid cancellation)."""
+def qr_solve(S, B, return_rcond=False):
+    """``S^-1 B`` by Householder QR (reflector sign chosen to avoid cancellation).
+
+    With ``return_rcond``, also returns ``min |R_ii| / max |R_ii|``, a cheap estimate
+    of the reciprocal condition number used by the generated code's singularity check.
+    """
     n = S.shape[0]
     R = [[S[i, j] for j in range(n)] for i in range(n)]
     Y = [[B[i, c] for c in range(B.shape[1])] for i in range(n)]
@@ -91,4 +95,11 @@ def qr_solve(S, B):
                 xi = xi - R[i][k] * x[k]
             x[i] = xi / R[i][i]
         cols.append(ca.vertcat(*x))
-    return ca.horzcat(*cols)
+    X = ca.horzcat(*cols)
+    if not return_rcond:
+        return X
+    diag = [ca.fabs(R[i][i]) for i in range(n)]
+    lo, hi = diag[0], diag[0]
+    for dgi in diag[1:]:
+        lo, hi = ca.fmin(lo, dgi), ca.fmax(hi, dgi)
+    return X, lo / hi

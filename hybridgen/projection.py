@@ -124,9 +124,13 @@ class TaskModel:
 
     # ------------------------------------------------------------------ control building blocks
     def accel_from_task(self, z1dd_cmd):
-        """Joint acceleration realising ``z1'' = z1dd_cmd`` and ``F'' = 0``: ``S^-1 [a - S1dot q'; -Jdot q']``."""
+        """Joint acceleration realising ``z1'' = z1dd_cmd`` and ``F'' = 0``.
+
+        ``qdd = S^-1 [z1dd_cmd - S1dot q'; -Jdot q']``; returns ``(qdd, rcond)`` where
+        ``rcond`` estimates the reciprocal condition number of ``S``.
+        """
         rhs = ca.vertcat(z1dd_cmd - self.S1dot_qd, -self.Jdot_qd)
-        return qr_solve(self.S, rhs)
+        return qr_solve(self.S, rhs, return_rcond=True)
 
     def torque(self, qdd, lam_cmd):
         """``u = D qdd + c - J^T lam_cmd`` with one Newton-Euler pass (no D matrix)."""

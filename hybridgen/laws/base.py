@@ -1,0 +1,104 @@
+"""Common interface of the control laws.
+
+Each law builds two CasADi Functions with fixed, named signatures:
+
+``<law>`` (one control evaluation)
+    inputs  :data:`LAW_INPUTS`  -- ``q, qd, lam`` (measured), references ``z1d, z1d_d,
+    z1d_dd, lamd, lamd_d``, law state ``x``, control period ``dt`` and the run-time
+    gains ``K1 K2 K3 As1 As2 Ks1 Ks2 phi1 phi2`` (matrices column-major);
+    outputs :data:`LAW_OUTPUTS` -- torques ``u``, state derivative ``xdot``, next state
+    ``x_next = x + dt xdot`` (forward Euler), switching functions ``sigma`` and
+    ``rcond`` (reciprocal condition estimate of ``S``, checked by the C wrapper).
+
+``<law>_init`` (initial law state)
+    inputs ``q, qd, lam, sigma0`` and the gains; output ``x0``.
+
+Stateless laws have ``nx = 0``.  Unused inputs are simply ignored.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from ..errors import HybridgenError
+
+__all__ = ["Law", "LAWS", "LAW_INPUTS", "LAW_OUTPUTS", "GAIN_NAMES", "register", "get_law"]
+
+GAIN_NAMES = ("K1", "K2", "K3", "As1", "As2", "Ks1", "Ks2", "phi1", "phi2")
+LAW_INPUTS = ("q", "qd", "lam", "z1d", "z1d_d", "z1d_dd", "lamd", "lamd_d", "x", "dt") + GAIN_NAMES
+LAW_OUTPUTS = ("u", "xdot", "x_next", "sigma", "rcond")
+INIT_INPUTS = ("q", "qd", "lam", "sigma0") + GAIN_NAMES
+
+LAWS: dict[str, type] = {}
+
+
+def register(cls):
+    """Class decorator: add a law to :data:`LAWS` under ``cls.name``."""
+    LAWS[cls.name] = cls
+    return cls
+
+
+def get_law(name: str) -> type:
+    if name not in LAWS:
+        raise HybridgenError(f"unknown law {name!r}; known laws: {', '.join(LAWS)}")
+    return LAWS[name]
+
+
+class Law:
+    """Base class.  Subclasses set ``name``, ``nx(model)`` and implement :meth:`expressions`."""
+
+    name = ""
+    description = ""
+
+    def __init__(self, model):
+        self.model = model
+        M = model
+        nz, m = M.nz, M.m
+        self.sym = {
+            "q": M.q, "qd": M.qd, "lam": ca.SX.sym("lam", m),
+            "z1d": ca.SX.sym("z1d", nz), "z1d_d": ca.SX.sym("z1d_d", nz), "z1d_dd": ca.SX.sym("z1d_dd", nz),
+            "lamd": ca.SX.sym("lamd", m), "lamd_d": ca.SX.sym("lamd_d", m),
+            "x": ca.SX.sym("x", self.nx(M)), "dt": ca.SX.sym("dt"), "sigma0": ca.SX.sym("sigma0", nz + m),
+            "K1": ca.SX.sym("K1", nz), "K2": ca.SX.sym("K2", nz), "K3": ca.SX.sym("K3", m),
+            "As1": ca.SX.sym("As1", nz, nz), "As2": ca.SX.sym("As2", m, m),
+            "Ks1": ca.SX.sym("Ks1", nz), "Ks2": ca.SX.sym("Ks2", m),
+            "phi1": ca.SX.sym("phi1", nz), "phi2": ca.SX.sym("phi2", m),
+        }
+
+    @classmethod
+    def nx(cls, model) -> int:
+        return 0
+
+    # -- to implement -----------------------------------------------------------------
+    def expressions(self) -> dict:
+        """Return SX for ``u``, ``xdot``, ``sigma``, ``rcond`` in terms of :attr:`sym`."""
+        raise NotImplementedError
+
+    def init_expression(self):
+        """SX of the initial state ``x0`` (default: empty)."""
+        return ca.SX.zeros(0, 1)
+
+    # -- shared -------------------------------------------------------------------------
+    def functions(self, prefix: str = "") -> dict:
+        """The two named CasADi Functions ``{prefix}{name}`` and ``{prefix}{name}_init``."""
+        e = self.expressions()
+        x, dt = self.sym["x"], self.sym["dt"]
+        outs = {"u": e["u"], "xdot": e["xdot"], "x_next": x + dt * e["xdot"],
+                "sigma": e["sigma"], "rcond": e["rcond"]}
+        f = ca.Function(f"{prefix}{self.name}", [self.sym[k] for k in LAW_INPUTS],
+                        [outs[k] for k in LAW_OUTPUTS], list(LAW_INPUTS), list(LAW_OUTPUTS))
+        g = ca.Function(f"{prefix}{self.name}_init", [self.sym[k] for k in INIT_INPUTS],
+                        [self.init_expression()], list(INIT_INPUTS), ["x0"])
+        return {self.name: f, f"{self.name}_init": g}
+
+    def tracking_error(self):
+        """``(e, e_dot)`` motion error in task coordinates."""
+        M = self.model
+        return M.s1 - self.sym["z1d"], M.z1dot - self.sym["z1d_d"]
+
+
+def switch(sigma, K, phi):
+    """``K sgn(sigma)``, or ``K sat(sigma / phi)`` where ``phi > 0`` (boundary layer), elementwise."""
+    safe_phi = phi + (phi <= 0)  # avoids 0/0 in the branch that is not taken
+    sat = ca.fmin(ca.fmax(sigma / safe_phi, -1), 1)
+    return K * ca.if_else(phi > 0, sat, ca.sign(sigma))

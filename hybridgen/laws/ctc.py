@@ -1,0 +1,61 @@
+"""Computed-torque hybrid law, paper eqs. (30), (31), (39).
+
+Commanded motion (30), with ``m = I`` for ``Q1`` = first ``n - m`` columns of ``S^-1``::
+
+    a = z1d'' - K1 (z1' - z1d') - K2 (z1 - z1d)                 (closed loop (34))
+
+Force channel (31), two variants:
+
+* ``ctc`` (measured velocity): ``u2 = -A lamd - Jdot q'``.  On the nominal model
+  ``lam = lamd`` exactly at every instant.
+* ``ctc_desired`` (the paper's form): ``u2 = -A lamd - Jdot(q, q') q'_d`` with the
+  desired velocity ``q'_d = Q1 z1d'`` at the current configuration; then
+  ``A (lam - lamd) = -Jdot (q' - q'_d)`` (35) and ``lam -> lamd`` as the motion error decays.
+
+Torques (39), in the compact exact form derived in ``docs/derivation.md``::
+
+    qdd* = S^-1 [a - S1dot q'; -Jdot q']
+    u    = D qdd* + c - J^T lamd               (one Newton-Euler pass: rnea(q, q', qdd*))
+           [+ J^T A^-1 (Jdot q' - Jdot q'_d)   for ctc_desired]
+
+which equals ``u = c + D Q1 u1 + J^T A^-1 u2`` with ``u1`` from (30) and ``u2`` from (31).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from ..linalg import spd_solve
+from .base import Law, register
+
+
+@register
+class ComputedTorque(Law):
+    name = "ctc"
+    description = "computed-torque hybrid law (30), (31), (39), measured-velocity force feed-forward"
+
+    def command(self):
+        e, ed = self.tracking_error()
+        s = self.sym
+        return s["z1d_dd"] - s["K1"] * ed - s["K2"] * e
+
+    def expressions(self):
+        M, s = self.model, self.sym
+        qdd, rcond = M.accel_from_task(self.command())
+        u = M.torque(qdd, s["lamd"])
+        return {"u": u, "xdot": ca.SX.zeros(0, 1), "sigma": ca.SX.zeros(0, 1), "rcond": rcond}
+
+
+@register
+class ComputedTorqueDesired(ComputedTorque):
+    name = "ctc_desired"
+    description = "computed-torque hybrid law with the paper's desired-velocity force feed-forward (31)"
+
+    def expressions(self):
+        out = super().expressions()
+        M, s = self.model, self.sym
+        qd_des = ca.mtimes(M.Q1, s["z1d_d"])
+        w = M.Jdot_qd - M.jdot_times(qd_des)
+        # J^T A^-1 w with A = J D^-1 J^T (LDL^T solves only)
+        out["u"] = out["u"] + ca.mtimes(M.J.T, spd_solve(M.A, w))
+        return out

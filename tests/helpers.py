@@ -1,0 +1,47 @@
+"""Shared test helpers: random admissible states and an independent Pinocchio KKT solve."""
+
+from functools import lru_cache
+
+import numpy as np
+import pinocchio as pin
+
+from hybridgen.consistency import NumericTask, project
+from hybridgen.task import load_task
+
+
+@lru_cache(maxsize=None)
+def numeric_task(name):
+    return NumericTask(load_task(name))
+
+
+def admissible_states(nt, rng, count):
+    """Random states on the manifold near the desired trajectory with admissible velocities."""
+    task = nt.task
+    out = []
+    q = task.q_guess
+    for _ in range(count):
+        t = rng.uniform(0, task.settings.duration)
+        z1d = nt.references(t)[0]
+        q = project(nt, z1d + 0.02 * rng.normal(size=task.nz), q)
+        Q1 = np.array(nt.Q1(q))
+        qd = Q1 @ rng.normal(size=task.nz)
+        out.append((t, q, qd))
+    return out
+
+
+def pin_dynamics(robot, q, qd):
+    """D(q) and c(q, qd) computed by Pinocchio, in hybridgen's joint order."""
+    m, d = robot.model, robot.model.createData()
+    pq, pv = robot.pin_q(q), robot.pin_v(qd)
+    idx = [m.joints[j.index].idx_v for j in robot.joints]
+    M = pin.crba(m, d, pq)
+    M = np.triu(M) + np.triu(M, 1).T
+    return M[np.ix_(idx, idx)], pin.nle(m, d, pq, pv)[idx]
+
+
+def kkt(D, c, J, Jdq, u):
+    """Constrained forward dynamics [D -J^T; J 0][qdd; lam] = [u - c; -Jdot qd]."""
+    n, m = D.shape[0], J.shape[0]
+    K = np.block([[D, -J.T], [J, np.zeros((m, m))]])
+    sol = np.linalg.solve(K, np.concatenate([u - c, -Jdq]))
+    return sol[:n], sol[n:]

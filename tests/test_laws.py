@@ -1,0 +1,148 @@
+"""Both control laws applied to the exact constrained dynamics (independent Pinocchio KKT solve)."""
+
+import numpy as np
+import pytest
+
+from hybridgen.errors import GainError
+from hybridgen.gains import Gains
+from hybridgen.laws import LAWS, LAW_INPUTS
+from hybridgen.task import task_names
+from conftest import relerr
+from helpers import admissible_states, kkt, numeric_task, pin_dynamics
+
+TASKS = task_names()
+TOL = 1e-9
+_cache = {}
+
+
+def laws_of(name):
+    if name not in _cache:
+        nt = numeric_task(name)
+        fns = {}
+        for lname, cls in LAWS.items():
+            fns.update(cls(nt.model).functions())
+        _cache[name] = (nt, nt.model.operators(), fns)
+    return _cache[name]
+
+
+def random_inputs(nt, rng, t, q, qd):
+    task = nt.task
+    nz, m = task.nz, task.m
+    z1d, z1d_d, z1d_dd, lamd, lamd_d = nt.references(t)
+    gains = Gains.from_values(nz, m, {
+        "K1": rng.uniform(5, 30, nz).tolist(), "K2": rng.uniform(20, 200, nz).tolist(),
+        "K3": rng.uniform(10, 80, m).tolist(),
+        "As1": (-np.diag(rng.uniform(5, 40, nz)) + 0.5 * rng.normal(size=(nz, nz))).tolist(),
+        "As2": (-np.diag(rng.uniform(5, 40, m)) + 0.5 * rng.normal(size=(m, m))).tolist(),
+        "Ks1": rng.uniform(0.5, 3, nz).tolist(), "Ks2": rng.uniform(0.5, 3, m).tolist()})
+    args = dict(q=q, qd=qd, lam=np.zeros(m), z1d=z1d + 0.01 * rng.normal(size=nz),
+                z1d_d=z1d_d + 0.1 * rng.normal(size=nz), z1d_dd=z1d_dd, lamd=lamd, lamd_d=lamd_d, dt=1e-3)
+    args.update({k: getattr(gains, k) for k in ("K1", "K2", "K3", "As1", "As2", "Ks1", "Ks2", "phi1", "phi2")})
+    return args
+
+
+def closed_loop(nt, ops, q, qd, u):
+    D, c = pin_dynamics(nt.task.robot, q, qd)
+    J = np.array(ops["J"](q))
+    Jdq = np.array(ops["Jdot_qd"](q, qd)).ravel()
+    qdd, lam = kkt(D, c, J, Jdq, u)
+    z1dd = np.array(ops["S1"](q)) @ qdd + np.array(ops["S1dot_qd"](q, qd)).ravel()
+    return z1dd, lam
+
+
+def call(f, args, nx):
+    a = dict(args)
+    a.setdefault("x", np.zeros(nx))
+    return {k: np.array(v).ravel() for k, v in f.call({k: a[k] for k in LAW_INPUTS}).items()}
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_ctc_closed_loop_is_exact(name, rng):
+    nt, ops, fns = laws_of(name)
+    for t, q, qd in admissible_states(nt, rng, 15):
+        a = random_inputs(nt, rng, t, q, qd)
+        u = call(fns["ctc"], a, 0)["u"]
+        z1dd, lam = closed_loop(nt, ops, q, qd, u)
+        e = np.array(ops["s"](q)).ravel()[:nt.task.nz] - a["z1d"]
+        ed = np.array(ops["S1"](q)) @ qd - a["z1d_d"]
+        assert relerr(z1dd, a["z1d_dd"] - a["K1"] * ed - a["K2"] * e) < TOL
+        assert relerr(lam, a["lamd"]) < TOL
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_ctc_desired_velocity_variant_follows_35(name, rng):
+    nt, ops, fns = laws_of(name)
+    for t, q, qd in admissible_states(nt, rng, 10):
+        a = random_inputs(nt, rng, t, q, qd)
+        u = call(fns["ctc_desired"], a, 0)["u"]
+        z1dd, lam = closed_loop(nt, ops, q, qd, u)
+        e = np.array(ops["s"](q)).ravel()[:nt.task.nz] - a["z1d"]
+        ed = np.array(ops["S1"](q)) @ qd - a["z1d_d"]
+        assert relerr(z1dd, a["z1d_dd"] - a["K1"] * ed - a["K2"] * e) < TOL
+        # (35): A (lam - lamd) = -Jdot(q, q') (q' - q'_d), q'_d = Q1 z1d'
+        qd_des = np.array(ops["Q1"](q)) @ a["z1d_d"]
+        # Jdot(q, qd) w = H[qd, w] with H the symmetric Hessian form of F: polarisation of H[v, v]
+        jd = lambda v: np.array(ops["Jdot_qd"](q, v)).ravel()
+        H_qd_qdes = 0.5 * (jd(qd + qd_des) - jd(qd) - jd(qd_des))
+        rhs = -(jd(qd) - H_qd_qdes)
+        A = np.array(ops["A"](q))
+        assert relerr(A @ (lam - a["lamd"]), rhs) < 1e-8
+
+
+@pytest.mark.parametrize("name", TASKS)
+@pytest.mark.parametrize("layer", [False, True])
+def test_vsc_reaching_law_is_exact(name, layer, rng):
+    nt, ops, fns = laws_of(name)
+    nz, m = nt.task.nz, nt.task.m
+    for t, q, qd in admissible_states(nt, rng, 10):
+        a = random_inputs(nt, rng, t, q, qd)
+        if layer:
+            a["phi1"], a["phi2"] = rng.uniform(0.01, 1.0, nz), rng.uniform(0.01, 1.0, m)
+        x = np.concatenate([rng.normal(size=nz), rng.normal(size=m), a["lamd"] + rng.normal(size=m)])
+        # measured lam: the nominal plant's lam, which equals lamc (u does not depend on lam)
+        a["lam"] = x[nz + m:]
+        out = call(fns["vsc"], dict(a, x=x), nt.task.n)
+        z1dd, lam = closed_loop(nt, ops, q, qd, out["u"])
+        assert relerr(lam, x[nz + m:]) < TOL, "nominal lam = lamc"
+        sig = out["sigma"]
+        y1d, y2d, lamc_d = out["xdot"][:nz], out["xdot"][nz:nz + m], out["xdot"][nz + m:]
+
+        def sw(s, K, phi):
+            return K * (np.clip(s / phi, -1, 1) if layer else np.sign(s))
+        s1d = z1dd + y1d
+        s2d = -lamc_d / a["K3"] + y2d  # lam' = lamc' on the nominal model
+        assert relerr(s1d, a["As1"] @ sig[:nz] - sw(sig[:nz], a["Ks1"], a["phi1"])) < TOL
+        assert relerr(s2d, a["As2"] @ sig[nz:] - sw(sig[nz:], a["Ks2"], a["phi2"])) < TOL
+        # switching functions as defined in (43), (44) with the unweighted force channel
+        z1dot = np.array(ops["S1"](q)) @ qd
+        assert relerr(sig[:nz], z1dot + x[:nz]) < TOL
+        assert relerr(sig[nz:], -lam / a["K3"] + x[nz:nz + m]) < TOL
+        assert relerr(out["x_next"], x + a["dt"] * out["xdot"]) < 1e-14
+
+
+@pytest.mark.parametrize("name", ["planar2_wall", "ur5_table_normal"])
+def test_vsc_init_starts_on_surface(name, rng):
+    nt, ops, fns = laws_of(name)
+    nz, m = nt.task.nz, nt.task.m
+    t, q, qd = admissible_states(nt, rng, 1)[0]
+    a = random_inputs(nt, rng, t, q, qd)
+    a["lam"] = a["lamd"]
+    init = fns["vsc_init"]
+    for sigma0 in (np.zeros(nz + m), rng.normal(size=nz + m)):
+        x0 = np.array(init(q=q, qd=qd, lam=a["lam"], sigma0=sigma0,
+                           **{k: a[k] for k in ("K1", "K2", "K3", "As1", "As2", "Ks1", "Ks2", "phi1", "phi2")})["x0"]).ravel()
+        out = call(fns["vsc"], dict(a, x=x0), 0)
+        assert relerr(out["sigma"], sigma0) < 1e-12
+
+
+@pytest.mark.parametrize("values, key", [
+    ({"K1": -1.0}, "K1"), ({"K2": 0.0}, "K2"), ({"K3": [1.0, -2.0]}, "K3"), ({"Ks1": 0}, "Ks1"),
+    ({"As1": 1.0}, "Hurwitz"), ({"As2": [[-1.0, 5.0], [-5.0, 1.5]]}, "Hurwitz"), ({"phi1": -0.1}, "phi1"),
+    ({"K1": [1.0, 2.0, 3.0]}, "K1"), ({"Kx": 1.0}, "unknown"), ({"K1": "big"}, "K1")])
+def test_invalid_gains_are_rejected(values, key):
+    with pytest.raises(GainError, match=key):
+        Gains.from_values(2, 2, values)
+
+
+def test_registry_has_all_laws():
+    assert {"ctc", "ctc_desired", "vsc"} <= set(LAWS)

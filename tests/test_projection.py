@@ -1,0 +1,87 @@
+"""Projection operators and the decoupled dynamics (28), (29) at random admissible states."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from hybridgen.task import task_names
+from conftest import relerr
+from helpers import admissible_states, kkt, numeric_task, pin_dynamics
+
+TASKS = task_names()
+TOL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def ops_cache():
+    return {}
+
+
+def ops_of(name, cache):
+    if name not in cache:
+        nt = numeric_task(name)
+        cache[name] = (nt, nt.model.operators())
+    return cache[name]
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_operator_identities(name, rng, ops_cache):
+    nt, ops = ops_of(name, ops_cache)
+    n, m, nz = nt.task.n, nt.task.m, nt.task.nz
+    for t, q, qd in admissible_states(nt, rng, 20):
+        P, Pt, J, D, Q1, Q1inv, Q2, Q, Qinv, mq, A, S = (np.array(ops[k](q)) for k in
+                                                         ("P", "Ptilde", "J", "D", "Q1", "Q1inv", "Q2", "Q",
+                                                          "Qinv", "m", "A", "S"))
+        assert np.max(np.abs(np.array(ops["F"](q)))) < 1e-10
+        DinvJT = np.linalg.solve(D, J.T)
+        assert relerr(P @ P, P) < TOL
+        assert relerr(P @ qd, qd) < TOL
+        assert np.max(np.abs(P @ DinvJT)) < TOL * max(1, np.abs(DinvJT).max())
+        assert np.max(np.abs(J @ P)) < TOL * max(1, np.abs(J).max())
+        assert relerr(P + Pt, np.eye(n)) < TOL
+        assert relerr(Q1inv @ Q1, np.eye(nz)) < TOL
+        assert relerr(Q @ Qinv, np.eye(n)) < TOL
+        assert relerr(Qinv @ Q, np.eye(n)) < TOL
+        assert relerr(Q1 @ Q1inv, P) < TOL
+        assert relerr(Q2 @ J, Pt) < TOL
+        assert relerr(A, J @ DinvJT) < TOL
+        assert relerr(mq, np.eye(nz)) < TOL  # Q1 = first n - m columns of S^-1
+        assert relerr(S @ Q, np.block([[np.eye(nz), S[:nz] @ Q2], [np.zeros((m, nz)), np.eye(m)]])) < TOL
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_decoupled_dynamics_match_pinocchio_kkt(name, rng, ops_cache):
+    nt, ops = ops_of(name, ops_cache)
+    robot = nt.task.robot
+    for t, q, qd in admissible_states(nt, rng, 20):
+        u = rng.normal(scale=10.0, size=nt.task.n)
+        D, c = pin_dynamics(robot, q, qd)
+        J = np.array(ops["J"](q))
+        Jdq = np.array(ops["Jdot_qd"](q, qd)).ravel()
+        qdd_ref, lam_ref = kkt(D, c, J, Jdq, u)
+        S1 = np.array(ops["S1"](q))
+        z1dd_ref = S1 @ qdd_ref + np.array(ops["S1dot_qd"](q, qd)).ravel()
+        z1dd, lam, qdd, u1, u2 = (np.array(v).ravel() for v in ops["decoupled"](q, qd, u))
+        assert relerr(z1dd, z1dd_ref) < TOL, "(28)"
+        assert relerr(lam, lam_ref) < TOL, "(29)"
+        assert relerr(qdd, qdd_ref) < TOL
+
+
+def test_plane_jacobian_matches_pinocchio_frame_jacobian(rng):
+    nt = numeric_task("ur5_table")
+    robot = nt.task.robot
+    m, d = robot.model, robot.model.createData()
+    fid = robot.frame_id("tool0")
+    for t, q, qd in admissible_states(nt, rng, 10):
+        pin.computeJointJacobians(m, d, robot.pin_q(q))
+        pin.updateFramePlacements(m, d)
+        Jf = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+        # plane normal +z: F = z - 0.25, J = e_z^T J_linear
+        assert relerr(np.array(nt.J(q)).ravel(), Jf[2]) < 1e-12
+        # Jdot qd: the frame's classical acceleration along z at zero joint acceleration
+        pq, pv = robot.pin_q(q), robot.pin_v(qd)
+        pin.forwardKinematics(m, d, pq, pv, np.zeros(m.nv))
+        pin.updateFramePlacements(m, d)
+        acc = pin.getFrameClassicalAcceleration(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+        jdq = np.array(nt.model.operators()["Jdot_qd"](q, qd)).ravel()
+        assert relerr(jdq, [acc.linear[2]]) < 1e-10
