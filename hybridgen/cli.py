@@ -7,6 +7,7 @@ Exit code 0 on success; on failure one clear line on stderr and a non-zero code
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 DEFAULT_TASK = "planar2_wall"
@@ -45,18 +46,116 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=_cmd_check)
     t = sub.add_parser("tasks", help="list the shipped example tasks")
     t.set_defaults(func=_cmd_tasks)
-    d = sub.add_parser("demo", help="the default job on the built-in task " + DEFAULT_TASK)
+    d = sub.add_parser("demo", help="generate, build and simulate the default task " + DEFAULT_TASK +
+                       " with both laws on the nominal and the mismatched plant")
     d.add_argument("--task", default=DEFAULT_TASK)
-    d.add_argument("--out", default="out/demo")
+    d.add_argument("--out", default=os.path.join("out", "demo"))
     d.set_defaults(func=_cmd_demo)
+    g = sub.add_parser("generate", help="generate the C package of a task")
+    g.add_argument("task")
+    g.add_argument("--out", help="output folder (default generated/<task>)")
+    g.add_argument("--real", choices=("double", "float"), default="double")
+    g.set_defaults(func=_cmd_generate)
+    b = sub.add_parser("build", help="compile a generated package (shared library for the runtime)")
+    b.add_argument("package", help="folder of a generated package")
+    b.add_argument("--force", action="store_true")
+    b.set_defaults(func=_cmd_build)
+    s = sub.add_parser("simulate", help="closed-loop simulation in C; writes .npz and .png")
+    s.add_argument("task")
+    s.add_argument("--law", default="ctc", help="ctc, ctc_desired or vsc")
+    s.add_argument("--plant", default=None, help="plant scenario: nominal, standard-mismatch")
+    s.add_argument("--duration", type=float, default=None)
+    s.add_argument("--out", default=None, help="output .npz (a .png is written beside it)")
+    s.add_argument("--build-dir", default=os.path.join("out", "packages"))
+    s.set_defaults(func=_cmd_simulate)
     return p
 
 
-def _cmd_demo(args) -> int:
-    from .consistency import check_task
+def _progress(msg: str) -> None:
+    print(f"[hybridgen] {msg}", file=sys.stderr, flush=True)
+
+
+def _cmd_generate(args) -> int:
+    from .codegen import generate
     from .task import load_task
     task = load_task(args.task)
-    print(check_task(task).summary())
+    out = args.out or os.path.join("generated", task.name)
+    generate(task, out, real=args.real, progress=_progress)
+    print(out)
+    return 0
+
+
+def _cmd_build(args) -> int:
+    from .runtime import build
+    print(build(args.package, force=args.force))
+    return 0
+
+
+def _package_for(task_spec: str, out_root: str, real: str = "double"):
+    """Generate (into out_root/<task>) and load the package of a task."""
+    from .codegen import generate
+    from .runtime import load
+    from .task import load_task
+    task = load_task(task_spec)
+    folder = os.path.join(out_root, task.name)
+    generate(task, folder, real=real, progress=_progress)
+    _progress(f"{task.name}: compiling")
+    return task, load(folder)
+
+
+def _cmd_simulate(args) -> int:
+    from .plots import plot_result
+    task, pkg = _package_for(args.task, args.build_dir)
+    plant = args.plant or task.settings.plant
+    _progress(f"{task.name}: simulating {args.law} on the {plant} plant")
+    res = pkg.simulate(args.law, args.duration, plant=plant, sigma0=_sigma0(task, pkg, args.law))
+    out = args.out or f"{task.name}_{args.law}.npz"
+    res.save(out)
+    png = os.path.splitext(out)[0] + ".png"
+    plot_result(res, png)
+    print(_table([res]))
+    print(f"wrote {out} and {png}")
+    if not res.success:
+        raise SystemExit(_fail(res.message, 1))
+    return 0
+
+
+def _sigma0(task, pkg, law):
+    if law == "vsc" and task.settings.vsc_start == "off":
+        return [0.5] * pkg.nsigma
+    return None
+
+
+def _table(results) -> str:
+    head = f"{'task':18s} {'law':12s} {'plant':18s} {'rms e (after 1 s)':>18s} {'rms lam-lamd':>13s} " \
+           f"{'max |F|':>9s} {'chatter':>9s} {'peak |u|':>9s}  status"
+    lines = [head, "-" * len(head)]
+    for r in results:
+        m = r.metrics
+        lines.append(f"{r.task:18s} {r.law:12s} {r.plant:18s} {m['rms_motion']:18.3e} {m['rms_force']:13.3e} "
+                     f"{m['max_F']:9.1e} {m['chattering']:9.2e} {m['peak_torque']:9.2f}  {r.message}")
+    return "\n".join(lines)
+
+
+def _cmd_demo(args) -> int:
+    from .plots import plot_comparison
+    task, pkg = _package_for(args.task, os.path.join(args.out, "packages"))
+    results = []
+    for plant in ("nominal", "standard-mismatch"):
+        for law in ("ctc", "vsc"):
+            _progress(f"{task.name}: simulating {law} on the {plant} plant ({task.settings.duration:g} s)")
+            r = pkg.simulate(law, plant=plant)
+            r.save(os.path.join(args.out, f"{task.name}_{law}_{plant}.npz"))
+            results.append(r)
+    print(_table(results))
+    for plant in ("nominal", "standard-mismatch"):
+        png = os.path.join(args.out, f"{task.name}_{plant}.png")
+        plot_comparison([r for r in results if r.plant == plant], png,
+                        title=f"{task.name}: CTC vs VSC, {plant} plant")
+        print(f"wrote {png}")
+    bad = [r for r in results if not r.success]
+    if bad:
+        raise SystemExit(_fail(bad[0].message, 1))
     return 0
 
 

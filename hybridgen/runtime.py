@@ -1,0 +1,413 @@
+"""ctypes runtime for generated packages (numpy + ctypes only: no CasADi, no Pinocchio).
+
+>>> from hybridgen.runtime import load
+>>> pkg = load("generated/planar2_wall")        # builds lib if missing or stale
+>>> ref = pkg.references(0.0)
+>>> u = pkg.ctc(pkg.q0, pkg.qd0, ref)
+>>> vsc = pkg.controller("vsc"); vsc.reset(pkg.q0, pkg.qd0, ref["lamd"])
+>>> u = vsc.step(pkg.q0, pkg.qd0, ref["lamd"], ref, dt=1e-3)
+>>> res = pkg.simulate("vsc", duration=5.0, plant="standard-mismatch")
+>>> res.save("run.npz"); res.metrics["rms_force"]
+
+Every C signature is declared once in :data:`SIGNATURES`.  Non-zero status codes
+raise :class:`~hybridgen.errors.RuntimeStatusError` naming the function and code.
+"""
+
+from __future__ import annotations
+
+import ctypes as C
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import BuildError, DimensionError, HybridgenError, RuntimeStatusError
+from .scenarios import plant_scenario
+
+__all__ = ["load", "build", "Package", "Controller", "SimResult", "ABI_VERSION"]
+
+ABI_VERSION = 1
+GENERATOR = "hybridgen 0.1.0"
+
+# name -> (restype, argtypes); "P:<struct>" is a pointer to that struct, "R" a real, "A" an array pointer
+SIGNATURES = {
+    "status_string": ("s", ["i"]),
+    "info": ("s", []),
+    "default_params": (None, ["P:params"]),
+    "check_params": ("i", ["P:params"]),
+    "default_plant": (None, ["P:plant"]),
+    "references": ("i", ["R", "P:ref"]),
+    "coordinates": ("i", ["A", "A", "A", "A", "A"]),
+    "ctc": ("i", ["P:params", "A", "A", "P:ref", "A"]),
+    "law_reset": ("i", ["i", "P:params", "P:state", "A", "A", "A", "A"]),
+    "law_step": ("i", ["P:params", "P:state", "A", "A", "A", "P:ref", "R", "A", "A"]),
+    "plant": ("i", ["P:plant", "A", "A", "A", "A", "A"]),
+    "simulate": ("i", ["i", "P:params", "P:plant", "A", "A", "A", "R", "i", "i", "P:log", "I"]),
+}
+LOG_FIELDS = ("t", "q", "qd", "u", "lam", "lamd", "z1", "z1d", "z1_d", "z1d_d", "F", "sigma")
+
+
+def _compiler() -> str:
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if not cc:
+        raise BuildError("no C compiler found: install gcc (apt-get install build-essential) or set CC")
+    return cc
+
+
+def _spec(folder: str) -> dict:
+    path = os.path.join(folder, "spec.json")
+    if not os.path.isfile(path):
+        raise HybridgenError(f"{folder} is not a generated hybridgen package (no spec.json); "
+                             f"run `hybridgen generate TASK --out {folder}`")
+    with open(path) as fh:
+        return json.load(fh)
+
+
+def build(folder: str, *, cflags: tuple = ("-O2",), force: bool = False, libdir: str | None = None) -> str:
+    """Compile the package in ``folder`` into ``<libdir>/lib<prefix>.so`` if missing or stale.
+
+    Returns the library path.  Compilation uses ``-std=c99`` and writes atomically, so
+    concurrent loaders are safe.
+    """
+    spec = _spec(folder)
+    P = spec["prefix"]
+    srcs = [os.path.join(folder, f) for f in (f"{P}.c", f"{P}_kernels.c")]
+    hdrs = [os.path.join(folder, f) for f in (f"{P}.h", f"{P}_kernels.h")]
+    libdir = libdir or os.path.join(folder, "build")
+    os.makedirs(libdir, exist_ok=True)
+    lib = os.path.join(libdir, f"lib{P}.so")
+    newest = max(os.path.getmtime(p) for p in srcs + hdrs)
+    if not force and os.path.isfile(lib) and os.path.getmtime(lib) >= newest:
+        return lib
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=libdir)
+    os.close(fd)
+    cmd = [_compiler(), *cflags, "-std=c99", "-fPIC", "-shared", "-o", tmp, *srcs, "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        os.unlink(tmp)
+        raise BuildError(f"compiling {folder} failed ({' '.join(cmd)}):\n{proc.stderr.strip()[-2000:]}")
+    os.replace(tmp, lib)
+    return lib
+
+
+def _struct(name: str, fields: list, real) -> type:
+    return type(name, (C.Structure,), {"_fields_": fields})
+
+
+class Package:
+    """A loaded generated package.  Use :func:`load`.
+
+    Attributes
+    ----------
+    spec : dict
+        The generation description (``spec.json``).
+    nq, nz, nlam : int
+    q0, qd0 : ndarray
+        Consistent initial state of the task (on the manifold, with the task's initial error).
+    laws : list of str
+    """
+
+    def __init__(self, folder: str, lib_path: str):
+        self.folder = folder
+        self.spec = spec = _spec(folder)
+        self.prefix = P = spec["prefix"]
+        self.lib = C.CDLL(lib_path)
+        self.real = C.c_double if spec["real"] == "double" else C.c_float
+        self.dtype = np.float64 if spec["real"] == "double" else np.float32
+        self.nq, self.nz, self.nlam, self.nsigma = spec["nq"], spec["nz"], spec["nlam"], spec["nsigma"]
+        R = self.real
+        self.Params = _struct(f"{P}_params", [(p["name"], R * max(p["size"], 1)) for p in spec["params"]], R)
+        self.Ref = _struct(f"{P}_ref", [("z1d", R * self.nz), ("z1d_d", R * self.nz), ("z1d_dd", R * self.nz),
+                                        ("lamd", R * self.nlam), ("lamd_d", R * self.nlam)], R)
+        self.State = _struct(f"{P}_state", [("law", C.c_int), ("x", R * max(spec["nx_max"], 1))], R)
+        self.Plant = _struct(f"{P}_plant_params", [(p["name"], R * p["size"]) for p in spec["plant_params"]]
+                             + [("seed", C.c_ulong)], R)
+        self.Log = _struct(f"{P}_log", [(f, C.POINTER(R)) for f in LOG_FIELDS] + [("status", C.POINTER(C.c_int))], R)
+        structs = {"params": self.Params, "ref": self.Ref, "state": self.State, "plant": self.Plant, "log": self.Log}
+        kinds = {"i": C.c_int, "R": R, "A": C.POINTER(R), "s": C.c_char_p, "I": C.POINTER(C.c_int), None: None}
+        self._fn = {}
+        for name, (res, args) in SIGNATURES.items():
+            f = getattr(self.lib, f"{P}_{name}")
+            f.restype = kinds[res]
+            f.argtypes = [C.POINTER(structs[a[2:]]) if a.startswith("P:") else kinds[a] for a in args]
+            self._fn[name] = f
+        info = json.loads(self._fn["info"]().decode())
+        if info.get("abi") != ABI_VERSION:
+            raise HybridgenError(f"{folder}: ABI {info.get('abi')} does not match runtime ABI {ABI_VERSION}; "
+                                 f"regenerate the package")
+        for k in ("nq", "nz", "nlam", "prefix", "real"):
+            if info.get(k) != spec[k]:
+                raise HybridgenError(f"{folder}: library reports {k} = {info.get(k)!r} but spec.json says "
+                                     f"{spec[k]!r}; rebuild (delete {folder}/build)")
+        if int(info.get("real_size")) != C.sizeof(R):
+            raise HybridgenError(f"{folder}: library real size {info.get('real_size')} != {C.sizeof(R)}")
+        self.info = info
+        self.laws = [law["name"] for law in spec["laws"]]
+        self.law_info = {law["name"]: law for law in spec["laws"]}
+        self.q0 = np.array(spec.get("q0", spec["q_guess"]), dtype=float)
+        self.qd0 = np.array(spec.get("qd0", np.zeros(self.nq)), dtype=float)
+
+    # ---------------------------------------------------------------- helpers
+    def _check(self, name: str, status: int) -> None:
+        if status != 0:
+            raise RuntimeStatusError(f"{self.prefix}_{name}", status, self.status_string(status))
+
+    def status_string(self, status: int) -> str:
+        return self._fn["status_string"](int(status)).decode()
+
+    def _arr(self, x, size: int, what: str):
+        a = np.ascontiguousarray(np.asarray(x, dtype=self.dtype).reshape(-1))
+        if a.size != size:
+            raise DimensionError(f"{what} must have {size} entries, got {a.size}")
+        return a
+
+    def _ptr(self, a):
+        return a.ctypes.data_as(C.POINTER(self.real)) if a is not None else None
+
+    def _fill(self, struct, values: dict, what: str):
+        for name, v in values.items():
+            if not hasattr(struct, name) or name == "seed":
+                if name == "seed":
+                    struct.seed = int(v)
+                    continue
+                raise HybridgenError(f"unknown {what} {name!r}; known: "
+                                     f"{', '.join(n for n, _ in struct._fields_)}")
+            buf = getattr(struct, name)
+            arr = np.asarray(v, dtype=float)
+            if arr.ndim == 2:
+                arr = arr.reshape(-1, order="F")  # matrices are column-major in C
+            arr = np.broadcast_to(arr, (len(buf),)) if arr.size == 1 else arr.reshape(-1)
+            if arr.size != len(buf):
+                raise DimensionError(f"{what} {name} must have {len(buf)} entries, got {arr.size}")
+            for i, x in enumerate(arr):
+                buf[i] = float(x)
+        return struct
+
+    # ---------------------------------------------------------------- parameters
+    def params(self, **gains):
+        """Gain struct: the task defaults, with overrides (scalars broadcast, matrices column-major)."""
+        p = self.Params()
+        self._fn["default_params"](C.byref(p))
+        self._fill(p, gains, "gain")
+        self._check("check_params", self._fn["check_params"](C.byref(p)))
+        return p
+
+    def plant_params(self, plant=None, **overrides):
+        """Plant struct from a scenario name (``nominal``, ``standard-mismatch``...), a dict, or a struct."""
+        if isinstance(plant, self.Plant):
+            return plant
+        pp = self.Plant()
+        self._fn["default_plant"](C.byref(pp))
+        values = {}
+        if isinstance(plant, str) or plant is None:
+            values = plant_scenario(plant or "nominal", self.spec)
+        elif isinstance(plant, dict):
+            values = dict(plant)
+        values.update(overrides)
+        return self._fill(pp, values, "plant parameter")
+
+    # ---------------------------------------------------------------- task functions
+    def references(self, t: float) -> dict:
+        """Desired trajectory at time ``t``: dict of z1d, z1d_d, z1d_dd, lamd, lamd_d."""
+        r = self.Ref()
+        self._check("references", self._fn["references"](float(t), C.byref(r)))
+        return {name: np.array(getattr(r, name)[:], dtype=float) for name, _ in self.Ref._fields_}
+
+    def _ref(self, ref):
+        if isinstance(ref, self.Ref):
+            return ref
+        r = self.Ref()
+        return self._fill(r, ref, "reference")
+
+    def coordinates(self, q, qd):
+        """``(z1, z1', F)`` at a state."""
+        z1, z1d, F = (np.zeros(k, dtype=self.dtype) for k in (self.nz, self.nz, self.nlam))
+        qa, qda = self._arr(q, self.nq, "q"), self._arr(qd, self.nq, "qd")
+        self._check("coordinates", self._fn["coordinates"](self._ptr(qa), self._ptr(qda), self._ptr(z1),
+                                                           self._ptr(z1d), self._ptr(F)))
+        return z1.astype(float), z1d.astype(float), F.astype(float)
+
+    def ctc(self, q, qd, ref, params=None):
+        """Computed-torque law: torques ``u``."""
+        u = np.zeros(self.nq, dtype=self.dtype)
+        p = params if params is not None else self.params()
+        qa, qda = self._arr(q, self.nq, "q"), self._arr(qd, self.nq, "qd")
+        self._check("ctc", self._fn["ctc"](C.byref(p), self._ptr(qa), self._ptr(qda), C.byref(self._ref(ref)),
+                                           self._ptr(u)))
+        return u.astype(float)
+
+    def plant(self, q, qd, u, plant=None):
+        """Constrained forward dynamics ``(q'', lam)``."""
+        pp = self.plant_params(plant)
+        qdd, lam = np.zeros(self.nq, dtype=self.dtype), np.zeros(self.nlam, dtype=self.dtype)
+        a = [self._arr(x, self.nq, w) for x, w in ((q, "q"), (qd, "qd"), (u, "u"))]
+        self._check("plant", self._fn["plant"](C.byref(pp), *[self._ptr(x) for x in a], self._ptr(qdd),
+                                               self._ptr(lam)))
+        return qdd.astype(float), lam.astype(float)
+
+    def controller(self, law: str, params=None) -> "Controller":
+        """A stateful controller object for any law (``reset`` then ``step``)."""
+        return Controller(self, law, params)
+
+    def law_id(self, law: str) -> int:
+        if law not in self.laws:
+            raise HybridgenError(f"unknown law {law!r}; this package has {', '.join(self.laws)}")
+        return self.laws.index(law)
+
+    # ---------------------------------------------------------------- simulation
+    def simulate(self, law: str = "ctc", duration: float | None = None, *, q0=None, qd0=None, params=None,
+                 plant=None, sigma0=None, dt: float | None = None, substeps: int | None = None) -> "SimResult":
+        """Closed-loop simulation in one C call; returns a :class:`SimResult`.
+
+        ``plant`` is a scenario name, a dict of plant parameters or a plant struct;
+        ``sigma0`` offsets the VSC's initial switching functions (None: on the surface).
+        """
+        dt = float(self.spec["period"] if dt is None else dt)
+        duration = float(self.spec["duration"] if duration is None else duration)
+        substeps = int(self.spec["substeps"] if substeps is None else substeps)
+        steps = int(round(duration / dt))
+        if steps <= 0:
+            raise HybridgenError(f"duration {duration} s is shorter than one control period {dt} s")
+        p = params if params is not None else self.params()
+        if isinstance(p, dict):
+            p = self.params(**p)
+        pp = self.plant_params(plant)
+        q0 = self._arr(self.q0 if q0 is None else q0, self.nq, "q0")
+        qd0 = self._arr(self.qd0 if qd0 is None else qd0, self.nq, "qd0")
+        s0 = None if sigma0 is None else self._arr(sigma0, self.nsigma, "sigma0")
+        sizes = {"t": 1, "q": self.nq, "qd": self.nq, "u": self.nq, "lam": self.nlam, "lamd": self.nlam,
+                 "z1": self.nz, "z1d": self.nz, "z1_d": self.nz, "z1d_d": self.nz, "F": self.nlam,
+                 "sigma": self.nsigma}
+        arrays = {k: np.zeros((steps, s), dtype=self.dtype) for k, s in sizes.items()}
+        status = np.zeros(steps, dtype=np.intc)
+        log = self.Log(**{k: self._ptr(arrays[k]) for k in sizes},
+                       status=status.ctypes.data_as(C.POINTER(C.c_int)))
+        done = C.c_int(0)
+        st = self._fn["simulate"](self.law_id(law), C.byref(p), C.byref(pp), self._ptr(q0), self._ptr(qd0),
+                                  self._ptr(s0), dt, substeps, steps, C.byref(log), C.byref(done))
+        k = done.value
+        out = {key: (v[:k, 0] if key == "t" else v[:k]).astype(float) for key, v in arrays.items()}
+        msg = "ok" if st == 0 else f"{self.prefix}_simulate stopped at step {k} (t = {k * dt:g} s): " \
+                                   f"{self.status_string(st)}"
+        return SimResult(law=law, task=self.prefix, dt=dt, status=int(st), message=msg, steps=k,
+                         plant=plant if isinstance(plant, str) else ("custom" if plant else "nominal"),
+                         status_log=status[:k].copy(), **out)
+
+
+class Controller:
+    """Stateful controller (``reset`` once, ``step`` each period) of one law of a package."""
+
+    def __init__(self, pkg: Package, law: str, params=None):
+        self.pkg = pkg
+        self.law = law
+        self.id = pkg.law_id(law)
+        self.params = params if params is not None else pkg.params()
+        self.state = pkg.State()
+        self.sigma = np.zeros(pkg.nsigma)
+        self._reset = False
+
+    def reset(self, q, qd, lam, sigma0=None) -> None:
+        pkg = self.pkg
+        a = [pkg._arr(q, pkg.nq, "q"), pkg._arr(qd, pkg.nq, "qd"), pkg._arr(lam, pkg.nlam, "lam")]
+        s0 = None if sigma0 is None else pkg._arr(sigma0, pkg.nsigma, "sigma0")
+        pkg._check("law_reset", pkg._fn["law_reset"](self.id, C.byref(self.params), C.byref(self.state),
+                                                     *[pkg._ptr(x) for x in a], pkg._ptr(s0)))
+        self._reset = True
+
+    @property
+    def x(self) -> np.ndarray:
+        return np.array(self.state.x[:self.pkg.law_info[self.law]["nx"]], dtype=float)
+
+    def step(self, q, qd, lam, ref, dt: float) -> np.ndarray:
+        """One control evaluation; returns ``u`` and advances the state; ``self.sigma`` is updated."""
+        pkg = self.pkg
+        if not self._reset:
+            raise HybridgenError(f"controller {self.law!r}: call reset(q, qd, lam) before step()")
+        u = np.zeros(pkg.nq, dtype=pkg.dtype)
+        sig = np.zeros(pkg.nsigma, dtype=pkg.dtype)
+        a = [pkg._arr(q, pkg.nq, "q"), pkg._arr(qd, pkg.nq, "qd"), pkg._arr(lam, pkg.nlam, "lam")]
+        pkg._check("law_step", pkg._fn["law_step"](C.byref(self.params), C.byref(self.state),
+                                                   *[pkg._ptr(x) for x in a], C.byref(pkg._ref(ref)), float(dt),
+                                                   pkg._ptr(u), pkg._ptr(sig)))
+        self.sigma = sig.astype(float)
+        return u.astype(float)
+
+
+@dataclass
+class SimResult:
+    """Result of :meth:`Package.simulate` (arrays have one row per control step).
+
+    ``status`` is 0 on success; ``message`` says where and why a run stopped.
+    ``metrics`` (property) gives RMS motion and force errors after the first second,
+    the largest constraint residual, a chattering measure and the peak torque.
+    """
+
+    law: str
+    task: str
+    dt: float
+    status: int
+    message: str
+    steps: int
+    plant: str
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    u: np.ndarray
+    lam: np.ndarray
+    lamd: np.ndarray
+    z1: np.ndarray
+    z1d: np.ndarray
+    z1_d: np.ndarray
+    z1d_d: np.ndarray
+    F: np.ndarray
+    sigma: np.ndarray
+    status_log: np.ndarray = field(repr=False, default=None)
+
+    @property
+    def success(self) -> bool:
+        return self.status == 0
+
+    @property
+    def e(self) -> np.ndarray:
+        return self.z1 - self.z1d
+
+    @property
+    def metrics(self) -> dict:
+        after = self.t >= 1.0 if self.t.size and self.t[-1] > 1.0 else np.ones_like(self.t, dtype=bool)
+        e, fe = self.e[after], (self.lam - self.lamd)[after]
+        du = np.abs(np.diff(self.u, axis=0)).sum(axis=1) if len(self.u) > 1 else np.zeros(1)
+        T = max(self.t[-1] - self.t[0], self.dt) if self.t.size else self.dt
+        return {
+            "rms_motion": float(np.sqrt(np.mean(np.sum(e ** 2, axis=1)))) if e.size else float("nan"),
+            "rms_force": float(np.sqrt(np.mean(np.sum(fe ** 2, axis=1)))) if fe.size else float("nan"),
+            "max_F": float(np.max(np.abs(self.F))) if self.F.size else float("nan"),
+            "chattering": float(du.sum() / T),
+            "peak_torque": float(np.max(np.abs(self.u))) if self.u.size else float("nan"),
+        }
+
+    def save(self, path: str) -> str:
+        """Write all arrays, the status and the metrics (``metric_<name>``) to ``.npz``."""
+        data = {k: getattr(self, k) for k in ("t", "q", "qd", "u", "lam", "lamd", "z1", "z1d", "z1_d", "z1d_d",
+                                              "F", "sigma", "status_log")}
+        data.update({f"metric_{k}": np.array(v) for k, v in self.metrics.items()})
+        data.update(law=np.array(self.law), task=np.array(self.task), status=np.array(self.status),
+                    message=np.array(self.message), plant=np.array(self.plant), dt=np.array(self.dt))
+        np.savez(path, **data)
+        return path
+
+
+_LOADED: dict = {}
+
+
+def load(folder: str, *, rebuild: bool = False) -> Package:
+    """Build (if missing or stale) and load the package in ``folder``."""
+    folder = os.path.abspath(folder)
+    lib = build(folder, force=rebuild)
+    key = (folder, os.path.getmtime(lib))
+    if key not in _LOADED:
+        _LOADED[key] = Package(folder, lib)
+    return _LOADED[key]
