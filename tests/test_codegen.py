@@ -1,0 +1,175 @@
+"""Generated packages: determinism, strict compilation, C == CasADi, C simulation == Python simulation."""
+
+import filecmp
+import os
+import shutil
+import subprocess
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from hybridgen.codegen import build_kernels, generate
+from hybridgen.laws.base import INIT_INPUTS, LAW_INPUTS
+from hybridgen.runtime import load
+from hybridgen.task import load_task, task_names
+from conftest import ROOT, relerr
+
+TASKS = task_names()
+GENERATED = os.path.join(ROOT, "generated")
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O1"]
+
+
+def sources(folder):
+    return sorted(f for f in os.listdir(folder) if os.path.isfile(os.path.join(folder, f)))
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_generated_is_up_to_date_and_deterministic(name, tmp_path):
+    ref = os.path.join(GENERATED, name)
+    assert os.path.isdir(ref), f"generated/{name} missing: run `python cli.py generate {name}`"
+    out = tmp_path / name
+    generate(load_task(name), str(out))
+    assert sources(out) == sources(ref)
+    for f in sources(out):
+        assert filecmp.cmp(out / f, os.path.join(ref, f), shallow=False), \
+            f"generated/{name}/{f} is stale: regenerate with `python cli.py generate {name}`"
+    text = "".join(open(out / f).read() for f in sources(out))
+    assert str(tmp_path) not in text and ROOT not in text  # no absolute paths
+
+
+@pytest.mark.parametrize("name", TASKS)
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_package_compiles_strictly_with_make_and_cmake(name, real, tmp_path):
+    folder = tmp_path / "pkg"
+    if real == "double":
+        shutil.copytree(os.path.join(GENERATED, name), folder, ignore=shutil.ignore_patterns("build"))
+    else:
+        generate(load_task(name), str(folder), real="float", check=False)
+    P = name
+    for src in (f"{P}.c", f"{P}_kernels.c"):
+        subprocess.run(["cc", *STRICT, "-c", src, "-o", src + ".o"], cwd=folder, check=True, capture_output=True)
+    # no dynamic memory, no stdio, no process exit in the objects
+    syms = subprocess.run(["nm", "-u", f"{P}.c.o", f"{P}_kernels.c.o"], cwd=folder, capture_output=True,
+                          text=True, check=True).stdout.split()
+    for bad in ("malloc", "free", "calloc", "realloc", "printf", "fprintf", "puts", "exit", "abort"):
+        assert bad not in syms, bad
+    if real == "double":
+        env = dict(os.environ, CFLAGS="-O1 -Werror")
+        subprocess.run(["make", "-s"], cwd=folder, check=True, capture_output=True, env=env)
+        assert (folder / f"lib{P}.a").exists() and (folder / f"lib{P}.so").exists()
+        bdir = folder / "cmake-build"
+        subprocess.run(["cmake", "-S", ".", "-B", str(bdir), "-DCMAKE_C_FLAGS=-Werror", "-DCMAKE_BUILD_TYPE=Release"],
+                       cwd=folder, check=True, capture_output=True)
+        subprocess.run(["cmake", "--build", str(bdir)], cwd=folder, check=True, capture_output=True)
+
+
+_kernels = {}
+
+
+def gain_defaults(pkg):
+    """Default gains of a package as CasADi-shaped arrays (As matrices are column-major in C)."""
+    out = {}
+    for p in pkg.spec["params"]:
+        v = np.array(p["default"])
+        if p["name"].startswith("As"):
+            k = int(round(np.sqrt(v.size)))
+            v = v.reshape(k, k, order="F")
+        out[p["name"]] = v
+    return out
+
+
+def kernels(name):
+    if name not in _kernels:
+        task = load_task(name)
+        ctx, info = build_kernels(task)
+        _kernels[name] = (task, {f.name()[len(name) + 6:]: f for f in ctx.functions}, load(os.path.join(GENERATED, name)))
+    return _kernels[name]
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_c_matches_casadi(name, rng):
+    task, fns, pkg = kernels(name)
+    n, nz, m = task.n, task.nz, task.m
+    defaults = gain_defaults(pkg)
+    for _ in range(20):
+        q = pkg.q0 + 0.2 * rng.normal(size=n)
+        qd = rng.normal(size=n)
+        t = rng.uniform(0, 5)
+        ref = pkg.references(t)
+        r_ca = fns["refs"](t=t)
+        for k in ref:
+            assert relerr(ref[k], np.array(r_ca[k]).ravel()) < 1e-12
+        z1, z1d, F = pkg.coordinates(q, qd)
+        c_ca = fns["coords"](q=q, qd=qd)
+        assert relerr(z1, np.array(c_ca["z1"]).ravel()) < 1e-12
+        assert relerr(z1d, np.array(c_ca["z1_d"]).ravel()) < 1e-12
+        assert relerr(F, np.array(c_ca["F"]).ravel()) < 1e-12
+        lam = ref["lamd"] + rng.normal(size=m)
+        for law in pkg.laws:
+            ctl = pkg.controller(law)
+            sigma0 = rng.normal(size=nz + m)
+            ctl.reset(q, qd, lam, sigma0)
+            x0 = np.array(fns[f"{law}_init"](q=q, qd=qd, lam=lam, sigma0=sigma0,
+                                             **{k: defaults[k] for k in INIT_INPUTS[4:]})["x0"]).ravel()
+            assert relerr(ctl.x, x0) < 1e-12
+            u = ctl.step(q, qd, lam, ref, 1e-3)
+            args = dict(q=q, qd=qd, lam=lam, x=x0, dt=1e-3, **ref, **defaults)
+            out = fns[law].call({k: args[k] for k in LAW_INPUTS})
+            assert relerr(u, np.array(out["u"]).ravel()) < 1e-12, law
+            assert relerr(ctl.x, np.array(out["x_next"]).ravel()) < 1e-12, law
+            if ctl.sigma.size and out["sigma"].numel():
+                assert relerr(ctl.sigma, np.array(out["sigma"]).ravel()) < 1e-12
+        plant = pkg.plant_params("standard-mismatch")
+        pvals = {name_: np.array(getattr(plant, name_)[:]) for name_, _ in plant._fields_ if name_ != "seed"}
+        qdd, lam_p = pkg.plant(q, qd, u, plant)
+        p_ca = fns["plant"](q=q, qd=qd, u=u, **{k: pvals[k] for k in ("mass_scale", "payload", "viscous", "coulomb",
+                                                                       "coulomb_vel", "alpha", "beta")})
+        assert relerr(qdd, np.array(p_ca["qdd"]).ravel()) < 1e-12
+        assert relerr(lam_p, np.array(p_ca["lam"]).ravel()) < 1e-12
+
+
+def python_simulation(task, fns, pkg, law, steps, dt, plant):
+    """Pure-Python loop of the same CasADi functions with the same ZOH + RK4 scheme as the C loop."""
+    defaults = gain_defaults(pkg)
+    pv = {k: np.array(getattr(plant, k)[:]) for k in ("mass_scale", "payload", "viscous", "coulomb", "coulomb_vel",
+                                                       "alpha", "beta")}
+    f_plant = lambda q, qd, u: [np.array(v).ravel() for v in fns["plant"](q, qd, u, *pv.values())]
+    q, qd = pkg.q0.copy(), pkg.qd0.copy()
+    ref0 = {k: np.array(v).ravel() for k, v in fns["refs"](t=0.0).items()}
+    lam_meas = ref0["lamd"].copy()
+    x = np.array(fns[f"{law}_init"](q=q, qd=qd, lam=lam_meas, sigma0=np.zeros(task.nz + task.m),
+                                    **{k: defaults[k] for k in INIT_INPUTS[4:]})["x0"]).ravel()
+    log_q = []
+    for k in range(steps):
+        ref = {kk: np.array(v).ravel() for kk, v in fns["refs"](t=k * dt).items()}
+        args = dict(q=q, qd=qd, lam=lam_meas, x=x, dt=dt, **ref, **defaults)
+        out = fns[law].call({kk: args[kk] for kk in LAW_INPUTS})
+        u = np.array(out["u"]).ravel()
+        x = np.array(out["x_next"]).ravel()
+        log_q.append(q.copy())
+        a1, _ = f_plant(q, qd, u)
+        a2, _ = f_plant(q + 0.5 * dt * qd, qd + 0.5 * dt * a1, u)
+        v2 = qd + 0.5 * dt * a1
+        a3, _ = f_plant(q + 0.5 * dt * v2, qd + 0.5 * dt * a2, u)
+        v3 = qd + 0.5 * dt * a2
+        a4, _ = f_plant(q + dt * v3, qd + dt * a3, u)
+        v4 = qd + dt * a3
+        q = q + dt / 6 * (qd + 2 * v2 + 2 * v3 + v4)
+        qd = qd + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+        lam_meas = f_plant(q, qd, u)[1]
+    return np.array(log_q), q, qd
+
+
+@pytest.mark.parametrize("name", ["planar2_wall", "ur5_table"])
+@pytest.mark.parametrize("law", ["ctc", "vsc"])
+def test_c_simulation_matches_python_integration(name, law):
+    task, fns, pkg = kernels(name)
+    dt = pkg.spec["period"]
+    steps = int(round(1.0 / dt))
+    plant = pkg.plant_params("standard-mismatch", lam_noise=0.0)
+    res = pkg.simulate(law, 1.0, plant=plant, substeps=1)
+    assert res.success, res.message
+    log_q, q_end, qd_end = python_simulation(task, fns, pkg, law, steps, dt, plant)
+    assert res.q.shape == log_q.shape
+    assert relerr(res.q, log_q) < 1e-9
