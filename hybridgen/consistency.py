@@ -58,8 +58,6 @@ def project(nt: NumericTask, target_z1, q_guess, *, tol: float = 1e-12, max_iter
 
     def resid(qq):
         r = np.array(nt.s(qq)).reshape(-1) - target
-        k = task.nz
-        # angle-like coordinates: compare modulo 2 pi where the coordinate is an atan2
         return r, float(np.linalg.norm(r))
 
     r, nr = resid(q)
@@ -68,6 +66,13 @@ def project(nt: NumericTask, target_z1, q_guess, *, tol: float = 1e-12, max_iter
             return q
         S = np.array(nt.S(q))
         if not np.all(np.isfinite(S)) or np.linalg.cond(S) > 1e14:
+            J = np.array(nt.J(q))
+            sJ = np.linalg.svd(J, compute_uv=False) if np.all(np.isfinite(J)) else np.zeros(1)
+            if sJ.size < task.m or sJ[-1] <= 1e-12 * max(sJ[0], 1e-300):
+                raise ConstraintError(f"task {task.name!r}: the constraint Jacobian J is rank-deficient at q = "
+                                      f"{np.round(q, 4).tolist()} (rank {int(np.sum(sJ > 1e-12 * sJ[0]))} < m = "
+                                      f"{task.m}): the constraint equations are dependent; remove the "
+                                      f"redundant ones")
             raise SingularityError(f"task {task.name!r}: S = [S1; J] is singular at q = "
                                    f"{np.round(q, 4).tolist()} during the Newton projection; "
                                    f"choose another initial.q_guess or other coordinates s1")
@@ -116,6 +121,8 @@ class CheckReport:
     q: np.ndarray = field(repr=False, default=None)
 
     def summary(self) -> str:
+        if not len(self.rank_J):
+            return f"task {self.task}: FAIL: {self.message}"
         lines = [f"task {self.task}: {len(self.times)} samples over [{self.times[0]:g}, {self.times[-1]:g}] s",
                  f"  rank J  min {int(self.rank_J.min())}   cond J  max {self.cond_J.max():.3e}",
                  f"  cond A  max {self.cond_A.max():.3e}",
@@ -146,7 +153,16 @@ def check_task(task, *, samples: int = 101, duration: float | None = None, cond_
     err = None
     for t in times:
         z1d = nt.references(float(t))[0]
-        q = project(nt, z1d, q)
+        try:
+            q = project(nt, z1d, q)
+        except (SingularityError, ConvergenceError, ConstraintError) as exc:
+            msg = f"at t = {t:g} s on the desired trajectory: {exc}"
+            if raise_on_fail:
+                if isinstance(exc, ConvergenceError):
+                    raise ConvergenceError(msg, residual=exc.residual) from exc
+                raise type(exc)(msg) from exc
+            return CheckReport(task.name, times[:len(cJ)], np.array(cJ), np.array(cA), np.array(cS), np.array(rJ),
+                               np.array(rS), False, msg, np.array(qs))
         J, S, A = (np.array(f(q)) for f in (nt.J, nt.S, nt.A))
         sJ = np.linalg.svd(J, compute_uv=False)
         sS = np.linalg.svd(S, compute_uv=False)

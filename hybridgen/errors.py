@@ -74,7 +74,11 @@ class ConvergenceError(HybridgenError, ArithmeticError):
 
 
 class GainError(HybridgenError, ValueError):
-    """Controller gains violate positivity or stability conditions."""
+    """Controller gains violate positivity or stability conditions; ``key`` names the gain."""
+
+    def __init__(self, message: str, key: str | None = None):
+        self.key = key
+        super().__init__(f"{key}: {message}" if key else message)
 
 
 class BuildError(HybridgenError, RuntimeError):

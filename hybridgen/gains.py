@@ -66,20 +66,20 @@ class Gains:
             try:
                 arr = np.asarray(v, dtype=float)
             except (TypeError, ValueError):
-                raise GainError(f"{where}.{f.name}: must be a number or a list of numbers, got {v!r}") from None
+                raise GainError(key=f"{where}.{f.name}", message=f"must be a number or a list of numbers, got {v!r}") from None
             if f.name.startswith("As"):
                 if arr.ndim == 0:
                     arr = arr * np.eye(size)
                 elif arr.ndim == 1:
                     arr = np.diag(arr) if arr.size == size else arr
                 if arr.shape != (size, size):
-                    raise GainError(f"{where}.{f.name}: must be a scalar, {size} diagonal entries or a "
+                    raise GainError(key=f"{where}.{f.name}", message=f"must be a scalar, {size} diagonal entries or a "
                                     f"{size}x{size} matrix, got shape {np.shape(v)}")
             else:
                 if arr.ndim == 0:
                     arr = np.full(size, float(arr))
                 if arr.shape != (size,):
-                    raise GainError(f"{where}.{f.name}: must be a scalar or {size} numbers, got shape {arr.shape}")
+                    raise GainError(key=f"{where}.{f.name}", message=f"must be a scalar or {size} numbers, got shape {arr.shape}")
             out[f.name] = arr
         g = cls(**out)
         g.validate(where)
@@ -89,25 +89,25 @@ class Gains:
         """Raise :class:`GainError` unless the gains meet the stability conditions."""
         for name in ("K1", "K2", "K3", "Ks1", "Ks2", "phi1", "phi2", "As1", "As2"):
             if not np.all(np.isfinite(getattr(self, name))):
-                raise GainError(f"{where}.{name}: must be finite, got {getattr(self, name)}")
+                raise GainError(key=f"{where}.{name}", message=f"must be finite, got {getattr(self, name)}")
         for name in ("K1", "K2", "K3"):
             v = getattr(self, name)
             if np.any(v <= 0):
-                raise GainError(f"{where}.{name}: must be positive (a positive-definite diagonal gain), "
+                raise GainError(key=f"{where}.{name}", message=f"must be positive (a positive-definite diagonal gain), "
                                 f"got {v.tolist()}")
         for name in ("Ks1", "Ks2"):
             v = getattr(self, name)
             if np.any(v <= 0):
-                raise GainError(f"{where}.{name}: switching gain K must be positive, got {v.tolist()}")
+                raise GainError(key=f"{where}.{name}", message=f"switching gain K must be positive, got {v.tolist()}")
         for name in ("phi1", "phi2"):
             v = getattr(self, name)
             if np.any(v < 0):
-                raise GainError(f"{where}.{name}: boundary-layer width phi must be >= 0 "
+                raise GainError(key=f"{where}.{name}", message=f"boundary-layer width phi must be >= 0 "
                                 f"(0 = pure sgn), got {v.tolist()}")
         for name in ("As1", "As2"):
             M = getattr(self, name)
             if M.size and np.max(np.linalg.eigvals(M).real) >= 0:
-                raise GainError(f"{where}.{name}: must be Hurwitz (all eigenvalues with negative real part), "
+                raise GainError(key=f"{where}.{name}", message=f"must be Hurwitz (all eigenvalues with negative real part), "
                                 f"got eigenvalues {np.round(np.linalg.eigvals(M), 6).tolist()}; "
                                 f"use e.g. As = -30")
 

@@ -407,6 +407,16 @@ def load_robot(spec) -> Robot:
     if not isinstance(spec, Mapping):
         raise RobotError(f"robot must be a name, a URDF path or a table, got {type(spec).__name__}")
     spec = dict(spec)
+    planar_keys = {"name", "n", "lengths", "masses", "inertias", "coms", "gravity"}
+    urdf_keys = {"name", "urdf", "lock", "joints", "tool_frame"}
+    allowed = planar_keys if spec.get("name") == "planar" else urdf_keys
+    unknown = sorted(set(spec) - allowed)
+    known_name = "urdf" in spec or spec.get("name") == "planar" or \
+        EXAMPLE_ALIASES.get(spec.get("name"), spec.get("name")) in EXAMPLE_ROBOTS
+    if unknown and known_name:
+        raise RobotError(f"unknown robot key(s) {', '.join(repr(k) for k in unknown)}; allowed keys for "
+                         f"{'a planar arm' if spec.get('name') == 'planar' else 'a URDF robot'}: "
+                         f"{', '.join(sorted(allowed))}")
     if spec.get("name") == "planar":
         kw = {k: spec[k] for k in ("n", "lengths", "masses", "inertias", "coms", "gravity") if k in spec}
         return planar_arm(**kw)

@@ -282,7 +282,7 @@ def load_task(spec: str | dict, *, name: str | None = None) -> Task:
     try:
         gains = Gains.from_values(n - m, m, gains_tbl)
     except GainError as exc:
-        raise TaskError(str(exc)) from exc
+        raise TaskError(str(exc)[len(exc.key) + 2:] if exc.key else str(exc), exc.key) from exc
 
     settings = Settings()
     for section in ("control", "simulation"):

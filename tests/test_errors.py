@@ -248,22 +248,10 @@ def test_rank_deficient_constraint_on_manifold():
     assert not rep.ok and "rank" in rep.message and int(rep.rank_J.min()) == 1
 
 
-@pytest.mark.xfail(strict=True, raises=SingularityError,
-                   reason="library bug: with dependent constraints S = [S1; J] is singular too, so the Newton "
-                          "projection in check_task raises SingularityError before J's rank is checked")
 def test_rank_deficient_constraint_generic_guess():
     task = _two_walls_planar3([-0.9, 1.8, 0.0])
     with pytest.raises(ConstraintError, match="rank"):
         check_task(task, samples=5)
-
-
-def test_rank_deficient_constraint_generic_guess_current_behaviour():
-    """What happens today from a q_guess off the manifold (see the xfail above)."""
-    task = _two_walls_planar3([-0.9, 1.8, 0.0])
-    with pytest.raises(SingularityError) as info:
-        check_task(task, samples=5)
-    msg = str(info.value)
-    assert "singular" in msg and "q = [-0.9, 1.8, 0.0]" in msg
 
 
 def test_too_many_constraints():
@@ -689,3 +677,9 @@ def test_cli_check_fails_on_sampling(tmp_path, capsys):
     assert "FAIL" in out
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("hybridgen: error: check failed:") and "rank" in lines[0]
+
+
+def test_unknown_robot_key_is_refused():
+    from hybridgen.robot import load_robot
+    with pytest.raises(RobotError, match="lenghts"):
+        load_robot({"name": "planar", "n": 2, "lenghts": [1.0, 1.0]})

@@ -118,6 +118,10 @@ def test_vsc_reaching_law_is_exact(name, layer, rng):
         assert relerr(sig[:nz], z1dot + x[:nz]) < TOL
         assert relerr(sig[nz:], -lam / a["K3"] + x[nz:nz + m]) < TOL
         assert relerr(out["x_next"], x + a["dt"] * out["xdot"]) < 1e-14
+        # compensators: (45) with the corrected sign, and (46) unweighted
+        e = np.array(ops["s"](q)).ravel()[:nz] - a["z1d"]
+        assert relerr(y1d, a["K2"] * e + a["K1"] * (z1dot - a["z1d_d"]) - a["z1d_dd"]) < TOL
+        assert relerr(y2d, -(lam - a["lamd"]) + a["lamd_d"] / a["K3"]) < TOL
 
 
 @pytest.mark.parametrize("name", ["planar2_wall", "ur5_table_normal"])
