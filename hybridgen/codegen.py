@@ -54,8 +54,12 @@ class GenerationContext:
         self.functions: list[ca.Function] = []
 
     def add(self, name: str, inputs: dict, outputs: dict) -> ca.Function:
-        """Add ``<prefix>_<name>`` with named SX inputs and outputs (cse applied to outputs)."""
-        outs = [ca.cse(ca.densify(v)) for v in outputs.values()]
+        """Add ``<prefix>_kern_<name>`` with named SX inputs and outputs.
+
+        Common-subexpression elimination runs over all outputs jointly, so that
+        quantities shared by several outputs are computed once.
+        """
+        outs = ca.cse([ca.densify(v) for v in outputs.values()])
         f = ca.Function(f"{self.prefix}_kern_{name}", list(inputs.values()),
                         outs, list(inputs), list(outputs))
         self.functions.append(f)
