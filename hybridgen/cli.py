@@ -68,6 +68,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default=None, help="output .npz (a .png is written beside it)")
     s.add_argument("--build-dir", default=os.path.join("out", "packages"))
     s.set_defaults(func=_cmd_simulate)
+    be = sub.add_parser("bench", help="time the laws: C, ctypes runtime, CasADi VM, numpy+Pinocchio; simulation")
+    be.add_argument("tasks", nargs="*", help="tasks (default: all shipped tasks)")
+    be.add_argument("--json", help="write the figures to this JSON file")
+    be.add_argument("--full", action="store_true", help="more repeats (slower, steadier)")
+    be.add_argument("--build-dir", default=os.path.join("out", "bench"))
+    be.set_defaults(func=_cmd_bench)
     return p
 
 
@@ -156,6 +162,22 @@ def _cmd_demo(args) -> int:
     bad = [r for r in results if not r.success]
     if bad:
         raise SystemExit(_fail(bad[0].message, 1))
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    import json
+
+    from .bench import bench_task, format_table, machine
+    from .task import load_task, task_names
+    names = args.tasks or task_names()
+    results = [bench_task(load_task(n), out_root=args.build_dir, quick=not args.full, log=_progress) for n in names]
+    print(f"machine: {machine()}")
+    print(format_table(results))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"machine": machine(), "results": results}, fh, indent=1, sort_keys=True)
+        print(f"wrote {args.json}")
     return 0
 
 

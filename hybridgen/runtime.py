@@ -128,7 +128,7 @@ class Package:
                              + [("seed", C.c_ulong)], R)
         self.Log = _struct(f"{P}_log", [(f, C.POINTER(R)) for f in LOG_FIELDS] + [("status", C.POINTER(C.c_int))], R)
         structs = {"params": self.Params, "ref": self.Ref, "state": self.State, "plant": self.Plant, "log": self.Log}
-        kinds = {"i": C.c_int, "R": R, "A": C.POINTER(R), "s": C.c_char_p, "I": C.POINTER(C.c_int), None: None}
+        kinds = {"i": C.c_int, "R": R, "A": C.c_void_p, "s": C.c_char_p, "I": C.POINTER(C.c_int), None: None}
         self._fn = {}
         for name, (res, args) in SIGNATURES.items():
             f = getattr(self.lib, f"{P}_{name}")
@@ -165,8 +165,10 @@ class Package:
             raise DimensionError(f"{what} must have {size} entries, got {a.size}")
         return a
 
-    def _ptr(self, a):
-        return a.ctypes.data_as(C.POINTER(self.real)) if a is not None else None
+    @staticmethod
+    def _ptr(a):
+        """Address of a contiguous array of the package's real type (arrays from :meth:`_arr`)."""
+        return a.ctypes.data if a is not None else None
 
     def _fill(self, struct, values: dict, what: str):
         for name, v in values.items():
@@ -176,15 +178,14 @@ class Package:
                     continue
                 raise HybridgenError(f"unknown {what} {name!r}; known: "
                                      f"{', '.join(n for n, _ in struct._fields_)}")
-            buf = getattr(struct, name)
+            buf = np.ctypeslib.as_array(getattr(struct, name))
             arr = np.asarray(v, dtype=float)
             if arr.ndim == 2:
                 arr = arr.reshape(-1, order="F")  # matrices are column-major in C
-            arr = np.broadcast_to(arr, (len(buf),)) if arr.size == 1 else arr.reshape(-1)
-            if arr.size != len(buf):
-                raise DimensionError(f"{what} {name} must have {len(buf)} entries, got {arr.size}")
-            for i, x in enumerate(arr):
-                buf[i] = float(x)
+            arr = arr.reshape(-1)
+            if arr.size != 1 and arr.size != buf.size:
+                raise DimensionError(f"{what} {name} must have {buf.size} entries, got {arr.size}")
+            buf[:] = arr
         return struct
 
     # ---------------------------------------------------------------- parameters
@@ -211,17 +212,21 @@ class Package:
         return self._fill(pp, values, "plant parameter")
 
     # ---------------------------------------------------------------- task functions
-    def references(self, t: float) -> dict:
-        """Desired trajectory at time ``t``: dict of z1d, z1d_d, z1d_dd, lamd, lamd_d."""
+    def references(self, t: float) -> "Reference":
+        """Desired trajectory at time ``t``: dict of z1d, z1d_d, z1d_dd, lamd, lamd_d (arrays)."""
         r = self.Ref()
         self._check("references", self._fn["references"](float(t), C.byref(r)))
-        return {name: np.array(getattr(r, name)[:], dtype=float) for name, _ in self.Ref._fields_}
+        out = Reference({name: np.array(getattr(r, name)[:], dtype=float) for name, _ in self.Ref._fields_})
+        out.struct = r
+        return out
 
     def _ref(self, ref):
+        """C struct of a reference: a struct, a :class:`Reference` from :meth:`references`, or a dict."""
         if isinstance(ref, self.Ref):
             return ref
-        r = self.Ref()
-        return self._fill(r, ref, "reference")
+        if isinstance(ref, Reference) and isinstance(ref.struct, self.Ref) and not ref.modified:
+            return ref.struct
+        return self._fill(self.Ref(), ref, "reference")
 
     def coordinates(self, q, qd):
         """``(z1, z1', F)`` at a state."""
@@ -284,7 +289,7 @@ class Package:
                  "sigma": self.nsigma}
         arrays = {k: np.zeros((steps, s), dtype=self.dtype) for k, s in sizes.items()}
         status = np.zeros(steps, dtype=np.intc)
-        log = self.Log(**{k: self._ptr(arrays[k]) for k in sizes},
+        log = self.Log(**{k: arrays[k].ctypes.data_as(C.POINTER(self.real)) for k in sizes},
                        status=status.ctypes.data_as(C.POINTER(C.c_int)))
         done = C.c_int(0)
         st = self._fn["simulate"](self.law_id(law), C.byref(p), C.byref(pp), self._ptr(q0), self._ptr(qd0),
@@ -296,6 +301,20 @@ class Package:
         return SimResult(law=law, task=self.prefix, dt=dt, status=int(st), message=msg, steps=k,
                          plant=plant if isinstance(plant, str) else ("custom" if plant else "nominal"),
                          status_log=status[:k].copy(), **out)
+
+
+class Reference(dict):
+    """Dict of reference arrays that remembers the C struct it came from (no refill per call).
+
+    Assigning a key marks it modified, so the struct is rebuilt from the dict.
+    """
+
+    struct = None
+    modified = False
+
+    def __setitem__(self, key, value):
+        self.modified = True
+        super().__setitem__(key, value)
 
 
 class Controller:
