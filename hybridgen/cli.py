@@ -68,6 +68,25 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default=None, help="output .npz (a .png is written beside it)")
     s.add_argument("--build-dir", default=os.path.join("out", "packages"))
     s.set_defaults(func=_cmd_simulate)
+    sw = sub.add_parser("sweep", help="Monte-Carlo robustness sweep over random plant mismatches (all cores)")
+    sw.add_argument("task")
+    sw.add_argument("--n", type=int, default=200)
+    sw.add_argument("--duration", type=float, default=3.0)
+    sw.add_argument("--seed", type=int, default=0)
+    sw.add_argument("--out", default=os.path.join("out", "sweep"))
+    sw.add_argument("--build-dir", default=os.path.join("out", "packages"))
+    sw.set_defaults(func=_cmd_sweep)
+    ch = sub.add_parser("chattering", help="VSC chattering vs tracking: boundary layers and the As/K trade-off")
+    ch.add_argument("task")
+    ch.add_argument("--plant", default="standard-mismatch")
+    ch.add_argument("--duration", type=float, default=3.0)
+    ch.add_argument("--build-dir", default=os.path.join("out", "packages"))
+    ch.set_defaults(func=_cmd_chattering)
+    rp = sub.add_parser("report", help="regenerate the README's study figures and table")
+    rp.add_argument("tasks", nargs="*", default=["planar2_wall", "ur5_table"])
+    rp.add_argument("--out", default=os.path.join("docs", "figures"))
+    rp.add_argument("--build-dir", default=os.path.join("out", "packages"))
+    rp.set_defaults(func=_cmd_report)
     be = sub.add_parser("bench", help="time the laws: C, ctypes runtime, CasADi VM, numpy+Pinocchio; simulation")
     be.add_argument("tasks", nargs="*", help="tasks (default: all shipped tasks)")
     be.add_argument("--json", help="write the figures to this JSON file")
@@ -178,6 +197,53 @@ def _cmd_bench(args) -> int:
         with open(args.json, "w") as fh:
             json.dump({"machine": machine(), "results": results}, fh, indent=1, sort_keys=True)
         print(f"wrote {args.json}")
+    return 0
+
+
+def _cmd_sweep(args) -> int:
+    import json
+
+    from .study import sweep
+    task, pkg = _package_for(args.task, args.build_dir)
+    _progress(f"{task.name}: {args.n} random plants x 2 laws on {os.cpu_count()} cores")
+    res = sweep(pkg.folder, args.n, duration=args.duration, seed=args.seed)
+    print(res.table())
+    os.makedirs(args.out, exist_ok=True)
+    png = res.plot(os.path.join(args.out, f"{task.name}_sweep.png"))
+    js = os.path.join(args.out, f"{task.name}_sweep.json")
+    with open(js, "w") as fh:
+        json.dump({"task": task.name, "n": args.n, "ranges": res.ranges, "summary": res.summary()}, fh, indent=1)
+    print(f"wrote {png} and {js}")
+    return 0
+
+
+def _cmd_chattering(args) -> int:
+    from .study import chattering_study, chattering_table
+    task, pkg = _package_for(args.task, args.build_dir)
+    rows = chattering_study(pkg.folder, plant=args.plant, duration=args.duration)
+    print(f"{task.name}: VSC on the {args.plant} plant, {args.duration:g} s")
+    print(chattering_table(rows))
+    return 0
+
+
+def _cmd_report(args) -> int:
+    """Regenerate the README's study: summary table and CTC-vs-VSC figures on the mismatched plant."""
+    from .plots import plot_comparison
+    os.makedirs(args.out, exist_ok=True)
+    results = []
+    for name in args.tasks:
+        task, pkg = _package_for(name, args.build_dir)
+        pair = []
+        for law in ("ctc", "vsc"):
+            for plant in ("nominal", "standard-mismatch"):
+                r = pkg.simulate(law, plant=plant)
+                results.append(r)
+                if plant == "standard-mismatch":
+                    pair.append(r)
+        png = os.path.join(args.out, f"{task.name}_mismatch.png")
+        plot_comparison(pair, png, title=f"{task.name}: CTC vs VSC on the standard-mismatch plant")
+        print(f"wrote {png}")
+    print(_table(results))
     return 0
 
 

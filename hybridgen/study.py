@@ -1,0 +1,150 @@
+"""Robustness and chattering studies on a generated package (runtime side: numpy + ctypes).
+
+* :func:`sweep` -- Monte-Carlo over random plant mismatches, both laws, all cores.
+* :func:`chattering_study` -- the VSC law's chattering against tracking, for pure ``sgn``
+  and boundary layers, and the ``As`` / ``K`` trade-off the paper describes (large
+  ``|As|``, small ``K``: fast reaching with little chattering).
+
+Chattering is measured as the total variation of the torques per second,
+``sum_k |u_k+1 - u_k|_1 / T`` (N·m/s).
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .runtime import load
+
+__all__ = ["SWEEP_RANGES", "sweep", "SweepResult", "chattering_study"]
+
+# parameter -> (low, high); scale factors are multiplicative, the rest absolute
+SWEEP_RANGES = {"mass_scale": (0.8, 1.5), "payload": (0.0, 1.0), "viscous": (0.0, 1.0), "coulomb": (0.0, 0.4),
+                "lam_noise": (0.0, 0.1)}
+METRICS = ("rms_motion", "rms_force", "chattering", "peak_torque")
+
+_worker_pkg = None
+
+
+def _init_worker(folder):
+    global _worker_pkg
+    _worker_pkg = load(folder)
+
+
+def _run_one(job):
+    plant, laws, duration = job
+    out = {}
+    for law in laws:
+        r = _worker_pkg.simulate(law, duration, plant=plant)
+        m = r.metrics
+        m["status"] = r.status
+        out[law] = m
+    return out
+
+
+def sample_plants(n: int, nq: int, seed: int = 0, ranges: dict | None = None) -> list[dict]:
+    """``n`` random plants: per-link mass scales, payload, friction and force noise in ``ranges``."""
+    ranges = dict(SWEEP_RANGES, **(ranges or {}))
+    rng = np.random.default_rng(seed)
+    plants = []
+    for k in range(n):
+        p = {"mass_scale": rng.uniform(*ranges["mass_scale"], size=nq).tolist(),
+             "payload": float(rng.uniform(*ranges["payload"])),
+             "viscous": rng.uniform(*ranges["viscous"], size=nq).tolist(),
+             "coulomb": rng.uniform(*ranges["coulomb"], size=nq).tolist(),
+             "lam_noise": float(rng.uniform(*ranges["lam_noise"])), "seed": k + 1}
+        plants.append(p)
+    return plants
+
+
+@dataclass
+class SweepResult:
+    """Per-run metrics of both laws (``metrics[law][name]`` arrays of length n)."""
+
+    task: str
+    plants: list
+    metrics: dict
+    ranges: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """Median and 95th percentile of every metric, per law."""
+        out = {}
+        for law, ms in self.metrics.items():
+            out[law] = {name: {"median": float(np.median(ms[name])), "p95": float(np.percentile(ms[name], 95))}
+                        for name in METRICS}
+            out[law]["failed"] = int(np.sum(np.asarray(ms["status"]) != 0))
+        return out
+
+    def table(self) -> str:
+        s = self.summary()
+        head = f"{'law':5s} {'metric':12s} {'median':>11s} {'95th pct':>11s}"
+        lines = [f"{self.task}: {len(self.plants)} random plants", head, "-" * len(head)]
+        for law, d in s.items():
+            for name in METRICS:
+                lines.append(f"{law:5s} {name:12s} {d[name]['median']:11.3e} {d[name]['p95']:11.3e}")
+            lines.append(f"{law:5s} {'failed runs':12s} {d['failed']:11d}")
+        return "\n".join(lines)
+
+    def plot(self, path: str) -> str:
+        from .plots import _plt
+        plt = _plt()
+        fig, ax = plt.subplots(1, 2, figsize=(9, 3.6))
+        for i, name in enumerate(("rms_motion", "rms_force")):
+            data = [np.asarray(self.metrics[law][name]) for law in self.metrics]
+            ax[i].boxplot(data, tick_labels=list(self.metrics), whis=(5, 95))
+            ax[i].set_yscale("log")
+            ax[i].set_title(f"{name} (after 1 s)")
+            ax[i].grid(True, alpha=0.3)
+        fig.suptitle(f"{self.task}: {len(self.plants)} random plant mismatches")
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        return path
+
+
+def sweep(folder: str, n: int = 200, *, laws=("ctc", "vsc"), duration: float = 3.0, seed: int = 0,
+          ranges: dict | None = None, workers: int | None = None) -> SweepResult:
+    """Monte-Carlo robustness sweep over random plants, in parallel over all cores."""
+    pkg = load(folder)
+    plants = sample_plants(n, pkg.nq, seed, ranges)
+    jobs = [(p, tuple(laws), duration) for p in plants]
+    workers = workers or os.cpu_count() or 1
+    if workers > 1:
+        with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(pkg.folder,)) as ex:
+            results = list(ex.map(_run_one, jobs, chunksize=max(1, n // (4 * workers))))
+    else:
+        _init_worker(pkg.folder)
+        results = [_run_one(j) for j in jobs]
+    metrics = {law: {name: np.array([r[law][name] for r in results]) for name in METRICS + ("status",)}
+               for law in laws}
+    return SweepResult(pkg.prefix, plants, metrics, dict(SWEEP_RANGES, **(ranges or {})))
+
+
+def chattering_study(folder: str, *, plant: str = "standard-mismatch", duration: float = 3.0,
+                     phis=(0.0, 0.001, 0.01, 0.05), trade=((-30.0, 2.0), (-30.0, 0.5), (-100.0, 0.5),
+                                                          (-10.0, 5.0))) -> list[dict]:
+    """VSC chattering vs tracking: boundary layers ``phi``, then ``(As, K)`` pairs (phi = 0)."""
+    pkg = load(folder)
+    rows = []
+    for phi in phis:
+        r = pkg.simulate("vsc", duration, plant=plant, params=pkg.params(phi1=phi, phi2=phi))
+        rows.append(dict(kind="boundary layer", As=None, K=None, phi=phi, status=r.status, **r.metrics))
+    for As, K in trade:
+        r = pkg.simulate("vsc", duration, plant=plant,
+                         params=pkg.params(As1=As * np.eye(pkg.nz), As2=As * np.eye(pkg.nlam), Ks1=K, Ks2=K))
+        rows.append(dict(kind="As/K", As=As, K=K, phi=0.0, status=r.status, **r.metrics))
+    return rows
+
+
+def chattering_table(rows) -> str:
+    head = f"{'variant':16s} {'As':>6s} {'K':>5s} {'phi':>6s} {'rms e':>10s} {'rms lam':>10s} {'chatter (N m/s)':>16s}"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        As = "" if r["As"] is None else f"{r['As']:g}"
+        K = "" if r["K"] is None else f"{r['K']:g}"
+        lines.append(f"{r['kind']:16s} {As:>6s} {K:>5s} {r['phi']:6g} {r['rms_motion']:10.3e} {r['rms_force']:10.3e} "
+                     f"{r['chattering']:16.3e}")
+    return "\n".join(lines)
