@@ -132,6 +132,10 @@ class TaskModel:
         rhs = ca.vertcat(z1dd_cmd - self.S1dot_qd, -self.Jdot_qd)
         return qr_solve(self.S, rhs, return_rcond=True)
 
+    def solve_S(self, B):
+        """``S^-1 B`` for several right-hand sides sharing one QR factorisation; returns ``(X, rcond)``."""
+        return qr_solve(self.S, B, return_rcond=True)
+
     def torque(self, qdd, lam_cmd):
         """``u = D qdd + c - J^T lam_cmd`` with one Newton-Euler pass (no D matrix)."""
         return self.sym.rnea(self.q, self.qd, qdd) - ca.mtimes(self.J.T, lam_cmd)

@@ -52,10 +52,13 @@ class ComputedTorqueDesired(ComputedTorque):
     description = "computed-torque hybrid law with the paper's desired-velocity force feed-forward (31)"
 
     def expressions(self):
-        out = super().expressions()
         M, s = self.model, self.sym
-        qd_des = ca.mtimes(M.Q1, s["z1d_d"])
+        # one QR of S for both qdd* and the desired velocity q'_d = Q1 z1d' = S^-1 [z1d'; 0]
+        rhs = ca.horzcat(ca.vertcat(self.command() - M.S1dot_qd, -M.Jdot_qd),
+                         ca.vertcat(s["z1d_d"], ca.SX.zeros(M.m)))
+        X, rcond = M.solve_S(rhs)
+        qdd, qd_des = X[:, 0], X[:, 1]
         w = M.Jdot_qd - M.jdot_times(qd_des)
         # J^T A^-1 w with A = J D^-1 J^T (LDL^T solves only)
-        out["u"] = out["u"] + ca.mtimes(M.J.T, spd_solve(M.A, w))
-        return out
+        u = M.torque(qdd, s["lamd"]) + ca.mtimes(M.J.T, spd_solve(M.A, w))
+        return {"u": u, "xdot": ca.SX.zeros(0, 1), "sigma": ca.SX.zeros(0, 1), "rcond": rcond}
