@@ -1,0 +1,53 @@
+"""The command-line interface end to end (generate, build, simulate, sweep, chattering)."""
+
+import os
+
+import numpy as np
+
+from hybridgen import cli
+from conftest import ROOT
+
+
+def test_generate_build_simulate(tmp_path, capsys):
+    pkg = tmp_path / "pkg"
+    assert cli.main(["generate", "planar2_wall", "--out", str(pkg)]) == 0
+    assert (pkg / "planar2_wall.h").exists() and (pkg / "spec.json").exists()
+    assert cli.main(["build", str(pkg)]) == 0
+    assert (pkg / "build" / "libplanar2_wall.so").exists()
+    out = tmp_path / "run.npz"
+    rc = cli.main(["simulate", "planar2_wall", "--law", "vsc", "--plant", "standard-mismatch", "--duration", "2",
+                   "--out", str(out), "--build-dir", str(tmp_path / "b")])
+    assert rc == 0
+    data = np.load(out)
+    assert float(data["metric_rms_motion"]) > 0 and float(data["metric_rms_force"]) > 0
+    assert str(data["plant"]) == "standard-mismatch" and str(data["law"]) == "vsc"
+    assert data["q"].shape == (2000, 2) and (tmp_path / "run.png").exists()
+    assert "planar2_wall" in capsys.readouterr().out
+
+
+def test_bad_law_and_plant_fail_with_one_line(tmp_path, capsys):
+    rc = cli.main(["simulate", "planar2_wall", "--law", "nope", "--build-dir", str(tmp_path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc != 0 and err[-1].startswith("hybridgen: error:") and "nope" in err[-1]
+    rc = cli.main(["simulate", "planar2_wall", "--plant", "wobbly", "--build-dir", str(tmp_path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc != 0 and "wobbly" in err[-1] and "standard-mismatch" in err[-1]
+
+
+def test_sweep_and_chattering(tmp_path, capsys):
+    rc = cli.main(["sweep", "planar2_wall", "--n", "6", "--duration", "1.5", "--out", str(tmp_path / "s"),
+                   "--build-dir", str(tmp_path / "b")])
+    assert rc == 0 and (tmp_path / "s" / "planar2_wall_sweep.png").exists()
+    out = capsys.readouterr().out
+    assert "vsc   rms_motion" in out and "95th pct" in out
+    assert cli.main(["chattering", "planar2_wall", "--duration", "1.5", "--build-dir", str(tmp_path / "b")]) == 0
+    out = capsys.readouterr().out
+    assert "boundary layer" in out and "As/K" in out
+
+
+def test_sweep_vsc_beats_ctc_on_random_plants():
+    from hybridgen.study import sweep
+    res = sweep(os.path.join(ROOT, "generated", "planar2_wall"), 8, duration=2.0, workers=2)
+    s = res.summary()
+    assert s["ctc"]["failed"] == 0 and s["vsc"]["failed"] == 0
+    assert s["vsc"]["rms_motion"]["median"] * 10 < s["ctc"]["rms_motion"]["median"]
