@@ -269,14 +269,19 @@ CONSTRAINTS = {"plane": Plane, "sphere": Sphere, "cylinder": Cylinder, "line": L
                "axis": AxisAlignment, "expression": Expression}
 
 
-def make_constraint(kind: str, **params) -> Constraint:
-    """Build a constraint from its registry name and parameters (raises on unknown keys)."""
-    if kind not in CONSTRAINTS:
-        raise ConstraintError(f"unknown constraint type {kind!r}; known types: {', '.join(CONSTRAINTS)}")
-    cls = CONSTRAINTS[kind]
+def make_from_registry(registry: dict, what: str, kind: str, params: dict):
+    """Instantiate ``registry[kind](**params)``; unknown types and keys raise :class:`ConstraintError`."""
+    import dataclasses
+    if kind not in registry:
+        raise ConstraintError(f"unknown {what} type {kind!r}; known types: {', '.join(registry)}")
+    cls = registry[kind]
     try:
         return cls(**params)
     except TypeError as exc:
-        import dataclasses
         allowed = [f.name for f in dataclasses.fields(cls)]
-        raise ConstraintError(f"constraint {kind!r}: {exc}; allowed keys: {', '.join(allowed)}") from None
+        raise ConstraintError(f"{what} {kind!r}: {exc}; allowed keys: {', '.join(allowed)}") from None
+
+
+def make_constraint(kind: str, **params) -> Constraint:
+    """Build a constraint from its registry name and parameters (raises on unknown keys)."""
+    return make_from_registry(CONSTRAINTS, "constraint", kind, params)

@@ -16,7 +16,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .constraint import FrameKinematics, _unit, _vec3, orthonormal_complement
+from .constraint import FrameKinematics, _unit, _vec3, make_from_registry
 from .errors import ConstraintError
 
 __all__ = ["Coordinate", "Position", "Orientation", "SphereAngle", "CylinderCoordinate", "JointCoordinate",
@@ -171,13 +171,5 @@ COORDINATES = {"position": Position, "orientation": Orientation, "sphere": Spher
 
 
 def make_coordinate(kind: str, **params) -> Coordinate:
-    """Build a coordinate from its registry name and parameters."""
-    if kind not in COORDINATES:
-        raise ConstraintError(f"unknown coordinate type {kind!r}; known types: {', '.join(COORDINATES)}")
-    cls = COORDINATES[kind]
-    try:
-        return cls(**params)
-    except TypeError as exc:
-        import dataclasses
-        allowed = [f.name for f in dataclasses.fields(cls)]
-        raise ConstraintError(f"coordinate {kind!r}: {exc}; allowed keys: {', '.join(allowed)}") from None
+    """Build a coordinate from its registry name and parameters (raises on unknown keys)."""
+    return make_from_registry(COORDINATES, "coordinate", kind, params)
