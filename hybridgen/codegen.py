@@ -84,7 +84,7 @@ class GenerationContext:
             with open(path) as fh:
                 text = fh.read()
             with open(path, "w") as fh:
-                fh.write(_postprocess(text))
+                fh.write(_postprocess(text, real))
         return fname
 
 
@@ -92,12 +92,21 @@ _FUNC_DEF = re.compile(r"^((?:static |CASADI_SYMBOL_EXPORT )?(?:int|void|casadi_
                        r" \w+\()([^)]*)\) \{\s*$")
 
 
-def _postprocess(text: str) -> str:
-    """Make CasADi's output warning-free under ``-Wall -Wextra -pedantic``.
+_MATH = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp", "log", "sqrt",
+         "fabs", "fmin", "fmax", "pow", "floor", "ceil", "fmod", "erf")
+_MATH_CALL = re.compile(r"\b(" + "|".join(_MATH) + r")\(")
+
+
+def _postprocess(text: str, real: str = "double") -> str:
+    """Make CasADi's output warning-free under ``-Wall -Wextra -pedantic``, and single precision for float.
 
     Adds ``(void)param;`` for every parameter of every function definition (CasADi
-    leaves ``iw``, ``w`` and ``mem`` unused), and drops trailing whitespace.
+    leaves ``iw``, ``w`` and ``mem`` unused) and drops trailing whitespace.  For
+    ``real = "float"`` the C99 math calls become their ``f`` versions (``sinf``...),
+    so that a single-precision FPU never falls back to software double.
     """
+    if real == "float":
+        text = _MATH_CALL.sub(lambda m: m.group(1) + "f(", text)
     out = []
     for line in text.splitlines():
         out.append(line.rstrip())

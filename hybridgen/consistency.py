@@ -18,7 +18,7 @@ from .errors import ConstraintError, ConvergenceError, SingularityError
 
 __all__ = ["NumericTask", "project", "initial_state", "check_task", "CheckReport"]
 
-COND_LIMIT = 1e8
+COND_LIMIT = 1e7  # consistent with the generated code's default RCOND_MIN of 1e-7
 
 
 class NumericTask:

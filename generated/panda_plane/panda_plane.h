@@ -21,7 +21,8 @@ extern "C" {
 #define PANDA_PLANE_NX_MAX 8    /* largest law state */
 #define PANDA_PLANE_ABI 1
 #ifndef PANDA_PLANE_RCOND_MIN
-#define PANDA_PLANE_RCOND_MIN 1e-9   /* S = [S1; J] closer to singular than this is refused */
+/* S = [S1; J] closer to singular than this (min |R_ii| / max |R_ii| of its QR) is refused */
+#define PANDA_PLANE_RCOND_MIN 1e-7
 #endif
 
 typedef double panda_plane_real;

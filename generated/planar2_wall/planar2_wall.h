@@ -21,7 +21,8 @@ extern "C" {
 #define PLANAR2_WALL_NX_MAX 3    /* largest law state */
 #define PLANAR2_WALL_ABI 1
 #ifndef PLANAR2_WALL_RCOND_MIN
-#define PLANAR2_WALL_RCOND_MIN 1e-9   /* S = [S1; J] closer to singular than this is refused */
+/* S = [S1; J] closer to singular than this (min |R_ii| / max |R_ii| of its QR) is refused */
+#define PLANAR2_WALL_RCOND_MIN 1e-7
 #endif
 
 typedef double planar2_wall_real;

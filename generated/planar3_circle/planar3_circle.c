@@ -252,7 +252,7 @@ static int law_ctc(const planar3_circle_params* p, const real* x, const real* q,
   res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
   st = call_ctc(arg, res);
   if (st) return st;
-  if (!(rcond >= PLANAR3_CIRCLE_RCOND_MIN)) return PLANAR3_CIRCLE_ERR_SINGULAR;
+  if (!(rcond >= (real)PLANAR3_CIRCLE_RCOND_MIN)) return PLANAR3_CIRCLE_ERR_SINGULAR;
   return PLANAR3_CIRCLE_OK;
 }
 
@@ -285,7 +285,7 @@ static int law_ctc_desired(const planar3_circle_params* p, const real* x, const 
   res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
   st = call_ctc_desired(arg, res);
   if (st) return st;
-  if (!(rcond >= PLANAR3_CIRCLE_RCOND_MIN)) return PLANAR3_CIRCLE_ERR_SINGULAR;
+  if (!(rcond >= (real)PLANAR3_CIRCLE_RCOND_MIN)) return PLANAR3_CIRCLE_ERR_SINGULAR;
   return PLANAR3_CIRCLE_OK;
 }
 
@@ -318,7 +318,7 @@ static int law_vsc(const planar3_circle_params* p, const real* x, const real* q,
   res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
   st = call_vsc(arg, res);
   if (st) return st;
-  if (!(rcond >= PLANAR3_CIRCLE_RCOND_MIN)) return PLANAR3_CIRCLE_ERR_SINGULAR;
+  if (!(rcond >= (real)PLANAR3_CIRCLE_RCOND_MIN)) return PLANAR3_CIRCLE_ERR_SINGULAR;
   return PLANAR3_CIRCLE_OK;
 }
 
@@ -473,7 +473,7 @@ static double rng_normal(uint64_t* s) {
 int planar3_circle_simulate(int law, const planar3_circle_params* p, const planar3_circle_plant_params* pp,
                 const real* q0, const real* qd0, const real* sigma0, real dt, int substeps, int steps,
                 planar3_circle_log* log, int* done) {
-  real q[NQ], qd[NQ], u[NQ], ua[NQ], lam[NLAM], lam_meas[NLAM], sigma[NSIGMA + 1];
+  real q[NQ], qd[NQ], u[NQ], ua[NQ], lam[NLAM], lam_true[NLAM], lam_meas[NLAM], sigma[NSIGMA + 1];
   real z1[NZ], z1_d[NZ], F[NLAM], qdd[NQ], lam_tmp[NLAM];
   real k1q[NQ], k1v[NQ], k2q[NQ], k2v[NQ], k3q[NQ], k3v[NQ], k4q[NQ], k4v[NQ], qt[NQ], vt[NQ];
   planar3_circle_ref ref;
@@ -481,6 +481,7 @@ int planar3_circle_simulate(int law, const planar3_circle_params* p, const plana
   uint64_t rng;
   int st, k, j, i, uses_lam;
   real h;
+  const real half = (real)0.5, six = (real)6;
   if (done) *done = 0;
   if (!p || !pp || !q0 || !qd0) return PLANAR3_CIRCLE_ERR_NULL;
   if (law_nx(law) < 0) return PLANAR3_CIRCLE_ERR_LAW;
@@ -496,9 +497,11 @@ int planar3_circle_simulate(int law, const planar3_circle_params* p, const plana
   h = dt / substeps;
   st = planar3_circle_references(0, &ref);
   if (st) return st;
-  for (i = 0; i < NLAM; ++i) lam_meas[i] = ref.lamd[i];
-  for (i = 0; i < NLAM; ++i) lam[i] = lam_meas[i] + (pp->lam_noise[0] > 0 ? pp->lam_noise[0] * rng_normal(&rng) : 0);
-  st = planar3_circle_law_reset(law, p, &s, q, qd, lam, sigma0);
+  /* lam_true: the force the sensor sees (lamd(0) before the first period); lam_meas adds its noise */
+  for (i = 0; i < NLAM; ++i) lam_true[i] = ref.lamd[i];
+  for (i = 0; i < NLAM; ++i)
+    lam_meas[i] = lam_true[i] + (pp->lam_noise[0] > 0 ? (real)(pp->lam_noise[0] * rng_normal(&rng)) : 0);
+  st = planar3_circle_law_reset(law, p, &s, q, qd, lam_meas, sigma0);
   if (st) return st;
   for (k = 0; k < steps; ++k) {
     real t = k * dt;
@@ -507,7 +510,7 @@ int planar3_circle_simulate(int law, const planar3_circle_params* p, const plana
     if (st) { if (log && log->status) log->status[k] = st; return st; }
     if (k > 0)
       for (i = 0; i < NLAM; ++i)
-        lam_meas[i] += pp->lam_noise[0] > 0 ? pp->lam_noise[0] * rng_normal(&rng) : 0;
+        lam_meas[i] = lam_true[i] + (pp->lam_noise[0] > 0 ? (real)(pp->lam_noise[0] * rng_normal(&rng)) : 0);
     for (i = 0; i < NSIGMA + 1; ++i) sigma[i] = 0;
     st = planar3_circle_law_step(p, &s, q, qd, lam_meas, &ref, dt, u, sigma);
     if (st) { if (log && log->status) log->status[k] = st; return st; }
@@ -517,9 +520,9 @@ int planar3_circle_simulate(int law, const planar3_circle_params* p, const plana
     }
     for (j = 0; j < substeps; ++j) {
       st = plant_eval(pp, q, qd, ua, k1v, j == 0 ? lam : lam_tmp);
-      for (i = 0; i < NQ; ++i) { k1q[i] = qd[i]; qt[i] = q[i] + 0.5 * h * k1q[i]; vt[i] = qd[i] + 0.5 * h * k1v[i]; }
+      for (i = 0; i < NQ; ++i) { k1q[i] = qd[i]; qt[i] = q[i] + half * h * k1q[i]; vt[i] = qd[i] + half * h * k1v[i]; }
       if (!st) st = plant_eval(pp, qt, vt, ua, k2v, qdd);
-      for (i = 0; i < NQ; ++i) { k2q[i] = vt[i]; qt[i] = q[i] + 0.5 * h * k2q[i]; vt[i] = qd[i] + 0.5 * h * k2v[i]; }
+      for (i = 0; i < NQ; ++i) { k2q[i] = vt[i]; qt[i] = q[i] + half * h * k2q[i]; vt[i] = qd[i] + half * h * k2v[i]; }
       if (!st) st = plant_eval(pp, qt, vt, ua, k3v, qdd);
       for (i = 0; i < NQ; ++i) { k3q[i] = vt[i]; qt[i] = q[i] + h * k3q[i]; vt[i] = qd[i] + h * k3v[i]; }
       if (!st) st = plant_eval(pp, qt, vt, ua, k4v, qdd);
@@ -537,15 +540,15 @@ int planar3_circle_simulate(int law, const planar3_circle_params* p, const plana
       }
       for (i = 0; i < NQ; ++i) {
         k4q[i] = vt[i];
-        q[i] += h / 6.0 * (k1q[i] + 2 * k2q[i] + 2 * k3q[i] + k4q[i]);
-        qd[i] += h / 6.0 * (k1v[i] + 2 * k2v[i] + 2 * k3v[i] + k4v[i]);
+        q[i] += h / six * (k1q[i] + 2 * k2q[i] + 2 * k3q[i] + k4q[i]);
+        qd[i] += h / six * (k1v[i] + 2 * k2v[i] + 2 * k3v[i] + k4v[i]);
       }
     }
     if (!st && !(all_finite(q, NQ) && all_finite(qd, NQ))) st = PLANAR3_CIRCLE_ERR_OUTPUT;
     if (st) { if (log && log->status) log->status[k] = st; return st; }
     if (uses_lam) {
-      st = plant_eval(pp, q, qd, ua, qdd, lam_meas);
-      if (st || !all_finite(lam_meas, NLAM)) { if (log && log->status) log->status[k] = PLANAR3_CIRCLE_ERR_OUTPUT; return PLANAR3_CIRCLE_ERR_OUTPUT; }
+      st = plant_eval(pp, q, qd, ua, qdd, lam_true);
+      if (st || !all_finite(lam_true, NLAM)) { if (log && log->status) log->status[k] = PLANAR3_CIRCLE_ERR_OUTPUT; return PLANAR3_CIRCLE_ERR_OUTPUT; }
     }
     if (done) *done = k + 1;
   }

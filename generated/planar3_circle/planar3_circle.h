@@ -21,7 +21,8 @@ extern "C" {
 #define PLANAR3_CIRCLE_NX_MAX 4    /* largest law state */
 #define PLANAR3_CIRCLE_ABI 1
 #ifndef PLANAR3_CIRCLE_RCOND_MIN
-#define PLANAR3_CIRCLE_RCOND_MIN 1e-9   /* S = [S1; J] closer to singular than this is refused */
+/* S = [S1; J] closer to singular than this (min |R_ii| / max |R_ii| of its QR) is refused */
+#define PLANAR3_CIRCLE_RCOND_MIN 1e-7
 #endif
 
 typedef double planar3_circle_real;

@@ -21,7 +21,8 @@ extern "C" {
 #define UR5_TABLE_NX_MAX 7    /* largest law state */
 #define UR5_TABLE_ABI 1
 #ifndef UR5_TABLE_RCOND_MIN
-#define UR5_TABLE_RCOND_MIN 1e-9   /* S = [S1; J] closer to singular than this is refused */
+/* S = [S1; J] closer to singular than this (min |R_ii| / max |R_ii| of its QR) is refused */
+#define UR5_TABLE_RCOND_MIN 1e-7
 #endif
 
 typedef double ur5_table_real;

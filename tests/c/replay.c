@@ -1,0 +1,142 @@
+/* replay.c -- replay a fixed input set through one generated package; print every output.
+ *
+ * Build (host, or arm-linux-gnueabihf-gcc to run under qemu-arm):
+ *   cc -std=c99 -DPKG=planar2_wall -DPKGU=PLANAR2_WALL -DPKG_H='"planar2_wall.h"' -I<pkg> \
+ *      tests/c/replay.c <pkg>/planar2_wall.c <pkg>/planar2_wall_kernels.c -lm
+ *
+ * replay rec FILE   FILE = N, then N records of
+ *                   t q[NQ] qd[NQ] lam[NLAM] z1d[NZ] z1d_d[NZ] z1d_dd[NZ] lamd[NLAM] lamd_d[NLAM] dt
+ *                   For each record: references(t), coordinates, ctc, every law's law_step (each
+ *                   law keeps its state across records; law_reset at record 0 with sigma0 = 0.5,
+ *                   so that the switching functions start off the surface) and plant(u_ctc).
+ * replay sim FILE   FILE = law steps dt substeps q0[NQ] qd0[NQ] sigma0_flag sigma0[NSIGMA]
+ *                   followed by the plant struct in declaration order (seed last).
+ *                   Runs <p>_simulate, prints one row per completed step, then "simend 0 STATUS DONE".
+ *
+ * Input numbers are read as double and rounded to the package's real type; outputs are
+ * printed as "<tag> <k> <status> v..." with %.17g.  The exit code is 0 unless the input
+ * cannot be read.
+ */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "pkg.h"
+
+static FILE* in;
+
+static int rd(real* dst, int n) {
+  int i;
+  for (i = 0; i < n; ++i) {
+    double v;
+    if (fscanf(in, "%lf", &v) != 1) return 0;
+    dst[i] = (real)v;
+  }
+  return 1;
+}
+
+static void pr(const real* v, int n) {
+  int i;
+  for (i = 0; i < n; ++i) printf(" %.17g", (double)v[i]);
+}
+
+static int records(void) {
+  int n, k, law;
+  params_t p;
+  plant_t pp;
+  state_t s[NLAWS];
+  real sigma0[NSIGMA];
+  if (fscanf(in, "%d", &n) != 1 || n <= 0) return 2;
+  F(default_params)(&p);
+  F(default_plant)(&pp);
+  for (k = 0; k < NSIGMA; ++k) sigma0[k] = (real)0.5;
+  memset(s, 0, sizeof s);
+  for (k = 0; k < n; ++k) {
+    real t, q[NQ], qd[NQ], lam[NLAM], dt, u[NQ], u_ctc[NQ], sig[NSIGMA], z1[NZ], z1_d[NZ], Fc[NLAM];
+    real qdd[NQ], lp[NLAM];
+    ref_t ref, r2;
+    int st;
+    if (!rd(&t, 1) || !rd(q, NQ) || !rd(qd, NQ) || !rd(lam, NLAM) || !rd(ref.z1d, NZ) || !rd(ref.z1d_d, NZ) ||
+        !rd(ref.z1d_dd, NZ) || !rd(ref.lamd, NLAM) || !rd(ref.lamd_d, NLAM) || !rd(&dt, 1))
+      return 3;
+    memset(&r2, 0, sizeof r2);
+    st = F(references)(t, &r2);
+    printf("ref %d %d", k, st);
+    pr(r2.z1d, NZ); pr(r2.z1d_d, NZ); pr(r2.z1d_dd, NZ); pr(r2.lamd, NLAM); pr(r2.lamd_d, NLAM);
+    printf("\n");
+    memset(z1, 0, sizeof z1); memset(z1_d, 0, sizeof z1_d); memset(Fc, 0, sizeof Fc);
+    st = F(coordinates)(q, qd, z1, z1_d, Fc);
+    printf("coord %d %d", k, st); pr(z1, NZ); pr(z1_d, NZ); pr(Fc, NLAM); printf("\n");
+    memset(u_ctc, 0, sizeof u_ctc);
+    st = F(ctc)(&p, q, qd, &ref, u_ctc);
+    printf("ctc %d %d", k, st); pr(u_ctc, NQ); printf("\n");
+    for (law = 0; law < NLAWS; ++law) {
+      if (k == 0) {
+        st = F(law_reset)(law, &p, &s[law], q, qd, lam, sigma0);
+        printf("reset%d %d %d", law, k, st); pr(s[law].x, NXMAX); printf("\n");
+      }
+      memset(u, 0, sizeof u); memset(sig, 0, sizeof sig);
+      st = F(law_step)(&p, &s[law], q, qd, lam, &ref, dt, u, sig);
+      printf("law%d %d %d", law, k, st); pr(u, NQ); pr(sig, NSIGMA); pr(s[law].x, NXMAX); printf("\n");
+    }
+    memset(qdd, 0, sizeof qdd); memset(lp, 0, sizeof lp);
+    st = F(plant)(&pp, q, qd, u_ctc, qdd, lp);
+    printf("plant %d %d", k, st); pr(qdd, NQ); pr(lp, NLAM); printf("\n");
+  }
+  return 0;
+}
+
+static int simulation(void) {
+  int law, steps, substeps, flag, st, done = -1, k;
+  double seed;
+  real dt, q0[NQ], qd0[NQ], sigma0[NSIGMA];
+  params_t p;
+  plant_t pp;
+  log_t log;
+  real *buf, *t, *z1, *z1d, *lam, *lamd, *u, *qq;
+  int* status;
+  if (fscanf(in, "%d %d", &law, &steps) != 2 || steps <= 0 || steps > 1000000) return 2;
+  if (!rd(&dt, 1) || fscanf(in, "%d", &substeps) != 1 || !rd(q0, NQ) || !rd(qd0, NQ) ||
+      fscanf(in, "%d", &flag) != 1 || !rd(sigma0, NSIGMA))
+    return 3;
+  F(default_params)(&p);
+  F(default_plant)(&pp);
+  if (!rd(pp.mass_scale, NQ) || !rd(pp.payload, 1) || !rd(pp.viscous, NQ) || !rd(pp.coulomb, NQ) ||
+      !rd(pp.coulomb_vel, 1) || !rd(pp.alpha, 1) || !rd(pp.beta, 1) || !rd(pp.torque_limit, NQ) ||
+      !rd(pp.lam_noise, 1) || fscanf(in, "%lf", &seed) != 1)
+    return 4;
+  pp.seed = (unsigned long)seed;
+  buf = (real*)calloc((size_t)steps * (1 + 2 * NZ + 2 * NLAM + 2 * NQ), sizeof(real));
+  status = (int*)calloc((size_t)steps, sizeof(int));
+  if (!buf || !status) return 5;
+  t = buf; z1 = t + steps; z1d = z1 + steps * NZ; lam = z1d + steps * NZ; lamd = lam + steps * NLAM;
+  u = lamd + steps * NLAM; qq = u + steps * NQ;
+  memset(&log, 0, sizeof log);
+  log.t = t; log.z1 = z1; log.z1d = z1d; log.lam = lam; log.lamd = lamd; log.u = u; log.q = qq;
+  log.status = status;
+  st = F(simulate)(law, &p, &pp, q0, qd0, flag ? sigma0 : 0, dt, substeps, steps, &log, &done);
+  for (k = 0; k < done; ++k) {
+    printf("sim %d %d", k, status[k]);
+    pr(t + k, 1); pr(z1 + k * NZ, NZ); pr(z1d + k * NZ, NZ); pr(lam + k * NLAM, NLAM); pr(lamd + k * NLAM, NLAM);
+    pr(u + k * NQ, NQ); pr(qq + k * NQ, NQ);
+    printf("\n");
+  }
+  printf("simend 0 %d %d\n", st, done);
+  free(buf);
+  free(status);
+  return 0;
+}
+
+int main(int argc, char** argv) {
+  int rc;
+  if (argc != 3 || (strcmp(argv[1], "rec") && strcmp(argv[1], "sim"))) {
+    fprintf(stderr, "usage: %s rec|sim FILE\n", argv[0]);
+    return 2;
+  }
+  in = fopen(argv[2], "r");
+  if (!in) { perror(argv[2]); return 2; }
+  rc = strcmp(argv[1], "rec") == 0 ? records() : simulation();
+  fclose(in);
+  if (rc) fprintf(stderr, "%s: bad input (code %d)\n", argv[2], rc);
+  return rc;
+}
