@@ -210,6 +210,7 @@ class Robot:
             raise RobotError(f"cannot parse URDF '{path}': {exc}") from exc
         name = name or _identifier(os.path.splitext(os.path.basename(path))[0])
         model = _reduce(model, lock, joints, name)
+        _refuse_mimic(path, model, name)
         if not tool_frame:
             tool_frame = model.frames[len(model.frames) - 1].name
         return cls(model, name, tool_frame)
@@ -294,6 +295,23 @@ class Robot:
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, nq={self.nq}, joints={self.joint_names})"
+
+
+def _refuse_mimic(path: str, model: pin.Model, name: str) -> None:
+    """Mimic joints are not independent coordinates: refuse them unless they are locked."""
+    import xml.etree.ElementTree as ET
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError:  # pinocchio parsed it; leave the XML details to it
+        return
+    movable = {model.names[i] for i in range(1, model.njoints)}
+    for joint in root.iter("joint"):
+        if joint.find("mimic") is not None and joint.get("name") in movable:
+            j = joint.get("name")
+            raise UnsupportedJointError(
+                f"robot '{name}': joint '{j}' is a mimic joint (it copies '{joint.find('mimic').get('joint')}'), "
+                f"which hybridgen does not support as an independent coordinate; lock it "
+                f"(Python: lock=['{j}'], task file: robot.lock = ['{j}'])")
 
 
 def _identifier(text: str) -> str:

@@ -305,8 +305,9 @@ def load_task(spec: str | dict, *, name: str | None = None) -> Task:
                 if v not in ("surface", "off"):
                     raise TaskError(f"must be 'surface' (start on the sliding surface) or 'off', got {v!r}", where)
             elif k == "plant":
-                if not isinstance(v, str):
-                    raise TaskError(f"must be a plant scenario name, got {v!r}", where)
+                from .scenarios import SCENARIOS
+                if v not in SCENARIOS:
+                    raise TaskError(f"must be a plant scenario name ({', '.join(SCENARIOS)}), got {v!r}", where)
             setattr(settings, k, v)
 
     task = Task(name=name, robot=robot, frame=frame, constraint=constraint, coordinates=coordinates,

@@ -173,3 +173,22 @@ def test_c_simulation_matches_python_integration(name, law):
     log_q, q_end, qd_end = python_simulation(task, fns, pkg, law, steps, dt, plant)
     assert res.q.shape == log_q.shape
     assert relerr(res.q, log_q) < 1e-9
+
+
+def test_ctc_convenience_follows_the_task_feedforward(tmp_path):
+    import dataclasses
+    task = load_task("planar2_wall")
+    task = dataclasses.replace(task, settings=dataclasses.replace(task.settings, ctc_feedforward="desired"))
+    generate(task, str(tmp_path / "p"), check=False)
+    pkg = load(str(tmp_path / "p"))
+    ref = pkg.references(0.4)
+    ref["z1d_d"] = ref["z1d_d"] + 0.3  # a velocity error makes the two variants differ
+    q, qd = pkg.q0, pkg.qd0
+    u = pkg.ctc(q, qd, ref)
+    for law in ("ctc_desired", "ctc"):
+        c = pkg.controller(law)
+        c.reset(q, qd, ref["lamd"])
+        if law == "ctc_desired":
+            assert np.array_equal(u, c.step(q, qd, ref["lamd"], ref, 1e-3))
+        else:
+            assert not np.allclose(u, c.step(q, qd, ref["lamd"], ref, 1e-3))

@@ -683,3 +683,26 @@ def test_unknown_robot_key_is_refused():
     from hybridgen.robot import load_robot
     with pytest.raises(RobotError, match="lenghts"):
         load_robot({"name": "planar", "n": 2, "lenghts": [1.0, 1.0]})
+
+
+def test_mimic_joint_is_refused_unless_locked(tmp_path):
+    urdf = tmp_path / "mimic.urdf"
+    urdf.write_text("""<robot name="m">
+  <link name="base"/>
+  <link name="a"><inertial><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+  <link name="b"><inertial><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="a"/><axis xyz="0 0 1"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="finger" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0.5 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/><mimic joint="j1" multiplier="1"/></joint>
+</robot>""")
+    with pytest.raises(UnsupportedJointError, match="'finger' is a mimic joint.*lock"):
+        Robot.from_urdf(str(urdf))
+    assert Robot.from_urdf(str(urdf), lock=["finger"]).joint_names == ["j1"]
+
+
+def test_unknown_plant_scenario_in_task_file():
+    data = tomllib.loads(open(os.path.join(TASKS_DIR, "planar2_wall.toml")).read())
+    data["simulation"]["plant"] = "wobbly"
+    with pytest.raises(TaskError, match="simulation.plant.*standard-mismatch"):
+        load_task(data)

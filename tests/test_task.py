@@ -13,6 +13,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from hybridgen.errors import UnsupportedJointError
+
 from hybridgen import cli
 from hybridgen.constraint import (CONSTRAINTS, AxisAlignment, Cylinder, Expression, FrameKinematics, Line, Plane,
                                   Point, Sphere, Stack, make_constraint, orthonormal_complement)
@@ -139,11 +141,11 @@ def test_settings_parsed():
                    "coordinate": {"type": "position", "axis": "y"},
                    "reference": {"z1d": ["0"], "lamd": ["1"]},
                    "control": {"period": 2e-3, "ctc_feedforward": "desired"},
-                   "simulation": {"duration": 2, "substeps": 4, "baumgarte_alpha": 0, "plant": "heavy",
+                   "simulation": {"duration": 2, "substeps": 4, "baumgarte_alpha": 0, "plant": "standard-mismatch",
                                   "vsc_start": "off"}})
     s = t.settings
     assert (s.period, s.ctc_feedforward, s.duration, s.substeps, s.baumgarte_alpha, s.plant, s.vsc_start) == \
-        (2e-3, "desired", 2.0, 4, 0.0, "heavy", "off")
+        (2e-3, "desired", 2.0, 4, 0.0, "standard-mismatch", "off")
     assert isinstance(s.duration, float) and isinstance(s.substeps, int)
 
 
@@ -608,8 +610,11 @@ def test_panda_fingers_locked_by_default():
     assert r.nq == 7
     assert r.joint_names == [f"panda_joint{i}" for i in range(1, 8)]
     assert r.tool_frame == "panda_hand_tcp"
-    full = Robot.from_example("panda", lock=[])
-    assert full.nq == 9 and "panda_finger_joint1" in full.joint_names
+    # the second finger mimics the first: refused unless locked
+    with pytest.raises(UnsupportedJointError, match="panda_finger_joint2"):
+        Robot.from_example("panda", lock=[])
+    one = Robot.from_example("panda", lock=["panda_finger_joint2"])
+    assert one.nq == 8 and "panda_finger_joint1" in one.joint_names
 
 
 def _full_ur5_placement(q_full, frame="tool0"):

@@ -439,7 +439,7 @@ int panda_plane_law_step(const panda_plane_params* p, panda_plane_state* s, cons
 
 int panda_plane_ctc(const panda_plane_params* p, const real* q, const real* qd, const panda_plane_ref* ref, real* u) {
   panda_plane_state s;
-  s.law = PANDA_PLANE_LAW_CTC;
+  s.law = PANDA_PLANE_LAW_CTC;  /* task file: control.ctc_feedforward */
   s.x[0] = 0;
   return panda_plane_law_step(p, &s, q, qd, 0, ref, 1, u, 0);
 }

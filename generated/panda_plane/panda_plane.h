@@ -102,7 +102,8 @@ int panda_plane_references(panda_plane_real t, panda_plane_ref* ref);
 int panda_plane_coordinates(const panda_plane_real* q, const panda_plane_real* qd,
                    panda_plane_real* z1, panda_plane_real* z1_d, panda_plane_real* F);
 
-/* Computed-torque law (30), (31), (39): torques u[NQ] (stateless). */
+/* Computed-torque law (30), (31), (39): torques u[NQ] (stateless); force feed-forward
+ * "measured" velocity (task file control.ctc_feedforward; both variants are laws). */
 int panda_plane_ctc(const panda_plane_params* p, const panda_plane_real* q, const panda_plane_real* qd,
            const panda_plane_ref* ref, panda_plane_real* u);
 

@@ -364,7 +364,7 @@ int planar2_wall_law_step(const planar2_wall_params* p, planar2_wall_state* s, c
 
 int planar2_wall_ctc(const planar2_wall_params* p, const real* q, const real* qd, const planar2_wall_ref* ref, real* u) {
   planar2_wall_state s;
-  s.law = PLANAR2_WALL_LAW_CTC;
+  s.law = PLANAR2_WALL_LAW_CTC;  /* task file: control.ctc_feedforward */
   s.x[0] = 0;
   return planar2_wall_law_step(p, &s, q, qd, 0, ref, 1, u, 0);
 }

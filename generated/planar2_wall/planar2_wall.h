@@ -102,7 +102,8 @@ int planar2_wall_references(planar2_wall_real t, planar2_wall_ref* ref);
 int planar2_wall_coordinates(const planar2_wall_real* q, const planar2_wall_real* qd,
                    planar2_wall_real* z1, planar2_wall_real* z1_d, planar2_wall_real* F);
 
-/* Computed-torque law (30), (31), (39): torques u[NQ] (stateless). */
+/* Computed-torque law (30), (31), (39): torques u[NQ] (stateless); force feed-forward
+ * "measured" velocity (task file control.ctc_feedforward; both variants are laws). */
 int planar2_wall_ctc(const planar2_wall_params* p, const planar2_wall_real* q, const planar2_wall_real* qd,
            const planar2_wall_ref* ref, planar2_wall_real* u);
 

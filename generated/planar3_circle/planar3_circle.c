@@ -375,7 +375,7 @@ int planar3_circle_law_step(const planar3_circle_params* p, planar3_circle_state
 
 int planar3_circle_ctc(const planar3_circle_params* p, const real* q, const real* qd, const planar3_circle_ref* ref, real* u) {
   planar3_circle_state s;
-  s.law = PLANAR3_CIRCLE_LAW_CTC;
+  s.law = PLANAR3_CIRCLE_LAW_CTC;  /* task file: control.ctc_feedforward */
   s.x[0] = 0;
   return planar3_circle_law_step(p, &s, q, qd, 0, ref, 1, u, 0);
 }

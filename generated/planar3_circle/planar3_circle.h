@@ -102,7 +102,8 @@ int planar3_circle_references(planar3_circle_real t, planar3_circle_ref* ref);
 int planar3_circle_coordinates(const planar3_circle_real* q, const planar3_circle_real* qd,
                    planar3_circle_real* z1, planar3_circle_real* z1_d, planar3_circle_real* F);
 
-/* Computed-torque law (30), (31), (39): torques u[NQ] (stateless). */
+/* Computed-torque law (30), (31), (39): torques u[NQ] (stateless); force feed-forward
+ * "measured" velocity (task file control.ctc_feedforward; both variants are laws). */
 int planar3_circle_ctc(const planar3_circle_params* p, const planar3_circle_real* q, const planar3_circle_real* qd,
            const planar3_circle_ref* ref, planar3_circle_real* u);
 

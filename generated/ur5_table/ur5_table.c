@@ -420,7 +420,7 @@ int ur5_table_law_step(const ur5_table_params* p, ur5_table_state* s, const real
 
 int ur5_table_ctc(const ur5_table_params* p, const real* q, const real* qd, const ur5_table_ref* ref, real* u) {
   ur5_table_state s;
-  s.law = UR5_TABLE_LAW_CTC;
+  s.law = UR5_TABLE_LAW_CTC;  /* task file: control.ctc_feedforward */
   s.x[0] = 0;
   return ur5_table_law_step(p, &s, q, qd, 0, ref, 1, u, 0);
 }

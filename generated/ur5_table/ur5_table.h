@@ -102,7 +102,8 @@ int ur5_table_references(ur5_table_real t, ur5_table_ref* ref);
 int ur5_table_coordinates(const ur5_table_real* q, const ur5_table_real* qd,
                    ur5_table_real* z1, ur5_table_real* z1_d, ur5_table_real* F);
 
-/* Computed-torque law (30), (31), (39): torques u[NQ] (stateless). */
+/* Computed-torque law (30), (31), (39): torques u[NQ] (stateless); force feed-forward
+ * "measured" velocity (task file control.ctc_feedforward; both variants are laws). */
 int ur5_table_ctc(const ur5_table_params* p, const ur5_table_real* q, const ur5_table_real* qd,
            const ur5_table_ref* ref, ur5_table_real* u);
 

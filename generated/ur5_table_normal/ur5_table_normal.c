@@ -410,7 +410,7 @@ int ur5_table_normal_law_step(const ur5_table_normal_params* p, ur5_table_normal
 
 int ur5_table_normal_ctc(const ur5_table_normal_params* p, const real* q, const real* qd, const ur5_table_normal_ref* ref, real* u) {
   ur5_table_normal_state s;
-  s.law = UR5_TABLE_NORMAL_LAW_CTC;
+  s.law = UR5_TABLE_NORMAL_LAW_CTC;  /* task file: control.ctc_feedforward */
   s.x[0] = 0;
   return ur5_table_normal_law_step(p, &s, q, qd, 0, ref, 1, u, 0);
 }

@@ -102,7 +102,8 @@ int ur5_table_normal_references(ur5_table_normal_real t, ur5_table_normal_ref* r
 int ur5_table_normal_coordinates(const ur5_table_normal_real* q, const ur5_table_normal_real* qd,
                    ur5_table_normal_real* z1, ur5_table_normal_real* z1_d, ur5_table_normal_real* F);
 
-/* Computed-torque law (30), (31), (39): torques u[NQ] (stateless). */
+/* Computed-torque law (30), (31), (39): torques u[NQ] (stateless); force feed-forward
+ * "measured" velocity (task file control.ctc_feedforward; both variants are laws). */
 int ur5_table_normal_ctc(const ur5_table_normal_params* p, const ur5_table_normal_real* q, const ur5_table_normal_real* qd,
            const ur5_table_normal_ref* ref, ur5_table_normal_real* u);
 
