@@ -103,13 +103,9 @@ class TaskModel:
         return self._get("P", lambda: ca.SX.eye(self.n) - self.Ptilde)
 
     @property
-    def Sinv_cols(self):
-        """``S^-1`` as a whole (used by the operator functions only)."""
-        return self._get("Sinv", lambda: qr_solve(self.S, ca.SX.eye(self.n)))
-
-    @property
     def Q1(self):
-        return self._get("Q1", lambda: self.Sinv_cols[:, :self.nz])
+        """First ``n - m`` columns of ``S^-1``: ``S^-1 [I; 0]``."""
+        return self._get("Q1", lambda: qr_solve(self.S, ca.vertcat(ca.SX.eye(self.nz), ca.SX.zeros(self.m, self.nz))))
 
     @property
     def Q1inv(self):
