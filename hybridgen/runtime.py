@@ -94,7 +94,8 @@ def build(folder: str, *, cflags: tuple = ("-O2",), force: bool = False, libdir:
     return lib
 
 
-def _struct(name: str, fields: list, real) -> type:
+def _struct(name: str, fields: list) -> type:
+    """A ctypes Structure mirroring a C struct of the generated header (fields from spec.json)."""
     return type(name, (C.Structure,), {"_fields_": fields})
 
 
@@ -120,13 +121,13 @@ class Package:
         self.dtype = np.float64 if spec["real"] == "double" else np.float32
         self.nq, self.nz, self.nlam, self.nsigma = spec["nq"], spec["nz"], spec["nlam"], spec["nsigma"]
         R = self.real
-        self.Params = _struct(f"{P}_params", [(p["name"], R * max(p["size"], 1)) for p in spec["params"]], R)
+        self.Params = _struct(f"{P}_params", [(p["name"], R * max(p["size"], 1)) for p in spec["params"]])
         self.Ref = _struct(f"{P}_ref", [("z1d", R * self.nz), ("z1d_d", R * self.nz), ("z1d_dd", R * self.nz),
-                                        ("lamd", R * self.nlam), ("lamd_d", R * self.nlam)], R)
-        self.State = _struct(f"{P}_state", [("law", C.c_int), ("x", R * max(spec["nx_max"], 1))], R)
+                                        ("lamd", R * self.nlam), ("lamd_d", R * self.nlam)])
+        self.State = _struct(f"{P}_state", [("law", C.c_int), ("x", R * max(spec["nx_max"], 1))])
         self.Plant = _struct(f"{P}_plant_params", [(p["name"], R * p["size"]) for p in spec["plant_params"]]
-                             + [("seed", C.c_ulong)], R)
-        self.Log = _struct(f"{P}_log", [(f, C.POINTER(R)) for f in LOG_FIELDS] + [("status", C.POINTER(C.c_int))], R)
+                             + [("seed", C.c_ulong)])
+        self.Log = _struct(f"{P}_log", [(f, C.POINTER(R)) for f in LOG_FIELDS] + [("status", C.POINTER(C.c_int))])
         structs = {"params": self.Params, "ref": self.Ref, "state": self.State, "plant": self.Plant, "log": self.Log}
         kinds = {"i": C.c_int, "R": R, "A": C.c_void_p, "s": C.c_char_p, "I": C.POINTER(C.c_int), None: None}
         self._fn = {}
@@ -173,18 +174,17 @@ class Package:
         return a.ctypes.data if a is not None else None
 
     def _fill(self, struct, values: dict, what: str):
+        """Copy ``values`` into a struct's real arrays (scalars broadcast; 2-D arrays column-major)."""
         for name, v in values.items():
-            if not hasattr(struct, name) or name == "seed":
-                if name == "seed":
-                    struct.seed = int(v)
-                    continue
+            if name == "seed" and hasattr(struct, "seed"):
+                struct.seed = int(v)
+                continue
+            if name not in {n for n, _ in struct._fields_}:
                 raise HybridgenError(f"unknown {what} {name!r}; known: "
                                      f"{', '.join(n for n, _ in struct._fields_)}")
             buf = np.ctypeslib.as_array(getattr(struct, name))
             arr = np.asarray(v, dtype=float)
-            if arr.ndim == 2:
-                arr = arr.reshape(-1, order="F")  # matrices are column-major in C
-            arr = arr.reshape(-1)
+            arr = arr.reshape(-1, order="F") if arr.ndim == 2 else arr.reshape(-1)
             if arr.size != 1 and arr.size != buf.size:
                 raise DimensionError(f"{what} {name} must have {buf.size} entries, got {arr.size}")
             buf[:] = arr
