@@ -67,6 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, default=None)
     s.add_argument("--out", default=None, help="output .npz (a .png is written beside it)")
     s.add_argument("--build-dir", default=os.path.join("out", "packages"))
+    s.add_argument("--set", action="append", default=[], metavar="GAIN=VALUE",
+                   help="override a run-time gain, e.g. --set Ks1=[2,2,5,2,40] --set phi1=0.05 (no regeneration)")
     s.set_defaults(func=_cmd_simulate)
     sw = sub.add_parser("sweep", help="Monte-Carlo robustness sweep over random plant mismatches (all cores)")
     sw.add_argument("task")
@@ -132,8 +134,9 @@ def _cmd_simulate(args) -> int:
     from .plots import plot_result
     task, pkg = _package_for(args.task, args.build_dir)
     plant = args.plant or task.settings.plant
+    params = pkg.params(**_gain_overrides(task, args.set)) if args.set else None
     _progress(f"{task.name}: simulating {args.law} on the {plant} plant")
-    res = pkg.simulate(args.law, args.duration, plant=plant, sigma0=_sigma0(task, pkg, args.law))
+    res = pkg.simulate(args.law, args.duration, plant=plant, sigma0=_sigma0(task, pkg, args.law), params=params)
     out = args.out or f"{task.name}_{args.law}.npz"
     res.save(out)
     png = os.path.splitext(out)[0] + ".png"
@@ -143,6 +146,24 @@ def _cmd_simulate(args) -> int:
     if not res.success:
         raise SystemExit(_fail(res.message, 1))
     return 0
+
+
+def _gain_overrides(task, items) -> dict:
+    """``NAME=VALUE`` run-time gain overrides (JSON values), validated like task-file gains."""
+    import json
+
+    from .errors import TaskError
+    values = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep:
+            raise TaskError(f"--set expects NAME=VALUE (e.g. Ks1=[2,2,5,2,40]), got {item!r}")
+        try:
+            values[name.strip()] = json.loads(text)
+        except json.JSONDecodeError:
+            raise TaskError(f"--set {name}: {text!r} is not a number or a JSON list") from None
+    task.with_gains(**values).gains.validate(period=task.settings.period)
+    return {k: task.with_gains(**values).gains.as_dict()[k] for k in values}
 
 
 def _sigma0(task, pkg, law):

@@ -85,8 +85,14 @@ class Gains:
         g.validate(where)
         return g
 
-    def validate(self, where: str = "gains") -> None:
-        """Raise :class:`GainError` unless the gains meet the stability conditions."""
+    def validate(self, where: str = "gains", period: float | None = None) -> None:
+        """Raise :class:`GainError` unless the gains meet the stability conditions.
+
+        With the control ``period`` dt, a boundary layer must also be wide enough for
+        the sampled loop: inside the layer the reaching law is linear with rate
+        ``|As_ii| + K_i / phi_i``, and forward Euler at dt is stable only if that rate
+        times dt is below 2, i.e. ``phi_i > K_i dt / (2 - |As_ii| dt)``.
+        """
         for name in ("K1", "K2", "K3", "Ks1", "Ks2", "phi1", "phi2", "As1", "As2"):
             if not np.all(np.isfinite(getattr(self, name))):
                 raise GainError(key=f"{where}.{name}", message=f"must be finite, got {getattr(self, name)}")
@@ -110,6 +116,16 @@ class Gains:
                 raise GainError(key=f"{where}.{name}", message=f"must be Hurwitz (all eigenvalues with negative real part), "
                                 f"got eigenvalues {np.round(np.linalg.eigvals(M), 6).tolist()}; "
                                 f"use e.g. As = -30")
+        if period is not None:
+            for K, phi, As in (("Ks1", "phi1", "As1"), ("Ks2", "phi2", "As2")):
+                Kv, ph, a = getattr(self, K), getattr(self, phi), np.abs(np.diag(getattr(self, As)))
+                for i in range(Kv.size):
+                    if ph[i] > 0 and period * (a[i] + Kv[i] / ph[i]) >= 2:
+                        need = Kv[i] * period / max(2 - a[i] * period, 1e-12)
+                        raise GainError(key=f"{where}.{phi}", message=(
+                            f"boundary layer {phi}[{i}] = {ph[i]:g} is too thin for the control period "
+                            f"{period:g} s: the sampled loop inside it is unstable; use {phi}[{i}] > {need:.3g} "
+                            f"(= {K} dt / (2 - |{As}| dt)) or 0 for a pure sgn"))
 
     def as_dict(self) -> dict:
         """JSON-able dict (lists)."""

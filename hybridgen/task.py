@@ -310,6 +310,10 @@ def load_task(spec: str | dict, *, name: str | None = None) -> Task:
                     raise TaskError(f"must be a plant scenario name ({', '.join(SCENARIOS)}), got {v!r}", where)
             setattr(settings, k, v)
 
+    try:
+        gains.validate(period=settings.period)
+    except GainError as exc:
+        raise TaskError(str(exc)[len(exc.key) + 2:] if exc.key else str(exc), exc.key) from exc
     task = Task(name=name, robot=robot, frame=frame, constraint=constraint, coordinates=coordinates,
                 z1d=z1d, lamd=lamd, gains=gains, settings=settings, q_guess=q_guess, z1_offset=z1_offset,
                 description=str(data.get("description", "")), source=source)

@@ -51,3 +51,16 @@ def test_sweep_vsc_beats_ctc_on_random_plants():
     s = res.summary()
     assert s["ctc"]["failed"] == 0 and s["vsc"]["failed"] == 0
     assert s["vsc"]["rms_motion"]["median"] * 10 < s["ctc"]["rms_motion"]["median"]
+
+
+def test_simulate_with_runtime_gain_overrides(tmp_path, capsys):
+    b = str(tmp_path / "b")
+    args = ["simulate", "planar2_wall", "--law", "vsc", "--duration", "1.5", "--build-dir", b]
+    assert cli.main(args + ["--set", "phi1=0.05", "--out", str(tmp_path / "a.npz")]) == 0
+    assert cli.main(args + ["--out", str(tmp_path / "b.npz")]) == 0
+    a, d = np.load(tmp_path / "a.npz"), np.load(tmp_path / "b.npz")
+    assert not np.allclose(a["u"], d["u"])  # the override reached the C parameter struct
+    capsys.readouterr()
+    assert cli.main(args + ["--set", "phi1=0.0001"]) == 2  # too thin for dt = 1 ms
+    assert "too thin" in capsys.readouterr().err
+    assert cli.main(args + ["--set", "K1"]) == 2

@@ -150,3 +150,12 @@ def test_invalid_gains_are_rejected(values, key):
 
 def test_registry_has_all_laws():
     assert {"ctc", "ctc_desired", "vsc"} <= set(LAWS)
+
+
+def test_boundary_layer_too_thin_for_the_period_is_rejected():
+    # inside the layer the sampled reaching law has rate |As| + K / phi; Euler at dt needs rate * dt < 2
+    g = Gains.from_values(1, 1, {"As1": -30.0, "Ks1": 40.0, "phi1": 0.01})
+    with pytest.raises(GainError, match=r"phi1.*too thin.*phi1\[0\] > 0.0203"):
+        g.validate(period=1e-3)
+    g.validate(period=1e-4)  # the same layer is fine at 10 kHz
+    Gains.from_values(1, 1, {"As1": -30.0, "Ks1": 40.0, "phi1": 0.05}).validate(period=1e-3)
