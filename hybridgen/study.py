@@ -124,7 +124,7 @@ def sweep(folder: str, n: int = 200, *, laws=("ctc", "vsc"), duration: float = 3
 
 
 def chattering_study(folder: str, *, plant: str = "standard-mismatch", duration: float = 3.0,
-                     phis=(0.0, 0.001, 0.01, 0.05), trade=((-30.0, 2.0), (-30.0, 0.5), (-100.0, 0.5),
+                     phis=(0.0, 0.002, 0.01, 0.05), trade=((-30.0, 2.0), (-30.0, 0.5), (-100.0, 0.5),
                                                           (-10.0, 5.0))) -> list[dict]:
     """VSC chattering vs tracking: boundary layers ``phi``, then ``(As, K)`` pairs (phi = 0)."""
     pkg = load(folder)
