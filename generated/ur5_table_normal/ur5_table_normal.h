@@ -53,7 +53,11 @@ enum {
 #define UR5_TABLE_NORMAL_NX_CTC_DESIRED 0
 #define UR5_TABLE_NORMAL_NX_VSC 9
 
-/* Run-time gains (defaults from the task file: ur5_table_normal_default_params). */
+/* Run-time gains (defaults from the task file: ur5_table_normal_default_params).
+ * ur5_table_normal_check_params checks K1 K2 K3 Ks1 Ks2 > 0 and phi1 phi2 >= 0 on every call.  Two
+ * conditions are the caller's when changing gains at run time (the generator checks the
+ * task file's): As1, As2 Hurwitz, and a boundary layer wide enough for the control
+ * period, phi_i > Ks_i dt / (2 - |As_ii| dt), else the sampled loop in the layer is unstable. */
 typedef struct {
   ur5_table_normal_real K1[3];
   ur5_table_normal_real K2[3];
