@@ -192,3 +192,30 @@ def test_ctc_convenience_follows_the_task_feedforward(tmp_path):
             assert np.array_equal(u, c.step(q, qd, ref["lamd"], ref, 1e-3))
         else:
             assert not np.allclose(u, c.step(q, qd, ref["lamd"], ref, 1e-3))
+
+
+def test_any_urdf_arm_end_to_end_kinova_continuous_joints(tmp_path):
+    """A task written in a few lines for an arm with continuous joints: check, generate, build, simulate."""
+    from hybridgen.consistency import check_task
+    q0 = [0.0, 2.9, 1.3, -2.0, 1.4, 0.0]
+    task = load_task({
+        "name": "kinova_plane", "frame": "j2s6s200_end_effector",
+        "robot": {"name": "kinova"},
+        "constraint": [{"type": "plane", "point": [0.0, 0.0, 0.55], "normal": [0.0, 0.0, 1.0]}],
+        "coordinate": [{"type": "position", "axis": "x"}, {"type": "position", "axis": "y"}]
+                      + [{"type": "joint", "joint": f"j2s6s200_joint_{k}"} for k in (4, 5, 6)],
+        "reference": {"z1d": ["-0.227 + 0.03*cos(t)", "-0.165 + 0.03*sin(t)", "-2.0", "1.4", "0.0"],
+                      "lamd": ["5 + sin(t)"]},
+        "initial": {"q_guess": q0, "z1_offset": [0.005, 0.0, 0.0, 0.0, 0.0]},
+        "simulation": {"duration": 2.0},
+    })
+    assert any(j.continuous for j in task.robot.joints)
+    assert check_task(task).ok
+    generate(task, str(tmp_path / "k"))
+    pkg = load(str(tmp_path / "k"))
+    for law in ("ctc", "vsc"):
+        res = pkg.simulate(law, 2.0)
+        assert res.success, res.message
+        assert res.metrics["max_F"] < 1e-8
+        assert res.metrics["rms_motion"] < 1e-3  # the 5 mm initial error decays (K1 = 20, K2 = 100)
+    assert np.max(np.abs(pkg.simulate("ctc", 2.0).lam - pkg.simulate("ctc", 2.0).lamd)) < 1e-3
