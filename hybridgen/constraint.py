@@ -20,7 +20,7 @@ import numpy as np
 
 from .errors import ConstraintError
 
-__all__ = ["FrameKinematics", "Constraint", "Plane", "Sphere", "Cylinder", "Line", "Point",
+__all__ = ["FrameKinematics", "FrameSymbols", "Constraint", "Plane", "Sphere", "Cylinder", "Line", "Point",
            "AxisAlignment", "Expression", "Stack", "CONSTRAINTS", "make_constraint", "orthonormal_complement"]
 
 
@@ -47,6 +47,11 @@ class FrameKinematics:
             self._cache[frame] = self.robot.symbolic().frame_placement(frame, self.q)
         return self._cache[frame]
 
+    @property
+    def frames(self) -> list:
+        """Frames whose placement was requested, in order of first use."""
+        return list(self._cache)
+
     def names(self, frame: str | None = None) -> dict:
         """Names available to user expressions: x y z p, r00..r22, q and q0..q{n-1}."""
         R, p = self.placement(frame)
@@ -57,6 +62,23 @@ class FrameKinematics:
         for k in range(self.q.numel()):
             out[f"q{k}"] = self.q[k]
         return out
+
+
+class FrameSymbols(FrameKinematics):
+    """Like :class:`FrameKinematics`, but each frame's placement is a pair of free symbols
+    ``(R_f, p_f)``: expressions built on it are functions of ``(p_f, R_f, q)``, so their
+    time derivatives follow by the chain rule from the frames' geometric kinematics
+    (:meth:`hybridgen.projection.TaskModel`), a much smaller expression than
+    differentiating the forward kinematics twice.
+    """
+
+    def placement(self, frame: str | None = None):
+        frame = frame or self.default_frame
+        if frame not in self._cache:
+            self.robot.frame_id(frame)  # validates the name
+            tag = "".join(ch if ch.isalnum() else "_" for ch in frame)
+            self._cache[frame] = (ca.SX.sym(f"R_{tag}", 3, 3), ca.SX.sym(f"p_{tag}", 3))
+        return self._cache[frame]
 
 
 def _vec3(value, what: str) -> np.ndarray:

@@ -169,6 +169,66 @@ class SymbolicModel:
                 Jac[0:3, k] = a
         return Jac
 
+    def frame_motion(self, frame, q, qd):
+        """World-frame kinematics of a frame and its first and second derivatives at ``q'' = 0``.
+
+        Returns a dict with ``p``, ``R`` (placement), ``Jlin``, ``Jang`` (the 6 x n
+        geometric Jacobian, ``LOCAL_WORLD_ALIGNED``), ``dR`` (list over joints of
+        ``dR/dq_k``, None where zero), ``v``, ``w`` (velocity) and ``a``, ``alpha``: the
+        classical linear and the angular acceleration of the frame at zero joint
+        acceleration (the drift terms of ``Jdot q'``), by one forward recursion::
+
+            w_k = w_j + a_k qd_k                 alpha_k = alpha_j + (w_j x a_k) qd_k
+            v_k = v_j + w_j x (p_k - p_j) [+ a_k qd_k]
+            acc_k = acc_j + alpha_j x (p_k - p_j) + w_j x (v_k - v_j) [+ (w_j x a_k) qd_k]
+
+        (``[...]`` for prismatic joints; ``j`` is the parent joint, world frame).
+        """
+        fid = self.robot.frame_id(frame) if isinstance(frame, str) else int(frame)
+        f = self.robot.model.frames[fid]
+        Rf, pf = self.frame_placement(fid, q)
+        n = self.nq
+        zero3 = ca.SX.zeros(3)
+        out = {"p": pf, "R": Rf, "Jlin": ca.SX.zeros(3, n), "Jang": ca.SX.zeros(3, n), "dR": [None] * n,
+               "v": zero3, "w": zero3, "a": zero3, "alpha": zero3}
+        if f.parentJoint == 0:
+            return out
+        world = self.joint_placements(q)
+        axes = [ca.mtimes(world[k][0], ca.SX(j.axis)) for k, j in enumerate(self.joints)]
+        w, v, acc, alpha = [None] * n, [None] * n, [None] * n, [None] * n
+        for k in self._support(f.parentJoint):
+            j = self.joints[k]
+            pk = world[k][1]
+            if j.parent == 0:
+                wj, vj, accj, alj, pj = zero3, zero3, zero3, zero3, zero3
+            else:
+                kp = self._pos[j.parent]
+                wj, vj, accj, alj, pj = w[kp], v[kp], acc[kp], alpha[kp], world[kp][1]
+            r = pk - pj
+            wa = ca.cross(wj, axes[k]) * qd[k]
+            if j.kind == "revolute":
+                w[k] = wj + axes[k] * qd[k]
+                alpha[k] = alj + wa
+                v[k] = vj + ca.cross(wj, r)
+                acc[k] = accj + ca.cross(alj, r) + ca.cross(wj, v[k] - vj)
+            else:
+                w[k], alpha[k] = wj, alj
+                v[k] = vj + ca.cross(wj, r) + axes[k] * qd[k]
+                acc[k] = accj + ca.cross(alj, r) + ca.cross(wj, v[k] - vj) + wa
+        K = self._pos[f.parentJoint]
+        rf = pf - world[K][1]
+        out["w"], out["alpha"] = w[K], alpha[K]
+        out["v"] = v[K] + ca.cross(w[K], rf)
+        out["a"] = acc[K] + ca.cross(alpha[K], rf) + ca.cross(w[K], out["v"] - v[K])
+        for k in self._support(f.parentJoint):
+            if self.joints[k].kind == "revolute":
+                out["Jlin"][:, k] = ca.cross(axes[k], pf - world[k][1])
+                out["Jang"][:, k] = axes[k]
+                out["dR"][k] = ca.mtimes(skew(axes[k]), Rf)
+            else:
+                out["Jlin"][:, k] = axes[k]
+        return out
+
     # ------------------------------------------------------------------ dynamics
     def _subspace(self, k):
         a = ca.SX(self.joints[k].axis)

@@ -35,7 +35,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .constraint import FrameKinematics
+from .constraint import FrameKinematics, FrameSymbols
+from .dynamics import skew
 from .linalg import qr_solve, spd_solve
 
 __all__ = ["TaskModel"]
@@ -49,7 +50,9 @@ class TaskModel:
     task : hybridgen.task.Task
     """
 
-    def __init__(self, task):
+    def __init__(self, task, derivatives: str = "chain"):
+        if derivatives not in ("chain", "ad"):
+            raise ValueError(f"derivatives must be 'chain' or 'ad', got {derivatives!r}")
         self.task = task
         n, m = task.n, task.m
         self.n, self.m, self.nz = n, m, n - m
@@ -57,16 +60,54 @@ class TaskModel:
         self.qd = qd = ca.SX.sym("qd", n)
         self.sym = task.robot.symbolic()
         self.kin = FrameKinematics(task.robot, q, task.frame)
-        self.F = task.F(self.kin)
-        self.s1 = task.s1(self.kin)
-        self.J = ca.jacobian(self.F, q)
-        self.S1 = ca.jacobian(self.s1, q)
+        if derivatives == "ad":
+            # differentiate through the forward kinematics (reference formulation)
+            self.F = task.F(self.kin)
+            self.s1 = task.s1(self.kin)
+            self.J = ca.jacobian(self.F, q)
+            self.S1 = ca.jacobian(self.s1, q)
+            self.Jdot_qd = ca.jtimes(ca.mtimes(self.J, qd), q, qd)
+            self.S1dot_qd = ca.jtimes(ca.mtimes(self.S1, qd), q, qd)
+        else:
+            self.F, self.J, self.Jdot_qd, self.s1, self.S1, self.S1dot_qd = self._chain_rule(task)
         self.S = ca.vertcat(self.S1, self.J)
         self.Jqd = ca.mtimes(self.J, qd)
-        self.Jdot_qd = ca.jtimes(self.Jqd, q, qd)
         self.z1dot = ca.mtimes(self.S1, qd)
-        self.S1dot_qd = ca.jtimes(self.z1dot, q, qd)
         self._cache = {}
+
+    def _chain_rule(self, task):
+        """``F, J, Jdot q', s1, S1, S1dot q'`` by the chain rule through the frames' kinematics.
+
+        With ``X = [p_f; vec(R_f); ...; q]`` for the frames used, an expression ``E(X)``
+        has ``dE/dq = E_X dX/dq`` and, at ``q'' = 0``, ``E'' = X'^T E_XX X' + E_X X''``,
+        where ``dX/dq``, ``X'`` and ``X''`` come from the geometric recursion
+        :meth:`hybridgen.dynamics.SymbolicModel.frame_motion`.
+        """
+        q, qd, n = self.q, self.qd, self.n
+        fk = FrameSymbols(task.robot, q, task.frame)
+        F_sym, s1_sym = task.F(fk), task.s1(fk)
+        Xs, Xv, dX, Xd, Xdd = [], [], [], [], []
+        for frame in fk.frames:
+            Rs, ps = fk.placement(frame)
+            mo = self.sym.frame_motion(frame, q, qd)
+            W = skew(mo["w"])
+            dRcols = [ca.vec(d) if d is not None else ca.SX.zeros(9) for d in mo["dR"]]
+            Xs += [ps, ca.vec(Rs)]
+            Xv += [mo["p"], ca.vec(mo["R"])]
+            dX += [mo["Jlin"], ca.horzcat(*dRcols)]
+            Xd += [mo["v"], ca.vec(ca.mtimes(W, mo["R"]))]
+            Xdd += [mo["a"], ca.vec(ca.mtimes(skew(mo["alpha"]) + ca.mtimes(W, W), mo["R"]))]
+        Xs, Xv = ca.vertcat(*Xs, q), ca.vertcat(*Xv, q)
+        dX = ca.vertcat(*dX, ca.SX.eye(n))
+        Xd, Xdd = ca.vertcat(*Xd, qd), ca.vertcat(*Xdd, ca.SX.zeros(n))
+        V = ca.SX.sym("V", Xs.numel())
+        out = []
+        for E in (F_sym, s1_sym):
+            E_X = ca.jacobian(E, Xs)
+            H = ca.jtimes(ca.jtimes(E, Xs, V), Xs, V)
+            val, EX, HV = ca.substitute([E, E_X, H], [Xs, V], [Xv, Xd])
+            out += [val, ca.mtimes(EX, dX), HV + ca.mtimes(EX, Xdd)]
+        return out
 
     # ------------------------------------------------------------------ lazily built pieces
     def _get(self, key, build):

@@ -85,3 +85,20 @@ def test_plane_jacobian_matches_pinocchio_frame_jacobian(rng):
         acc = pin.getFrameClassicalAcceleration(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
         jdq = np.array(nt.model.operators()["Jdot_qd"](q, qd)).ravel()
         assert relerr(jdq, [acc.linear[2]]) < 1e-10
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_chain_rule_derivatives_equal_differentiating_the_kinematics(name, rng):
+    """F, J, Jdot q', s1, S1, S1dot q': geometric chain rule (default) == AD through the forward kinematics."""
+    import casadi as ca
+    from hybridgen.projection import TaskModel
+    nt = numeric_task(name)
+    A, B = TaskModel(nt.task, derivatives="ad"), TaskModel(nt.task, derivatives="chain")
+    keys = ("F", "J", "Jdot_qd", "s1", "S1", "S1dot_qd")
+    fa = ca.Function("a", [A.q, A.qd], [getattr(A, k) for k in keys])
+    fb = ca.Function("b", [B.q, B.qd], [getattr(B, k) for k in keys])
+    for _ in range(20):
+        q = nt.task.q_guess + 0.3 * rng.normal(size=nt.task.n)  # also off the manifold
+        qd = rng.normal(size=nt.task.n)
+        for k, x, y in zip(keys, fa(q, qd), fb(q, qd)):
+            assert relerr(np.array(y), np.array(x)) < 1e-12, k
