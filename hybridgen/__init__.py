@@ -11,3 +11,4 @@ runtime side (:mod:`hybridgen.runtime`) needs numpy and ctypes only.
 """
 
 __version__ = "0.1.0"
+ABI_VERSION = 1  # of the generated C API and spec.json; checked by hybridgen.runtime.load

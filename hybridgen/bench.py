@@ -65,10 +65,9 @@ def c_law_times(folder: str, spec: dict, *, repeats: int = 11, calls: int = 2000
 
 def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), log=print) -> dict:
     """All figures of one task; returns a JSON-able dict."""
-    import casadi as ca
-
     from .codegen import build_kernels, generate
     from .gains import Gains
+    from .integrate import rk4_zoh
     from .laws.base import LAW_INPUTS
     from .runtime import build, load
     folder = os.path.join(out_root, task.name)
@@ -141,6 +140,9 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
     dt = spec["period"]
     n_py_steps = 100 if quick else 500
 
+    def accel(qq, vv, u):
+        return np.array(fp(qq, vv, u, *pv)[0]).ravel()
+
     def python_loop():
         qq, vv = q.copy(), qd.copy()
         for k in range(n_py_steps):
@@ -148,15 +150,7 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
             a = dict(q=qq, qd=vv, lam=lam, x=np.zeros(0), dt=dt, z1d=r[0], z1d_d=r[1], z1d_dd=r[2], lamd=r[3],
                      lamd_d=r[4], **gains)
             u = fl(*[a[kk] for kk in LAW_INPUTS])[0]
-            a1 = np.array(fp(qq, vv, u, *pv)[0]).ravel()
-            v2 = vv + 0.5 * dt * a1
-            a2 = np.array(fp(qq + 0.5 * dt * vv, v2, u, *pv)[0]).ravel()
-            v3 = vv + 0.5 * dt * a2
-            a3 = np.array(fp(qq + 0.5 * dt * v2, v3, u, *pv)[0]).ravel()
-            v4 = vv + dt * a3
-            a4 = np.array(fp(qq + dt * v3, v4, u, *pv)[0]).ravel()
-            qq = qq + dt / 6 * (vv + 2 * v2 + 2 * v3 + v4)
-            vv = vv + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+            qq, vv = rk4_zoh(accel, qq, vv, u, dt)
     t0 = time.perf_counter()
     python_loop()
     t_py = time.perf_counter() - t0
@@ -164,7 +158,6 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
     out["sim_steps_per_s_python"] = n_py_steps / t_py
     out["kernels"] = {k["short"]: k["instructions"] for k in spec["kernels"]}
     log(f"  simulation: C {out['sim_steps_per_s_c']:.0f} steps/s, Python {out['sim_steps_per_s_python']:.0f} steps/s")
-    del ca
     return out
 
 

@@ -162,8 +162,9 @@ def _gain_overrides(task, items) -> dict:
             values[name.strip()] = json.loads(text)
         except json.JSONDecodeError:
             raise TaskError(f"--set {name}: {text!r} is not a number or a JSON list") from None
-    task.with_gains(**values).gains.validate(period=task.settings.period)
-    return {k: task.with_gains(**values).gains.as_dict()[k] for k in values}
+    gains = task.with_gains(**values).gains
+    gains.validate(period=task.settings.period)
+    return {k: gains.as_dict()[k] for k in values}
 
 
 def _sigma0(task, pkg, law):

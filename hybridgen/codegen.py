@@ -24,16 +24,15 @@ import casadi as ca
 import jinja2
 import numpy as np
 
-from . import __version__
+from . import ABI_VERSION, __version__
 from .errors import HybridgenError
 from .laws import LAWS
 from .laws.base import GAIN_NAMES, INIT_INPUTS, LAW_INPUTS, LAW_OUTPUTS
-from .linalg import ldl, ldl_solve
+from .linalg import ldl, ldl_solve, spd_solve
 
 __all__ = ["GenerationContext", "generate", "validate", "build", "load", "ABI_VERSION", "TEMPLATES_DIR",
            "PLANT_INPUTS", "PLANT_DEFAULTS"]
 
-ABI_VERSION = 1
 TEMPLATES_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "templates")
 PLANT_INPUTS = ("q", "qd", "u", "mass_scale", "payload", "viscous", "coulomb", "coulomb_vel", "alpha", "beta")
 PLANT_DEFAULTS = {"mass_scale": 1.0, "payload": 0.0, "viscous": 0.0, "coulomb": 0.0, "coulomb_vel": 0.05,
@@ -145,8 +144,7 @@ def plant_expressions(model) -> tuple[dict, dict]:
     Dinv_b, DinvJT = sol[:, 0], sol[:, 1:]
     A = ca.mtimes(M.J, DinvJT)
     gamma = -M.Jdot_qd - 2 * s["alpha"] * M.Jqd - s["beta"] ** 2 * M.F
-    La, da = ldl(A)
-    lam = ldl_solve(La, da, gamma - ca.mtimes(M.J, Dinv_b))
+    lam = spd_solve(A, gamma - ca.mtimes(M.J, Dinv_b))
     qdd = Dinv_b + ca.mtimes(DinvJT, lam)
     inputs = {"q": q, "qd": qd}
     inputs.update({k: s[k] for k in PLANT_INPUTS[2:]})

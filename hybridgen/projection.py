@@ -59,11 +59,11 @@ class TaskModel:
         self.q = q = ca.SX.sym("q", n)
         self.qd = qd = ca.SX.sym("qd", n)
         self.sym = task.robot.symbolic()
-        self.kin = FrameKinematics(task.robot, q, task.frame)
         if derivatives == "ad":
             # differentiate through the forward kinematics (reference formulation)
-            self.F = task.F(self.kin)
-            self.s1 = task.s1(self.kin)
+            kin = FrameKinematics(task.robot, q, task.frame)
+            self.F = task.F(kin)
+            self.s1 = task.s1(kin)
             self.J = ca.jacobian(self.F, q)
             self.S1 = ca.jacobian(self.s1, q)
             self.Jdot_qd = ca.jtimes(ca.mtimes(self.J, qd), q, qd)
@@ -160,18 +160,18 @@ class TaskModel:
         return self._get("m", lambda: ca.mtimes(self.S1, self.Q1))
 
     # ------------------------------------------------------------------ control building blocks
-    def accel_from_task(self, z1dd_cmd):
+    def accel_from_task(self, z1dd_cmd, extra=None):
         """Joint acceleration realising ``z1'' = z1dd_cmd`` and ``F'' = 0``.
 
         ``qdd = S^-1 [z1dd_cmd - S1dot q'; -Jdot q']``; returns ``(qdd, rcond)`` where
-        ``rcond`` estimates the reciprocal condition number of ``S``.
+        ``rcond`` estimates the reciprocal condition number of ``S``.  With ``extra``
+        (n x k), returns ``(qdd, S^-1 extra, rcond)`` from the same QR factorisation.
         """
         rhs = ca.vertcat(z1dd_cmd - self.S1dot_qd, -self.Jdot_qd)
-        return qr_solve(self.S, rhs, return_rcond=True)
-
-    def solve_S(self, B):
-        """``S^-1 B`` for several right-hand sides sharing one QR factorisation; returns ``(X, rcond)``."""
-        return qr_solve(self.S, B, return_rcond=True)
+        if extra is None:
+            return qr_solve(self.S, rhs, return_rcond=True)
+        X, rcond = qr_solve(self.S, ca.horzcat(rhs, extra), return_rcond=True)
+        return X[:, 0], X[:, 1:], rcond
 
     def torque(self, qdd, lam_cmd):
         """``u = D qdd + c - J^T lam_cmd`` with one Newton-Euler pass (no D matrix)."""

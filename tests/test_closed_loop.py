@@ -41,6 +41,7 @@ import os
 import numpy as np
 import pytest
 
+from hybridgen.integrate import rk4_zoh
 from hybridgen.runtime import load
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -292,15 +293,7 @@ def run_preloaded(pkg, params, dlam, duration):
         z1, _, _ = pkg.coordinates(q, v)
         u = ctl.step(q, v, lam_m, ref, dt)
         T.append(t), LM.append(lam_m.copy()), LD.append(ref["lamd"]), E.append(z1 - ref["z1d"])
-        a1, _ = pkg.plant(q, v, u, pp)
-        v2 = v + 0.5 * dt * a1
-        a2, _ = pkg.plant(q + 0.5 * dt * v, v2, u, pp)
-        v3 = v + 0.5 * dt * a2
-        a3, _ = pkg.plant(q + 0.5 * dt * v2, v3, u, pp)
-        v4 = v + dt * a3
-        a4, _ = pkg.plant(q + dt * v3, v4, u, pp)
-        q = q + dt / 6.0 * (v + 2 * v2 + 2 * v3 + v4)
-        v = v + dt / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
+        q, v = rk4_zoh(lambda qq, vv, uu: pkg.plant(qq, vv, uu, pp)[0], q, v, u, dt)
         lam_m = pkg.plant(q, v, u, pp)[1]          # measured at the next step
     return np.array(T), np.array(LM), np.array(LD), np.array(E)
 

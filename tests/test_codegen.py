@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from hybridgen.codegen import build_kernels, generate
+from hybridgen.integrate import rk4_zoh
 from hybridgen.laws.base import INIT_INPUTS, LAW_INPUTS
 from hybridgen.runtime import load
 from hybridgen.task import load_task, task_names
@@ -148,15 +149,7 @@ def python_simulation(task, fns, pkg, law, steps, dt, plant):
         u = np.array(out["u"]).ravel()
         x = np.array(out["x_next"]).ravel()
         log_q.append(q.copy())
-        a1, _ = f_plant(q, qd, u)
-        a2, _ = f_plant(q + 0.5 * dt * qd, qd + 0.5 * dt * a1, u)
-        v2 = qd + 0.5 * dt * a1
-        a3, _ = f_plant(q + 0.5 * dt * v2, qd + 0.5 * dt * a2, u)
-        v3 = qd + 0.5 * dt * a2
-        a4, _ = f_plant(q + dt * v3, qd + dt * a3, u)
-        v4 = qd + dt * a3
-        q = q + dt / 6 * (qd + 2 * v2 + 2 * v3 + v4)
-        qd = qd + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+        q, qd = rk4_zoh(lambda qq, vv, uu: f_plant(qq, vv, uu)[0], q, qd, u, dt)
         lam_meas = f_plant(q, qd, u)[1]
     return np.array(log_q), q, qd
 

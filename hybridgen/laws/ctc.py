@@ -54,10 +54,7 @@ class ComputedTorqueDesired(ComputedTorque):
     def expressions(self):
         M, s = self.model, self.sym
         # one QR of S for both qdd* and the desired velocity q'_d = Q1 z1d' = S^-1 [z1d'; 0]
-        rhs = ca.horzcat(ca.vertcat(self.command() - M.S1dot_qd, -M.Jdot_qd),
-                         ca.vertcat(s["z1d_d"], ca.SX.zeros(M.m)))
-        X, rcond = M.solve_S(rhs)
-        qdd, qd_des = X[:, 0], X[:, 1]
+        qdd, qd_des, rcond = M.accel_from_task(self.command(), ca.vertcat(s["z1d_d"], ca.SX.zeros(M.m)))
         w = M.Jdot_qd - M.jdot_times(qd_des)
         # J^T A^-1 w with A = J D^-1 J^T (LDL^T solves only)
         u = M.torque(qdd, s["lamd"]) + ca.mtimes(M.J.T, spd_solve(M.A, w))
