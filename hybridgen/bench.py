@@ -46,7 +46,7 @@ def _median_time(fn, n: int, repeats: int) -> float:
 
 def c_law_times(folder: str, spec: dict, *, repeats: int = 11, calls: int = 20000, cflags=("-O2",)) -> dict:
     """ns per call of each law in a C harness loop (median and min over repeats)."""
-    from .codegen import _env
+    from hybridgen.codegen import _env
     text = _env().get_template("bench_harness.c.j2").render(repeats=repeats, calls=calls, **spec)
     P = spec["prefix"]
     with tempfile.TemporaryDirectory() as tmp:
@@ -65,11 +65,11 @@ def c_law_times(folder: str, spec: dict, *, repeats: int = 11, calls: int = 2000
 
 def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), log=print) -> dict:
     """All figures of one task; returns a JSON-able dict."""
-    from .codegen import build_kernels, generate
-    from .gains import Gains
-    from .integrate import rk4_zoh
-    from .laws.base import LAW_INPUTS
-    from .runtime import build, load
+    from hybridgen.codegen import build_kernels, generate
+    from hybridgen.spec.gains import Gains
+    from hybridgen.runtime.integrate import rk4_zoh
+    from hybridgen.symbolic.laws.base import LAW_INPUTS
+    from hybridgen.runtime import build, load
     folder = os.path.join(out_root, task.name)
     t0 = time.perf_counter()
     generate(task, folder, check=False)
@@ -88,14 +88,14 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
     ctx, _ = build_kernels(task)
     fns = {f.name()[len(task.name) + 6:]: f for f in ctx.functions}
     ref = pkg.references(0.3)
-    q, qd = pkg.q0, pkg.qd0
+    q, qdot = pkg.q0, pkg.qdot0
     lam = ref["lamd"]
     gains = {p["name"]: np.array(p["default"]) for p in spec["params"]}
     for k in ("As1", "As2"):
         s = int(round(np.sqrt(gains[k].size)))
         gains[k] = gains[k].reshape(s, s, order="F")
     try:
-        from .reference import ReferenceLaws
+        from hybridgen.oracle.reference import ReferenceLaws
         refimpl = ReferenceLaws(task)
         g = Gains(**gains)
     except ImportError:  # pragma: no cover - reference implementation not available
@@ -106,21 +106,21 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
            "source_bytes": src_bytes, "laws": {}}
     for law in laws:
         ctl = pkg.controller(law)
-        ctl.reset(q, qd, lam)
-        rt = _median_time(lambda: ctl.step(q, qd, lam, ref, 1e-3), n_py, rep)
+        ctl.reset(q, qdot, lam)
+        rt = _median_time(lambda: ctl.step(q, qdot, lam, ref, 1e-3), n_py, rep)
         f = fns[law]
         nx = f.numel_in("x")
-        args = dict(q=q, qd=qd, lam=lam, x=np.zeros(nx) if law != "vsc" else ctl.x, dt=1e-3, **ref, **gains)
+        args = dict(q=q, qdot=qdot, lam=lam, x=np.zeros(nx) if law != "vsc" else ctl.x, dt=1e-3, **ref, **gains)
         pos = [args[k] for k in LAW_INPUTS]
         vm = _median_time(lambda: f(*pos), n_py, rep)
         entry = {"c_ns": c_times[law]["median"], "c_ns_min": c_times[law]["min"], "runtime_us": rt * 1e6,
                  "casadi_vm_us": vm * 1e6, "instructions": int(f.n_instructions())}
         if refimpl is not None:
             if law == "ctc":
-                call = lambda: refimpl.ctc(q, qd, ref, g)
+                call = lambda: refimpl.ctc(q, qdot, ref, g)
             else:
                 x = ctl.x
-                call = lambda: refimpl.vsc_step(q, qd, lam, ref, x, 1e-3, g)
+                call = lambda: refimpl.vsc_step(q, qdot, lam, ref, x, 1e-3, g)
             entry["numpy_pinocchio_us"] = _median_time(call, n_py // 2, rep) * 1e6
         out["laws"][law] = entry
         log(f"  {law}: C {entry['c_ns']:.0f} ns, runtime {entry['runtime_us']:.1f} us, CasADi VM "
@@ -144,11 +144,11 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
         return np.array(fp(qq, vv, u, *pv)[0]).ravel()
 
     def python_loop():
-        qq, vv = q.copy(), qd.copy()
+        qq, vv = q.copy(), qdot.copy()
         for k in range(n_py_steps):
             r = fr(k * dt)
-            a = dict(q=qq, qd=vv, lam=lam, x=np.zeros(0), dt=dt, z1d=r[0], z1d_d=r[1], z1d_dd=r[2], lamd=r[3],
-                     lamd_d=r[4], **gains)
+            a = dict(q=qq, qdot=vv, lam=lam, x=np.zeros(0), dt=dt, z1d=r[0], z1d_dot=r[1], z1d_ddot=r[2], lamd=r[3],
+                     lamd_dot=r[4], **gains)
             u = fl(*[a[kk] for kk in LAW_INPUTS])[0]
             qq, vv = rk4_zoh(accel, qq, vv, u, dt)
     t0 = time.perf_counter()
@@ -170,7 +170,7 @@ def planar_chain_task(n: int):
     """
     import math
 
-    from .task import load_task
+    from hybridgen.symbolic.task import load_task
     L = 2.0 / n
     th = 1.2 if n > 2 else 0.0
     xb, yb = (n - 2) * L * math.cos(th), (n - 2) * L * math.sin(th)

@@ -14,8 +14,8 @@ DEFAULT_TASK = "planar2_wall"
 
 
 def _cmd_check(args) -> int:
-    from .consistency import check_task
-    from .task import load_task
+    from hybridgen.symbolic.consistency import check_task
+    from hybridgen.symbolic.task import load_task
     task = load_task(args.task)
     rep = check_task(task, samples=args.samples, raise_on_fail=False)
     print(rep.summary())
@@ -25,7 +25,7 @@ def _cmd_check(args) -> int:
 
 
 def _cmd_tasks(args) -> int:
-    from .task import load_task, task_names
+    from hybridgen.symbolic.task import load_task, task_names
     for name in task_names():
         t = load_task(name)
         print(f"{name:20s} n={t.n} m={t.m}  {t.description}")
@@ -103,8 +103,8 @@ def _progress(msg: str) -> None:
 
 
 def _cmd_generate(args) -> int:
-    from .codegen import generate
-    from .task import load_task
+    from hybridgen.codegen import generate
+    from hybridgen.symbolic.task import load_task
     task = load_task(args.task)
     out = args.out or os.path.join("generated", task.name)
     generate(task, out, real=args.real, progress=_progress)
@@ -113,16 +113,16 @@ def _cmd_generate(args) -> int:
 
 
 def _cmd_build(args) -> int:
-    from .runtime import build
+    from hybridgen.runtime import build
     print(build(args.package, force=args.force))
     return 0
 
 
 def _package_for(task_spec: str, out_root: str, real: str = "double"):
     """Generate (into out_root/<task>) and load the package of a task."""
-    from .codegen import generate
-    from .runtime import load
-    from .task import load_task
+    from hybridgen.codegen import generate
+    from hybridgen.runtime import load
+    from hybridgen.symbolic.task import load_task
     task = load_task(task_spec)
     folder = os.path.join(out_root, task.name)
     generate(task, folder, real=real, progress=_progress)
@@ -131,7 +131,7 @@ def _package_for(task_spec: str, out_root: str, real: str = "double"):
 
 
 def _cmd_simulate(args) -> int:
-    from .plots import plot_result
+    from hybridgen.study.plots import plot_result
     task, pkg = _package_for(args.task, args.build_dir)
     plant = args.plant or task.settings.plant
     params = pkg.params(**_gain_overrides(task, args.set)) if args.set else None
@@ -152,7 +152,7 @@ def _gain_overrides(task, items) -> dict:
     """``NAME=VALUE`` run-time gain overrides (JSON values), validated like task-file gains."""
     import json
 
-    from .errors import TaskError
+    from hybridgen.errors import TaskError
     values = {}
     for item in items:
         name, sep, text = item.partition("=")
@@ -185,7 +185,7 @@ def _table(results) -> str:
 
 
 def _cmd_demo(args) -> int:
-    from .plots import plot_comparison
+    from hybridgen.study.plots import plot_comparison
     task, pkg = _package_for(args.task, os.path.join(args.out, "packages"))
     results = []
     for plant in ("nominal", "standard-mismatch"):
@@ -209,8 +209,8 @@ def _cmd_demo(args) -> int:
 def _cmd_bench(args) -> int:
     import json
 
-    from .bench import bench_task, format_table, machine
-    from .task import load_task, task_names
+    from hybridgen.bench import bench_task, format_table, machine
+    from hybridgen.symbolic.task import load_task, task_names
     names = args.tasks or task_names()
     results = [bench_task(load_task(n), out_root=args.build_dir, quick=not args.full, log=_progress) for n in names]
     print(f"machine: {machine()}")
@@ -225,7 +225,7 @@ def _cmd_bench(args) -> int:
 def _cmd_sweep(args) -> int:
     import json
 
-    from .study import sweep
+    from hybridgen.study.sweep import sweep
     task, pkg = _package_for(args.task, args.build_dir)
     _progress(f"{task.name}: {args.n} random plants x 2 laws on {os.cpu_count()} cores")
     res = sweep(pkg.folder, args.n, duration=args.duration, seed=args.seed)
@@ -240,7 +240,7 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_chattering(args) -> int:
-    from .study import chattering_study, chattering_table
+    from hybridgen.study.sweep import chattering_study, chattering_table
     task, pkg = _package_for(args.task, args.build_dir)
     rows = chattering_study(pkg.folder, plant=args.plant, duration=args.duration)
     print(f"{task.name}: VSC on the {args.plant} plant, {args.duration:g} s")
@@ -250,7 +250,7 @@ def _cmd_chattering(args) -> int:
 
 def _cmd_report(args) -> int:
     """Regenerate the README's study: summary table and CTC-vs-VSC figures on the mismatched plant."""
-    from .plots import plot_comparison
+    from hybridgen.study.plots import plot_comparison
     os.makedirs(args.out, exist_ok=True)
     results = []
     for name in args.tasks:
@@ -270,7 +270,7 @@ def _cmd_report(args) -> int:
 
 
 def main(argv=None) -> int:
-    from .errors import HybridgenError
+    from hybridgen.errors import HybridgenError
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -5,8 +5,8 @@ from functools import lru_cache
 import numpy as np
 import pinocchio as pin
 
-from hybridgen.consistency import NumericTask, project
-from hybridgen.task import load_task
+from hybridgen.symbolic.consistency import NumericTask, project
+from hybridgen.symbolic.task import load_task
 
 
 @lru_cache(maxsize=None)
@@ -24,15 +24,15 @@ def admissible_states(nt, rng, count):
         z1d = nt.references(t)[0]
         q = project(nt, z1d + 0.02 * rng.normal(size=task.nz), q)
         Q1 = np.array(nt.Q1(q))
-        qd = Q1 @ rng.normal(size=task.nz)
-        out.append((t, q, qd))
+        qdot = Q1 @ rng.normal(size=task.nz)
+        out.append((t, q, qdot))
     return out
 
 
-def pin_dynamics(robot, q, qd):
-    """D(q) and c(q, qd) computed by Pinocchio, in hybridgen's joint order."""
+def pin_dynamics(robot, q, qdot):
+    """D(q) and c(q, qdot) computed by Pinocchio, in hybridgen's joint order."""
     m, d = robot.model, robot.model.createData()
-    pq, pv = robot.pin_q(q), robot.pin_v(qd)
+    pq, pv = robot.pin_q(q), robot.pin_v(qdot)
     idx = [m.joints[j.index].idx_v for j in robot.joints]
     M = pin.crba(m, d, pq)
     M = np.triu(M) + np.triu(M, 1).T
@@ -40,7 +40,7 @@ def pin_dynamics(robot, q, qd):
 
 
 def kkt(D, c, J, Jdq, u):
-    """Constrained forward dynamics [D -J^T; J 0][qdd; lam] = [u - c; -Jdot qd]."""
+    """Constrained forward dynamics [D -J^T; J 0][qddot; lam] = [u - c; -Jdot qdot]."""
     n, m = D.shape[0], J.shape[0]
     K = np.block([[D, -J.T], [J, np.zeros((m, m))]])
     sol = np.linalg.solve(K, np.concatenate([u - c, -Jdq]))

@@ -46,7 +46,7 @@ def test_sweep_and_chattering(tmp_path, capsys):
 
 
 def test_sweep_vsc_beats_ctc_on_random_plants():
-    from hybridgen.study import sweep
+    from hybridgen.study.sweep import sweep
     res = sweep(os.path.join(ROOT, "generated", "planar2_wall"), 8, duration=2.0, workers=2)
     s = res.summary()
     assert s["ctc"]["failed"] == 0 and s["vsc"]["failed"] == 0

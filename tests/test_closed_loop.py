@@ -41,7 +41,7 @@ import os
 import numpy as np
 import pytest
 
-from hybridgen.integrate import rk4_zoh
+from hybridgen.runtime.integrate import rk4_zoh
 from hybridgen.runtime import load
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -108,13 +108,13 @@ def convolve_bound(kernel, forcing, dt):
 
 def sample_jumps(pkg, res):
     """Jumps at the samples k >= 1 when the held torque u_{k-1} is replaced by u_k:
-    task acceleration ``S1 (qdd(x_k, u_k) - qdd(x_k, u_{k-1}))`` and contact force
+    task acceleration ``S1 (qddot(x_k, u_k) - qddot(x_k, u_{k-1}))`` and contact force
     ``lam(x_k, u_k) - lam(x_k, u_{k-1})`` (nominal plant)."""
     pp = pkg.plant_params()
     dacc, dlam = [], []
     for k in range(1, len(res.t)):
-        a_new, l_new = pkg.plant(res.q[k], res.qd[k], res.u[k], pp)
-        a_old, l_old = pkg.plant(res.q[k], res.qd[k], res.u[k - 1], pp)
+        a_new, l_new = pkg.plant(res.q[k], res.qdot[k], res.u[k], pp)
+        a_old, l_old = pkg.plant(res.q[k], res.qdot[k], res.u[k - 1], pp)
         dacc.append(pkg.coordinates(res.q[k], a_new - a_old)[1])   # z1' = S1 v is linear in v
         dlam.append(l_new - l_old)
     return np.array(dacc), np.array(dlam)
@@ -124,12 +124,12 @@ def check_motion_follows_49(pkg, res, label):
     """Logged e(t) vs the analytic solution of (34)/(49) from the log's first row (ZOH bound)."""
     g = gains(pkg)
     dt = res.dt
-    e, ed = res.e, res.z1_d - res.z1d_d
+    e, ed = res.e, res.z1_dot - res.z1d_dot
     dacc, _ = sample_jumps(pkg, res)
     J = np.abs(dacc)
     jump = J.max(axis=0)
     if res.law == "vsc":
-        z1d_dd = np.array([pkg.references(t)["z1d_dd"] for t in res.t])
+        z1d_ddot = np.array([pkg.references(t)["z1d_ddot"] for t in res.t])
     report = []
     for i in range(pkg.nz):
         K1, K2 = g["K1"][i], g["K2"][i]
@@ -143,9 +143,9 @@ def check_motion_follows_49(pkg, res, label):
             # sigma1(0) = 0) the sigma1 term is h' * sigma1; between samples |sigma1| exceeds
             # the larger end value by at most the ZOH integral dt J.
             hd = lambda t: second_order(0.0, 1.0, K1, K2, t)[1]      # noqa: E731
-            y1d = K2 * e[:, i] + K1 * ed[:, i] - z1d_dd[:, i]
+            y1_dot = K2 * e[:, i] + K1 * ed[:, i] - z1d_ddot[:, i]
             s1 = np.maximum(np.abs(res.sigma[:-1, i]), np.abs(res.sigma[1:, i])) + dt * J[:, i]
-            raw = convolve_bound(hd, s1, dt) + convolve_bound(h, np.abs(np.diff(y1d)), dt)
+            raw = convolve_bound(hd, s1, dt) + convolve_bound(h, np.abs(np.diff(y1_dot)), dt)
         else:
             raw = convolve_bound(h, J[:, i], dt)
         bound = ZOH_MARGIN * raw + ROUNDOFF
@@ -156,7 +156,7 @@ def check_motion_follows_49(pkg, res, label):
     # Non-vacuity: the measured jumps must be O(dt), i.e. comparable with the a-priori commanded
     # jerk dt * max|d/dt (z1d'' - K1 e' - K2 e)| of the analytic solution (largest channel;
     # factor 2 for the state-dependent drift of the held torque, which is of the same order).
-    refs = [pkg.references(t)["z1d_dd"] for t in res.t]
+    refs = [pkg.references(t)["z1d_ddot"] for t in res.t]
     jerk_ref = np.abs(np.gradient(np.array(refs), dt, axis=0))
     apriori = 0.0
     for i in range(pkg.nz):
@@ -184,10 +184,10 @@ def test_ctc_motion_error_follows_34_and_force_tracks(task):
     # (b) The log samples lam right after the update, where (29) is exact up to the Baumgarte
     #     term A^-1 (2 alpha J q' + beta^2 F), with |F|, |J q'| ~ 1e-13 (round-off) times
     #     beta^2 = 400: ~1e-10 N; floor 1e-8 * max(1, |lamd|).
-    lamd_d = np.array([pkg.references(t)["lamd_d"] for t in res.t])
+    lamd_dot = np.array([pkg.references(t)["lamd_dot"] for t in res.t])
     floor = 1e-8 * max(1.0, float(np.abs(res.lamd).max()))
     err = np.abs(res.lam - res.lamd).max(axis=0)
-    bound = res.dt * np.abs(lamd_d).max(axis=0) + floor
+    bound = res.dt * np.abs(lamd_dot).max(axis=0) + floor
     assert np.all(err <= bound), f"{task}: max|lam - lamd| = {err} > dt max|lamd'| = {bound}"
     assert np.all(err <= floor), f"{task}: sampled max|lam - lamd| = {err} > {floor:.1e} ((29) at t_k)"
 
@@ -282,7 +282,7 @@ def run_preloaded(pkg, params, dlam, duration):
     dt = float(pkg.spec["period"])
     assert int(pkg.spec["substeps"]) == 1
     pp = pkg.plant_params()
-    q, v = pkg.q0.copy(), pkg.qd0.copy()
+    q, v = pkg.q0.copy(), pkg.qdot0.copy()
     ctl = pkg.controller("vsc", params)
     lam_m = pkg.references(0.0)["lamd"] + dlam
     ctl.reset(q, v, lam_m)

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from hybridgen.codegen import build_kernels, generate
-from hybridgen.integrate import rk4_zoh
-from hybridgen.laws.base import INIT_INPUTS, LAW_INPUTS
+from hybridgen.runtime.integrate import rk4_zoh
+from hybridgen.symbolic.laws.base import INIT_INPUTS, LAW_INPUTS
 from hybridgen.runtime import load
-from hybridgen.task import load_task, task_names
+from hybridgen.symbolic.task import load_task, task_names
 from conftest import ROOT, relerr
 
 TASKS = task_names()
@@ -95,27 +95,27 @@ def test_c_matches_casadi(name, rng):
     defaults = gain_defaults(pkg)
     for _ in range(20):
         q = pkg.q0 + 0.2 * rng.normal(size=n)
-        qd = rng.normal(size=n)
+        qdot = rng.normal(size=n)
         t = rng.uniform(0, 5)
         ref = pkg.references(t)
         r_ca = fns["refs"](t=t)
         for k in ref:
             assert relerr(ref[k], np.array(r_ca[k]).ravel()) < 1e-12
-        z1, z1d, F = pkg.coordinates(q, qd)
-        c_ca = fns["coords"](q=q, qd=qd)
+        z1, z1d, F = pkg.coordinates(q, qdot)
+        c_ca = fns["coords"](q=q, qdot=qdot)
         assert relerr(z1, np.array(c_ca["z1"]).ravel()) < 1e-12
-        assert relerr(z1d, np.array(c_ca["z1_d"]).ravel()) < 1e-12
+        assert relerr(z1d, np.array(c_ca["z1_dot"]).ravel()) < 1e-12
         assert relerr(F, np.array(c_ca["F"]).ravel()) < 1e-12
         lam = ref["lamd"] + rng.normal(size=m)
         for law in pkg.laws:
             ctl = pkg.controller(law)
             sigma0 = rng.normal(size=nz + m)
-            ctl.reset(q, qd, lam, sigma0)
-            x0 = np.array(fns[f"{law}_init"](q=q, qd=qd, lam=lam, sigma0=sigma0,
+            ctl.reset(q, qdot, lam, sigma0)
+            x0 = np.array(fns[f"{law}_init"](q=q, qdot=qdot, lam=lam, sigma0=sigma0,
                                              **{k: defaults[k] for k in INIT_INPUTS[4:]})["x0"]).ravel()
             assert relerr(ctl.x, x0) < 1e-12
-            u = ctl.step(q, qd, lam, ref, 1e-3)
-            args = dict(q=q, qd=qd, lam=lam, x=x0, dt=1e-3, **ref, **defaults)
+            u = ctl.step(q, qdot, lam, ref, 1e-3)
+            args = dict(q=q, qdot=qdot, lam=lam, x=x0, dt=1e-3, **ref, **defaults)
             out = fns[law].call({k: args[k] for k in LAW_INPUTS})
             assert relerr(u, np.array(out["u"]).ravel()) < 1e-12, law
             assert relerr(ctl.x, np.array(out["x_next"]).ravel()) < 1e-12, law
@@ -123,10 +123,10 @@ def test_c_matches_casadi(name, rng):
                 assert relerr(ctl.sigma, np.array(out["sigma"]).ravel()) < 1e-12
         plant = pkg.plant_params("standard-mismatch")
         pvals = {name_: np.array(getattr(plant, name_)[:]) for name_, _ in plant._fields_ if name_ != "seed"}
-        qdd, lam_p = pkg.plant(q, qd, u, plant)
-        p_ca = fns["plant"](q=q, qd=qd, u=u, **{k: pvals[k] for k in ("mass_scale", "payload", "viscous", "coulomb",
+        qddot, lam_p = pkg.plant(q, qdot, u, plant)
+        p_ca = fns["plant"](q=q, qdot=qdot, u=u, **{k: pvals[k] for k in ("mass_scale", "payload", "viscous", "coulomb",
                                                                        "coulomb_vel", "alpha", "beta")})
-        assert relerr(qdd, np.array(p_ca["qdd"]).ravel()) < 1e-12
+        assert relerr(qddot, np.array(p_ca["qddot"]).ravel()) < 1e-12
         assert relerr(lam_p, np.array(p_ca["lam"]).ravel()) < 1e-12
 
 
@@ -135,23 +135,23 @@ def python_simulation(task, fns, pkg, law, steps, dt, plant):
     defaults = gain_defaults(pkg)
     pv = {k: np.array(getattr(plant, k)[:]) for k in ("mass_scale", "payload", "viscous", "coulomb", "coulomb_vel",
                                                        "alpha", "beta")}
-    f_plant = lambda q, qd, u: [np.array(v).ravel() for v in fns["plant"](q, qd, u, *pv.values())]
-    q, qd = pkg.q0.copy(), pkg.qd0.copy()
+    f_plant = lambda q, qdot, u: [np.array(v).ravel() for v in fns["plant"](q, qdot, u, *pv.values())]
+    q, qdot = pkg.q0.copy(), pkg.qdot0.copy()
     ref0 = {k: np.array(v).ravel() for k, v in fns["refs"](t=0.0).items()}
     lam_meas = ref0["lamd"].copy()
-    x = np.array(fns[f"{law}_init"](q=q, qd=qd, lam=lam_meas, sigma0=np.zeros(task.nz + task.m),
+    x = np.array(fns[f"{law}_init"](q=q, qdot=qdot, lam=lam_meas, sigma0=np.zeros(task.nz + task.m),
                                     **{k: defaults[k] for k in INIT_INPUTS[4:]})["x0"]).ravel()
     log_q = []
     for k in range(steps):
         ref = {kk: np.array(v).ravel() for kk, v in fns["refs"](t=k * dt).items()}
-        args = dict(q=q, qd=qd, lam=lam_meas, x=x, dt=dt, **ref, **defaults)
+        args = dict(q=q, qdot=qdot, lam=lam_meas, x=x, dt=dt, **ref, **defaults)
         out = fns[law].call({kk: args[kk] for kk in LAW_INPUTS})
         u = np.array(out["u"]).ravel()
         x = np.array(out["x_next"]).ravel()
         log_q.append(q.copy())
-        q, qd = rk4_zoh(lambda qq, vv, uu: f_plant(qq, vv, uu)[0], q, qd, u, dt)
-        lam_meas = f_plant(q, qd, u)[1]
-    return np.array(log_q), q, qd
+        q, qdot = rk4_zoh(lambda qq, vv, uu: f_plant(qq, vv, uu)[0], q, qdot, u, dt)
+        lam_meas = f_plant(q, qdot, u)[1]
+    return np.array(log_q), q, qdot
 
 
 @pytest.mark.parametrize("name", ["planar2_wall", "ur5_table"])
@@ -175,21 +175,21 @@ def test_ctc_convenience_follows_the_task_feedforward(tmp_path):
     generate(task, str(tmp_path / "p"), check=False)
     pkg = load(str(tmp_path / "p"))
     ref = pkg.references(0.4)
-    ref["z1d_d"] = ref["z1d_d"] + 0.3  # a velocity error makes the two variants differ
-    q, qd = pkg.q0, pkg.qd0
-    u = pkg.ctc(q, qd, ref)
+    ref["z1d_dot"] = ref["z1d_dot"] + 0.3  # a velocity error makes the two variants differ
+    q, qdot = pkg.q0, pkg.qdot0
+    u = pkg.ctc(q, qdot, ref)
     for law in ("ctc_desired", "ctc"):
         c = pkg.controller(law)
-        c.reset(q, qd, ref["lamd"])
+        c.reset(q, qdot, ref["lamd"])
         if law == "ctc_desired":
-            assert np.array_equal(u, c.step(q, qd, ref["lamd"], ref, 1e-3))
+            assert np.array_equal(u, c.step(q, qdot, ref["lamd"], ref, 1e-3))
         else:
-            assert not np.allclose(u, c.step(q, qd, ref["lamd"], ref, 1e-3))
+            assert not np.allclose(u, c.step(q, qdot, ref["lamd"], ref, 1e-3))
 
 
 def test_any_urdf_arm_end_to_end_kinova_continuous_joints(tmp_path):
     """A task written in a few lines for an arm with continuous joints: check, generate, build, simulate."""
-    from hybridgen.consistency import check_task
+    from hybridgen.symbolic.consistency import check_task
     q0 = [0.0, 2.9, 1.3, -2.0, 1.4, 0.0]
     task = load_task({
         "name": "kinova_plane", "frame": "j2s6s200_end_effector",

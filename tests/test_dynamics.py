@@ -5,7 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from hybridgen.robot import EXAMPLE_ROBOTS, Robot, planar_arm
+from hybridgen.symbolic.robot import EXAMPLE_ROBOTS, Robot, planar_arm
 from conftest import relerr
 
 ROBOTS = sorted(EXAMPLE_ROBOTS) + ["planar2", "planar5"]

@@ -32,7 +32,7 @@ import numpy as np
 import pytest
 
 from hybridgen.runtime import build as runtime_build, load
-from hybridgen.scenarios import plant_scenario
+from hybridgen.interface import scenario as _scenario, status_code
 from conftest import ROOT, relerr
 
 _spec = importlib.util.spec_from_file_location("bench_embedded", os.path.join(ROOT, "bench", "embedded.py"))
@@ -45,12 +45,13 @@ HARNESS = os.path.join(ROOT, "tests", "c")
 ARM_SYSROOT = "/usr/arm-linux-gnueabihf"
 QEMU = ["qemu-arm", "-L", ARM_SYSROOT]
 HOST_CC, ARM_LINUX_CC = "cc", "arm-linux-gnueabihf-gcc"
-LOG_FIELDS = ("t", "q", "qd", "u", "lam", "lamd", "z1", "z1d", "z1_d", "z1d_d", "F", "sigma")   # api.h.j2 order
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
 
-# status codes of api.h.j2
-OK, ERR_NULL, ERR_NONFINITE, ERR_PARAM, ERR_SINGULAR, ERR_PERIOD, ERR_OUTPUT, ERR_KERNEL, ERR_LAW, ERR_SIZE = range(10)
+# status codes, from the one declaration
+(OK, ERR_NULL, ERR_NONFINITE, ERR_PARAM, ERR_SINGULAR, ERR_PERIOD, ERR_OUTPUT, ERR_KERNEL, ERR_LAW,
+ ERR_SIZE) = (status_code(n) for n in ("OK", "ERR_NULL", "ERR_NONFINITE", "ERR_PARAM", "ERR_SINGULAR", "ERR_PERIOD",
+                                      "ERR_OUTPUT", "ERR_KERNEL", "ERR_LAW", "ERR_SIZE"))
 
 # tool -> (how to detect it, Debian packages that provide it)
 TOOLS = {
@@ -211,16 +212,17 @@ class Raw:
         self.nq, self.nz, self.nlam, self.nsigma = spec["nq"], spec["nz"], spec["nlam"], spec["nsigma"]
         self.laws = [law["name"] for law in spec["laws"]]
         self.law_info = {law["name"]: law for law in spec["laws"]}
-        self.q0, self.qd0 = np.array(spec["q0"]), np.array(spec["qd0"])
+        self.q0, self.qdot0 = np.array(spec["q0"]), np.array(spec["qdot0"])
 
         def struct(name, fields):
             return type(name, (C.Structure,), {"_fields_": fields})
         self.Params = struct("params", [(p["name"], R * max(p["size"], 1)) for p in spec["params"]])
-        self.Ref = struct("ref", [(f, R * (self.nz if f.startswith("z") else self.nlam))
-                                  for f in ("z1d", "z1d_d", "z1d_dd", "lamd", "lamd_d")])
+        self.Ref = struct("ref", [(f["name"], R * f["size"]) for f in spec["ref_fields"]])
         self.State = struct("state", [("law", C.c_int), ("x", R * max(spec["nx_max"], 1))])
-        self.Plant = struct("plant", [(p["name"], R * p["size"]) for p in spec["plant_params"]] + [("seed", C.c_ulong)])
-        self.Log = struct("log", [(f, C.POINTER(R)) for f in LOG_FIELDS] + [("status", C.POINTER(C.c_int))])
+        self.Plant = struct("plant", [(p["name"], C.c_ulong if p["ctype"] == "ulong" else R * p["size"])
+                                      for p in spec["plant_params"]])
+        self.log_fields = [f["name"] for f in spec["log_fields"]]
+        self.Log = struct("log", [(f, C.POINTER(R)) for f in self.log_fields] + [("status", C.POINTER(C.c_int))])
         A, I, S = C.POINTER(R), C.c_int, C.POINTER
         protos = {
             "status_string": (C.c_char_p, [I]), "info": (C.c_char_p, []),
@@ -258,7 +260,7 @@ class Raw:
     def plant_params(self, scenario="nominal"):
         pp = self.Plant()
         self.fn["default_plant"](C.byref(pp))
-        for k, v in plant_scenario(scenario, self.spec).items():
+        for k, v in _scenario(scenario, self.spec["robot"]).items():
             buf = getattr(pp, k)
             v = np.asarray(v, dtype=float).reshape(-1)
             for i in range(len(buf)):
@@ -353,9 +355,9 @@ def replay_input(pkg, path, n=40, seed=5):
         t = 0.11 * k + 0.013
         ref = pkg.refs(t)
         q = pkg.q0 + 0.05 * rng.normal(size=pkg.nq)
-        qd = pkg.qd0 + 0.3 * rng.normal(size=pkg.nq)
+        qdot = pkg.qdot0 + 0.3 * rng.normal(size=pkg.nq)
         lam = ref["lamd"] + rng.normal(size=pkg.nlam)
-        vals = [t, *q, *qd, *lam, *ref["z1d"], *ref["z1d_d"], *ref["z1d_dd"], *ref["lamd"], *ref["lamd_d"],
+        vals = [t, *q, *qdot, *lam, *ref["z1d"], *ref["z1d_dot"], *ref["z1d_ddot"], *ref["lamd"], *ref["lamd_dot"],
                 pkg.spec["period"]]
         rows.append(" ".join("%.17g" % v for v in vals))
     with open(path, "w") as fh:
@@ -469,13 +471,13 @@ def test_replay_float_on_arm_error(name, builder, folder, work, say):
 
 
 def simulation_input(pkg, path, law, steps, plant="standard-mismatch"):
-    """Input of ``replay sim``: law, steps, dt, substeps, q0, qd0, sigma0 flag and values, plant struct."""
+    """Input of ``replay sim``: law, steps, dt, substeps, q0, qdot0, sigma0 flag and values, plant struct."""
     pp = pkg.plant_params(plant)
     vals = []
     for fname, _ in pkg.Plant._fields_:
         v = getattr(pp, fname)
         vals += [float(v)] if fname == "seed" else [float(x) for x in v]
-    row = [pkg.law_id(law), steps, pkg.spec["period"], pkg.spec["substeps"], *pkg.q0, *pkg.qd0, 0,
+    row = [pkg.law_id(law), steps, pkg.spec["period"], pkg.spec["substeps"], *pkg.q0, *pkg.qdot0, 0,
            *np.zeros(pkg.nsigma), *vals]
     with open(path, "w") as fh:
         fh.write(" ".join("%d" % v if isinstance(v, int) else "%.17g" % v for v in row) + "\n")
@@ -586,7 +588,7 @@ class Case:
         self.p = pkg.params()
         self.pp = pkg.plant_params("nominal")
         self.q = pkg.arr(pkg.q0 if q is None else q)
-        self.qd = pkg.arr(pkg.qd0)
+        self.qdot = pkg.arr(pkg.qdot0)
         self.lam = pkg.arr(np.array(self.ref.lamd[:]) + 0.3)
         self.u = pkg.arr(np.linspace(-1, 1, pkg.nq))
         self.sigma0 = pkg.arr(np.full(pkg.nsigma, 0.2))
@@ -596,13 +598,13 @@ class Case:
         c.pkg = self.pkg
         for k in ("ref", "p", "pp"):
             setattr(c, k, clone(getattr(self, k)))
-        for k in ("q", "qd", "lam", "u", "sigma0"):
+        for k in ("q", "qdot", "lam", "u", "sigma0"):
             setattr(c, k, getattr(self, k).copy())
         return c
 
     def state(self, law):
         s = self.pkg.State()
-        st = self.pkg.fn["law_reset"](self.pkg.law_id(law), C.byref(self.p), C.byref(s), *self.ptrs("q", "qd", "lam"),
+        st = self.pkg.fn["law_reset"](self.pkg.law_id(law), C.byref(self.p), C.byref(s), *self.ptrs("q", "qdot", "lam"),
                                        self.ptr(self.sigma0))
         assert st == OK
         return s
@@ -619,7 +621,7 @@ def law_step(c, s, dt=None, lam="lam", sigma=True):
     pkg = c.pkg
     u, sig = sentinel(pkg, pkg.nq), sentinel(pkg, pkg.nsigma)
     before = raw(s)
-    st = pkg.fn["law_step"](C.byref(c.p), C.byref(s), c.ptr(c.q), c.ptr(c.qd), c.ptr(getattr(c, lam) if lam else None),
+    st = pkg.fn["law_step"](C.byref(c.p), C.byref(s), c.ptr(c.q), c.ptr(c.qdot), c.ptr(getattr(c, lam) if lam else None),
                              C.byref(c.ref), pkg.spec["period"] if dt is None else dt, c.ptr(u),
                              c.ptr(sig) if sigma else None)
     untouched = (u.tobytes() == sentinel(pkg, pkg.nq).tobytes() and sig.tobytes() == sentinel(pkg, pkg.nsigma).tobytes()
@@ -627,10 +629,10 @@ def law_step(c, s, dt=None, lam="lam", sigma=True):
     return st, untouched, u
 
 
-def corruptions(c, law=None, what=("q", "qd", "lam", "ref", "p", "x")):
+def corruptions(c, law=None, what=("q", "qdot", "lam", "ref", "p", "x")):
     """Every input element position: yields (label, setter(case, state, value))."""
     pkg = c.pkg
-    for arr, n in (("q", pkg.nq), ("qd", pkg.nq), ("lam", pkg.nlam), ("u", pkg.nq), ("sigma0", pkg.nsigma)):
+    for arr, n in (("q", pkg.nq), ("qdot", pkg.nq), ("lam", pkg.nlam), ("u", pkg.nq), ("sigma0", pkg.nsigma)):
         if arr in what:
             for i in range(n):
                 yield f"{arr}[{i}]", (lambda cc, s, v, arr=arr, i=i: getattr(cc, arr).__setitem__(i, v))
@@ -676,12 +678,12 @@ def test_nonfinite_inputs_law_step_and_ctc(name, real, folder, say):
             st, untouched, _ = law_step(base, clone(s0), dt=v)
             assert st == ERR_NONFINITE and untouched, (law, "dt", v, st)
     # <p>_ctc
-    for label, set_bad in corruptions(base, None, ("q", "qd", "ref", "p")):
+    for label, set_bad in corruptions(base, None, ("q", "qdot", "ref", "p")):
         for v in BAD:
             c = base.copy()
             set_bad(c, None, v)
             u = sentinel(pkg, pkg.nq)
-            st = pkg.fn["ctc"](C.byref(c.p), c.ptr(c.q), c.ptr(c.qd), C.byref(c.ref), c.ptr(u))
+            st = pkg.fn["ctc"](C.byref(c.p), c.ptr(c.q), c.ptr(c.qdot), C.byref(c.ref), c.ptr(u))
             count += 1
             assert st == ERR_NONFINITE, (label, v, st)
             assert u.tobytes() == sentinel(pkg, pkg.nq).tobytes(), f"ctc wrote u on error ({label})"
@@ -695,9 +697,9 @@ def test_nonfinite_inputs_other_functions(name, real, folder):
     require("cc")
     pkg = Raw.of(folder(name, real))
     base = Case(pkg)
-    # law_reset: q, qd, lam (laws with a state), sigma0, params -> state untouched
+    # law_reset: q, qdot, lam (laws with a state), sigma0, params -> state untouched
     for law in pkg.laws:
-        what = ("q", "qd", "sigma0", "p") + (("lam",) if pkg.law_info[law]["nx"] > 0 else ())
+        what = ("q", "qdot", "sigma0", "p") + (("lam",) if pkg.law_info[law]["nx"] > 0 else ())
         for label, set_bad in corruptions(base, None, what):
             for v in BAD:
                 c = base.copy()
@@ -705,24 +707,24 @@ def test_nonfinite_inputs_other_functions(name, real, folder):
                 s = pkg.State()
                 C.memset(C.addressof(s), SENT, C.sizeof(s))
                 before = raw(s)
-                st = pkg.fn["law_reset"](pkg.law_id(law), C.byref(c.p), C.byref(s), *c.ptrs("q", "qd", "lam", "sigma0"))
+                st = pkg.fn["law_reset"](pkg.law_id(law), C.byref(c.p), C.byref(s), *c.ptrs("q", "qdot", "lam", "sigma0"))
                 assert st == ERR_NONFINITE and raw(s) == before, (law, label, v, st)
-    # coordinates: q, qd
-    for label, set_bad in corruptions(base, None, ("q", "qd")):
+    # coordinates: q, qdot
+    for label, set_bad in corruptions(base, None, ("q", "qdot")):
         for v in BAD:
             c = base.copy()
             set_bad(c, None, v)
             outs = [sentinel(pkg, n) for n in (pkg.nz, pkg.nz, pkg.nlam)]
-            st = pkg.fn["coordinates"](*c.ptrs("q", "qd"), *[c.ptr(o) for o in outs])
+            st = pkg.fn["coordinates"](*c.ptrs("q", "qdot"), *[c.ptr(o) for o in outs])
             assert st == ERR_NONFINITE, (label, v, st)
             assert all(o.tobytes() == sentinel(pkg, o.size).tobytes() for o in outs), label
-    # plant: q, qd, u, plant parameters
-    for label, set_bad in corruptions(base, None, ("q", "qd", "u", "pp")):
+    # plant: q, qdot, u, plant parameters
+    for label, set_bad in corruptions(base, None, ("q", "qdot", "u", "pp")):
         for v in BAD:
             c = base.copy()
             set_bad(c, None, v)
             outs = [sentinel(pkg, pkg.nq), sentinel(pkg, pkg.nlam)]
-            st = pkg.fn["plant"](C.byref(c.pp), *c.ptrs("q", "qd", "u"), *[c.ptr(o) for o in outs])
+            st = pkg.fn["plant"](C.byref(c.pp), *c.ptrs("q", "qdot", "u"), *[c.ptr(o) for o in outs])
             assert st == ERR_NONFINITE, (label, v, st)
             assert all(o.tobytes() == sentinel(pkg, o.size).tobytes() for o in outs), label
     # references: t
@@ -733,17 +735,17 @@ def test_nonfinite_inputs_other_functions(name, real, folder):
         assert pkg.fn["references"](v, C.byref(r)) == ERR_NONFINITE and raw(r) == before
 
 
-def simulate_raw(c, law="vsc", dt=None, substeps=1, steps=5, sigma0=None, q0=None, qd0=None):
+def simulate_raw(c, law="vsc", dt=None, substeps=1, steps=5, sigma0=None, q0=None, qdot0=None):
     """<p>_simulate with sentinel-filled log arrays: (status, done, log untouched?, arrays)."""
     pkg = c.pkg
-    sizes = {"t": 1, "q": pkg.nq, "qd": pkg.nq, "u": pkg.nq, "lam": pkg.nlam, "lamd": pkg.nlam, "z1": pkg.nz,
-             "z1d": pkg.nz, "z1_d": pkg.nz, "z1d_d": pkg.nz, "F": pkg.nlam, "sigma": pkg.nsigma}
+    sizes = {"t": 1, "q": pkg.nq, "qdot": pkg.nq, "u": pkg.nq, "lam": pkg.nlam, "lamd": pkg.nlam, "z1": pkg.nz,
+             "z1d": pkg.nz, "z1_dot": pkg.nz, "z1d_dot": pkg.nz, "F": pkg.nlam, "sigma": pkg.nsigma}
     arrays = {k: sentinel(pkg, max(steps, 1) * n) for k, n in sizes.items()}
     status = np.frombuffer(bytes([SENT]) * 4 * max(steps, 1), dtype=np.intc).copy()
     log = pkg.Log(**{k: c.ptr(a) for k, a in arrays.items()}, status=status.ctypes.data_as(C.POINTER(C.c_int)))
     done = C.c_int(-7)
     st = pkg.fn["simulate"](pkg.law_id(law) if isinstance(law, str) else law, C.byref(c.p), C.byref(c.pp),
-                             c.ptr(c.q if q0 is None else q0), c.ptr(c.qd if qd0 is None else qd0), c.ptr(sigma0),
+                             c.ptr(c.q if q0 is None else q0), c.ptr(c.qdot if qdot0 is None else qdot0), c.ptr(sigma0),
                              pkg.spec["period"] if dt is None else dt, substeps, steps, C.byref(log), C.byref(done))
     untouched = all(a.tobytes() == sentinel(pkg, a.size).tobytes() for a in arrays.values()) and \
         status.tobytes() == bytes([SENT]) * status.nbytes
@@ -758,7 +760,7 @@ def test_nonfinite_inputs_simulate(name, folder):
     st, done, _, _, status = simulate_raw(base)
     assert st == OK and done == 5 and not status.any()
     for law in pkg.laws:
-        for label, set_bad in corruptions(base, None, ("q", "qd", "sigma0", "p", "pp")):
+        for label, set_bad in corruptions(base, None, ("q", "qdot", "sigma0", "p", "pp")):
             for v in BAD:
                 c = base.copy()
                 set_bad(c, None, v)
@@ -771,8 +773,8 @@ def test_nonfinite_inputs_simulate(name, folder):
 
 def singular_configuration(name, q0):
     """A configuration where S = [S1; J] is singular: a root of det S(q) along one joint from q0."""
-    from hybridgen.consistency import NumericTask
-    from hybridgen.task import load_task
+    from hybridgen.symbolic.consistency import NumericTask
+    from hybridgen.symbolic.task import load_task
     nt = NumericTask(load_task(name))
 
     def det(q):
@@ -821,9 +823,9 @@ def test_singular_S_is_refused(name, real, folder, say):
         assert st == ERR_SINGULAR, (law, st, pkg.status_string(st))
         assert untouched, f"{law}: outputs written although S is singular"
     u = sentinel(pkg, pkg.nq)
-    assert pkg.fn["ctc"](C.byref(c.p), c.ptr(c.q), c.ptr(c.qd), C.byref(c.ref), c.ptr(u)) == ERR_SINGULAR
+    assert pkg.fn["ctc"](C.byref(c.p), c.ptr(c.q), c.ptr(c.qdot), C.byref(c.ref), c.ptr(u)) == ERR_SINGULAR
     assert u.tobytes() == sentinel(pkg, pkg.nq).tobytes()
-    st, done, _, _, status = simulate_raw(c, "ctc", q0=c.q, qd0=np.zeros(pkg.nq, pkg.dtype))
+    st, done, _, _, status = simulate_raw(c, "ctc", q0=c.q, qdot0=np.zeros(pkg.nq, pkg.dtype))
     assert st == ERR_SINGULAR and done == 0 and status[0] == ERR_SINGULAR
     say(f"{name} {real}: S singular at q = {np.round(q, 6).tolist()} (sigma_min/sigma_max {rc:.1e}) -> "
         f"ERR_SINGULAR from every law, ctc and simulate; outputs untouched")
@@ -864,7 +866,7 @@ def test_out_of_range_parameters_null_and_bad_ids(name, folder):
                 st, untouched, _ = law_step(c, base.state(law))
                 assert st == ERR_PARAM and untouched, (law, field, i, st)
                 s = pkg.State()
-                assert fn["law_reset"](pkg.law_id(law), C.byref(c.p), C.byref(s), *c.ptrs("q", "qd", "lam"), None) == ERR_PARAM
+                assert fn["law_reset"](pkg.law_id(law), C.byref(c.p), C.byref(s), *c.ptrs("q", "qdot", "lam"), None) == ERR_PARAM
             assert simulate_raw(c, "vsc")[:3] == (ERR_PARAM, 0, True)
     # plant parameters
     for field, bad in (("mass_scale", 0.0), ("viscous", -0.1), ("coulomb", -1.0), ("torque_limit", -1.0),
@@ -872,26 +874,26 @@ def test_out_of_range_parameters_null_and_bad_ids(name, folder):
         c = base.copy()
         getattr(c.pp, field)[0] = bad
         outs = [sentinel(pkg, pkg.nq), sentinel(pkg, pkg.nlam)]
-        assert fn["plant"](C.byref(c.pp), *c.ptrs("q", "qd", "u"), *[c.ptr(o) for o in outs]) == ERR_PARAM, field
+        assert fn["plant"](C.byref(c.pp), *c.ptrs("q", "qdot", "u"), *[c.ptr(o) for o in outs]) == ERR_PARAM, field
         assert outs[0].tobytes() == sentinel(pkg, pkg.nq).tobytes()
         assert simulate_raw(c, "ctc")[:3] == (ERR_PARAM, 0, True), field
     # NULL pointers
     c = base.copy()
     s = c.state("vsc")
     u = sentinel(pkg, pkg.nq)
-    args = [C.byref(c.p), C.byref(s), c.ptr(c.q), c.ptr(c.qd), c.ptr(c.lam), C.byref(c.ref), 1e-3, c.ptr(u), None]
+    args = [C.byref(c.p), C.byref(s), c.ptr(c.q), c.ptr(c.qdot), c.ptr(c.lam), C.byref(c.ref), 1e-3, c.ptr(u), None]
     for i in (0, 1, 2, 3, 4, 5, 7):
         a = list(args)
         a[i] = None
         assert fn["law_step"](*a) == ERR_NULL, i
     assert u.tobytes() == sentinel(pkg, pkg.nq).tobytes()
     assert law_step(c, c.state("ctc"), lam=None, sigma=False)[0] == OK   # lam and sigma are optional for CTC
-    assert fn["ctc"](None, c.ptr(c.q), c.ptr(c.qd), C.byref(c.ref), c.ptr(u)) == ERR_NULL
-    assert fn["ctc"](C.byref(c.p), c.ptr(c.q), c.ptr(c.qd), C.byref(c.ref), None) == ERR_NULL
-    assert fn["law_reset"](pkg.law_id("vsc"), C.byref(c.p), C.byref(s), c.ptr(c.q), c.ptr(c.qd), None, None) == ERR_NULL
-    assert fn["coordinates"](None, c.ptr(c.qd), None, None, None) == ERR_NULL
-    assert fn["coordinates"](c.ptr(c.q), c.ptr(c.qd), None, None, None) == OK
-    assert fn["plant"](None, *c.ptrs("q", "qd", "u"), None, None) == ERR_NULL
+    assert fn["ctc"](None, c.ptr(c.q), c.ptr(c.qdot), C.byref(c.ref), c.ptr(u)) == ERR_NULL
+    assert fn["ctc"](C.byref(c.p), c.ptr(c.q), c.ptr(c.qdot), C.byref(c.ref), None) == ERR_NULL
+    assert fn["law_reset"](pkg.law_id("vsc"), C.byref(c.p), C.byref(s), c.ptr(c.q), c.ptr(c.qdot), None, None) == ERR_NULL
+    assert fn["coordinates"](None, c.ptr(c.qdot), None, None, None) == ERR_NULL
+    assert fn["coordinates"](c.ptr(c.q), c.ptr(c.qdot), None, None, None) == OK
+    assert fn["plant"](None, *c.ptrs("q", "qdot", "u"), None, None) == ERR_NULL
     assert fn["references"](0.0, None) == ERR_NULL
     assert fn["check_params"](None) == ERR_NULL
     # law ids, step counts
@@ -899,13 +901,13 @@ def test_out_of_range_parameters_null_and_bad_ids(name, folder):
         s = c.state("vsc")
         s.law = law
         assert law_step(c, s)[:2] == (ERR_LAW, True)
-        assert fn["law_reset"](law, C.byref(c.p), C.byref(pkg.State()), *c.ptrs("q", "qd", "lam"), None) == ERR_LAW
+        assert fn["law_reset"](law, C.byref(c.p), C.byref(pkg.State()), *c.ptrs("q", "qdot", "lam"), None) == ERR_LAW
         assert simulate_raw(c, law)[:3] == (ERR_LAW, 0, True)
     for steps, sub in ((0, 1), (-1, 1), (3, 0), (3, -2)):
         assert simulate_raw(c, "vsc", steps=steps, substeps=sub)[:3] == (ERR_SIZE, 0, True)
     # overflowing (finite) inputs: a documented error, outputs untouched
     c = base.copy()
-    c.qd[0] = 1e200                       # Coriolis terms overflow
+    c.qdot[0] = 1e200                       # Coriolis terms overflow
     for law in pkg.laws:
         st, untouched, _ = law_step(c, base.state(law))
         assert st == ERR_OUTPUT and untouched, (law, st)
@@ -967,17 +969,17 @@ def test_valgrind_simulate(name, builder, folder, work, say):
 TWO = ["planar2_wall", "ur5_table"]
 
 
-def closed_loop(pkg, ctrl, q, qd, steps, plant):
+def closed_loop(pkg, ctrl, q, qdot, steps, plant):
     """Step a controller against the package's plant (semi-implicit Euler); all outputs."""
     dt = pkg.spec["period"]
     lam = pkg.references(0.0)["lamd"]
-    q, qd = np.array(q, float), np.array(qd, float)
+    q, qdot = np.array(q, float), np.array(qdot, float)
     for k in range(steps):
         ref = pkg.references(k * dt)
-        u = ctrl.step(q, qd, lam, ref, dt)
-        qdd, lam = pkg.plant(q, qd, u, plant)
-        qd = qd + dt * qdd
-        q = q + dt * qd
+        u = ctrl.step(q, qdot, lam, ref, dt)
+        qddot, lam = pkg.plant(q, qdot, u, plant)
+        qdot = qdot + dt * qddot
+        q = q + dt * qdot
         yield np.concatenate([u, ctrl.sigma, ctrl.x, q])
 
 
@@ -990,18 +992,18 @@ def test_two_instances_and_two_packages_in_one_process(folder, say):
     for n, pkg in pkgs.items():
         for inst in range(2):
             q = pkg.q0 + 0.01 * inst * np.arange(1, pkg.nq + 1)
-            setups.append((n, inst, q, pkg.qd0.copy()))
+            setups.append((n, inst, q, pkg.qdot0.copy()))
 
-    def fresh(n, q, qd):
+    def fresh(n, q, qdot):
         pkg = pkgs[n]
         ctrl = pkg.controller("vsc")
-        ctrl.reset(q, qd, pkg.references(0.0)["lamd"])
-        return closed_loop(pkg, ctrl, q, qd, steps, pkg.plant_params("standard-mismatch"))
+        ctrl.reset(q, qdot, pkg.references(0.0)["lamd"])
+        return closed_loop(pkg, ctrl, q, qdot, steps, pkg.plant_params("standard-mismatch"))
 
     alone = {}
-    for n, inst, q, qd in setups:
-        alone[(n, inst)] = np.array(list(fresh(n, q, qd)))
-    gens = {(n, inst): fresh(n, q, qd) for n, inst, q, qd in setups}
+    for n, inst, q, qdot in setups:
+        alone[(n, inst)] = np.array(list(fresh(n, q, qdot)))
+    gens = {(n, inst): fresh(n, q, qdot) for n, inst, q, qdot in setups}
     inter = {k: [] for k in gens}
     for _ in range(steps):                       # all four controllers, one step each in turn
         for k in reversed(list(gens)):

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from hybridgen import cli
-from hybridgen.consistency import NumericTask, check_task, project
+from hybridgen.symbolic.consistency import NumericTask, check_task, project
 from hybridgen.errors import (ConstraintError, ConvergenceError, ExpressionError, FrameError, HybridgenError,
                               RobotError, SingularityError, TaskError, UnsupportedJointError)
-from hybridgen.robot import EXAMPLE_ROBOTS, Robot
-from hybridgen.task import TASKS_DIR, load_task
+from hybridgen.symbolic.robot import EXAMPLE_ROBOTS, Robot
+from hybridgen.symbolic.task import TASKS_DIR, load_task
 
 BASE_PATH = os.path.join(TASKS_DIR, "planar2_wall.toml")
 with open(BASE_PATH, encoding="utf-8") as _fh:
@@ -680,7 +680,7 @@ def test_cli_check_fails_on_sampling(tmp_path, capsys):
 
 
 def test_unknown_robot_key_is_refused():
-    from hybridgen.robot import load_robot
+    from hybridgen.symbolic.robot import load_robot
     with pytest.raises(RobotError, match="lenghts"):
         load_robot({"name": "planar", "n": 2, "lenghts": [1.0, 1.0]})
 

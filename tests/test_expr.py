@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hybridgen.errors import DimensionError, ExpressionError
-from hybridgen.expr import CONSTANTS, FUNCTIONS, MAX_LENGTH, names_used, parse
+from hybridgen.spec.expr import CONSTANTS, FUNCTIONS, MAX_LENGTH, names_used, parse
 
 RNG = np.random.default_rng(12345)
 

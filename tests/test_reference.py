@@ -10,11 +10,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from hybridgen.coordinates import Coordinate, ExpressionCoordinate
-from hybridgen.gains import Gains
-from hybridgen.reference import ReferenceLaws
+from hybridgen.symbolic.coordinates import Coordinate, ExpressionCoordinate
+from hybridgen.spec.gains import Gains
+from hybridgen.oracle.reference import ReferenceLaws
 from hybridgen.runtime import load
-from hybridgen.task import task_names
+from hybridgen.symbolic.task import task_names
 from conftest import ROOT, relerr
 from helpers import admissible_states, numeric_task
 
@@ -43,7 +43,7 @@ def spec_gains(pkg):
             k = int(round(np.sqrt(p["size"])))
             a = a.reshape(k, k, order="F")
         values[p["name"]] = a
-    return Gains(**{f.name: values[f.name] for f in dataclasses.fields(Gains)})
+    return Gains(**{k: values[k] for k in Gains.DEFAULTS})
 
 
 def states(nt, seed):
@@ -59,16 +59,16 @@ def vec(f, *args):
 def test_geometry_matches_casadi(name):
     nt, ops, R, _, _ = setup(name)
     nz = nt.task.nz
-    for _, q, qd in states(nt, 1):
-        g = R.geometry(q, qd)
+    for _, q, qdot in states(nt, 1):
+        g = R.geometry(q, qdot)
         s = vec(nt.s, q)
         assert relerr(g.F, vec(ops["F"], q)) < TOL_GEO
         assert relerr(g.F, s[nz:]) < TOL_GEO
         assert relerr(g.s1, s[:nz]) < TOL_GEO
         assert relerr(g.J, np.array(nt.J(q))) < TOL_GEO
-        assert relerr(g.Jdot_qd, vec(ops["Jdot_qd"], q, qd)) < TOL_GEO
+        assert relerr(g.Jdot_qdot, vec(ops["Jdot_qdot"], q, qdot)) < TOL_GEO
         assert relerr(g.S1, np.array(ops["S1"](q))) < TOL_GEO
-        assert relerr(g.S1dot_qd, vec(ops["S1dot_qd"], q, qd)) < TOL_GEO
+        assert relerr(g.S1dot_qdot, vec(ops["S1dot_qdot"], q, qdot)) < TOL_GEO
         assert relerr(g.S, np.array(ops["S"](q))) < TOL_GEO
 
 
@@ -78,22 +78,22 @@ def test_jdot_times_matches_casadi(name):
     nt, _, R, _, _ = setup(name)
     M = nt.model
     w = ca.SX.sym("w", nt.task.n)
-    f = ca.Function("jdt", [M.q, M.qd, w], [M.jdot_times(w)])
+    f = ca.Function("jdt", [M.q, M.qdot, w], [M.jdot_times(w)])
     rng = np.random.default_rng(2)
-    for _, q, qd in states(nt, 2):
+    for _, q, qdot in states(nt, 2):
         wv = rng.normal(size=nt.task.n)
-        assert relerr(R.jdot_times(q, qd, wv), vec(f, q, qd, wv)) < TOL_GEO
-        assert relerr(R.jdot_times(q, qd, qd), R.geometry(q, qd).Jdot_qd) < TOL_GEO
+        assert relerr(R.jdot_times(q, qdot, wv), vec(f, q, qdot, wv)) < TOL_GEO
+        assert relerr(R.jdot_times(q, qdot, qdot), R.geometry(q, qdot).Jdot_qdot) < TOL_GEO
 
 
 @pytest.mark.parametrize("name", TASKS)
 def test_references_and_coordinates_match_c(name):
     nt, _, R, pkg, _ = setup(name)
-    for t, q, qd in states(nt, 3):
+    for t, q, qdot in states(nt, 3):
         ref, ref_c = R.references(t), pkg.references(t)
         for k in ref_c:
             assert relerr(ref[k], ref_c[k]) < TOL_C, k
-        for a, b in zip(R.coordinates(q, qd), pkg.coordinates(q, qd)):
+        for a, b in zip(R.coordinates(q, qdot), pkg.coordinates(q, qdot)):
             assert relerr(a, b) < TOL_C
 
 
@@ -103,11 +103,11 @@ def test_ctc_matches_c(name):
     nt, _, R, pkg, gains = setup(name)
     rng = np.random.default_rng(4)
     params = pkg.params()
-    for t, q, qd in states(nt, 4):
+    for t, q, qdot in states(nt, 4):
         ref = pkg.references(t)
         ref["z1d"] = ref["z1d"] + 0.01 * rng.normal(size=nt.task.nz)   # non-zero tracking error
-        ref["z1d_d"] = ref["z1d_d"] + 0.1 * rng.normal(size=nt.task.nz)
-        assert relerr(R.ctc(q, qd, ref, gains), pkg.ctc(q, qd, ref, params)) < TOL_C
+        ref["z1d_dot"] = ref["z1d_dot"] + 0.1 * rng.normal(size=nt.task.nz)
+        assert relerr(R.ctc(q, qdot, ref, gains), pkg.ctc(q, qdot, ref, params)) < TOL_C
 
 
 @pytest.mark.parametrize("name", TASKS)
@@ -117,15 +117,15 @@ def test_ctc_desired_matches_c(name):
     ctrl = pkg.controller("ctc_desired", pkg.params())
     m = nt.task.m
     ctrl.reset(nt.task.q_guess, np.zeros(nt.task.n), np.zeros(m))
-    for t, q, qd in states(nt, 5):
+    for t, q, qdot in states(nt, 5):
         ref = pkg.references(t)
         ref["z1d"] = ref["z1d"] + 0.01 * rng.normal(size=nt.task.nz)
-        ref["z1d_d"] = ref["z1d_d"] + 0.1 * rng.normal(size=nt.task.nz)
-        u_c = ctrl.step(q, qd, np.zeros(m), ref, dt=1e-3)
-        u = R.ctc_desired(q, qd, ref, gains)
+        ref["z1d_dot"] = ref["z1d_dot"] + 0.1 * rng.normal(size=nt.task.nz)
+        u_c = ctrl.step(q, qdot, np.zeros(m), ref, dt=1e-3)
+        u = R.ctc_desired(q, qdot, ref, gains)
         assert relerr(u, u_c) < TOL_C
-        # the feed-forward difference is exercised (qd_des != qd), not trivially zero
-        assert relerr(u, R.ctc(q, qd, ref, gains)) > 1e-8
+        # the feed-forward difference is exercised (qdot_des != qdot), not trivially zero
+        assert relerr(u, R.ctc(q, qdot, ref, gains)) > 1e-8
 
 
 @pytest.mark.parametrize("layer", [False, True], ids=["sgn", "boundary_layer"])
@@ -137,21 +137,21 @@ def test_vsc_step_matches_c(name, layer):
     if layer:
         phi1, phi2 = rng.uniform(0.05, 1.0, nz), rng.uniform(0.05, 1.0, m)
         params = pkg.params(phi1=phi1, phi2=phi2)
-        gains = dataclasses.replace(gains, phi1=phi1, phi2=phi2)
+        gains = gains.replace(phi1=phi1, phi2=phi2)
     else:
         params = pkg.params()
     ctrl = pkg.controller("vsc", params)
     ctrl.reset(nt.task.q_guess, np.zeros(nt.task.n), np.zeros(m))
     inside = outside = 0
-    for t, q, qd in states(nt, 6 + layer):
+    for t, q, qdot in states(nt, 6 + layer):
         ref = pkg.references(t)
         lam = ref["lamd"] + rng.normal(size=m)
         x = np.concatenate([0.5 * rng.normal(size=nz), 0.5 * rng.normal(size=m), ref["lamd"] + rng.normal(size=m)])
         for i, xi in enumerate(x):
             ctrl.state.x[i] = xi
         dt = rng.uniform(1e-4, 2e-3)
-        u_c = ctrl.step(q, qd, lam, ref, dt=dt)
-        u, x_next, sigma = R.vsc_step(q, qd, lam, ref, x, dt, gains)
+        u_c = ctrl.step(q, qdot, lam, ref, dt=dt)
+        u, x_next, sigma = R.vsc_step(q, qdot, lam, ref, x, dt, gains)
         assert relerr(u, u_c) < TOL_C
         assert relerr(x_next, ctrl.x) < TOL_C
         assert relerr(sigma, ctrl.sigma) < TOL_C
@@ -169,13 +169,13 @@ def test_vsc_init_matches_c(name):
     nz, m = nt.task.nz, nt.task.m
     rng = np.random.default_rng(8)
     ctrl = pkg.controller("vsc", pkg.params())
-    for k, (t, q, qd) in enumerate(states(nt, 8)):
+    for k, (t, q, qdot) in enumerate(states(nt, 8)):
         lam = pkg.references(t)["lamd"] + rng.normal(size=m)
         sigma0 = None if k % 2 else rng.normal(size=nz + m)
-        ctrl.reset(q, qd, lam, sigma0)
-        assert relerr(R.vsc_init(q, qd, lam, sigma0, gains), ctrl.x) < TOL_C
+        ctrl.reset(q, qdot, lam, sigma0)
+        assert relerr(R.vsc_init(q, qdot, lam, sigma0, gains), ctrl.x) < TOL_C
         # starting there gives sigma = sigma0 at the same state
-        _, _, sigma = R.vsc_step(q, qd, lam, pkg.references(t), ctrl.x, 1e-3, gains)
+        _, _, sigma = R.vsc_step(q, qdot, lam, pkg.references(t), ctrl.x, 1e-3, gains)
         assert relerr(sigma, np.zeros(nz + m) if sigma0 is None else sigma0) < 1e-12
 
 
@@ -193,23 +193,23 @@ def test_non_default_gains_match_c(name):
     params = pkg.params(**values)
     flat = dict(values, As1=values["As1"].reshape(-1, order="F"), As2=values["As2"].reshape(-1, order="F"))
     ctrl = pkg.controller("vsc", params)
-    for t, q, qd in states(nt, 9)[:5]:
+    for t, q, qdot in states(nt, 9)[:5]:
         ref = pkg.references(t)
         lam = ref["lamd"] + rng.normal(size=m)
-        ctrl.reset(q, qd, lam, rng.normal(size=nz + m))
+        ctrl.reset(q, qdot, lam, rng.normal(size=nz + m))
         x = ctrl.x
-        u_c = ctrl.step(q, qd, lam, ref, dt=1e-3)
+        u_c = ctrl.step(q, qdot, lam, ref, dt=1e-3)
         for gains in (Gains.from_values(nz, m, values), flat):
-            u, x_next, sigma = R.vsc_step(q, qd, lam, ref, x, 1e-3, gains)
+            u, x_next, sigma = R.vsc_step(q, qdot, lam, ref, x, 1e-3, gains)
             assert relerr(u, u_c) < TOL_C
             assert relerr(x_next, ctrl.x) < TOL_C
             assert relerr(sigma, ctrl.sigma) < TOL_C
-            assert relerr(R.ctc(q, qd, ref, gains), pkg.ctc(q, qd, ref, params)) < TOL_C
+            assert relerr(R.ctc(q, qdot, ref, gains), pkg.ctc(q, qdot, ref, params)) < TOL_C
 
 
 # ------------------------------------------------------------------ independence and errors
 def test_reference_module_does_not_use_casadi():
-    path = os.path.join(ROOT, "hybridgen", "reference.py")
+    path = os.path.join(ROOT, "hybridgen", "oracle", "reference.py")
     with open(path) as fh:
         tree = ast.parse(fh.read())
     imported = set()
@@ -219,8 +219,8 @@ def test_reference_module_does_not_use_casadi():
         elif isinstance(node, ast.ImportFrom):
             imported.add(("." * node.level) + (node.module or ""))
     assert not any("casadi" in i for i in imported), imported
-    assert imported <= {"__future__", "ast", "math", "dataclasses", "numpy", "pinocchio", ".gains"}, imported
-    code = "import sys, hybridgen.reference; sys.exit(1 if 'casadi' in sys.modules else 0)"
+    assert imported <= {"__future__", "ast", "math", "dataclasses", "numpy", "pinocchio", "hybridgen.spec.gains"}, imported
+    code = "import sys, hybridgen.oracle.reference; sys.exit(1 if 'casadi' in sys.modules else 0)"
     assert subprocess.run([sys.executable, "-c", code], cwd=ROOT).returncode == 0
 
 
@@ -246,15 +246,15 @@ def test_expression_jets_match_casadi():
             "+ hypot(p[0], p[1]) + tanh(q[2]) * pow(1.5, y) + log(2 + r11) + abs(x - 10)")
     task = dataclasses.replace(nt.task, coordinates=[ExpressionCoordinate(expression=expr),
                                                      nt.task.coordinates[1]])
-    from hybridgen.consistency import NumericTask
+    from hybridgen.symbolic.consistency import NumericTask
     nt2 = NumericTask(task)
     ops = nt2.model.operators()
     R = ReferenceLaws(task)
-    for _, q, qd in states(nt, 10)[:5]:
-        g = R.geometry(q, qd)
+    for _, q, qdot in states(nt, 10)[:5]:
+        g = R.geometry(q, qdot)
         assert relerr(g.s1, vec(nt2.s, q)[:task.nz]) < TOL_GEO
         assert relerr(g.S1, np.array(ops["S1"](q))) < TOL_GEO
-        assert relerr(g.S1dot_qd, vec(ops["S1dot_qd"], q, qd)) < TOL_GEO
+        assert relerr(g.S1dot_qdot, vec(ops["S1dot_qdot"], q, qdot)) < TOL_GEO
 
 
 VARIANTS = {
@@ -276,23 +276,23 @@ VARIANTS = {
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 def test_other_term_types_match_casadi(variant):
     """Constraint and coordinate types not used by the shipped tasks (F, J and drifts at any state)."""
-    from hybridgen.constraint import Stack, make_constraint
-    from hybridgen.coordinates import make_coordinate
-    from hybridgen.projection import TaskModel
+    from hybridgen.symbolic.constraint import Stack, make_constraint
+    from hybridgen.symbolic.coordinates import make_coordinate
+    from hybridgen.symbolic.projection import TaskModel
     cons, coords = VARIANTS[variant]
     base = numeric_task("ur5_table").task
     task = dataclasses.replace(base, constraint=Stack(parts=[make_constraint(k, **p) for k, p in cons]),
                                coordinates=[make_coordinate(k, **p) for k, p in coords])
     M = TaskModel(task)
-    f = ca.Function("f", [M.q, M.qd], [M.F, M.J, M.Jdot_qd, M.s1, M.S1, M.S1dot_qd])
+    f = ca.Function("f", [M.q, M.qdot], [M.F, M.J, M.Jdot_qdot, M.s1, M.S1, M.S1dot_qdot])
     R = ReferenceLaws(task)
     rng = np.random.default_rng(12)
     for _ in range(10):
-        q, qd = rng.uniform(-2, 2, task.n), rng.normal(size=task.n)
-        g = R.geometry(q, qd)
-        for mine, theirs in zip((g.F, g.J, g.Jdot_qd, g.s1, g.S1, g.S1dot_qd), f(q, qd)):
+        q, qdot = rng.uniform(-2, 2, task.n), rng.normal(size=task.n)
+        g = R.geometry(q, qdot)
+        for mine, theirs in zip((g.F, g.J, g.Jdot_qdot, g.s1, g.S1, g.S1dot_qdot), f(q, qdot)):
             theirs = np.array(theirs, dtype=float)
             assert relerr(mine, theirs.reshape(mine.shape)) < TOL_GEO
         w = rng.normal(size=task.n)
-        jdt = ca.Function("jdt", [M.q, M.qd], [M.jdot_times(ca.DM(w))])
-        assert relerr(R.jdot_times(q, qd, w), vec(jdt, q, qd)) < TOL_GEO
+        jdt = ca.Function("jdt", [M.q, M.qdot], [M.jdot_times(ca.DM(w))])
+        assert relerr(R.jdot_times(q, qdot, w), vec(jdt, q, qdot)) < TOL_GEO

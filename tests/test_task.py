@@ -16,14 +16,14 @@ import pytest
 from hybridgen.errors import UnsupportedJointError
 
 from hybridgen import cli
-from hybridgen.constraint import (CONSTRAINTS, AxisAlignment, Cylinder, Expression, FrameKinematics, Line, Plane,
+from hybridgen.symbolic.constraint import (CONSTRAINTS, AxisAlignment, Cylinder, Expression, FrameKinematics, Line, Plane,
                                   Point, Sphere, Stack, make_constraint, orthonormal_complement)
-from hybridgen.consistency import NumericTask, check_task, initial_state, project
-from hybridgen.coordinates import (COORDINATES, CylinderCoordinate, ExpressionCoordinate, JointCoordinate,
+from hybridgen.symbolic.consistency import NumericTask, check_task, initial_state, project
+from hybridgen.symbolic.coordinates import (COORDINATES, CylinderCoordinate, ExpressionCoordinate, JointCoordinate,
                                    Orientation, Position, SphereAngle, make_coordinate)
 from hybridgen.errors import ConstraintError
-from hybridgen.robot import EXAMPLE_ROBOTS, Robot, example_robots_dir, load_robot, planar_arm
-from hybridgen.task import Task, load_task, task_names
+from hybridgen.symbolic.robot import EXAMPLE_ROBOTS, Robot, example_robots_dir, load_robot, planar_arm
+from hybridgen.symbolic.task import Task, load_task, task_names
 from conftest import relerr
 
 TASKS = task_names()
@@ -190,14 +190,14 @@ def test_reference_derivatives_match_finite_differences(name, numeric):
 @pytest.mark.parametrize("name", TASKS)
 def test_initial_state(name, tasks, numeric):
     task, nt = tasks[name], numeric[name]
-    q0, qd0 = initial_state(nt)
-    z1d, z1d_d = nt.references(0.0)[:2]
+    q0, qdot0 = initial_state(nt)
+    z1d, z1d_dot = nt.references(0.0)[:2]
     target = np.concatenate([z1d + task.z1_offset, np.zeros(task.m)])
     assert np.max(np.abs(np.array(nt.s(q0)).ravel() - target)) < 1e-10
     J = np.array(nt.J(q0))
     S1 = np.array(nt.S(q0))[:task.nz]
-    assert np.max(np.abs(J @ qd0)) < 1e-10
-    assert np.max(np.abs(S1 @ qd0 - z1d_d)) < 1e-10
+    assert np.max(np.abs(J @ qdot0)) < 1e-10
+    assert np.max(np.abs(S1 @ qdot0 - z1d_dot)) < 1e-10
     # without offset: on the trajectory itself
     q0b, _ = initial_state(nt, offset=np.zeros(task.nz))
     assert np.max(np.abs(np.array(nt.s(q0b)).ravel() - np.concatenate([z1d, np.zeros(task.m)]))) < 1e-10
@@ -205,11 +205,11 @@ def test_initial_state(name, tasks, numeric):
 
 def test_initial_state_later_time(tasks, numeric):
     task, nt = tasks["planar2_wall"], numeric["planar2_wall"]
-    q0, qd0 = initial_state(nt, t0=1.0, offset=[0.0])
+    q0, qdot0 = initial_state(nt, t0=1.0, offset=[0.0])
     assert np.array(nt.s(q0)).ravel() == pytest.approx([0.3 * math.sin(1.0), 0.0], abs=1e-10)
     # the tip velocity is along the wall (vertical) with dy/dt = 0.3 cos(1)
     S = np.array(nt.S(q0))
-    assert S @ qd0 == pytest.approx([0.3 * math.cos(1.0), 0.0], abs=1e-10)
+    assert S @ qdot0 == pytest.approx([0.3 * math.cos(1.0), 0.0], abs=1e-10)
     # planar2: tip x = cos q1 + cos(q1 + q2) = 1.2 (the elbow configuration of q_guess is kept)
     assert math.cos(q0[0]) + math.cos(q0[0] + q0[1]) == pytest.approx(1.2, abs=1e-10)
     assert np.sign(q0[1]) == np.sign(task.q_guess[1])

@@ -101,7 +101,7 @@ static const casadi_int casadi_s3[3] = {0, 1, 1};
 static const casadi_int casadi_s4[3] = {6, 6, 1};
 static const casadi_int casadi_s5[3] = {8, 1, 1};
 
-/* panda_plane_kern_ctc:(q[7],qd[7],lam,z1d[6],z1d_d[6],z1d_dd[6],lamd,lamd_d,x[0],dt,K1[6],K2[6],K3,As1[6x6],As2,Ks1[6],Ks2,phi1[6],phi2)->(u[7],xdot[0],x_next[0],sigma[0],rcond) */
+/* panda_plane_kern_ctc:(q[7],qdot[7],lam,z1d[6],z1d_dot[6],z1d_ddot[6],lamd,lamd_dot,x[0],dt,K1[6],K2[6],K3,As1[6x6],As2,Ks1[6],Ks2,phi1[6],phi2)->(u[7],xdot[0],x_next[0],sigma[0],rcond) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
@@ -2651,13 +2651,13 @@ const char* panda_plane_kern_ctc_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -2741,7 +2741,7 @@ int panda_plane_kern_ctc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
   return 0;
 }
 
-/* panda_plane_kern_ctc_init:(q[7],qd[7],lam,sigma0[7],K1[6],K2[6],K3,As1[6x6],As2,Ks1[6],Ks2,phi1[6],phi2)->(x0[0]) */
+/* panda_plane_kern_ctc_init:(q[7],qdot[7],lam,sigma0[7],K1[6],K2[6],K3,As1[6x6],As2,Ks1[6],Ks2,phi1[6],phi2)->(x0[0]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
@@ -2780,7 +2780,7 @@ const char* panda_plane_kern_ctc_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -2850,7 +2850,7 @@ int panda_plane_kern_ctc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
   return 0;
 }
 
-/* panda_plane_kern_ctc_desired:(q[7],qd[7],lam,z1d[6],z1d_d[6],z1d_dd[6],lamd,lamd_d,x[0],dt,K1[6],K2[6],K3,As1[6x6],As2,Ks1[6],Ks2,phi1[6],phi2)->(u[7],xdot[0],x_next[0],sigma[0],rcond) */
+/* panda_plane_kern_ctc_desired:(q[7],qdot[7],lam,z1d[6],z1d_dot[6],z1d_ddot[6],lamd,lamd_dot,x[0],dt,K1[6],K2[6],K3,As1[6x6],As2,Ks1[6],Ks2,phi1[6],phi2)->(u[7],xdot[0],x_next[0],sigma[0],rcond) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
@@ -6591,13 +6591,13 @@ const char* panda_plane_kern_ctc_desired_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -6681,7 +6681,7 @@ int panda_plane_kern_ctc_desired_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
   return 0;
 }
 
-/* panda_plane_kern_ctc_desired_init:(q[7],qd[7],lam,sigma0[7],K1[6],K2[6],K3,As1[6x6],As2,Ks1[6],Ks2,phi1[6],phi2)->(x0[0]) */
+/* panda_plane_kern_ctc_desired_init:(q[7],qdot[7],lam,sigma0[7],K1[6],K2[6],K3,As1[6x6],As2,Ks1[6],Ks2,phi1[6],phi2)->(x0[0]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
@@ -6720,7 +6720,7 @@ const char* panda_plane_kern_ctc_desired_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -6790,7 +6790,7 @@ int panda_plane_kern_ctc_desired_init_work_bytes(casadi_int *sz_arg, casadi_int*
   return 0;
 }
 
-/* panda_plane_kern_vsc:(q[7],qd[7],lam,z1d[6],z1d_d[6],z1d_dd[6],lamd,lamd_d,x[8],dt,K1[6],K2[6],K3,As1[6x6],As2,Ks1[6],Ks2,phi1[6],phi2)->(u[7],xdot[8],x_next[8],sigma[7],rcond) */
+/* panda_plane_kern_vsc:(q[7],qdot[7],lam,z1d[6],z1d_dot[6],z1d_ddot[6],lamd,lamd_dot,x[8],dt,K1[6],K2[6],K3,As1[6x6],As2,Ks1[6],Ks2,phi1[6],phi2)->(u[7],xdot[8],x_next[8],sigma[7],rcond) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
@@ -9622,13 +9622,13 @@ const char* panda_plane_kern_vsc_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -9712,7 +9712,7 @@ int panda_plane_kern_vsc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
   return 0;
 }
 
-/* panda_plane_kern_vsc_init:(q[7],qd[7],lam,sigma0[7],K1[6],K2[6],K3,As1[6x6],As2,Ks1[6],Ks2,phi1[6],phi2)->(x0[8]) */
+/* panda_plane_kern_vsc_init:(q[7],qdot[7],lam,sigma0[7],K1[6],K2[6],K3,As1[6x6],As2,Ks1[6],Ks2,phi1[6],phi2)->(x0[8]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -10140,7 +10140,7 @@ const char* panda_plane_kern_vsc_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -10210,7 +10210,7 @@ int panda_plane_kern_vsc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
   return 0;
 }
 
-/* panda_plane_kern_refs:(t)->(z1d[6],z1d_d[6],z1d_dd[6],lamd,lamd_d) */
+/* panda_plane_kern_refs:(t)->(z1d[6],z1d_dot[6],z1d_ddot[6],lamd,lamd_dot) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
@@ -10294,10 +10294,10 @@ const char* panda_plane_kern_refs_name_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "z1d";
-    case 1: return "z1d_d";
-    case 2: return "z1d_dd";
+    case 1: return "z1d_dot";
+    case 2: return "z1d_ddot";
     case 3: return "lamd";
-    case 4: return "lamd_d";
+    case 4: return "lamd_dot";
     default: return 0;
   }
 }
@@ -10340,7 +10340,7 @@ int panda_plane_kern_refs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
   return 0;
 }
 
-/* panda_plane_kern_coords:(q[7],qd[7])->(z1[6],z1_d[6],F) */
+/* panda_plane_kern_coords:(q[7],qdot[7])->(z1[6],z1_dot[6],F) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -10761,7 +10761,7 @@ const char* panda_plane_kern_coords_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     default: return 0;
   }
 }
@@ -10770,7 +10770,7 @@ const char* panda_plane_kern_coords_name_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "z1";
-    case 1: return "z1_d";
+    case 1: return "z1_dot";
     case 2: return "F";
     default: return 0;
   }
@@ -10813,7 +10813,7 @@ int panda_plane_kern_coords_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-/* panda_plane_kern_plant:(q[7],qd[7],u[7],mass_scale[7],payload,viscous[7],coulomb[7],coulomb_vel,alpha,beta)->(qdd[7],lam) */
+/* panda_plane_kern_plant:(q[7],qdot[7],u[7],mass_scale[7],payload,viscous[7],coulomb[7],coulomb_vel,alpha,beta)->(qddot[7],lam) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
@@ -13316,7 +13316,7 @@ const char* panda_plane_kern_plant_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "u";
     case 3: return "mass_scale";
     case 4: return "payload";
@@ -13332,7 +13332,7 @@ const char* panda_plane_kern_plant_name_in(casadi_int i) {
 const char* panda_plane_kern_plant_name_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return "qdd";
+    case 0: return "qddot";
     case 1: return "lam";
     default: return 0;
   }

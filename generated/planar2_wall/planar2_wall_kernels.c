@@ -97,7 +97,7 @@ static const casadi_int casadi_s1[3] = {1, 1, 1};
 static const casadi_int casadi_s2[3] = {0, 1, 1};
 static const casadi_int casadi_s3[3] = {3, 1, 1};
 
-/* planar2_wall_kern_ctc:(q[2],qd[2],lam,z1d,z1d_d,z1d_dd,lamd,lamd_d,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(u[2],xdot[0],x_next[0],sigma[0],rcond) */
+/* planar2_wall_kern_ctc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(u[2],xdot[0],x_next[0],sigma[0],rcond) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -276,13 +276,13 @@ const char* planar2_wall_kern_ctc_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -366,7 +366,7 @@ int planar2_wall_kern_ctc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
   return 0;
 }
 
-/* planar2_wall_kern_ctc_init:(q[2],qd[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(x0[0]) */
+/* planar2_wall_kern_ctc_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(x0[0]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
@@ -405,7 +405,7 @@ const char* planar2_wall_kern_ctc_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -475,7 +475,7 @@ int planar2_wall_kern_ctc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
   return 0;
 }
 
-/* planar2_wall_kern_ctc_desired:(q[2],qd[2],lam,z1d,z1d_d,z1d_dd,lamd,lamd_d,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(u[2],xdot[0],x_next[0],sigma[0],rcond) */
+/* planar2_wall_kern_ctc_desired:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(u[2],xdot[0],x_next[0],sigma[0],rcond) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -704,13 +704,13 @@ const char* planar2_wall_kern_ctc_desired_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -794,7 +794,7 @@ int planar2_wall_kern_ctc_desired_work_bytes(casadi_int *sz_arg, casadi_int* sz_
   return 0;
 }
 
-/* planar2_wall_kern_ctc_desired_init:(q[2],qd[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(x0[0]) */
+/* planar2_wall_kern_ctc_desired_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(x0[0]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
@@ -833,7 +833,7 @@ const char* planar2_wall_kern_ctc_desired_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -903,7 +903,7 @@ int planar2_wall_kern_ctc_desired_init_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* planar2_wall_kern_vsc:(q[2],qd[2],lam,z1d,z1d_d,z1d_dd,lamd,lamd_d,x[3],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(u[2],xdot[3],x_next[3],sigma[2],rcond) */
+/* planar2_wall_kern_vsc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[3],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(u[2],xdot[3],x_next[3],sigma[2],rcond) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1148,13 +1148,13 @@ const char* planar2_wall_kern_vsc_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -1238,7 +1238,7 @@ int planar2_wall_kern_vsc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
   return 0;
 }
 
-/* planar2_wall_kern_vsc_init:(q[2],qd[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(x0[3]) */
+/* planar2_wall_kern_vsc_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(x0[3]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
@@ -1303,7 +1303,7 @@ const char* planar2_wall_kern_vsc_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -1373,7 +1373,7 @@ int planar2_wall_kern_vsc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
   return 0;
 }
 
-/* planar2_wall_kern_refs:(t)->(z1d,z1d_d,z1d_dd,lamd,lamd_d) */
+/* planar2_wall_kern_refs:(t)->(z1d,z1d_dot,z1d_ddot,lamd,lamd_dot) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3;
@@ -1441,10 +1441,10 @@ const char* planar2_wall_kern_refs_name_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "z1d";
-    case 1: return "z1d_d";
-    case 2: return "z1d_dd";
+    case 1: return "z1d_dot";
+    case 2: return "z1d_ddot";
     case 3: return "lamd";
-    case 4: return "lamd_d";
+    case 4: return "lamd_dot";
     default: return 0;
   }
 }
@@ -1487,7 +1487,7 @@ int planar2_wall_kern_refs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
   return 0;
 }
 
-/* planar2_wall_kern_coords:(q[2],qd[2])->(z1,z1_d,F) */
+/* planar2_wall_kern_coords:(q[2],qdot[2])->(z1,z1_dot,F) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5;
@@ -1552,7 +1552,7 @@ const char* planar2_wall_kern_coords_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     default: return 0;
   }
 }
@@ -1561,7 +1561,7 @@ const char* planar2_wall_kern_coords_name_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "z1";
-    case 1: return "z1_d";
+    case 1: return "z1_dot";
     case 2: return "F";
     default: return 0;
   }
@@ -1604,7 +1604,7 @@ int planar2_wall_kern_coords_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
   return 0;
 }
 
-/* planar2_wall_kern_plant:(q[2],qd[2],u[2],mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta)->(qdd[2],lam) */
+/* planar2_wall_kern_plant:(q[2],qdot[2],u[2],mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta)->(qddot[2],lam) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1785,7 +1785,7 @@ const char* planar2_wall_kern_plant_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "u";
     case 3: return "mass_scale";
     case 4: return "payload";
@@ -1801,7 +1801,7 @@ const char* planar2_wall_kern_plant_name_in(casadi_int i) {
 const char* planar2_wall_kern_plant_name_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return "qdd";
+    case 0: return "qddot";
     case 1: return "lam";
     default: return 0;
   }

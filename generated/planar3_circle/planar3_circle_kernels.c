@@ -101,7 +101,7 @@ static const casadi_int casadi_s3[3] = {0, 1, 1};
 static const casadi_int casadi_s4[3] = {2, 2, 1};
 static const casadi_int casadi_s5[3] = {4, 1, 1};
 
-/* planar3_circle_kern_ctc:(q[3],qd[3],lam,z1d[2],z1d_d[2],z1d_dd[2],lamd,lamd_d,x[0],dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(u[3],xdot[0],x_next[0],sigma[0],rcond) */
+/* planar3_circle_kern_ctc:(q[3],qdot[3],lam,z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot,x[0],dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(u[3],xdot[0],x_next[0],sigma[0],rcond) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -558,13 +558,13 @@ const char* planar3_circle_kern_ctc_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -648,7 +648,7 @@ int planar3_circle_kern_ctc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-/* planar3_circle_kern_ctc_init:(q[3],qd[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(x0[0]) */
+/* planar3_circle_kern_ctc_init:(q[3],qdot[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(x0[0]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
@@ -687,7 +687,7 @@ const char* planar3_circle_kern_ctc_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -757,7 +757,7 @@ int planar3_circle_kern_ctc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
   return 0;
 }
 
-/* planar3_circle_kern_ctc_desired:(q[3],qd[3],lam,z1d[2],z1d_d[2],z1d_dd[2],lamd,lamd_d,x[0],dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(u[3],xdot[0],x_next[0],sigma[0],rcond) */
+/* planar3_circle_kern_ctc_desired:(q[3],qdot[3],lam,z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot,x[0],dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(u[3],xdot[0],x_next[0],sigma[0],rcond) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1389,13 +1389,13 @@ const char* planar3_circle_kern_ctc_desired_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -1479,7 +1479,7 @@ int planar3_circle_kern_ctc_desired_work_bytes(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
-/* planar3_circle_kern_ctc_desired_init:(q[3],qd[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(x0[0]) */
+/* planar3_circle_kern_ctc_desired_init:(q[3],qdot[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(x0[0]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
@@ -1518,7 +1518,7 @@ const char* planar3_circle_kern_ctc_desired_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -1588,7 +1588,7 @@ int planar3_circle_kern_ctc_desired_init_work_bytes(casadi_int *sz_arg, casadi_i
   return 0;
 }
 
-/* planar3_circle_kern_vsc:(q[3],qd[3],lam,z1d[2],z1d_d[2],z1d_dd[2],lamd,lamd_d,x[4],dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(u[3],xdot[4],x_next[4],sigma[3],rcond) */
+/* planar3_circle_kern_vsc:(q[3],qdot[3],lam,z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot,x[4],dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(u[3],xdot[4],x_next[4],sigma[3],rcond) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -2141,13 +2141,13 @@ const char* planar3_circle_kern_vsc_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -2231,7 +2231,7 @@ int planar3_circle_kern_vsc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-/* planar3_circle_kern_vsc_init:(q[3],qd[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(x0[4]) */
+/* planar3_circle_kern_vsc_init:(q[3],qdot[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(x0[4]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -2359,7 +2359,7 @@ const char* planar3_circle_kern_vsc_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -2429,7 +2429,7 @@ int planar3_circle_kern_vsc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
   return 0;
 }
 
-/* planar3_circle_kern_refs:(t)->(z1d[2],z1d_d[2],z1d_dd[2],lamd,lamd_d) */
+/* planar3_circle_kern_refs:(t)->(z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
@@ -2505,10 +2505,10 @@ const char* planar3_circle_kern_refs_name_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "z1d";
-    case 1: return "z1d_d";
-    case 2: return "z1d_dd";
+    case 1: return "z1d_dot";
+    case 2: return "z1d_ddot";
     case 3: return "lamd";
-    case 4: return "lamd_d";
+    case 4: return "lamd_dot";
     default: return 0;
   }
 }
@@ -2551,7 +2551,7 @@ int planar3_circle_kern_refs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
   return 0;
 }
 
-/* planar3_circle_kern_coords:(q[3],qd[3])->(z1[2],z1_d[2],F) */
+/* planar3_circle_kern_coords:(q[3],qdot[3])->(z1[2],z1_dot[2],F) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -2679,7 +2679,7 @@ const char* planar3_circle_kern_coords_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     default: return 0;
   }
 }
@@ -2688,7 +2688,7 @@ const char* planar3_circle_kern_coords_name_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "z1";
-    case 1: return "z1_d";
+    case 1: return "z1_dot";
     case 2: return "F";
     default: return 0;
   }
@@ -2731,7 +2731,7 @@ int planar3_circle_kern_coords_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
   return 0;
 }
 
-/* planar3_circle_kern_plant:(q[3],qd[3],u[3],mass_scale[3],payload,viscous[3],coulomb[3],coulomb_vel,alpha,beta)->(qdd[3],lam) */
+/* planar3_circle_kern_plant:(q[3],qdot[3],u[3],mass_scale[3],payload,viscous[3],coulomb[3],coulomb_vel,alpha,beta)->(qddot[3],lam) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -3118,7 +3118,7 @@ const char* planar3_circle_kern_plant_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "u";
     case 3: return "mass_scale";
     case 4: return "payload";
@@ -3134,7 +3134,7 @@ const char* planar3_circle_kern_plant_name_in(casadi_int i) {
 const char* planar3_circle_kern_plant_name_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return "qdd";
+    case 0: return "qddot";
     case 1: return "lam";
     default: return 0;
   }

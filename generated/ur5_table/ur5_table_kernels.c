@@ -101,7 +101,7 @@ static const casadi_int casadi_s3[3] = {0, 1, 1};
 static const casadi_int casadi_s4[3] = {5, 5, 1};
 static const casadi_int casadi_s5[3] = {7, 1, 1};
 
-/* ur5_table_kern_ctc:(q[6],qd[6],lam,z1d[5],z1d_d[5],z1d_dd[5],lamd,lamd_d,x[0],dt,K1[5],K2[5],K3,As1[5x5],As2,Ks1[5],Ks2,phi1[5],phi2)->(u[6],xdot[0],x_next[0],sigma[0],rcond) */
+/* ur5_table_kern_ctc:(q[6],qdot[6],lam,z1d[5],z1d_dot[5],z1d_ddot[5],lamd,lamd_dot,x[0],dt,K1[5],K2[5],K3,As1[5x5],As2,Ks1[5],Ks2,phi1[5],phi2)->(u[6],xdot[0],x_next[0],sigma[0],rcond) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
@@ -1902,13 +1902,13 @@ const char* ur5_table_kern_ctc_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -1992,7 +1992,7 @@ int ur5_table_kern_ctc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
   return 0;
 }
 
-/* ur5_table_kern_ctc_init:(q[6],qd[6],lam,sigma0[6],K1[5],K2[5],K3,As1[5x5],As2,Ks1[5],Ks2,phi1[5],phi2)->(x0[0]) */
+/* ur5_table_kern_ctc_init:(q[6],qdot[6],lam,sigma0[6],K1[5],K2[5],K3,As1[5x5],As2,Ks1[5],Ks2,phi1[5],phi2)->(x0[0]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
@@ -2031,7 +2031,7 @@ const char* ur5_table_kern_ctc_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -2101,7 +2101,7 @@ int ur5_table_kern_ctc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-/* ur5_table_kern_ctc_desired:(q[6],qd[6],lam,z1d[5],z1d_d[5],z1d_dd[5],lamd,lamd_d,x[0],dt,K1[5],K2[5],K3,As1[5x5],As2,Ks1[5],Ks2,phi1[5],phi2)->(u[6],xdot[0],x_next[0],sigma[0],rcond) */
+/* ur5_table_kern_ctc_desired:(q[6],qdot[6],lam,z1d[5],z1d_dot[5],z1d_ddot[5],lamd,lamd_dot,x[0],dt,K1[5],K2[5],K3,As1[5x5],As2,Ks1[5],Ks2,phi1[5],phi2)->(u[6],xdot[0],x_next[0],sigma[0],rcond) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
@@ -4632,13 +4632,13 @@ const char* ur5_table_kern_ctc_desired_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -4722,7 +4722,7 @@ int ur5_table_kern_ctc_desired_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
   return 0;
 }
 
-/* ur5_table_kern_ctc_desired_init:(q[6],qd[6],lam,sigma0[6],K1[5],K2[5],K3,As1[5x5],As2,Ks1[5],Ks2,phi1[5],phi2)->(x0[0]) */
+/* ur5_table_kern_ctc_desired_init:(q[6],qdot[6],lam,sigma0[6],K1[5],K2[5],K3,As1[5x5],As2,Ks1[5],Ks2,phi1[5],phi2)->(x0[0]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
@@ -4761,7 +4761,7 @@ const char* ur5_table_kern_ctc_desired_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -4831,7 +4831,7 @@ int ur5_table_kern_ctc_desired_init_work_bytes(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
-/* ur5_table_kern_vsc:(q[6],qd[6],lam,z1d[5],z1d_d[5],z1d_dd[5],lamd,lamd_d,x[7],dt,K1[5],K2[5],K3,As1[5x5],As2,Ks1[5],Ks2,phi1[5],phi2)->(u[6],xdot[7],x_next[7],sigma[6],rcond) */
+/* ur5_table_kern_vsc:(q[6],qdot[6],lam,z1d[5],z1d_dot[5],z1d_ddot[5],lamd,lamd_dot,x[7],dt,K1[5],K2[5],K3,As1[5x5],As2,Ks1[5],Ks2,phi1[5],phi2)->(u[6],xdot[7],x_next[7],sigma[6],rcond) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
@@ -6859,13 +6859,13 @@ const char* ur5_table_kern_vsc_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -6949,7 +6949,7 @@ int ur5_table_kern_vsc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
   return 0;
 }
 
-/* ur5_table_kern_vsc_init:(q[6],qd[6],lam,sigma0[6],K1[5],K2[5],K3,As1[5x5],As2,Ks1[5],Ks2,phi1[5],phi2)->(x0[7]) */
+/* ur5_table_kern_vsc_init:(q[6],qdot[6],lam,sigma0[6],K1[5],K2[5],K3,As1[5x5],As2,Ks1[5],Ks2,phi1[5],phi2)->(x0[7]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -7293,7 +7293,7 @@ const char* ur5_table_kern_vsc_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -7363,7 +7363,7 @@ int ur5_table_kern_vsc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-/* ur5_table_kern_refs:(t)->(z1d[5],z1d_d[5],z1d_dd[5],lamd,lamd_d) */
+/* ur5_table_kern_refs:(t)->(z1d[5],z1d_dot[5],z1d_ddot[5],lamd,lamd_dot) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5;
@@ -7446,10 +7446,10 @@ const char* ur5_table_kern_refs_name_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "z1d";
-    case 1: return "z1d_d";
-    case 2: return "z1d_dd";
+    case 1: return "z1d_dot";
+    case 2: return "z1d_ddot";
     case 3: return "lamd";
-    case 4: return "lamd_d";
+    case 4: return "lamd_dot";
     default: return 0;
   }
 }
@@ -7492,7 +7492,7 @@ int ur5_table_kern_refs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
   return 0;
 }
 
-/* ur5_table_kern_coords:(q[6],qd[6])->(z1[5],z1_d[5],F) */
+/* ur5_table_kern_coords:(q[6],qdot[6])->(z1[5],z1_dot[5],F) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -7827,7 +7827,7 @@ const char* ur5_table_kern_coords_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     default: return 0;
   }
 }
@@ -7836,7 +7836,7 @@ const char* ur5_table_kern_coords_name_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "z1";
-    case 1: return "z1_d";
+    case 1: return "z1_dot";
     case 2: return "F";
     default: return 0;
   }
@@ -7879,7 +7879,7 @@ int ur5_table_kern_coords_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
   return 0;
 }
 
-/* ur5_table_kern_plant:(q[6],qd[6],u[6],mass_scale[6],payload,viscous[6],coulomb[6],coulomb_vel,alpha,beta)->(qdd[6],lam) */
+/* ur5_table_kern_plant:(q[6],qdot[6],u[6],mass_scale[6],payload,viscous[6],coulomb[6],coulomb_vel,alpha,beta)->(qddot[6],lam) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
@@ -9483,7 +9483,7 @@ const char* ur5_table_kern_plant_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "u";
     case 3: return "mass_scale";
     case 4: return "payload";
@@ -9499,7 +9499,7 @@ const char* ur5_table_kern_plant_name_in(casadi_int i) {
 const char* ur5_table_kern_plant_name_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return "qdd";
+    case 0: return "qddot";
     case 1: return "lam";
     default: return 0;
   }

@@ -101,7 +101,7 @@ static const casadi_int casadi_s3[3] = {1, 1, 1};
 static const casadi_int casadi_s4[3] = {3, 3, 1};
 static const casadi_int casadi_s5[3] = {9, 1, 1};
 
-/* ur5_table_normal_kern_ctc:(q[6],qd[6],lam[3],z1d[3],z1d_d[3],z1d_dd[3],lamd[3],lamd_d[3],x[0],dt,K1[3],K2[3],K3[3],As1[3x3],As2[3x3],Ks1[3],Ks2[3],phi1[3],phi2[3])->(u[6],xdot[0],x_next[0],sigma[0],rcond) */
+/* ur5_table_normal_kern_ctc:(q[6],qdot[6],lam[3],z1d[3],z1d_dot[3],z1d_ddot[3],lamd[3],lamd_dot[3],x[0],dt,K1[3],K2[3],K3[3],As1[3x3],As2[3x3],Ks1[3],Ks2[3],phi1[3],phi2[3])->(u[6],xdot[0],x_next[0],sigma[0],rcond) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
@@ -1878,13 +1878,13 @@ const char* ur5_table_normal_kern_ctc_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -1968,7 +1968,7 @@ int ur5_table_normal_kern_ctc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
   return 0;
 }
 
-/* ur5_table_normal_kern_ctc_init:(q[6],qd[6],lam[3],sigma0[6],K1[3],K2[3],K3[3],As1[3x3],As2[3x3],Ks1[3],Ks2[3],phi1[3],phi2[3])->(x0[0]) */
+/* ur5_table_normal_kern_ctc_init:(q[6],qdot[6],lam[3],sigma0[6],K1[3],K2[3],K3[3],As1[3x3],As2[3x3],Ks1[3],Ks2[3],phi1[3],phi2[3])->(x0[0]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
@@ -2007,7 +2007,7 @@ const char* ur5_table_normal_kern_ctc_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -2077,7 +2077,7 @@ int ur5_table_normal_kern_ctc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz
   return 0;
 }
 
-/* ur5_table_normal_kern_ctc_desired:(q[6],qd[6],lam[3],z1d[3],z1d_d[3],z1d_dd[3],lamd[3],lamd_d[3],x[0],dt,K1[3],K2[3],K3[3],As1[3x3],As2[3x3],Ks1[3],Ks2[3],phi1[3],phi2[3])->(u[6],xdot[0],x_next[0],sigma[0],rcond) */
+/* ur5_table_normal_kern_ctc_desired:(q[6],qdot[6],lam[3],z1d[3],z1d_dot[3],z1d_ddot[3],lamd[3],lamd_dot[3],x[0],dt,K1[3],K2[3],K3[3],As1[3x3],As2[3x3],Ks1[3],Ks2[3],phi1[3],phi2[3])->(u[6],xdot[0],x_next[0],sigma[0],rcond) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
@@ -4973,13 +4973,13 @@ const char* ur5_table_normal_kern_ctc_desired_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -5063,7 +5063,7 @@ int ur5_table_normal_kern_ctc_desired_work_bytes(casadi_int *sz_arg, casadi_int*
   return 0;
 }
 
-/* ur5_table_normal_kern_ctc_desired_init:(q[6],qd[6],lam[3],sigma0[6],K1[3],K2[3],K3[3],As1[3x3],As2[3x3],Ks1[3],Ks2[3],phi1[3],phi2[3])->(x0[0]) */
+/* ur5_table_normal_kern_ctc_desired_init:(q[6],qdot[6],lam[3],sigma0[6],K1[3],K2[3],K3[3],As1[3x3],As2[3x3],Ks1[3],Ks2[3],phi1[3],phi2[3])->(x0[0]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
@@ -5102,7 +5102,7 @@ const char* ur5_table_normal_kern_ctc_desired_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -5172,7 +5172,7 @@ int ur5_table_normal_kern_ctc_desired_init_work_bytes(casadi_int *sz_arg, casadi
   return 0;
 }
 
-/* ur5_table_normal_kern_vsc:(q[6],qd[6],lam[3],z1d[3],z1d_d[3],z1d_dd[3],lamd[3],lamd_d[3],x[9],dt,K1[3],K2[3],K3[3],As1[3x3],As2[3x3],Ks1[3],Ks2[3],phi1[3],phi2[3])->(u[6],xdot[9],x_next[9],sigma[6],rcond) */
+/* ur5_table_normal_kern_vsc:(q[6],qdot[6],lam[3],z1d[3],z1d_dot[3],z1d_ddot[3],lamd[3],lamd_dot[3],x[9],dt,K1[3],K2[3],K3[3],As1[3x3],As2[3x3],Ks1[3],Ks2[3],phi1[3],phi2[3])->(u[6],xdot[9],x_next[9],sigma[6],rcond) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
@@ -7177,13 +7177,13 @@ const char* ur5_table_normal_kern_vsc_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "z1d";
-    case 4: return "z1d_d";
-    case 5: return "z1d_dd";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
     case 6: return "lamd";
-    case 7: return "lamd_d";
+    case 7: return "lamd_dot";
     case 8: return "x";
     case 9: return "dt";
     case 10: return "K1";
@@ -7267,7 +7267,7 @@ int ur5_table_normal_kern_vsc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
   return 0;
 }
 
-/* ur5_table_normal_kern_vsc_init:(q[6],qd[6],lam[3],sigma0[6],K1[3],K2[3],K3[3],As1[3x3],As2[3x3],Ks1[3],Ks2[3],phi1[3],phi2[3])->(x0[9]) */
+/* ur5_table_normal_kern_vsc_init:(q[6],qdot[6],lam[3],sigma0[6],K1[3],K2[3],K3[3],As1[3x3],As2[3x3],Ks1[3],Ks2[3],phi1[3],phi2[3])->(x0[9]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -7568,7 +7568,7 @@ const char* ur5_table_normal_kern_vsc_init_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "lam";
     case 3: return "sigma0";
     case 4: return "K1";
@@ -7638,7 +7638,7 @@ int ur5_table_normal_kern_vsc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz
   return 0;
 }
 
-/* ur5_table_normal_kern_refs:(t)->(z1d[3],z1d_d[3],z1d_dd[3],lamd[3],lamd_d[3]) */
+/* ur5_table_normal_kern_refs:(t)->(z1d[3],z1d_dot[3],z1d_ddot[3],lamd[3],lamd_dot[3]) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
@@ -7719,10 +7719,10 @@ const char* ur5_table_normal_kern_refs_name_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "z1d";
-    case 1: return "z1d_d";
-    case 2: return "z1d_dd";
+    case 1: return "z1d_dot";
+    case 2: return "z1d_ddot";
     case 3: return "lamd";
-    case 4: return "lamd_d";
+    case 4: return "lamd_dot";
     default: return 0;
   }
 }
@@ -7765,7 +7765,7 @@ int ur5_table_normal_kern_refs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
   return 0;
 }
 
-/* ur5_table_normal_kern_coords:(q[6],qd[6])->(z1[3],z1_d[3],F[3]) */
+/* ur5_table_normal_kern_coords:(q[6],qdot[6])->(z1[3],z1_dot[3],F[3]) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -8057,7 +8057,7 @@ const char* ur5_table_normal_kern_coords_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     default: return 0;
   }
 }
@@ -8066,7 +8066,7 @@ const char* ur5_table_normal_kern_coords_name_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "z1";
-    case 1: return "z1_d";
+    case 1: return "z1_dot";
     case 2: return "F";
     default: return 0;
   }
@@ -8109,7 +8109,7 @@ int ur5_table_normal_kern_coords_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
   return 0;
 }
 
-/* ur5_table_normal_kern_plant:(q[6],qd[6],u[6],mass_scale[6],payload,viscous[6],coulomb[6],coulomb_vel,alpha,beta)->(qdd[6],lam[3]) */
+/* ur5_table_normal_kern_plant:(q[6],qdot[6],u[6],mass_scale[6],payload,viscous[6],coulomb[6],coulomb_vel,alpha,beta)->(qddot[6],lam[3]) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
@@ -10087,7 +10087,7 @@ const char* ur5_table_normal_kern_plant_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "qd";
+    case 1: return "qdot";
     case 2: return "u";
     case 3: return "mass_scale";
     case 4: return "payload";
@@ -10103,7 +10103,7 @@ const char* ur5_table_normal_kern_plant_name_in(casadi_int i) {
 const char* ur5_table_normal_kern_plant_name_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return "qdd";
+    case 0: return "qddot";
     case 1: return "lam";
     default: return 0;
   }

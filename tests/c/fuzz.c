@@ -11,7 +11,7 @@
  * negative gains, dt = 0 / -1 / NaN, bad law ids, bad step counts and NULL pointers.
  * Checked for every call:
  *   - the status is one of the documented codes (0 .. ERR_SIZE);
- *   - on error every output (u, sigma, state, z1..., qdd, lam, ref) is byte-for-byte untouched
+ *   - on error every output (u, sigma, state, z1..., qddot, lam, ref) is byte-for-byte untouched
  *     (outputs are pre-filled with a sentinel); for simulate, *done counts completed rows;
  *   - on success every output is finite.
  * Crashes and undefined behaviour are caught by the sanitizers.  Prints a histogram of
@@ -152,13 +152,13 @@ static void gen_ref(ref_t* r) {
   }
 }
 
-static void gen_state(real* q, real* qd, real* lam) {
+static void gen_state(real* q, real* qdot, real* lam) {
   static const real zero[NQ];
   real l10[NLAM];
   int i;
   for (i = 0; i < NLAM; ++i) l10[i] = 10;
   fill(q, NQ, q0, 0.05);
-  fill(qd, NQ, zero, 0.5);
+  fill(qdot, NQ, zero, 0.5);
   fill(lam, NLAM, l10, 2);
 }
 
@@ -175,12 +175,12 @@ int main(int argc, char** argv) {
     plant_t pp;
     ref_t ref;
     state_t s, s_before;
-    real q[NQ], qd[NQ], lam[NLAM], u[NQ], sig[NSIGMA], sigma0[NSIGMA], dt;
+    real q[NQ], qdot[NQ], lam[NLAM], u[NQ], sig[NSIGMA], sigma0[NSIGMA], dt;
     int st, law;
     f = pick(NFN);
     gen_params(&p);
     gen_ref(&ref);
-    gen_state(q, qd, lam);
+    gen_state(q, qdot, lam);
     dt = pick_dt();
     law = pick_law();
     memset(u, SENT, sizeof u);
@@ -199,7 +199,7 @@ int main(int argc, char** argv) {
       case FN_COORDS: {
         real z1[NZ], z1d[NZ], Fc[NLAM];
         memset(z1, SENT, sizeof z1); memset(z1d, SENT, sizeof z1d); memset(Fc, SENT, sizeof Fc);
-        st = F(coordinates)(chance(0.03) ? 0 : q, chance(0.03) ? 0 : qd, chance(0.1) ? 0 : z1,
+        st = F(coordinates)(chance(0.03) ? 0 : q, chance(0.03) ? 0 : qdot, chance(0.1) ? 0 : z1,
                             chance(0.1) ? 0 : z1d, chance(0.1) ? 0 : Fc);
         if (!record(it, f, st)) break;
         if (st && !(untouched(z1, sizeof z1) && untouched(z1d, sizeof z1d) && untouched(Fc, sizeof Fc)))
@@ -207,7 +207,7 @@ int main(int argc, char** argv) {
         break;
       }
       case FN_CTC:
-        st = F(ctc)(chance(0.03) ? 0 : &p, chance(0.03) ? 0 : q, chance(0.03) ? 0 : qd, chance(0.03) ? 0 : &ref,
+        st = F(ctc)(chance(0.03) ? 0 : &p, chance(0.03) ? 0 : q, chance(0.03) ? 0 : qdot, chance(0.03) ? 0 : &ref,
                     chance(0.03) ? 0 : u);
         if (!record(it, f, st)) break;
         if (st && !untouched(u, sizeof u)) fail(it, f, st, "u written on error");
@@ -217,7 +217,7 @@ int main(int argc, char** argv) {
         memset(&s, SENT, sizeof s);
         fill(sigma0, NSIGMA, 0, 0.5);
         st = F(law_reset)(law, chance(0.03) ? 0 : &p, chance(0.03) ? 0 : &s, chance(0.03) ? 0 : q,
-                          chance(0.03) ? 0 : qd, chance(0.05) ? 0 : lam, chance(0.4) ? 0 : sigma0);
+                          chance(0.03) ? 0 : qdot, chance(0.05) ? 0 : lam, chance(0.4) ? 0 : sigma0);
         if (!record(it, f, st)) break;
         if (st && !untouched(&s, sizeof s)) fail(it, f, st, "state written on error");
         if (!st && !finite_all(s.x, NXMAX)) fail(it, f, st, "non-finite state");
@@ -236,7 +236,7 @@ int main(int argc, char** argv) {
         if (chance(0.1)) s.law = law;
         if (chance(0.1)) s.x[pick(NXMAX)] = adversarial();
         memcpy(&s_before, &s, sizeof s);
-        st = F(law_step)(chance(0.03) ? 0 : &p, chance(0.03) ? 0 : &s, chance(0.03) ? 0 : q, chance(0.03) ? 0 : qd,
+        st = F(law_step)(chance(0.03) ? 0 : &p, chance(0.03) ? 0 : &s, chance(0.03) ? 0 : q, chance(0.03) ? 0 : qdot,
                          chance(0.03) ? 0 : lam, chance(0.03) ? 0 : &ref, dt, chance(0.03) ? 0 : u,
                          chance(0.2) ? 0 : sig);
         if (!record(it, f, st)) break;
@@ -250,14 +250,14 @@ int main(int argc, char** argv) {
         break;
       }
       case FN_PLANT: {
-        real qdd[NQ], lp[NLAM];
+        real qddot[NQ], lp[NLAM];
         gen_plant(&pp);
         fill(u, NQ, 0, 20);
-        memset(qdd, SENT, sizeof qdd); memset(lp, SENT, sizeof lp);
-        st = F(plant)(chance(0.03) ? 0 : &pp, chance(0.03) ? 0 : q, chance(0.03) ? 0 : qd, chance(0.03) ? 0 : u,
-                      chance(0.1) ? 0 : qdd, chance(0.1) ? 0 : lp);
+        memset(qddot, SENT, sizeof qddot); memset(lp, SENT, sizeof lp);
+        st = F(plant)(chance(0.03) ? 0 : &pp, chance(0.03) ? 0 : q, chance(0.03) ? 0 : qdot, chance(0.03) ? 0 : u,
+                      chance(0.1) ? 0 : qddot, chance(0.1) ? 0 : lp);
         if (!record(it, f, st)) break;
-        if (st && !(untouched(qdd, sizeof qdd) && untouched(lp, sizeof lp))) fail(it, f, st, "outputs written on error");
+        if (st && !(untouched(qddot, sizeof qddot) && untouched(lp, sizeof lp))) fail(it, f, st, "outputs written on error");
         break;
       }
       case FN_SIM: {
@@ -274,7 +274,7 @@ int main(int argc, char** argv) {
         lg.sigma = ls; lg.status = chance(0.8) ? lst : 0;
         memset(lt, SENT, sizeof lt); memset(lst, SENT, sizeof lst);
         st = F(simulate)(law, chance(0.03) ? 0 : &p, chance(0.03) ? 0 : &pp, chance(0.03) ? 0 : q,
-                         chance(0.03) ? 0 : qd, chance(0.5) ? 0 : sigma0, dt, sub, steps,
+                         chance(0.03) ? 0 : qdot, chance(0.5) ? 0 : sigma0, dt, sub, steps,
                          lgp, chance(0.05) ? 0 : &done);
         if (!record(it, f, st)) break;
         if (done != -7 && (done < 0 || done > (steps > 0 ? steps : 0))) fail(it, f, st, "done out of range");

@@ -5,11 +5,11 @@
  *      tests/c/replay.c <pkg>/planar2_wall.c <pkg>/planar2_wall_kernels.c -lm
  *
  * replay rec FILE   FILE = N, then N records of
- *                   t q[NQ] qd[NQ] lam[NLAM] z1d[NZ] z1d_d[NZ] z1d_dd[NZ] lamd[NLAM] lamd_d[NLAM] dt
+ *                   t q[NQ] qdot[NQ] lam[NLAM] z1d[NZ] z1d_dot[NZ] z1d_ddot[NZ] lamd[NLAM] lamd_dot[NLAM] dt
  *                   For each record: references(t), coordinates, ctc, every law's law_step (each
  *                   law keeps its state across records; law_reset at record 0 with sigma0 = 0.5,
  *                   so that the switching functions start off the surface) and plant(u_ctc).
- * replay sim FILE   FILE = law steps dt substeps q0[NQ] qd0[NQ] sigma0_flag sigma0[NSIGMA]
+ * replay sim FILE   FILE = law steps dt substeps q0[NQ] qdot0[NQ] sigma0_flag sigma0[NSIGMA]
  *                   followed by the plant struct in declaration order (seed last).
  *                   Runs <p>_simulate, prints one row per completed step, then "simend 0 STATUS DONE".
  *
@@ -52,36 +52,36 @@ static int records(void) {
   for (k = 0; k < NSIGMA; ++k) sigma0[k] = (real)0.5;
   memset(s, 0, sizeof s);
   for (k = 0; k < n; ++k) {
-    real t, q[NQ], qd[NQ], lam[NLAM], dt, u[NQ], u_ctc[NQ], sig[NSIGMA], z1[NZ], z1_d[NZ], Fc[NLAM];
-    real qdd[NQ], lp[NLAM];
+    real t, q[NQ], qdot[NQ], lam[NLAM], dt, u[NQ], u_ctc[NQ], sig[NSIGMA], z1[NZ], z1_dot[NZ], Fc[NLAM];
+    real qddot[NQ], lp[NLAM];
     ref_t ref, r2;
     int st;
-    if (!rd(&t, 1) || !rd(q, NQ) || !rd(qd, NQ) || !rd(lam, NLAM) || !rd(ref.z1d, NZ) || !rd(ref.z1d_d, NZ) ||
-        !rd(ref.z1d_dd, NZ) || !rd(ref.lamd, NLAM) || !rd(ref.lamd_d, NLAM) || !rd(&dt, 1))
+    if (!rd(&t, 1) || !rd(q, NQ) || !rd(qdot, NQ) || !rd(lam, NLAM) || !rd(ref.z1d, NZ) || !rd(ref.z1d_dot, NZ) ||
+        !rd(ref.z1d_ddot, NZ) || !rd(ref.lamd, NLAM) || !rd(ref.lamd_dot, NLAM) || !rd(&dt, 1))
       return 3;
     memset(&r2, 0, sizeof r2);
     st = F(references)(t, &r2);
     printf("ref %d %d", k, st);
-    pr(r2.z1d, NZ); pr(r2.z1d_d, NZ); pr(r2.z1d_dd, NZ); pr(r2.lamd, NLAM); pr(r2.lamd_d, NLAM);
+    pr(r2.z1d, NZ); pr(r2.z1d_dot, NZ); pr(r2.z1d_ddot, NZ); pr(r2.lamd, NLAM); pr(r2.lamd_dot, NLAM);
     printf("\n");
-    memset(z1, 0, sizeof z1); memset(z1_d, 0, sizeof z1_d); memset(Fc, 0, sizeof Fc);
-    st = F(coordinates)(q, qd, z1, z1_d, Fc);
-    printf("coord %d %d", k, st); pr(z1, NZ); pr(z1_d, NZ); pr(Fc, NLAM); printf("\n");
+    memset(z1, 0, sizeof z1); memset(z1_dot, 0, sizeof z1_dot); memset(Fc, 0, sizeof Fc);
+    st = F(coordinates)(q, qdot, z1, z1_dot, Fc);
+    printf("coord %d %d", k, st); pr(z1, NZ); pr(z1_dot, NZ); pr(Fc, NLAM); printf("\n");
     memset(u_ctc, 0, sizeof u_ctc);
-    st = F(ctc)(&p, q, qd, &ref, u_ctc);
+    st = F(ctc)(&p, q, qdot, &ref, u_ctc);
     printf("ctc %d %d", k, st); pr(u_ctc, NQ); printf("\n");
     for (law = 0; law < NLAWS; ++law) {
       if (k == 0) {
-        st = F(law_reset)(law, &p, &s[law], q, qd, lam, sigma0);
+        st = F(law_reset)(law, &p, &s[law], q, qdot, lam, sigma0);
         printf("reset%d %d %d", law, k, st); pr(s[law].x, NXMAX); printf("\n");
       }
       memset(u, 0, sizeof u); memset(sig, 0, sizeof sig);
-      st = F(law_step)(&p, &s[law], q, qd, lam, &ref, dt, u, sig);
+      st = F(law_step)(&p, &s[law], q, qdot, lam, &ref, dt, u, sig);
       printf("law%d %d %d", law, k, st); pr(u, NQ); pr(sig, NSIGMA); pr(s[law].x, NXMAX); printf("\n");
     }
-    memset(qdd, 0, sizeof qdd); memset(lp, 0, sizeof lp);
-    st = F(plant)(&pp, q, qd, u_ctc, qdd, lp);
-    printf("plant %d %d", k, st); pr(qdd, NQ); pr(lp, NLAM); printf("\n");
+    memset(qddot, 0, sizeof qddot); memset(lp, 0, sizeof lp);
+    st = F(plant)(&pp, q, qdot, u_ctc, qddot, lp);
+    printf("plant %d %d", k, st); pr(qddot, NQ); pr(lp, NLAM); printf("\n");
   }
   return 0;
 }
@@ -89,14 +89,14 @@ static int records(void) {
 static int simulation(void) {
   int law, steps, substeps, flag, st, done = -1, k;
   double seed;
-  real dt, q0[NQ], qd0[NQ], sigma0[NSIGMA];
+  real dt, q0[NQ], qdot0[NQ], sigma0[NSIGMA];
   params_t p;
   plant_t pp;
   log_t log;
   real *buf, *t, *z1, *z1d, *lam, *lamd, *u, *qq;
   int* status;
   if (fscanf(in, "%d %d", &law, &steps) != 2 || steps <= 0 || steps > 1000000) return 2;
-  if (!rd(&dt, 1) || fscanf(in, "%d", &substeps) != 1 || !rd(q0, NQ) || !rd(qd0, NQ) ||
+  if (!rd(&dt, 1) || fscanf(in, "%d", &substeps) != 1 || !rd(q0, NQ) || !rd(qdot0, NQ) ||
       fscanf(in, "%d", &flag) != 1 || !rd(sigma0, NSIGMA))
     return 3;
   F(default_params)(&p);
@@ -114,7 +114,7 @@ static int simulation(void) {
   memset(&log, 0, sizeof log);
   log.t = t; log.z1 = z1; log.z1d = z1d; log.lam = lam; log.lamd = lamd; log.u = u; log.q = qq;
   log.status = status;
-  st = F(simulate)(law, &p, &pp, q0, qd0, flag ? sigma0 : 0, dt, substeps, steps, &log, &done);
+  st = F(simulate)(law, &p, &pp, q0, qdot0, flag ? sigma0 : 0, dt, substeps, steps, &log, &done);
   for (k = 0; k < done; ++k) {
     printf("sim %d %d", k, status[k]);
     pr(t + k, 1); pr(z1 + k * NZ, NZ); pr(z1d + k * NZ, NZ); pr(lam + k * NLAM, NLAM); pr(lamd + k * NLAM, NLAM);

@@ -14,8 +14,8 @@ Force channel (31), two variants:
 
 Torques (39), in the compact exact form derived in ``docs/derivation.md``::
 
-    qdd* = S^-1 [a - S1dot q'; -Jdot q']
-    u    = D qdd* + c - J^T lamd               (one Newton-Euler pass: rnea(q, q', qdd*))
+    qddot* = S^-1 [a - S1dot q'; -Jdot q']
+    u    = D qddot* + c - J^T lamd               (one Newton-Euler pass: rnea(q, q', qddot*))
            [+ J^T A^-1 (Jdot q' - Jdot q'_d)   for ctc_desired]
 
 which equals ``u = c + D Q1 u1 + J^T A^-1 u2`` with ``u1`` from (30) and ``u2`` from (31).
@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..linalg import spd_solve
+from hybridgen.symbolic.linalg import spd_solve
 from .base import Law, register
 
 
@@ -37,12 +37,12 @@ class ComputedTorque(Law):
     def command(self):
         e, ed = self.tracking_error()
         s = self.sym
-        return s["z1d_dd"] - s["K1"] * ed - s["K2"] * e
+        return s["z1d_ddot"] - s["K1"] * ed - s["K2"] * e
 
     def expressions(self):
         M, s = self.model, self.sym
-        qdd, rcond = M.accel_from_task(self.command())
-        u = M.torque(qdd, s["lamd"])
+        qddot, rcond = M.accel_from_task(self.command())
+        u = M.torque(qddot, s["lamd"])
         return {"u": u, "xdot": ca.SX.zeros(0, 1), "sigma": ca.SX.zeros(0, 1), "rcond": rcond}
 
 
@@ -53,9 +53,9 @@ class ComputedTorqueDesired(ComputedTorque):
 
     def expressions(self):
         M, s = self.model, self.sym
-        # one QR of S for both qdd* and the desired velocity q'_d = Q1 z1d' = S^-1 [z1d'; 0]
-        qdd, qd_des, rcond = M.accel_from_task(self.command(), ca.vertcat(s["z1d_d"], ca.SX.zeros(M.m)))
-        w = M.Jdot_qd - M.jdot_times(qd_des)
+        # one QR of S for both qddot* and the desired velocity q'_d = Q1 z1d' = S^-1 [z1d'; 0]
+        qddot, qdot_des, rcond = M.accel_from_task(self.command(), ca.vertcat(s["z1d_dot"], ca.SX.zeros(M.m)))
+        w = M.Jdot_qdot - M.jdot_times(qdot_des)
         # J^T A^-1 w with A = J D^-1 J^T (LDL^T solves only)
-        u = M.torque(qdd, s["lamd"]) + ca.mtimes(M.J.T, spd_solve(M.A, w))
+        u = M.torque(qddot, s["lamd"]) + ca.mtimes(M.J.T, spd_solve(M.A, w))
         return {"u": u, "xdot": ca.SX.zeros(0, 1), "sigma": ca.SX.zeros(0, 1), "rcond": rcond}

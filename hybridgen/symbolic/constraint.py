@@ -18,7 +18,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .errors import ConstraintError
+from hybridgen.errors import ConstraintError
 
 __all__ = ["FrameKinematics", "FrameSymbols", "Constraint", "Plane", "Sphere", "Cylinder", "Line", "Point",
            "AxisAlignment", "Expression", "Stack", "CONSTRAINTS", "make_constraint", "orthonormal_complement"]
@@ -257,7 +257,7 @@ class Expression(Constraint):
         self.m = len(self.expressions)
 
     def expr(self, kin):
-        from .expr import parse
+        from hybridgen.spec.expr import parse
         names = kin.names(self.frame)
         rows = []
         for k, text in enumerate(self.expressions):

@@ -1,73 +1,78 @@
 """Controller gains and their validation.
 
 All gains are run-time parameters of the generated code (a parameter struct in
-C); the task file only gives defaults.  Diagonal gains are vectors; ``As1`` and
-``As2`` are full matrices that must be Hurwitz.
+C); the task file only gives defaults.  Which gains exist, their shapes and rules are
+declared once in :data:`hybridgen.interface.GAINS`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-
 import numpy as np
 
-from .errors import GainError
+from hybridgen.errors import GainError
+from hybridgen.interface import GAINS
 
 __all__ = ["Gains"]
 
 
-@dataclass
 class Gains:
-    """Gains of both laws, for ``nz = n - m`` motion and ``m`` force channels.
+    """Gains of every law, for ``nz = n - m`` motion and ``m`` force channels.
 
-    Attributes
+    The set of gains, their shapes, rules and defaults are those of
+    :data:`hybridgen.interface.GAINS`; each is an attribute holding a full-size
+    ndarray (vectors for diagonal gains, square matrices for ``As1``/``As2``).
+
+    Parameters
     ----------
-    K1, K2 : ndarray (nz,)
-        Damping and stiffness of the motion error dynamics ``e'' + K1 e' + K2 e = 0`` (> 0).
-    K3 : ndarray (m,)
-        Force-error rate, ``(lam - lamd)' + K3 (lam - lamd) = 0`` (> 0).
-    As1, As2 : ndarray (nz, nz), (m, m)
-        Linear part of the reaching law ``sigma' = As sigma - K sgn(sigma)`` (Hurwitz).
-    Ks1, Ks2 : ndarray (nz,), (m,)
-        Switching gains (> 0).
-    phi1, phi2 : ndarray (nz,), (m,)
-        Boundary-layer widths (>= 0; 0 means pure ``sgn``).
+    **values : ndarray
+        One full-size array per declared gain.
     """
 
-    K1: np.ndarray
-    K2: np.ndarray
-    K3: np.ndarray
-    As1: np.ndarray
-    As2: np.ndarray
-    Ks1: np.ndarray
-    Ks2: np.ndarray
-    phi1: np.ndarray
-    phi2: np.ndarray
+    DEFAULTS = {f.name: f.default for f in GAINS}
 
-    DEFAULTS = {"K1": 20.0, "K2": 100.0, "K3": 50.0, "As1": -30.0, "As2": -30.0,
-                "Ks1": 2.0, "Ks2": 2.0, "phi1": 0.0, "phi2": 0.0}
+    def __init__(self, **values):
+        missing = set(self.DEFAULTS) - set(values)
+        if missing:
+            raise GainError(f"missing gain(s) {', '.join(sorted(missing))}")
+        for k, v in values.items():
+            setattr(self, k, v)
+
+    def replace(self, **values) -> "Gains":
+        """Copy with some full-size gain arrays replaced (not validated)."""
+        unknown = set(values) - set(self.DEFAULTS)
+        if unknown:
+            raise GainError(f"unknown gain(s) {', '.join(sorted(unknown))}")
+        return Gains(**{k: values.get(k, getattr(self, k)) for k in self.DEFAULTS})
+
+    def __repr__(self):
+        return "Gains(" + ", ".join(f"{k}={getattr(self, k).tolist()}" for k in self.DEFAULTS) + ")"
+
+    def __eq__(self, other):
+        return isinstance(other, Gains) and all(np.array_equal(getattr(self, k), getattr(other, k))
+                                                 for k in self.DEFAULTS)
 
     @classmethod
     def from_values(cls, nz: int, m: int, values: dict | None = None, where: str = "gains") -> "Gains":
         """Expand scalars / vectors / matrices to full size and validate.
 
-        A scalar means ``s * ones`` for vectors and ``s * I`` for ``As``; a list is a
-        diagonal for ``As`` or the vector itself; a list of lists is a matrix.
+        A scalar means ``s * ones`` for vectors and ``s * I`` for matrices; a list is a
+        diagonal for matrices or the vector itself; a list of lists is a matrix.
         """
         values = dict(values or {})
         unknown = set(values) - set(cls.DEFAULTS)
         if unknown:
             raise GainError(f"{where}: unknown gain(s) {', '.join(sorted(unknown))}; "
                             f"known: {', '.join(cls.DEFAULTS)}")
+        dims = {"nz": nz, "m": m}
         out = {}
-        for f in fields(cls):
-            size = nz if f.name in ("K1", "K2", "As1", "Ks1", "phi1") else m
-            v = values.get(f.name, cls.DEFAULTS[f.name])
+        for f in GAINS:
+            size = dims[f.shape[0]]
+            v = values.get(f.name, f.default)
             try:
                 arr = np.asarray(v, dtype=float)
             except (TypeError, ValueError):
                 raise GainError(key=f"{where}.{f.name}", message=f"must be a number or a list of numbers, got {v!r}") from None
-            if f.name.startswith("As"):
+            if f.matrix:
                 if arr.ndim == 0:
                     arr = arr * np.eye(size)
                 elif arr.ndim == 1:
@@ -93,29 +98,20 @@ class Gains:
         ``|As_ii| + K_i / phi_i``, and forward Euler at dt is stable only if that rate
         times dt is below 2, i.e. ``phi_i > K_i dt / (2 - |As_ii| dt)``.
         """
-        for name in ("K1", "K2", "K3", "Ks1", "Ks2", "phi1", "phi2", "As1", "As2"):
-            if not np.all(np.isfinite(getattr(self, name))):
-                raise GainError(key=f"{where}.{name}", message=f"must be finite, got {getattr(self, name)}")
-        for name in ("K1", "K2", "K3"):
-            v = getattr(self, name)
-            if np.any(v <= 0):
-                raise GainError(key=f"{where}.{name}", message=f"must be positive (a positive-definite diagonal gain), "
-                                f"got {v.tolist()}")
-        for name in ("Ks1", "Ks2"):
-            v = getattr(self, name)
-            if np.any(v <= 0):
-                raise GainError(key=f"{where}.{name}", message=f"switching gain K must be positive, got {v.tolist()}")
-        for name in ("phi1", "phi2"):
-            v = getattr(self, name)
-            if np.any(v < 0):
-                raise GainError(key=f"{where}.{name}", message=f"boundary-layer width phi must be >= 0 "
-                                f"(0 = pure sgn), got {v.tolist()}")
-        for name in ("As1", "As2"):
-            M = getattr(self, name)
-            if M.size and np.max(np.linalg.eigvals(M).real) >= 0:
-                raise GainError(key=f"{where}.{name}", message=f"must be Hurwitz (all eigenvalues with negative real part), "
-                                f"got eigenvalues {np.round(np.linalg.eigvals(M), 6).tolist()}; "
-                                f"use e.g. As = -30")
+        for f in GAINS:
+            v = getattr(self, f.name)
+            if not np.all(np.isfinite(v)):
+                raise GainError(key=f"{where}.{f.name}", message=f"must be finite, got {v}")
+        for f in GAINS:
+            v = getattr(self, f.name)
+            if f.rule == "positive" and np.any(v <= 0):
+                raise GainError(key=f"{where}.{f.name}", message=f"must be positive ({f.doc}), got {v.tolist()}")
+            if f.rule == "nonnegative" and np.any(v < 0):
+                raise GainError(key=f"{where}.{f.name}", message=f"must be >= 0 ({f.doc}), got {v.tolist()}")
+            if f.rule == "hurwitz" and v.size and np.max(np.linalg.eigvals(v).real) >= 0:
+                raise GainError(key=f"{where}.{f.name}", message=f"must be Hurwitz (all eigenvalues with negative real part), "
+                                f"got eigenvalues {np.round(np.linalg.eigvals(v), 6).tolist()}; "
+                                f"use e.g. {f.name} = {f.default:g}")
         if period is not None:
             for K, phi, As in (("Ks1", "phi1", "As1"), ("Ks2", "phi2", "As2")):
                 Kv, ph, a = getattr(self, K), getattr(self, phi), np.abs(np.diag(getattr(self, As)))
@@ -128,5 +124,5 @@ class Gains:
                             f"(= {K} dt / (2 - |{As}| dt)) or 0 for a pure sgn"))
 
     def as_dict(self) -> dict:
-        """JSON-able dict (lists)."""
-        return {f.name: getattr(self, f.name).tolist() for f in fields(self)}
+        """JSON-able dict (lists), in declaration order."""
+        return {k: getattr(self, k).tolist() for k in self.DEFAULTS}

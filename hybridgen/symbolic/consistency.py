@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .errors import ConstraintError, ConvergenceError, SingularityError
+from hybridgen.errors import ConstraintError, ConvergenceError, SingularityError
 
 __all__ = ["NumericTask", "project", "initial_state", "check_task", "CheckReport"]
 
@@ -25,7 +25,7 @@ class NumericTask:
     """Numeric CasADi functions of a task (``s``, ``S``, ``J``, ``A``, references, ``Q1``)."""
 
     def __init__(self, task, model=None):
-        from .projection import TaskModel
+        from hybridgen.symbolic.projection import TaskModel
         self.task = task
         self.model = model or TaskModel(task)
         M = self.model
@@ -96,13 +96,13 @@ def project(nt: NumericTask, target_z1, q_guess, *, tol: float = 1e-12, max_iter
 
 
 def initial_state(nt: NumericTask, *, offset=None, q_guess=None, t0: float = 0.0):
-    """Consistent ``(q0, qd0)``: on the manifold, at ``z1d(t0) + offset``, with ``q0' = Q1 z1d'(t0)``."""
+    """Consistent ``(q0, qdot0)``: on the manifold, at ``z1d(t0) + offset``, with ``q0' = Q1 z1d'(t0)``."""
     task = nt.task
-    z1d, z1d_d = nt.references(t0)[:2]
+    z1d, z1d_dot = nt.references(t0)[:2]
     off = task.z1_offset if offset is None else np.asarray(offset, dtype=float)
     q0 = project(nt, z1d + off, task.q_guess if q_guess is None else q_guess)
-    qd0 = np.array(nt.Q1(q0)) @ z1d_d  # m = S1 Q1 = I for this choice of Q1
-    return q0, qd0
+    qdot0 = np.array(nt.Q1(q0)) @ z1d_dot  # m = S1 Q1 = I for this choice of Q1
+    return q0, qdot0
 
 
 @dataclass

@@ -11,8 +11,9 @@ Never form a symbolic inverse: these return solves, with expression size
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
-__all__ = ["ldl", "ldl_solve", "spd_solve", "qr_solve"]
+__all__ = ["ldl", "ldl_solve", "spd_solve", "qr_solve", "snap"]
 
 
 def ldl(A):
@@ -103,3 +104,15 @@ def qr_solve(S, B, return_rcond=False):
     for dgi in diag[1:]:
         lo, hi = ca.fmin(lo, dgi), ca.fmax(hi, dgi)
     return X, lo / hi
+
+
+def snap(a: np.ndarray, tol: float = 1e-12) -> np.ndarray:
+    """Snap entries within ``tol`` of 0 or +-1 (rounding noise of URDF rpy) to exact values.
+
+    This keeps exact zeros exact in the symbolic expressions, which shrinks them;
+    the change is below 1e-12 and far below any tolerance used anywhere.
+    """
+    a = np.array(a, dtype=float, copy=True)
+    for target in (0.0, 1.0, -1.0):
+        a[np.abs(a - target) < tol] = target
+    return a

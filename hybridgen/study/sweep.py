@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .runtime import load
+from hybridgen.runtime import load
 
 __all__ = ["SWEEP_RANGES", "sweep", "SweepResult", "chattering_study"]
 
@@ -89,7 +89,7 @@ class SweepResult:
         return "\n".join(lines)
 
     def plot(self, path: str) -> str:
-        from .plots import _plt
+        from hybridgen.study.plots import _plt
         plt = _plt()
         fig, ax = plt.subplots(1, 2, figsize=(9, 3.6))
         for i, name in enumerate(("rms_motion", "rms_force")):

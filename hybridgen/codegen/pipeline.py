@@ -24,19 +24,16 @@ import casadi as ca
 import jinja2
 import numpy as np
 
-from . import ABI_VERSION, __version__
-from .errors import HybridgenError
-from .laws import LAWS
-from .laws.base import GAIN_NAMES, INIT_INPUTS, LAW_INPUTS, LAW_OUTPUTS
-from .linalg import ldl, ldl_solve, spd_solve
+from hybridgen import __version__, interface
+from hybridgen.errors import HybridgenError
+from hybridgen.interface import ABI_VERSION, kernel_name
+from hybridgen.symbolic.laws import LAWS
+from hybridgen.symbolic.plant import plant_expressions
 
-__all__ = ["GenerationContext", "generate", "validate", "build", "load", "ABI_VERSION", "TEMPLATES_DIR",
-           "PLANT_INPUTS", "PLANT_DEFAULTS"]
+__all__ = ["GenerationContext", "generate", "validate", "build", "load", "build_kernels", "spec_dict",
+           "TEMPLATES_DIR"]
 
-TEMPLATES_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "templates")
-PLANT_INPUTS = ("q", "qd", "u", "mass_scale", "payload", "viscous", "coulomb", "coulomb_vel", "alpha", "beta")
-PLANT_DEFAULTS = {"mass_scale": 1.0, "payload": 0.0, "viscous": 0.0, "coulomb": 0.0, "coulomb_vel": 0.05,
-                  "torque_limit": 0.0, "lam_noise": 0.0, "seed": 1}
+TEMPLATES_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "templates")
 
 
 class GenerationContext:
@@ -59,7 +56,7 @@ class GenerationContext:
         quantities shared by several outputs are computed once.
         """
         outs = ca.cse([ca.densify(v) for v in outputs.values()])
-        f = ca.Function(f"{self.prefix}_kern_{name}", list(inputs.values()),
+        f = ca.Function(kernel_name(self.prefix, name), list(inputs.values()),
                         outs, list(inputs), list(outputs))
         self.functions.append(f)
         return f
@@ -117,43 +114,9 @@ def _postprocess(text: str, real: str = "double") -> str:
 
 
 # --------------------------------------------------------------------------- kernels
-def plant_expressions(model) -> tuple[dict, dict]:
-    """Constrained forward dynamics with Baumgarte stabilisation and model mismatch.
-
-    ``[D, -J^T; J, 0] [q''; lam] = [u - c - tau_f; -Jdot q' - 2 alpha J q' - beta^2 F]``
-    with link inertias scaled by ``mass_scale``, a point ``payload`` (kg) at the task
-    frame and friction ``tau_f = viscous q' + coulomb tanh(q' / coulomb_vel)``.
-    """
-    M = model
-    n = M.n
-    q, qd = M.q, M.qd
-    s = {k: ca.SX.sym(k, n) for k in ("u", "mass_scale", "viscous", "coulomb")}
-    for k in ("payload", "coulomb_vel", "alpha", "beta"):
-        s[k] = ca.SX.sym(k)
-    sym = M.sym
-    inertias = [I.scaled(s["mass_scale"][k]) for k, I in enumerate(sym.inertias)]
-    k_pay, pay = sym.payload_inertia(M.task.frame, s["payload"])
-    if k_pay is not None:
-        inertias[k_pay] = inertias[k_pay] + pay
-    D = sym.crba(q, inertias)
-    c = sym.nle(q, qd, inertias)
-    tau_f = s["viscous"] * qd + s["coulomb"] * ca.tanh(qd / s["coulomb_vel"])
-    L, d = ldl(D)
-    b = s["u"] - c - tau_f
-    sol = ldl_solve(L, d, ca.horzcat(b, M.J.T))
-    Dinv_b, DinvJT = sol[:, 0], sol[:, 1:]
-    A = ca.mtimes(M.J, DinvJT)
-    gamma = -M.Jdot_qd - 2 * s["alpha"] * M.Jqd - s["beta"] ** 2 * M.F
-    lam = spd_solve(A, gamma - ca.mtimes(M.J, Dinv_b))
-    qdd = Dinv_b + ca.mtimes(DinvJT, lam)
-    inputs = {"q": q, "qd": qd}
-    inputs.update({k: s[k] for k in PLANT_INPUTS[2:]})
-    return inputs, {"qdd": qdd, "lam": lam}
-
-
 def build_kernels(task, model=None, laws=None) -> tuple[GenerationContext, dict]:
     """All CasADi functions of a task's package in one :class:`GenerationContext`."""
-    from .projection import TaskModel
+    from hybridgen.symbolic.projection import TaskModel
     M = model or TaskModel(task)
     ctx = GenerationContext(task.name)
     laws = list(laws or LAWS)
@@ -167,8 +130,9 @@ def build_kernels(task, model=None, laws=None) -> tuple[GenerationContext, dict]
                        "uses_lam": bool(_depends(fns[lname], "lam")), "description": LAWS[lname].description}
     t = ca.SX.sym("t")
     refs = task.references(t)
-    ctx.add("refs", {"t": t}, dict(zip(("z1d", "z1d_d", "z1d_dd", "lamd", "lamd_d"), refs)))
-    ctx.add("coords", {"q": M.q, "qd": M.qd}, {"z1": M.s1, "z1_d": M.z1dot, "F": M.F})
+    ctx.add("refs", {"t": t}, dict(zip(interface.names(interface.REFERENCE), refs)))
+    ctx.add("coords", {"q": M.q, "qdot": M.qdot},
+            dict(zip(interface.names(interface.COORDINATE_OUTPUTS), (M.s1, M.z1_dot, M.F))))
     ctx.add("plant", *plant_expressions(M))
     return ctx, info
 
@@ -181,38 +145,55 @@ def _depends(f: ca.Function, name: str) -> bool:
 
 
 # --------------------------------------------------------------------------- spec and templates
+def _fields(fields, dims: dict, defaults: dict | None = None) -> list:
+    """Declared fields resolved for one task: name, size, unit, rule, ctype, default (column-major)."""
+    out = []
+    for f in fields:
+        n = interface.size(f.shape, dims)
+        d = (defaults or {}).get(f.name, f.default)
+        if d is None:
+            default = None
+        elif f.matrix:
+            arr = np.asarray(d, dtype=float)
+            arr = arr * np.eye(dims[f.shape[0]]) if arr.ndim == 0 else arr
+            default = [float(v) for v in arr.reshape(-1, order="F")]
+        else:
+            default = [float(v) for v in np.broadcast_to(np.asarray(d, dtype=float), (n,))]
+        out.append({"name": f.name, "size": n, "shape": list(f.shape), "unit": f.unit, "doc": f.doc,
+                    "rule": f.rule, "ctype": f.ctype, "default": default})
+    return out
+
+
 def spec_dict(task, ctx: GenerationContext, laws: dict, real: str) -> dict:
-    """The one plain JSON-able dict every template is rendered from."""
+    """The one plain JSON-able dict every template is rendered from (``spec.json``).
+
+    Every list of names in it comes from :mod:`hybridgen.interface`, resolved for the task.
+    """
     nz, m, n = task.nz, task.m, task.n
+    dims = {"n": n, "m": m, "nz": nz, "nsigma": nz + m}
     g = task.gains
-    sizes = {"K1": nz, "K2": nz, "K3": m, "As1": nz * nz, "As2": m * m, "Ks1": nz, "Ks2": m, "phi1": nz, "phi2": m}
-    params = [{"name": k, "size": sizes[k],
-               "default": [float(v) for v in np.asarray(getattr(g, k)).reshape(-1, order="F")]}
-              for k in GAIN_NAMES]
-    plant = [{"name": "mass_scale", "size": n, "default": [1.0] * n},
-             {"name": "payload", "size": 1, "default": [0.0]},
-             {"name": "viscous", "size": n, "default": [0.0] * n},
-             {"name": "coulomb", "size": n, "default": [0.0] * n},
-             {"name": "coulomb_vel", "size": 1, "default": [PLANT_DEFAULTS["coulomb_vel"]]},
-             {"name": "alpha", "size": 1, "default": [float(task.settings.baumgarte_alpha)]},
-             {"name": "beta", "size": 1, "default": [float(task.settings.baumgarte_beta)]},
-             {"name": "torque_limit", "size": n, "default": [0.0] * n},
-             {"name": "lam_noise", "size": 1, "default": [0.0]}]
+    params = _fields(interface.GAINS, dims, {k: getattr(g, k) for k in interface.names(interface.GAINS)})
+    plant = _fields(interface.PLANT_PARAMS, dims, {"alpha": task.settings.baumgarte_alpha,
+                                                   "beta": task.settings.baumgarte_beta})
     kernels = []
     for f in ctx.functions:
-        kernels.append({"name": f.name(), "short": f.name()[len(ctx.prefix) + 6:],
+        kernels.append({"name": f.name(), "short": f.name()[len(kernel_name(ctx.prefix, "")):],
                         "inputs": [{"name": f.name_in(i), "size": int(f.numel_in(i))} for i in range(f.n_in())],
                         "outputs": [{"name": f.name_out(i), "size": int(f.numel_out(i))} for i in range(f.n_out())],
                         "instructions": int(f.n_instructions())})
     P = task.name
     return {
         "prefix": P, "PREFIX": P.upper(), "generator": f"hybridgen {__version__}", "abi": ABI_VERSION,
-        "real": real, "task": task.name, "description": task.description, "robot": task.robot.name,
-        "frame": task.frame, "joints": task.robot.joint_names,
+        "casadi": ca.__version__, "real": real, "task": task.name, "description": task.description,
+        "robot": task.robot.name, "frame": task.frame, "joints": task.robot.joint_names,
         "nq": n, "nz": nz, "nlam": m, "nsigma": nz + m, "nx_max": max(v["nx"] for v in laws.values()),
         "laws": [laws[k] for k in laws], "params": params, "plant_params": plant, "kernels": kernels,
-        "law_inputs": list(LAW_INPUTS), "law_outputs": list(LAW_OUTPUTS), "init_inputs": list(INIT_INPUTS),
-        "plant_inputs": list(PLANT_INPUTS), "period": task.settings.period,
+        "measured": _fields(interface.MEASURED, dims), "ref_fields": _fields(interface.REFERENCE, dims),
+        "coord_fields": _fields(interface.COORDINATE_OUTPUTS, dims), "log_fields": _fields(interface.LOG_FIELDS, dims),
+        "law_inputs": list(interface.LAW_INPUTS), "law_outputs": list(interface.names(interface.LAW_OUTPUTS)),
+        "init_inputs": list(interface.INIT_INPUTS), "plant_kernel_params": list(interface.PLANT_KERNEL_PARAMS),
+        "status": [{"value": v, "name": nm, "message": msg} for v, nm, msg in interface.STATUS],
+        "rcond_min": interface.RCOND_MIN[real], "period": task.settings.period,
         "substeps": task.settings.substeps, "duration": task.settings.duration,
         "z1d": task.z1d, "lamd": task.lamd,
         "q_guess": [float(v) for v in task.q_guess], "z1_offset": [float(v) for v in task.z1_offset],
@@ -228,7 +209,7 @@ def _env() -> jinja2.Environment:
 
 def validate(task) -> None:
     """Raise unless the task can be generated: gains valid, trajectory free of singularities."""
-    from .consistency import check_task
+    from hybridgen.symbolic.consistency import check_task
     task.gains.validate()
     check_task(task)
 
@@ -257,9 +238,9 @@ def generate(task, out_dir: str, *, real: str = "double", check: bool = True, pr
     say(f"{task.name}: generating C ({len(ctx.functions)} kernels)")
     ctx.generate_c(out_dir, real)
     spec = spec_dict(task, ctx, laws, real)
-    from .consistency import NumericTask, initial_state
-    q0, qd0 = initial_state(NumericTask(task))
-    spec["q0"], spec["qd0"] = [float(v) for v in q0], [float(v) for v in qd0]
+    from hybridgen.symbolic.consistency import NumericTask, initial_state
+    q0, qdot0 = initial_state(NumericTask(task))
+    spec["q0"], spec["qdot0"] = [float(v) for v in q0], [float(v) for v in qdot0]
     env = _env()
     P = task.name
     for template, target in (("api.h.j2", f"{P}.h"), ("api.c.j2", f"{P}.c"), ("Makefile.j2", "Makefile"),
@@ -275,11 +256,11 @@ def generate(task, out_dir: str, *, real: str = "double", check: bool = True, pr
 
 def build(folder: str, **kw) -> str:
     """Compile a generated package into a shared library (see :func:`hybridgen.runtime.build`)."""
-    from .runtime import build as _build
+    from hybridgen.runtime import build as _build
     return _build(folder, **kw)
 
 
 def load(folder: str):
     """Load a generated package with ctypes (see :func:`hybridgen.runtime.load`)."""
-    from .runtime import load as _load
+    from hybridgen.runtime import load as _load
     return _load(folder)

@@ -3,15 +3,15 @@
 Each law builds two CasADi Functions with fixed, named signatures:
 
 ``<law>`` (one control evaluation)
-    inputs  :data:`LAW_INPUTS`  -- ``q, qd, lam`` (measured), references ``z1d, z1d_d,
-    z1d_dd, lamd, lamd_d``, law state ``x``, control period ``dt`` and the run-time
-    gains ``K1 K2 K3 As1 As2 Ks1 Ks2 phi1 phi2`` (matrices column-major);
+    inputs  :data:`LAW_INPUTS`  -- measured ``q, qdot, lam``, the references, law state
+    ``x``, control period ``dt`` and every run-time gain of
+    :data:`hybridgen.interface.GAINS` (matrices column-major), in that order;
     outputs :data:`LAW_OUTPUTS` -- torques ``u``, state derivative ``xdot``, next state
     ``x_next = x + dt xdot`` (forward Euler), switching functions ``sigma`` and
     ``rcond`` (reciprocal condition estimate of ``S``, checked by the C wrapper).
 
 ``<law>_init`` (initial law state)
-    inputs ``q, qd, lam, sigma0`` and the gains; output ``x0``.
+    inputs ``q, qdot, lam, sigma0`` and the gains; output ``x0``.
 
 Stateless laws have ``nx = 0``.  Unused inputs are simply ignored.
 """
@@ -20,14 +20,16 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..errors import HybridgenError
+from hybridgen import interface
+from hybridgen.errors import HybridgenError
+from hybridgen.interface import GAINS, MEASURED, REFERENCE, names
 
 __all__ = ["Law", "LAWS", "LAW_INPUTS", "LAW_OUTPUTS", "GAIN_NAMES", "register", "get_law"]
 
-GAIN_NAMES = ("K1", "K2", "K3", "As1", "As2", "Ks1", "Ks2", "phi1", "phi2")
-LAW_INPUTS = ("q", "qd", "lam", "z1d", "z1d_d", "z1d_dd", "lamd", "lamd_d", "x", "dt") + GAIN_NAMES
-LAW_OUTPUTS = ("u", "xdot", "x_next", "sigma", "rcond")
-INIT_INPUTS = ("q", "qd", "lam", "sigma0") + GAIN_NAMES
+GAIN_NAMES = names(GAINS)
+LAW_INPUTS = interface.LAW_INPUTS
+LAW_OUTPUTS = names(interface.LAW_OUTPUTS)
+INIT_INPUTS = interface.INIT_INPUTS
 
 LAWS: dict[str, type] = {}
 
@@ -54,16 +56,15 @@ class Law:
         self.model = model
         M = model
         nz, m = M.nz, M.m
-        self.sym = {
-            "q": M.q, "qd": M.qd, "lam": ca.SX.sym("lam", m),
-            "z1d": ca.SX.sym("z1d", nz), "z1d_d": ca.SX.sym("z1d_d", nz), "z1d_dd": ca.SX.sym("z1d_dd", nz),
-            "lamd": ca.SX.sym("lamd", m), "lamd_d": ca.SX.sym("lamd_d", m),
-            "x": ca.SX.sym("x", self.nx(M)), "dt": ca.SX.sym("dt"), "sigma0": ca.SX.sym("sigma0", nz + m),
-            "K1": ca.SX.sym("K1", nz), "K2": ca.SX.sym("K2", nz), "K3": ca.SX.sym("K3", m),
-            "As1": ca.SX.sym("As1", nz, nz), "As2": ca.SX.sym("As2", m, m),
-            "Ks1": ca.SX.sym("Ks1", nz), "Ks2": ca.SX.sym("Ks2", m),
-            "phi1": ca.SX.sym("phi1", nz), "phi2": ca.SX.sym("phi2", m),
-        }
+        dims = {"n": M.n, "m": m, "nz": nz, "nsigma": nz + m, "nx": self.nx(M)}
+
+        def sym(f):
+            shape = [dims[d] for d in f.shape] + [1] * (2 - len(f.shape))
+            return ca.SX.sym(f.name, *shape)
+
+        self.sym = {f.name: sym(f) for f in MEASURED[2:] + REFERENCE + GAINS}
+        self.sym.update(q=M.q, qdot=M.qdot, x=ca.SX.sym("x", dims["nx"]), dt=ca.SX.sym("dt"),
+                        sigma0=ca.SX.sym("sigma0", nz + m))
 
     @classmethod
     def nx(cls, model) -> int:
@@ -94,7 +95,7 @@ class Law:
     def tracking_error(self):
         """``(e, e_dot)`` motion error in task coordinates."""
         M = self.model
-        return M.s1 - self.sym["z1d"], M.z1dot - self.sym["z1d_d"]
+        return M.s1 - self.sym["z1d"], M.z1_dot - self.sym["z1d_dot"]
 
 
 def switch(sigma, K, phi):

@@ -17,7 +17,7 @@ most users would write by hand:
 It serves as the comparison baseline of the benchmarks and as a cross-check of the
 generated code (``tests/test_reference.py``).
 
->>> from hybridgen.task import load_task
+>>> from hybridgen.symbolic.task import load_task
 >>> task = load_task("planar2_wall")
 >>> ref_laws = ReferenceLaws(task)
 >>> ref = ref_laws.references(0.0)
@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .gains import Gains
+from hybridgen.spec.gains import Gains
 
 __all__ = ["ReferenceLaws", "Geometry"]
 
@@ -311,16 +311,16 @@ class _Frame:
 class _Env:
     """Names of user expressions (``x y z p r00..r22 q q0..``) as jets, built lazily."""
 
-    __slots__ = ("frame", "q", "qd", "eye", "_cache")
+    __slots__ = ("frame", "q", "qdot", "eye", "_cache")
 
-    def __init__(self, frame, q, qd, eye):
-        self.frame, self.q, self.qd, self.eye = frame, q, qd, eye
+    def __init__(self, frame, q, qdot, eye):
+        self.frame, self.q, self.qdot, self.eye = frame, q, qdot, eye
         self._cache = {}
 
     def _q(self, k):
         if not 0 <= k < self.q.size:
             raise NotImplementedError(f"joint index {k} out of range 0..{self.q.size - 1}")
-        return _Jet(self.q[k], self.eye[k], self.qd[k], 0.0)
+        return _Jet(self.q[k], self.eye[k], self.qdot[k], 0.0)
 
     def __call__(self, name):
         c = self._cache.get(name)
@@ -382,19 +382,19 @@ def _jet_rows(jets, n):
 
 
 # ============================================================================ F and s1 terms
-# Each evaluator is ``fn(frames, q, qd) -> (value (k,), gradient (k, n), d2 (k,))`` where
+# Each evaluator is ``fn(frames, q, qdot) -> (value (k,), gradient (k, n), d2 (k,))`` where
 # ``frames`` maps frame names to :class:`_Frame` and ``d2`` is the second time derivative
 # at zero joint acceleration (``Jdot q'`` for constraints, ``S1dot q'`` for coordinates).
 def _linear_in_p(E, p0):
     """``E (p - p0)`` for a (k x 3) matrix ``E``."""
-    def fn(fr, q, qd):
+    def fn(fr, q, qdot):
         return E @ (fr.p - p0), E @ fr.Jv, E @ fr.pdd
     return fn
 
 
 def _quadratic(P, c, r, sign):
     """``sign (|P (p - c)|^2 - r^2) / (2 r)`` with ``P`` a projector (sphere, cylinder)."""
-    def fn(fr, q, qd):
+    def fn(fr, q, qdot):
         d = P @ (fr.p - c)
         dd = P @ fr.pd
         f = (d @ d - r * r) / (2.0 * r)
@@ -405,7 +405,7 @@ def _quadratic(P, c, r, sign):
 
 def _axis(a, E):
     """``E (R a)`` (axis alignment)."""
-    def fn(fr, q, qd):
+    def fn(fr, q, qdot):
         aw = fr.R @ a
         awd = _cross(fr.w, aw)
         awdd = _cross(fr.wd, aw) + _cross(fr.w, awd)
@@ -417,7 +417,7 @@ def _joint(k, n):
     e = np.zeros((1, n))
     e[0, k] = 1.0
 
-    def fn(fr, q, qd):
+    def fn(fr, q, qdot):
         return np.array([q[k]]), e, np.zeros(1)
     return fn
 
@@ -426,8 +426,8 @@ def _jets(makers, eye):
     """Evaluator from functions ``maker(env) -> jet or float``, one per row."""
     n = eye.shape[0]
 
-    def fn(fr, q, qd):
-        env = _Env(fr, q, qd, eye)
+    def fn(fr, q, qdot):
+        env = _Env(fr, q, qdot, eye)
         return _jet_rows([mk(env) for mk in makers], n)
     return fn
 
@@ -534,22 +534,22 @@ class Geometry:
         Constraint ``F(q)``.
     J : ndarray (m, n)
         ``dF/dq``.
-    Jdot_qd : ndarray (m,)
+    Jdot_qdot : ndarray (m,)
         ``Jdot q'`` (second time derivative of ``F`` at ``q'' = 0``).
     s1 : ndarray (nz,)
         Task coordinates ``s1(q)``.
     S1 : ndarray (nz, n)
         ``ds1/dq``.
-    S1dot_qd : ndarray (nz,)
+    S1dot_qdot : ndarray (nz,)
         ``S1dot q'``.
     """
 
     F: np.ndarray
     J: np.ndarray
-    Jdot_qd: np.ndarray
+    Jdot_qdot: np.ndarray
     s1: np.ndarray
     S1: np.ndarray
-    S1dot_qd: np.ndarray
+    S1dot_qdot: np.ndarray
 
     @property
     def S(self) -> np.ndarray:
@@ -576,8 +576,8 @@ class ReferenceLaws:
     Notes
     -----
     All methods take hybridgen coordinates (one per degree of freedom, angles for
-    continuous joints) in hybridgen's joint order.  ``ref`` is a dict with ``z1d, z1d_d,
-    z1d_dd`` (nz) and ``lamd, lamd_d`` (m), as returned by :meth:`references` or by
+    continuous joints) in hybridgen's joint order.  ``ref`` is a dict with ``z1d, z1d_dot,
+    z1d_ddot`` (nz) and ``lamd, lamd_dot`` (m), as returned by :meth:`references` or by
     ``hybridgen.runtime.Package.references``.  ``gains`` is a :class:`~hybridgen.gains.Gains`
     or a dict accepted by :meth:`Gains.from_values` (``As`` also as a flat column-major
     list); a dict is converted and validated at every call, so pass a ``Gains`` in loops.
@@ -655,68 +655,68 @@ class ReferenceLaws:
         return out
 
     @staticmethod
-    def _stack(terms, frames, q, qd, n):
+    def _stack(terms, frames, q, qdot, n):
         vals, grads, d2s = [], [], []
         for frame, fn in terms:
-            v, G, d2 = fn(frames[frame], q, qd)
+            v, G, d2 = fn(frames[frame], q, qdot)
             vals.append(v)
             grads.append(G)
             d2s.append(d2)
         return np.concatenate(vals), np.vstack(grads).reshape(-1, n), np.concatenate(d2s)
 
-    def _evaluate(self, q, qd):
+    def _evaluate(self, q, qdot):
         q = np.asarray(q, dtype=float).reshape(-1)
-        qd = np.asarray(qd, dtype=float).reshape(-1)
-        pq, pv = self.pin_q(q), self.pin_v(qd)
+        qdot = np.asarray(qdot, dtype=float).reshape(-1)
+        pq, pv = self.pin_q(q), self.pin_v(qdot)
         frames = self._kinematics(pq, pv)
-        F, J, Jdq = self._stack(self._constraints, frames, q, qd, self.n)
-        s1, S1, S1dq = self._stack(self._coordinates, frames, q, qd, self.n)
-        return Geometry(F, J, Jdq, s1, S1, S1dq), q, qd, pq, pv, frames
+        F, J, Jdq = self._stack(self._constraints, frames, q, qdot, self.n)
+        s1, S1, S1dq = self._stack(self._coordinates, frames, q, qdot, self.n)
+        return Geometry(F, J, Jdq, s1, S1, S1dq), q, qdot, pq, pv, frames
 
-    def geometry(self, q, qd) -> Geometry:
+    def geometry(self, q, qdot) -> Geometry:
         """``F, J, Jdot q', s1, S1, S1dot q'`` at the state ``(q, q')``.
 
         Parameters
         ----------
-        q, qd : array_like (n,)
+        q, qdot : array_like (n,)
 
         Returns
         -------
         Geometry
         """
-        return self._evaluate(q, qd)[0]
+        return self._evaluate(q, qdot)[0]
 
     def _constraint_drift(self, pq, frames, q, v):
         """``H(v, v) = Jdot(q, v) v`` (drift of ``F`` at joint velocity ``v``)."""
         fr = self._drift_frames(pq, frames, v)
         return self._stack(self._constraints, fr, q, v, self.n)[2]
 
-    def jdot_times(self, q, qd, w) -> np.ndarray:
+    def jdot_times(self, q, qdot, w) -> np.ndarray:
         """``Jdot(q, q') w``: the bilinear Hessian form of ``F`` on ``(q', w)`` (polarisation).
 
         Parameters
         ----------
-        q, qd, w : array_like (n,)
+        q, qdot, w : array_like (n,)
 
         Returns
         -------
         ndarray (m,)
         """
-        geo, q, qd, pq, pv, frames = self._evaluate(q, qd)
-        return self._jdot_times(geo, q, qd, pq, frames, np.asarray(w, dtype=float).reshape(-1))
+        geo, q, qdot, pq, pv, frames = self._evaluate(q, qdot)
+        return self._jdot_times(geo, q, qdot, pq, frames, np.asarray(w, dtype=float).reshape(-1))
 
-    def _jdot_times(self, geo, q, qd, pq, frames, w):
-        h_sum = self._constraint_drift(pq, frames, q, qd + w)
+    def _jdot_times(self, geo, q, qdot, pq, frames, w):
+        h_sum = self._constraint_drift(pq, frames, q, qdot + w)
         h_w = self._constraint_drift(pq, frames, q, w)
-        return 0.5 * (h_sum - geo.Jdot_qd - h_w)
+        return 0.5 * (h_sum - geo.Jdot_qdot - h_w)
 
-    def coordinates(self, q, qd):
+    def coordinates(self, q, qdot):
         """``(z1, z1', F)`` at a state, like ``hybridgen.runtime.Package.coordinates``."""
-        geo = self.geometry(q, qd)
-        return geo.s1, geo.S1 @ np.asarray(qd, dtype=float).reshape(-1), geo.F
+        geo = self.geometry(q, qdot)
+        return geo.s1, geo.S1 @ np.asarray(qdot, dtype=float).reshape(-1), geo.F
 
     def references(self, t: float) -> dict:
-        """Desired trajectory at time ``t`` (dict of ``z1d, z1d_d, z1d_dd, lamd, lamd_d``).
+        """Desired trajectory at time ``t`` (dict of ``z1d, z1d_dot, z1d_ddot, lamd, lamd_dot``).
 
         The task's reference expressions are differentiated with second-order jets.
         """
@@ -736,15 +736,15 @@ class ReferenceLaws:
 
         z, zd, zdd = rows(self._z1d)
         lam, lamd, _ = rows(self._lamd)
-        return {"z1d": z, "z1d_d": zd, "z1d_dd": zdd, "lamd": lam, "lamd_d": lamd}
+        return {"z1d": z, "z1d_dot": zd, "z1d_ddot": zdd, "lamd": lam, "lamd_dot": lamd}
 
     # ------------------------------------------------------------------ dynamics
-    def rnea(self, q, qd, qdd) -> np.ndarray:
+    def rnea(self, q, qdot, qddot) -> np.ndarray:
         """``D(q) q'' + c(q, q')`` (Pinocchio RNEA), hybridgen joint order."""
-        return self._rnea(self.pin_q(q), self.pin_v(qd), qdd)
+        return self._rnea(self.pin_q(q), self.pin_v(qdot), qddot)
 
-    def _rnea(self, pq, pv, qdd):
-        return pin.rnea(self.model, self.data, pq, pv, self.pin_v(qdd))[self._iv]
+    def _rnea(self, pq, pv, qddot):
+        return pin.rnea(self.model, self.data, pq, pv, self.pin_v(qddot))[self._iv]
 
     def inertia(self, q) -> np.ndarray:
         """Joint-space inertia ``D(q)`` (Pinocchio CRBA, symmetrised), hybridgen joint order."""
@@ -770,29 +770,29 @@ class ReferenceLaws:
 
     @staticmethod
     def _ref(ref):
-        return tuple(np.asarray(ref[k], dtype=float).reshape(-1) for k in ("z1d", "z1d_d", "z1d_dd", "lamd", "lamd_d"))
+        return tuple(np.asarray(ref[k], dtype=float).reshape(-1) for k in ("z1d", "z1d_dot", "z1d_ddot", "lamd", "lamd_dot"))
 
     @staticmethod
     def _accel(geo, a, extra=None):
         """``S^-1 [a - S1dot q'; -Jdot q']`` (and ``S^-1 extra`` in the same solve)."""
-        rhs = np.concatenate([a - geo.S1dot_qd, -geo.Jdot_qd])
+        rhs = np.concatenate([a - geo.S1dot_qdot, -geo.Jdot_qdot])
         if extra is None:
             return np.linalg.solve(geo.S, rhs), None
         sol = np.linalg.solve(geo.S, np.column_stack([rhs, extra]))
         return sol[:, 0], sol[:, 1]
 
-    def ctc(self, q, qd, ref, gains) -> np.ndarray:
+    def ctc(self, q, qdot, ref, gains) -> np.ndarray:
         """Computed-torque law with the measured-velocity force feed-forward.
 
-        ``a = z1d'' - K1 e' - K2 e``, ``qdd* = S^-1 [a - S1dot q'; -Jdot q']``,
-        ``u = rnea(q, q', qdd*) - J^T lamd``.
+        ``a = z1d'' - K1 e' - K2 e``, ``qddot* = S^-1 [a - S1dot q'; -Jdot q']``,
+        ``u = rnea(q, q', qddot*) - J^T lamd``.
 
         Parameters
         ----------
-        q, qd : array_like (n,)
+        q, qdot : array_like (n,)
             Measured state.
         ref : dict
-            ``z1d, z1d_d, z1d_dd, lamd, lamd_d``.
+            ``z1d, z1d_dot, z1d_ddot, lamd, lamd_dot``.
         gains : Gains or dict
             Only ``K1``, ``K2`` are used.
 
@@ -802,13 +802,13 @@ class ReferenceLaws:
             Joint torques.
         """
         g = self._gains(gains)
-        z1d, z1d_d, z1d_dd, lamd, _ = self._ref(ref)
-        geo, q, qd, pq, pv, _ = self._evaluate(q, qd)
-        a = z1d_dd - g.K1 * (geo.S1 @ qd - z1d_d) - g.K2 * (geo.s1 - z1d)
-        qdd, _ = self._accel(geo, a)
-        return self._rnea(pq, pv, qdd) - geo.J.T @ lamd
+        z1d, z1d_dot, z1d_ddot, lamd, _ = self._ref(ref)
+        geo, q, qdot, pq, pv, _ = self._evaluate(q, qdot)
+        a = z1d_ddot - g.K1 * (geo.S1 @ qdot - z1d_dot) - g.K2 * (geo.s1 - z1d)
+        qddot, _ = self._accel(geo, a)
+        return self._rnea(pq, pv, qddot) - geo.J.T @ lamd
 
-    def ctc_desired(self, q, qd, ref, gains) -> np.ndarray:
+    def ctc_desired(self, q, qdot, ref, gains) -> np.ndarray:
         """Computed-torque law with the paper's desired-velocity force feed-forward (31).
 
         ``u = ctc(...) + J^T A^-1 (Jdot q' - Jdot(q, q') q'_d)`` with ``q'_d = Q1 z1d'``,
@@ -816,10 +816,10 @@ class ReferenceLaws:
 
         Parameters
         ----------
-        q, qd : array_like (n,)
+        q, qdot : array_like (n,)
             Measured state.
         ref : dict
-            ``z1d, z1d_d, z1d_dd, lamd, lamd_d``.
+            ``z1d, z1d_dot, z1d_ddot, lamd, lamd_dot``.
         gains : Gains or dict
             Only ``K1``, ``K2`` are used.
 
@@ -829,12 +829,12 @@ class ReferenceLaws:
             Joint torques.
         """
         g = self._gains(gains)
-        z1d, z1d_d, z1d_dd, lamd, _ = self._ref(ref)
-        geo, q, qd, pq, pv, frames = self._evaluate(q, qd)
-        a = z1d_dd - g.K1 * (geo.S1 @ qd - z1d_d) - g.K2 * (geo.s1 - z1d)
-        qdd, qd_des = self._accel(geo, a, np.concatenate([z1d_d, np.zeros(self.m)]))  # qd_des = Q1 z1d'
-        u = self._rnea(pq, pv, qdd) - geo.J.T @ lamd
-        w = geo.Jdot_qd - self._jdot_times(geo, q, qd, pq, frames, qd_des)
+        z1d, z1d_dot, z1d_ddot, lamd, _ = self._ref(ref)
+        geo, q, qdot, pq, pv, frames = self._evaluate(q, qdot)
+        a = z1d_ddot - g.K1 * (geo.S1 @ qdot - z1d_dot) - g.K2 * (geo.s1 - z1d)
+        qddot, qdot_des = self._accel(geo, a, np.concatenate([z1d_dot, np.zeros(self.m)]))  # qdot_des = Q1 z1d'
+        u = self._rnea(pq, pv, qddot) - geo.J.T @ lamd
+        w = geo.Jdot_qdot - self._jdot_times(geo, q, qdot, pq, frames, qdot_des)
         D = self._inertia(pq)
         A = geo.J @ np.linalg.solve(D, geo.J.T)
         return u + geo.J.T @ np.linalg.solve(A, w)
@@ -848,7 +848,7 @@ class ReferenceLaws:
             out[layer] = K[layer] * np.clip(sigma[layer] / phi[layer], -1.0, 1.0)
         return out
 
-    def vsc_step(self, q, qd, lam, ref, x, dt, gains):
+    def vsc_step(self, q, qdot, lam, ref, x, dt, gains):
         """One evaluation of the dynamic-compensator variable-structure law.
 
         State ``x = [y1 (nz); y2 (m); lamc (m)]``::
@@ -862,12 +862,12 @@ class ReferenceLaws:
 
         Parameters
         ----------
-        q, qd : array_like (n,)
+        q, qdot : array_like (n,)
             Measured state.
         lam : array_like (m,)
             Measured constraint force.
         ref : dict
-            ``z1d, z1d_d, z1d_dd, lamd, lamd_d``.
+            ``z1d, z1d_dot, z1d_ddot, lamd, lamd_dot``.
         x : array_like (nz + 2 m,)
             Law state.
         dt : float
@@ -885,30 +885,30 @@ class ReferenceLaws:
         """
         g = self._gains(gains)
         nz, m = self.nz, self.m
-        z1d, z1d_d, z1d_dd, lamd, lamd_d = self._ref(ref)
+        z1d, z1d_dot, z1d_ddot, lamd, lamd_dot = self._ref(ref)
         lam = np.asarray(lam, dtype=float).reshape(-1)
         x = np.asarray(x, dtype=float).reshape(-1)
         y1, y2, lamc = x[:nz], x[nz:nz + m], x[nz + m:]
-        geo, q, qd, pq, pv, _ = self._evaluate(q, qd)
-        z1dot = geo.S1 @ qd
-        e, ed = geo.s1 - z1d, z1dot - z1d_d
-        sigma1 = z1dot + y1
+        geo, q, qdot, pq, pv, _ = self._evaluate(q, qdot)
+        z1_dot = geo.S1 @ qdot
+        e, ed = geo.s1 - z1d, z1_dot - z1d_dot
+        sigma1 = z1_dot + y1
         sigma2 = -lam / g.K3 + y2
-        y1d = g.K2 * e + g.K1 * ed - z1d_dd
-        y2d = -(lam - lamd) + lamd_d / g.K3
-        a1 = g.As1 @ sigma1 - self._switch(sigma1, g.Ks1, g.phi1) - y1d
-        lamc_d = g.K3 * (y2d - g.As2 @ sigma2 + self._switch(sigma2, g.Ks2, g.phi2))
-        qdd, _ = self._accel(geo, a1)
-        u = self._rnea(pq, pv, qdd) - geo.J.T @ lamc
-        x_next = x + float(dt) * np.concatenate([y1d, y2d, lamc_d])
+        y1_dot = g.K2 * e + g.K1 * ed - z1d_ddot
+        y2_dot = -(lam - lamd) + lamd_dot / g.K3
+        a1 = g.As1 @ sigma1 - self._switch(sigma1, g.Ks1, g.phi1) - y1_dot
+        lamc_dot = g.K3 * (y2_dot - g.As2 @ sigma2 + self._switch(sigma2, g.Ks2, g.phi2))
+        qddot, _ = self._accel(geo, a1)
+        u = self._rnea(pq, pv, qddot) - geo.J.T @ lamc
+        x_next = x + float(dt) * np.concatenate([y1_dot, y2_dot, lamc_dot])
         return u, x_next, np.concatenate([sigma1, sigma2])
 
-    def vsc_init(self, q, qd, lam, sigma0=None, gains=None) -> np.ndarray:
+    def vsc_init(self, q, qdot, lam, sigma0=None, gains=None) -> np.ndarray:
         """Initial VSC state ``x0 = [-z1' + sigma0_1; lam / K3 + sigma0_2; lam]``.
 
         Parameters
         ----------
-        q, qd : array_like (n,)
+        q, qdot : array_like (n,)
         lam : array_like (m,)
             Measured constraint force.
         sigma0 : array_like (nz + m,), optional
@@ -924,5 +924,5 @@ class ReferenceLaws:
         nz = self.nz
         lam = np.asarray(lam, dtype=float).reshape(-1)
         s0 = np.zeros(nz + self.m) if sigma0 is None else np.asarray(sigma0, dtype=float).reshape(-1)
-        geo, q, qd, *_ = self._evaluate(q, qd)
-        return np.concatenate([-(geo.S1 @ qd) + s0[:nz], lam / g.K3 + s0[nz:], lam])
+        geo, q, qdot, *_ = self._evaluate(q, qdot)
+        return np.concatenate([-(geo.S1 @ qdot) + s0[:nz], lam / g.K3 + s0[nz:], lam])

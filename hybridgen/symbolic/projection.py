@@ -1,6 +1,6 @@
 """Task-specification projection operators and the decoupled dynamics (paper sec. 3).
 
-:class:`TaskModel` holds, for one task, the symbols ``q, qd`` and the SX
+:class:`TaskModel` holds, for one task, the symbols ``q, qdot`` and the SX
 expressions every other layer builds on:
 
 =============  ===================================================  =========
@@ -8,7 +8,7 @@ name           meaning                                              paper
 =============  ===================================================  =========
 ``F``          constraint ``F(q)``                                  (4)
 ``J``          ``dF/dq``                                            (5)
-``Jdot_qd``    ``Jdot q' = d(J q')/dq q'`` (``jtimes``)             (23)
+``Jdot_qdot``    ``Jdot q' = d(J q')/dq q'`` (``jtimes``)             (23)
 ``D``, ``c``   inertia and ``c(q, q')`` (nle)                       (1)
 ``A``          ``J D^-1 J^T``                                       (15)
 ``Ptilde``     ``D^-1 J^T A^-1 J``                                  (9)
@@ -18,7 +18,7 @@ name           meaning                                              paper
 ``Q1inv``      ``(Q1^T D Q1)^-1 Q1^T D``                            (14)
 ``Q2``         ``D^-1 J^T A^-1``                                    (15)
 ``m``          ``S1 Q1`` (= I with this choice of Q1)               (19)
-``S1dot_qd``   ``S1dot q'``                                         (28)
+``S1dot_qdot``   ``S1dot q'``                                         (28)
 =============  ===================================================  =========
 
 and the decoupled dynamics (28), (29) in exact form (see ``docs/derivation.md``)::
@@ -35,9 +35,9 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .constraint import FrameKinematics, FrameSymbols
-from .dynamics import skew
-from .linalg import qr_solve, spd_solve
+from hybridgen.symbolic.constraint import FrameKinematics, FrameSymbols
+from hybridgen.symbolic.dynamics import skew
+from hybridgen.symbolic.linalg import qr_solve, spd_solve
 
 __all__ = ["TaskModel"]
 
@@ -57,7 +57,7 @@ class TaskModel:
         n, m = task.n, task.m
         self.n, self.m, self.nz = n, m, n - m
         self.q = q = ca.SX.sym("q", n)
-        self.qd = qd = ca.SX.sym("qd", n)
+        self.qdot = qdot = ca.SX.sym("qdot", n)
         self.sym = task.robot.symbolic()
         if derivatives == "ad":
             # differentiate through the forward kinematics (reference formulation)
@@ -66,13 +66,13 @@ class TaskModel:
             self.s1 = task.s1(kin)
             self.J = ca.jacobian(self.F, q)
             self.S1 = ca.jacobian(self.s1, q)
-            self.Jdot_qd = ca.jtimes(ca.mtimes(self.J, qd), q, qd)
-            self.S1dot_qd = ca.jtimes(ca.mtimes(self.S1, qd), q, qd)
+            self.Jdot_qdot = ca.jtimes(ca.mtimes(self.J, qdot), q, qdot)
+            self.S1dot_qdot = ca.jtimes(ca.mtimes(self.S1, qdot), q, qdot)
         else:
-            self.F, self.J, self.Jdot_qd, self.s1, self.S1, self.S1dot_qd = self._chain_rule(task)
+            self.F, self.J, self.Jdot_qdot, self.s1, self.S1, self.S1dot_qdot = self._chain_rule(task)
         self.S = ca.vertcat(self.S1, self.J)
-        self.Jqd = ca.mtimes(self.J, qd)
-        self.z1dot = ca.mtimes(self.S1, qd)
+        self.Jqdot = ca.mtimes(self.J, qdot)
+        self.z1_dot = ca.mtimes(self.S1, qdot)
         self._cache = {}
 
     def _chain_rule(self, task):
@@ -83,13 +83,13 @@ class TaskModel:
         where ``dX/dq``, ``X'`` and ``X''`` come from the geometric recursion
         :meth:`hybridgen.dynamics.SymbolicModel.frame_motion`.
         """
-        q, qd, n = self.q, self.qd, self.n
+        q, qdot, n = self.q, self.qdot, self.n
         fk = FrameSymbols(task.robot, q, task.frame)
         F_sym, s1_sym = task.F(fk), task.s1(fk)
         Xs, Xv, dX, Xd, Xdd = [], [], [], [], []
         for frame in fk.frames:
             Rs, ps = fk.placement(frame)
-            mo = self.sym.frame_motion(frame, q, qd)
+            mo = self.sym.frame_motion(frame, q, qdot)
             W = skew(mo["w"])
             dRcols = [ca.vec(d) if d is not None else ca.SX.zeros(9) for d in mo["dR"]]
             Xs += [ps, ca.vec(Rs)]
@@ -99,7 +99,7 @@ class TaskModel:
             Xdd += [mo["a"], ca.vec(ca.mtimes(skew(mo["alpha"]) + ca.mtimes(W, W), mo["R"]))]
         Xs, Xv = ca.vertcat(*Xs, q), ca.vertcat(*Xv, q)
         dX = ca.vertcat(*dX, ca.SX.eye(n))
-        Xd, Xdd = ca.vertcat(*Xd, qd), ca.vertcat(*Xdd, ca.SX.zeros(n))
+        Xd, Xdd = ca.vertcat(*Xd, qdot), ca.vertcat(*Xdd, ca.SX.zeros(n))
         V = ca.SX.sym("V", Xs.numel())
         out = []
         for E in (F_sym, s1_sym):
@@ -121,7 +121,7 @@ class TaskModel:
 
     @property
     def c(self):
-        return self._get("c", lambda: self.sym.nle(self.q, self.qd))
+        return self._get("c", lambda: self.sym.nle(self.q, self.qdot))
 
     @property
     def DinvJT(self):
@@ -163,51 +163,51 @@ class TaskModel:
     def accel_from_task(self, z1dd_cmd, extra=None):
         """Joint acceleration realising ``z1'' = z1dd_cmd`` and ``F'' = 0``.
 
-        ``qdd = S^-1 [z1dd_cmd - S1dot q'; -Jdot q']``; returns ``(qdd, rcond)`` where
+        ``qddot = S^-1 [z1dd_cmd - S1dot q'; -Jdot q']``; returns ``(qddot, rcond)`` where
         ``rcond`` estimates the reciprocal condition number of ``S``.  With ``extra``
-        (n x k), returns ``(qdd, S^-1 extra, rcond)`` from the same QR factorisation.
+        (n x k), returns ``(qddot, S^-1 extra, rcond)`` from the same QR factorisation.
         """
-        rhs = ca.vertcat(z1dd_cmd - self.S1dot_qd, -self.Jdot_qd)
+        rhs = ca.vertcat(z1dd_cmd - self.S1dot_qdot, -self.Jdot_qdot)
         if extra is None:
             return qr_solve(self.S, rhs, return_rcond=True)
         X, rcond = qr_solve(self.S, ca.horzcat(rhs, extra), return_rcond=True)
         return X[:, 0], X[:, 1:], rcond
 
-    def torque(self, qdd, lam_cmd):
-        """``u = D qdd + c - J^T lam_cmd`` with one Newton-Euler pass (no D matrix)."""
-        return self.sym.rnea(self.q, self.qd, qdd) - ca.mtimes(self.J.T, lam_cmd)
+    def torque(self, qddot, lam_cmd):
+        """``u = D qddot + c - J^T lam_cmd`` with one Newton-Euler pass (no D matrix)."""
+        return self.sym.rnea(self.q, self.qdot, qddot) - ca.mtimes(self.J.T, lam_cmd)
 
     def jdot_times(self, w):
         """``Jdot(q, q') w`` for a vector ``w`` (bilinear, via ``jtimes`` on a free symbol)."""
         x = ca.SX.sym("w_free", self.n)
-        e = ca.jtimes(ca.mtimes(self.J, x), self.q, self.qd)
+        e = ca.jtimes(ca.mtimes(self.J, x), self.q, self.qdot)
         return ca.substitute(e, x, w)
 
     # ------------------------------------------------------------------ decoupled dynamics
     def decoupled(self, u):
-        """Exact (28), (29): returns ``(z1dd, lam, qdd, u1, u2)`` for torques ``u``."""
+        """Exact (28), (29): returns ``(z1dd, lam, qddot, u1, u2)`` for torques ``u``."""
         ut = spd_solve(self.D, u - self.c)
         u1 = ca.mtimes(self.Q1inv, ut)
         u2 = ca.mtimes(self.J, ut)
-        Q2Jd = ca.mtimes(self.Q2, self.Jdot_qd)
-        z1dd = ca.mtimes(self.mq, u1) + self.S1dot_qd - ca.mtimes(self.S1, Q2Jd)
-        lam = -spd_solve(self.A, u2 + self.Jdot_qd)
-        qdd = ca.mtimes(self.Q1, u1) - Q2Jd
-        return z1dd, lam, qdd, u1, u2
+        Q2Jd = ca.mtimes(self.Q2, self.Jdot_qdot)
+        z1dd = ca.mtimes(self.mq, u1) + self.S1dot_qdot - ca.mtimes(self.S1, Q2Jd)
+        lam = -spd_solve(self.A, u2 + self.Jdot_qdot)
+        qddot = ca.mtimes(self.Q1, u1) - Q2Jd
+        return z1dd, lam, qddot, u1, u2
 
     def operators(self) -> dict:
         """Named CasADi Functions of every operator (analysis and tests; not generated as C)."""
-        q, qd = self.q, self.qd
+        q, qdot = self.q, self.qdot
         u = ca.SX.sym("u", self.n)
-        z1dd, lam, qdd, u1, u2 = self.decoupled(u)
+        z1dd, lam, qddot, u1, u2 = self.decoupled(u)
         fq = {"F": self.F, "J": self.J, "A": self.A, "Ptilde": self.Ptilde, "P": self.P, "Q1": self.Q1,
               "Q1inv": self.Q1inv, "Q2": self.Q2, "m": self.mq, "S": self.S, "S1": self.S1, "D": self.D,
               "s": ca.vertcat(self.s1, self.F), "Q": ca.horzcat(self.Q1, self.Q2),
               "Qinv": ca.vertcat(self.Q1inv, self.J)}
         out = {k: ca.Function(k, [q], [v], ["q"], [k]) for k, v in fq.items()}
-        out["Jdot_qd"] = ca.Function("Jdot_qd", [q, qd], [self.Jdot_qd], ["q", "qd"], ["Jdot_qd"])
-        out["S1dot_qd"] = ca.Function("S1dot_qd", [q, qd], [self.S1dot_qd], ["q", "qd"], ["S1dot_qd"])
-        out["c"] = ca.Function("c", [q, qd], [self.c], ["q", "qd"], ["c"])
-        out["decoupled"] = ca.Function("decoupled", [q, qd, u], [z1dd, lam, qdd, u1, u2],
-                                       ["q", "qd", "u"], ["z1dd", "lam", "qdd", "u1", "u2"])
+        out["Jdot_qdot"] = ca.Function("Jdot_qdot", [q, qdot], [self.Jdot_qdot], ["q", "qdot"], ["Jdot_qdot"])
+        out["S1dot_qdot"] = ca.Function("S1dot_qdot", [q, qdot], [self.S1dot_qdot], ["q", "qdot"], ["S1dot_qdot"])
+        out["c"] = ca.Function("c", [q, qdot], [self.c], ["q", "qdot"], ["c"])
+        out["decoupled"] = ca.Function("decoupled", [q, qdot, u], [z1dd, lam, qddot, u1, u2],
+                                       ["q", "qdot", "u"], ["z1dd", "lam", "qddot", "u1", "u2"])
         return out

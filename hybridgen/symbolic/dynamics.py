@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from hybridgen.symbolic.linalg import snap as _snap
+
 __all__ = ["SymbolicModel", "BodyInertia", "skew"]
 
 
@@ -169,7 +171,7 @@ class SymbolicModel:
                 Jac[0:3, k] = a
         return Jac
 
-    def frame_motion(self, frame, q, qd):
+    def frame_motion(self, frame, q, qdot):
         """World-frame kinematics of a frame and its first and second derivatives at ``q'' = 0``.
 
         Returns a dict with ``p``, ``R`` (placement), ``Jlin``, ``Jang`` (the 6 x n
@@ -205,15 +207,15 @@ class SymbolicModel:
                 kp = self._pos[j.parent]
                 wj, vj, accj, alj, pj = w[kp], v[kp], acc[kp], alpha[kp], world[kp][1]
             r = pk - pj
-            wa = ca.cross(wj, axes[k]) * qd[k]
+            wa = ca.cross(wj, axes[k]) * qdot[k]
             if j.kind == "revolute":
-                w[k] = wj + axes[k] * qd[k]
+                w[k] = wj + axes[k] * qdot[k]
                 alpha[k] = alj + wa
                 v[k] = vj + ca.cross(wj, r)
                 acc[k] = accj + ca.cross(alj, r) + ca.cross(wj, v[k] - vj)
             else:
                 w[k], alpha[k] = wj, alj
-                v[k] = vj + ca.cross(wj, r) + axes[k] * qd[k]
+                v[k] = vj + ca.cross(wj, r) + axes[k] * qdot[k]
                 acc[k] = accj + ca.cross(alj, r) + ca.cross(wj, v[k] - vj) + wa
         K = self._pos[f.parentJoint]
         rf = pf - world[K][1]
@@ -331,7 +333,3 @@ class SymbolicModel:
             return None, None
         return self._pos[f.parentJoint], BodyInertia.point_mass(mass, np.array(f.placement.translation))
 
-
-def _snap(a):
-    from .robot import _snap as snap
-    return snap(a)

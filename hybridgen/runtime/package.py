@@ -3,9 +3,9 @@
 >>> from hybridgen.runtime import load
 >>> pkg = load("generated/planar2_wall")        # builds lib if missing or stale
 >>> ref = pkg.references(0.0)
->>> u = pkg.ctc(pkg.q0, pkg.qd0, ref)
->>> vsc = pkg.controller("vsc"); vsc.reset(pkg.q0, pkg.qd0, ref["lamd"])
->>> u = vsc.step(pkg.q0, pkg.qd0, ref["lamd"], ref, dt=1e-3)
+>>> u = pkg.ctc(pkg.q0, pkg.qdot0, ref)
+>>> vsc = pkg.controller("vsc"); vsc.reset(pkg.q0, pkg.qdot0, ref["lamd"])
+>>> u = vsc.step(pkg.q0, pkg.qdot0, ref["lamd"], ref, dt=1e-3)
 >>> res = pkg.simulate("vsc", duration=5.0, plant="standard-mismatch")
 >>> res.save("run.npz"); res.metrics["rms_force"]
 
@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import ABI_VERSION
-from .errors import BuildError, DimensionError, HybridgenError, RuntimeStatusError
-from .scenarios import plant_scenario
+from hybridgen import interface
+from hybridgen.errors import BuildError, DimensionError, HybridgenError, RuntimeStatusError
+from hybridgen.interface import ABI_VERSION
 
 __all__ = ["load", "build", "Package", "Controller", "SimResult", "ABI_VERSION"]
 
@@ -47,7 +47,6 @@ SIGNATURES = {
     "plant": ("i", ["P:plant", "A", "A", "A", "A", "A"]),
     "simulate": ("i", ["i", "P:params", "P:plant", "A", "A", "A", "R", "i", "i", "P:log", "I"]),
 }
-LOG_FIELDS = ("t", "q", "qd", "u", "lam", "lamd", "z1", "z1d", "z1_d", "z1d_d", "F", "sigma")
 
 
 def _compiler() -> str:
@@ -106,7 +105,7 @@ class Package:
     spec : dict
         The generation description (``spec.json``).
     nq, nz, nlam : int
-    q0, qd0 : ndarray
+    q0, qdot0 : ndarray
         Consistent initial state of the task (on the manifold, with the task's initial error).
     laws : list of str
     """
@@ -121,12 +120,12 @@ class Package:
         self.nq, self.nz, self.nlam, self.nsigma = spec["nq"], spec["nz"], spec["nlam"], spec["nsigma"]
         R = self.real
         self.Params = _struct(f"{P}_params", [(p["name"], R * max(p["size"], 1)) for p in spec["params"]])
-        self.Ref = _struct(f"{P}_ref", [("z1d", R * self.nz), ("z1d_d", R * self.nz), ("z1d_dd", R * self.nz),
-                                        ("lamd", R * self.nlam), ("lamd_d", R * self.nlam)])
+        self.Ref = _struct(f"{P}_ref", [(f["name"], R * max(f["size"], 1)) for f in spec["ref_fields"]])
         self.State = _struct(f"{P}_state", [("law", C.c_int), ("x", R * max(spec["nx_max"], 1))])
-        self.Plant = _struct(f"{P}_plant_params", [(p["name"], R * p["size"]) for p in spec["plant_params"]]
-                             + [("seed", C.c_ulong)])
-        self.Log = _struct(f"{P}_log", [(f, C.POINTER(R)) for f in LOG_FIELDS] + [("status", C.POINTER(C.c_int))])
+        self.Plant = _struct(f"{P}_plant_params", [(p["name"], C.c_ulong if p["ctype"] == "ulong" else R * p["size"])
+                                                    for p in spec["plant_params"]])
+        self.log_fields = {f["name"]: f for f in spec["log_fields"]}
+        self.Log = _struct(f"{P}_log", [(f, C.POINTER(R)) for f in self.log_fields] + [("status", C.POINTER(C.c_int))])
         structs = {"params": self.Params, "ref": self.Ref, "state": self.State, "plant": self.Plant, "log": self.Log}
         kinds = {"i": C.c_int, "R": R, "A": C.c_void_p, "s": C.c_char_p, "I": C.POINTER(C.c_int), None: None}
         self._fn = {}
@@ -151,7 +150,7 @@ class Package:
         self.laws = [law["name"] for law in spec["laws"]]
         self.law_info = {law["name"]: law for law in spec["laws"]}
         self.q0 = np.array(spec.get("q0", spec["q_guess"]), dtype=float)
-        self.qd0 = np.array(spec.get("qd0", np.zeros(self.nq)), dtype=float)
+        self.qdot0 = np.array(spec.get("qdot0", np.zeros(self.nq)), dtype=float)
 
     # ---------------------------------------------------------------- helpers
     def _check(self, name: str, status: int) -> None:
@@ -175,10 +174,13 @@ class Package:
     def _fill(self, struct, values: dict, what: str):
         """Copy ``values`` into a struct's real arrays (scalars broadcast; 2-D arrays column-major)."""
         for name, v in values.items():
-            if name == "seed" and hasattr(struct, "seed"):
-                struct.seed = int(v)
+            kinds = dict(struct._fields_)
+            if kinds.get(name) is C.c_ulong:
+                if isinstance(v, bool) or int(v) != v or v < 0:
+                    raise DimensionError(f"{what} {name} must be a non-negative integer, got {v!r}")
+                setattr(struct, name, int(v))
                 continue
-            if name not in {n for n, _ in struct._fields_}:
+            if name not in kinds:
                 raise HybridgenError(f"unknown {what} {name!r}; known: "
                                      f"{', '.join(n for n, _ in struct._fields_)}")
             buf = np.ctypeslib.as_array(getattr(struct, name))
@@ -206,7 +208,10 @@ class Package:
         self._fn["default_plant"](C.byref(pp))
         values = {}
         if isinstance(plant, str) or plant is None:
-            values = plant_scenario(plant or "nominal", self.spec)
+            try:
+                values = interface.scenario(plant or "nominal", self.spec["robot"])
+            except KeyError as exc:
+                raise HybridgenError(exc.args[0]) from None
         elif isinstance(plant, dict):
             values = dict(plant)
         values.update(overrides)
@@ -214,7 +219,7 @@ class Package:
 
     # ---------------------------------------------------------------- task functions
     def references(self, t: float) -> "Reference":
-        """Desired trajectory at time ``t``: dict of z1d, z1d_d, z1d_dd, lamd, lamd_d (arrays)."""
+        """Desired trajectory at time ``t``: dict of z1d, z1d_dot, z1d_ddot, lamd, lamd_dot (arrays)."""
         r = self.Ref()
         self._check("references", self._fn["references"](float(t), C.byref(r)))
         out = Reference({name: np.array(getattr(r, name)[:], dtype=float) for name, _ in self.Ref._fields_})
@@ -229,31 +234,31 @@ class Package:
             return ref.struct
         return self._fill(self.Ref(), ref, "reference")
 
-    def coordinates(self, q, qd):
+    def coordinates(self, q, qdot):
         """``(z1, z1', F)`` at a state."""
         z1, z1d, F = (np.zeros(k, dtype=self.dtype) for k in (self.nz, self.nz, self.nlam))
-        qa, qda = self._arr(q, self.nq, "q"), self._arr(qd, self.nq, "qd")
+        qa, qda = self._arr(q, self.nq, "q"), self._arr(qdot, self.nq, "qdot")
         self._check("coordinates", self._fn["coordinates"](self._ptr(qa), self._ptr(qda), self._ptr(z1),
                                                            self._ptr(z1d), self._ptr(F)))
         return z1.astype(float), z1d.astype(float), F.astype(float)
 
-    def ctc(self, q, qd, ref, params=None):
+    def ctc(self, q, qdot, ref, params=None):
         """Computed-torque law: torques ``u``."""
         u = np.zeros(self.nq, dtype=self.dtype)
         p = params if params is not None else self.params()
-        qa, qda = self._arr(q, self.nq, "q"), self._arr(qd, self.nq, "qd")
+        qa, qda = self._arr(q, self.nq, "q"), self._arr(qdot, self.nq, "qdot")
         self._check("ctc", self._fn["ctc"](C.byref(p), self._ptr(qa), self._ptr(qda), C.byref(self._ref(ref)),
                                            self._ptr(u)))
         return u.astype(float)
 
-    def plant(self, q, qd, u, plant=None):
+    def plant(self, q, qdot, u, plant=None):
         """Constrained forward dynamics ``(q'', lam)``."""
         pp = self.plant_params(plant)
-        qdd, lam = np.zeros(self.nq, dtype=self.dtype), np.zeros(self.nlam, dtype=self.dtype)
-        a = [self._arr(x, self.nq, w) for x, w in ((q, "q"), (qd, "qd"), (u, "u"))]
-        self._check("plant", self._fn["plant"](C.byref(pp), *[self._ptr(x) for x in a], self._ptr(qdd),
+        qddot, lam = np.zeros(self.nq, dtype=self.dtype), np.zeros(self.nlam, dtype=self.dtype)
+        a = [self._arr(x, self.nq, w) for x, w in ((q, "q"), (qdot, "qdot"), (u, "u"))]
+        self._check("plant", self._fn["plant"](C.byref(pp), *[self._ptr(x) for x in a], self._ptr(qddot),
                                                self._ptr(lam)))
-        return qdd.astype(float), lam.astype(float)
+        return qddot.astype(float), lam.astype(float)
 
     def controller(self, law: str, params=None) -> "Controller":
         """A stateful controller object for any law (``reset`` then ``step``)."""
@@ -265,7 +270,7 @@ class Package:
         return self.laws.index(law)
 
     # ---------------------------------------------------------------- simulation
-    def simulate(self, law: str = "ctc", duration: float | None = None, *, q0=None, qd0=None, params=None,
+    def simulate(self, law: str = "ctc", duration: float | None = None, *, q0=None, qdot0=None, params=None,
                  plant=None, sigma0=None, dt: float | None = None, substeps: int | None = None) -> "SimResult":
         """Closed-loop simulation in one C call; returns a :class:`SimResult`.
 
@@ -283,17 +288,15 @@ class Package:
             p = self.params(**p)
         pp = self.plant_params(plant)
         q0 = self._arr(self.q0 if q0 is None else q0, self.nq, "q0")
-        qd0 = self._arr(self.qd0 if qd0 is None else qd0, self.nq, "qd0")
+        qdot0 = self._arr(self.qdot0 if qdot0 is None else qdot0, self.nq, "qdot0")
         s0 = None if sigma0 is None else self._arr(sigma0, self.nsigma, "sigma0")
-        sizes = {"t": 1, "q": self.nq, "qd": self.nq, "u": self.nq, "lam": self.nlam, "lamd": self.nlam,
-                 "z1": self.nz, "z1d": self.nz, "z1_d": self.nz, "z1d_d": self.nz, "F": self.nlam,
-                 "sigma": self.nsigma}
+        sizes = {k: f["size"] for k, f in self.log_fields.items()}
         arrays = {k: np.zeros((steps, s), dtype=self.dtype) for k, s in sizes.items()}
         status = np.zeros(steps, dtype=np.intc)
         log = self.Log(**{k: arrays[k].ctypes.data_as(C.POINTER(self.real)) for k in sizes},
                        status=status.ctypes.data_as(C.POINTER(C.c_int)))
         done = C.c_int(0)
-        st = self._fn["simulate"](self.law_id(law), C.byref(p), C.byref(pp), self._ptr(q0), self._ptr(qd0),
+        st = self._fn["simulate"](self.law_id(law), C.byref(p), C.byref(pp), self._ptr(q0), self._ptr(qdot0),
                                   self._ptr(s0), dt, substeps, steps, C.byref(log), C.byref(done))
         k = done.value
         out = {key: (v[:k, 0] if key == "t" else v[:k]).astype(float) for key, v in arrays.items()}
@@ -301,7 +304,7 @@ class Package:
                                    f"{self.status_string(st)}"
         return SimResult(law=law, task=self.prefix, dt=dt, status=int(st), message=msg, steps=k,
                          plant=plant if isinstance(plant, str) else ("custom" if plant else "nominal"),
-                         status_log=status[:k].copy(), **out)
+                         status_log=status[:k].copy(), arrays=out)
 
 
 class Reference(dict):
@@ -330,9 +333,9 @@ class Controller:
         self.sigma = np.zeros(pkg.nsigma)
         self._reset = False
 
-    def reset(self, q, qd, lam, sigma0=None) -> None:
+    def reset(self, q, qdot, lam, sigma0=None) -> None:
         pkg = self.pkg
-        a = [pkg._arr(q, pkg.nq, "q"), pkg._arr(qd, pkg.nq, "qd"), pkg._arr(lam, pkg.nlam, "lam")]
+        a = [pkg._arr(q, pkg.nq, "q"), pkg._arr(qdot, pkg.nq, "qdot"), pkg._arr(lam, pkg.nlam, "lam")]
         s0 = None if sigma0 is None else pkg._arr(sigma0, pkg.nsigma, "sigma0")
         pkg._check("law_reset", pkg._fn["law_reset"](self.id, C.byref(self.params), C.byref(self.state),
                                                      *[pkg._ptr(x) for x in a], pkg._ptr(s0)))
@@ -342,14 +345,14 @@ class Controller:
     def x(self) -> np.ndarray:
         return np.array(self.state.x[:self.pkg.law_info[self.law]["nx"]], dtype=float)
 
-    def step(self, q, qd, lam, ref, dt: float) -> np.ndarray:
+    def step(self, q, qdot, lam, ref, dt: float) -> np.ndarray:
         """One control evaluation; returns ``u`` and advances the state; ``self.sigma`` is updated."""
         pkg = self.pkg
         if not self._reset:
-            raise HybridgenError(f"controller {self.law!r}: call reset(q, qd, lam) before step()")
+            raise HybridgenError(f"controller {self.law!r}: call reset(q, qdot, lam) before step()")
         u = np.zeros(pkg.nq, dtype=pkg.dtype)
         sig = np.zeros(pkg.nsigma, dtype=pkg.dtype)
-        a = [pkg._arr(q, pkg.nq, "q"), pkg._arr(qd, pkg.nq, "qd"), pkg._arr(lam, pkg.nlam, "lam")]
+        a = [pkg._arr(q, pkg.nq, "q"), pkg._arr(qdot, pkg.nq, "qdot"), pkg._arr(lam, pkg.nlam, "lam")]
         pkg._check("law_step", pkg._fn["law_step"](C.byref(self.params), C.byref(self.state),
                                                    *[pkg._ptr(x) for x in a], C.byref(pkg._ref(ref)), float(dt),
                                                    pkg._ptr(u), pkg._ptr(sig)))
@@ -361,9 +364,11 @@ class Controller:
 class SimResult:
     """Result of :meth:`Package.simulate` (arrays have one row per control step).
 
-    ``status`` is 0 on success; ``message`` says where and why a run stopped.
-    ``metrics`` (property) gives RMS motion and force errors after the first second,
-    the largest constraint residual, a chattering measure and the peak torque.
+    ``status`` is 0 on success; ``message`` says where and why a run stopped.  The log
+    arrays declared in :data:`hybridgen.interface.LOG_FIELDS` are in :attr:`arrays` and
+    are also attributes (``res.q``, ``res.lam``...).  ``metrics`` (property) gives RMS
+    motion and force errors after the first second, the largest constraint residual, a
+    chattering measure and the peak torque.
     """
 
     law: str
@@ -373,30 +378,28 @@ class SimResult:
     message: str
     steps: int
     plant: str
-    t: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    u: np.ndarray
-    lam: np.ndarray
-    lamd: np.ndarray
-    z1: np.ndarray
-    z1d: np.ndarray
-    z1_d: np.ndarray
-    z1d_d: np.ndarray
-    F: np.ndarray
-    sigma: np.ndarray
+    arrays: dict = field(repr=False, default_factory=dict)
     status_log: np.ndarray = field(repr=False, default=None)
+
+    def __getattr__(self, name):
+        arrays = self.__dict__.get("arrays", {})
+        if name in arrays:
+            return arrays[name]
+        raise AttributeError(f"SimResult has no attribute {name!r}")
 
     @property
     def success(self) -> bool:
+        """True when the run completed with status 0."""
         return self.status == 0
 
     @property
     def e(self) -> np.ndarray:
+        """Motion error ``z1 - z1d`` (steps x nz)."""
         return self.z1 - self.z1d
 
     @property
     def metrics(self) -> dict:
+        """RMS motion and force errors after 1 s, max |F|, chattering (N m/s) and peak torque."""
         after = self.t >= 1.0 if self.t.size and self.t[-1] > 1.0 else np.ones_like(self.t, dtype=bool)
         e, fe = self.e[after], (self.lam - self.lamd)[after]
         du = np.abs(np.diff(self.u, axis=0)).sum(axis=1) if len(self.u) > 1 else np.zeros(1)
@@ -411,8 +414,7 @@ class SimResult:
 
     def save(self, path: str) -> str:
         """Write all arrays, the status and the metrics (``metric_<name>``) to ``.npz``."""
-        data = {k: getattr(self, k) for k in ("t", "q", "qd", "u", "lam", "lamd", "z1", "z1d", "z1_d", "z1d_d",
-                                              "F", "sigma", "status_log")}
+        data = dict(self.arrays, status_log=self.status_log)
         data.update({f"metric_{k}": np.array(v) for k, v in self.metrics.items()})
         data.update(law=np.array(self.law), task=np.array(self.task), status=np.array(self.status),
                     message=np.array(self.message), plant=np.array(self.plant), dt=np.array(self.dt))

@@ -16,8 +16,8 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .constraint import FrameKinematics, _unit, _vec3, make_from_registry
-from .errors import ConstraintError
+from hybridgen.symbolic.constraint import FrameKinematics, _unit, _vec3, make_from_registry
+from hybridgen.errors import ConstraintError
 
 __all__ = ["Coordinate", "Position", "Orientation", "SphereAngle", "CylinderCoordinate", "JointCoordinate",
            "ExpressionCoordinate", "COORDINATES", "make_coordinate"]
@@ -159,7 +159,7 @@ class ExpressionCoordinate(Coordinate):
     expression: str = ""
 
     def expr(self, kin):
-        from .expr import parse
+        from hybridgen.spec.expr import parse
         e = parse(self.expression, kin.names(self.frame), what="coordinate expression")
         if e.numel() != 1:
             raise ConstraintError(f"coordinate expression {self.expression!r} must be scalar")

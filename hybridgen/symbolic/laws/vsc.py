@@ -52,15 +52,15 @@ class VariableStructure(Law):
         y1, y2, lamc = self.split()
         e, ed = self.tracking_error()
         lam = s["lam"]
-        sigma1 = M.z1dot + y1
+        sigma1 = M.z1_dot + y1
         sigma2 = -lam / s["K3"] + y2
-        y1d = s["K2"] * e + s["K1"] * ed - s["z1d_dd"]
-        y2d = -(lam - s["lamd"]) + s["lamd_d"] / s["K3"]
-        a1 = ca.mtimes(s["As1"], sigma1) - switch(sigma1, s["Ks1"], s["phi1"]) - y1d
-        lamc_d = s["K3"] * (y2d - ca.mtimes(s["As2"], sigma2) + switch(sigma2, s["Ks2"], s["phi2"]))
-        qdd, rcond = M.accel_from_task(a1)
-        u = M.torque(qdd, lamc)
-        return {"u": u, "xdot": ca.vertcat(y1d, y2d, lamc_d), "sigma": ca.vertcat(sigma1, sigma2),
+        y1_dot = s["K2"] * e + s["K1"] * ed - s["z1d_ddot"]
+        y2_dot = -(lam - s["lamd"]) + s["lamd_dot"] / s["K3"]
+        a1 = ca.mtimes(s["As1"], sigma1) - switch(sigma1, s["Ks1"], s["phi1"]) - y1_dot
+        lamc_dot = s["K3"] * (y2_dot - ca.mtimes(s["As2"], sigma2) + switch(sigma2, s["Ks2"], s["phi2"]))
+        qddot, rcond = M.accel_from_task(a1)
+        u = M.torque(qddot, lamc)
+        return {"u": u, "xdot": ca.vertcat(y1_dot, y2_dot, lamc_dot), "sigma": ca.vertcat(sigma1, sigma2),
                 "rcond": rcond}
 
     def init_expression(self):
@@ -71,4 +71,4 @@ class VariableStructure(Law):
         M, s = self.model, self.sym
         nz = M.nz
         s0 = s["sigma0"]
-        return ca.vertcat(-M.z1dot + s0[:nz], s["lam"] / s["K3"] + s0[nz:], s["lam"])
+        return ca.vertcat(-M.z1_dot + s0[:nz], s["lam"] / s["K3"] + s0[nz:], s["lam"])

@@ -23,7 +23,8 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .errors import FrameError, RobotError, UnsupportedJointError
+from hybridgen.errors import FrameError, RobotError, UnsupportedJointError
+from hybridgen.symbolic.linalg import snap as _snap
 
 __all__ = ["Robot", "JointInfo", "EXAMPLE_ROBOTS", "example_robots_dir", "load_robot", "planar_arm"]
 
@@ -121,18 +122,6 @@ class JointInfo:
     mass: float
     com: np.ndarray
     inertia: np.ndarray
-
-
-def _snap(a: np.ndarray, tol: float = 1e-12) -> np.ndarray:
-    """Snap entries within ``tol`` of 0 or +-1 (rounding noise of URDF rpy) to exact values.
-
-    This keeps exact zeros exact in the symbolic expressions, which shrinks them;
-    the change is below 1e-12 and far below any tolerance used anywhere.
-    """
-    a = np.array(a, dtype=float, copy=True)
-    for target in (0.0, 1.0, -1.0):
-        a[np.abs(a - target) < tol] = target
-    return a
 
 
 class Robot:
@@ -289,7 +278,7 @@ class Robot:
     def symbolic(self):
         """The :class:`hybridgen.dynamics.SymbolicModel` of this robot (cached)."""
         if self._symbolic is None:
-            from .dynamics import SymbolicModel
+            from hybridgen.symbolic.dynamics import SymbolicModel
             self._symbolic = SymbolicModel(self)
         return self._symbolic
 

@@ -29,15 +29,15 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .constraint import CONSTRAINTS, Constraint, Stack, make_constraint
-from .coordinates import COORDINATES, Coordinate, make_coordinate
-from .errors import ConstraintError, DimensionError, ExpressionError, GainError, HybridgenError, TaskError
-from .gains import Gains
-from .robot import Robot, load_robot
+from hybridgen.symbolic.constraint import CONSTRAINTS, Constraint, Stack, make_constraint
+from hybridgen.symbolic.coordinates import COORDINATES, Coordinate, make_coordinate
+from hybridgen.errors import ConstraintError, DimensionError, ExpressionError, GainError, HybridgenError, TaskError
+from hybridgen.spec.gains import Gains
+from hybridgen.symbolic.robot import Robot, load_robot
 
 __all__ = ["Task", "load_task", "task_names", "TASKS_DIR", "Settings"]
 
-TASKS_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "tasks")
+TASKS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tasks")
 
 _TOP_KEYS = {"name", "description", "frame", "robot", "constraint", "coordinate", "reference", "initial",
              "gains", "control", "simulation"}
@@ -127,7 +127,7 @@ class Task:
 
     def references(self, t):
         """``(z1d, z1d', z1d'', lamd, lamd')`` as SX of the scalar symbol ``t``."""
-        from .expr import parse
+        from hybridgen.spec.expr import parse
         z = ca.vertcat(*[parse(e, {"t": t}, what=f"reference.z1d[{k}]") for k, e in enumerate(self.z1d)])
         lam = ca.vertcat(*[parse(e, {"t": t}, what=f"reference.lamd[{k}]") for k, e in enumerate(self.lamd)])
         zd = ca.jacobian(z, t)
@@ -305,7 +305,7 @@ def load_task(spec: str | dict, *, name: str | None = None) -> Task:
                 if v not in ("surface", "off"):
                     raise TaskError(f"must be 'surface' (start on the sliding surface) or 'off', got {v!r}", where)
             elif k == "plant":
-                from .scenarios import SCENARIOS
+                from hybridgen.interface import SCENARIOS
                 if v not in SCENARIOS:
                     raise TaskError(f"must be a plant scenario name ({', '.join(SCENARIOS)}), got {v!r}", where)
             setattr(settings, k, v)
@@ -352,7 +352,7 @@ def _items(data, key, registry, make, robot):
 
 def _check_expressions(task: Task) -> None:
     """Build F, s1 and references once so that expression errors surface at load time."""
-    from .constraint import FrameKinematics
+    from hybridgen.symbolic.constraint import FrameKinematics
     q = ca.SX.sym("q", task.n)
     kin = FrameKinematics(task.robot, q, task.frame)
     for k, part in enumerate(task.constraint.parts):
@@ -368,7 +368,7 @@ def _check_expressions(task: Task) -> None:
     t = ca.SX.sym("t")
     for key in ("z1d", "lamd"):
         for k, e in enumerate(getattr(task, key)):
-            from .expr import parse
+            from hybridgen.spec.expr import parse
             try:
                 v = parse(e, {"t": t}, what="expression")
             except ExpressionError as exc:

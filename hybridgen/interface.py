@@ -1,0 +1,268 @@
+"""The one declaration of the generated interface (pure Python: no CasADi, Pinocchio or numpy).
+
+Everything that crosses the boundary between the generator, the generated C, the
+ctypes runtime, the CLI and the docs is declared here once, as data:
+
+* :data:`GAINS` -- run-time gains of the laws (names, shapes, rules, defaults);
+* :data:`MEASURED`, :data:`REFERENCE`, :data:`LAW_INPUTS`, :data:`LAW_OUTPUTS`,
+  :data:`INIT_INPUTS` -- the signature of every law kernel;
+* :data:`COORDINATE_OUTPUTS` -- the task-coordinates kernel;
+* :data:`PLANT_PARAMS` -- parameters of the simulation plant (names, units, ranges, defaults);
+* :data:`LOG_FIELDS` -- the closed-loop simulation log (names, shapes, units);
+* :data:`STATUS` -- status codes of every C function (values and messages);
+* :data:`RCOND_MIN`, :func:`kernel_name` -- the singularity threshold and the kernel naming;
+* :data:`SCENARIOS` -- named sets of plant parameters.
+
+The templates, the ctypes runtime, the scenarios, the CLI's ``--set``, the docs tables
+and the tests derive from these tuples; adding an entry here is enough for it to reach
+the C structs, the runtime and the command line.
+
+Naming: the paper's superscript *d* is the suffix ``d`` of desired values (``z1d``,
+``lamd``); time derivatives are ``_dot`` / ``_ddot`` (``qdot``, ``z1_dot``,
+``z1d_dot``, ``lamd_dot``).
+
+Shapes are tuples of dimension names resolved per task by :func:`size`:
+``n`` joints, ``m`` constraint equations, ``nz = n - m`` motion coordinates,
+``nsigma = nz + m`` switching functions, ``nx`` the law's state size.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["ABI_VERSION", "Field", "GAINS", "MEASURED", "REFERENCE", "LAW_INPUTS", "LAW_OUTPUTS", "INIT_INPUTS",
+           "COORDINATE_OUTPUTS", "PLANT_PARAMS", "LOG_FIELDS", "STATUS", "RCOND_MIN", "SCENARIOS", "RULES",
+           "kernel_name", "size", "names", "gain", "plant_param", "scenario", "status_code"]
+
+#: Version of the generated C API and of ``spec.json``; checked by :func:`hybridgen.runtime.load`.
+ABI_VERSION = 2
+
+#: Rules a value must satisfy (checked in Python and, except ``hurwitz``, in the generated C).
+RULES = {
+    "any": "any finite value",
+    "positive": "> 0",
+    "nonnegative": ">= 0",
+    "hurwitz": "a Hurwitz matrix (every eigenvalue with negative real part)",
+}
+
+
+@dataclass(frozen=True)
+class Field:
+    """One named quantity of the interface.
+
+    Attributes
+    ----------
+    name : str
+        C identifier, Python keyword and npz key.
+    shape : tuple of str
+        Dimension names (see :func:`size`); ``()`` is a scalar.
+    unit : str
+        SI unit, or ``"1"`` for dimensionless.
+    doc : str
+        One line of meaning.
+    default : float or None
+        Default of every entry (matrices: ``default * I``); None when it has none.
+    rule : str
+        Key of :data:`RULES`.
+    ctype : str
+        ``real`` (the package's real type) or ``ulong``.
+    """
+
+    name: str
+    shape: tuple = ()
+    unit: str = "1"
+    doc: str = ""
+    default: float | None = None
+    rule: str = "any"
+    ctype: str = "real"
+
+    @property
+    def matrix(self) -> bool:
+        """True for a square matrix (stored column-major)."""
+        return len(self.shape) == 2
+
+
+# ----------------------------------------------------------------------------- gains
+#: Run-time gains of the laws (the ``<p>_params`` struct, task file ``[gains]``, ``--set``).
+GAINS = (
+    Field("K1", ("nz",), "1/s", "damping of the motion error, e'' + K1 e' + K2 e = 0", 20.0, "positive"),
+    Field("K2", ("nz",), "1/s^2", "stiffness of the motion error", 100.0, "positive"),
+    Field("K3", ("m",), "1/s", "force-error rate, (lam - lamd)' + K3 (lam - lamd) = 0", 50.0, "positive"),
+    Field("As1", ("nz", "nz"), "1/s", "linear part of the motion reaching law sigma' = As sigma - K sgn(sigma)",
+          -30.0, "hurwitz"),
+    Field("As2", ("m", "m"), "1/s", "linear part of the force reaching law", -30.0, "hurwitz"),
+    Field("Ks1", ("nz",), "1/s", "switching gain of the motion channels", 2.0, "positive"),
+    Field("Ks2", ("m",), "1/s", "switching gain of the force channels", 2.0, "positive"),
+    Field("phi1", ("nz",), "1", "boundary-layer width of the motion channels (0 = pure sgn)", 0.0, "nonnegative"),
+    Field("phi2", ("m",), "1", "boundary-layer width of the force channels (0 = pure sgn)", 0.0, "nonnegative"),
+)
+
+# ----------------------------------------------------------------------------- law signature
+#: Measured inputs of a law.
+MEASURED = (
+    Field("q", ("n",), "rad or m", "joint positions"),
+    Field("qdot", ("n",), "rad/s or m/s", "joint velocities"),
+    Field("lam", ("m",), "N", "measured constraint force (multiplier)"),
+)
+
+#: Desired trajectory at one instant (the ``<p>_ref`` struct, the references kernel).
+REFERENCE = (
+    Field("z1d", ("nz",), "m or rad", "desired task coordinates"),
+    Field("z1d_dot", ("nz",), "m/s or rad/s", "their first derivative"),
+    Field("z1d_ddot", ("nz",), "m/s^2 or rad/s^2", "their second derivative"),
+    Field("lamd", ("m",), "N", "desired constraint force"),
+    Field("lamd_dot", ("m",), "N/s", "its derivative"),
+)
+
+#: Law state and period inputs.
+LAW_STATE = (
+    Field("x", ("nx",), "", "law state (compensators, commanded force)"),
+    Field("dt", (), "s", "control period"),
+)
+
+#: Names of the inputs of every law kernel, in order.
+LAW_INPUTS = tuple(f.name for f in MEASURED + REFERENCE + LAW_STATE + GAINS)
+
+#: Outputs of every law kernel, in order.
+LAW_OUTPUTS = (
+    Field("u", ("n",), "N m or N", "joint torques"),
+    Field("xdot", ("nx",), "", "law state derivative"),
+    Field("x_next", ("nx",), "", "next state, x + dt xdot (forward Euler)"),
+    Field("sigma", ("nsigma",), "", "switching functions (VSC), empty otherwise"),
+    Field("rcond", (), "1", "reciprocal condition estimate of S = [S1; J]"),
+)
+
+#: Names of the inputs of every law's initial-state kernel ``<law>_init``, in order.
+INIT_INPUTS = ("q", "qdot", "lam", "sigma0") + tuple(f.name for f in GAINS)
+
+#: Outputs of the task-coordinates kernel.
+COORDINATE_OUTPUTS = (
+    Field("z1", ("nz",), "m or rad", "task coordinates s1(q)"),
+    Field("z1_dot", ("nz",), "m/s or rad/s", "their rates S1 qdot"),
+    Field("F", ("m",), "m", "constraint residual F(q)"),
+)
+
+# ----------------------------------------------------------------------------- plant
+#: Parameters of the simulation plant (the ``<p>_plant_params`` struct).  ``kernel`` ones
+#: enter the plant kernel (in this order, after ``q qdot u``); the others are used by the
+#: simulation loop.
+PLANT_PARAMS = (
+    Field("mass_scale", ("n",), "1", "scale of each link's mass and rotational inertia", 1.0, "positive"),
+    Field("payload", (), "kg", "point mass at the task frame", 0.0, "nonnegative"),
+    Field("viscous", ("n",), "N m s/rad", "viscous joint friction", 0.0, "nonnegative"),
+    Field("coulomb", ("n",), "N m", "Coulomb joint friction (smoothed by tanh(qdot / coulomb_vel))", 0.0,
+          "nonnegative"),
+    Field("coulomb_vel", (), "rad/s", "velocity scale of the Coulomb friction's tanh", 0.05, "positive"),
+    Field("alpha", (), "1/s", "Baumgarte velocity gain (default: task simulation.baumgarte_alpha)", None,
+          "nonnegative"),
+    Field("beta", (), "1/s", "Baumgarte position gain (default: task simulation.baumgarte_beta)", None,
+          "nonnegative"),
+    Field("torque_limit", ("n",), "N m", "actuator saturation |u| <= limit applied by the plant (0 = none)", 0.0,
+          "nonnegative"),
+    Field("lam_noise", (), "N", "standard deviation of Gaussian noise on the measured force", 0.0, "nonnegative"),
+    Field("seed", (), "1", "seed of the force-measurement noise", 1, "nonnegative", "ulong"),
+)
+
+#: Plant parameters that are inputs of the plant kernel (the rest act in the loop).
+PLANT_KERNEL_PARAMS = ("mass_scale", "payload", "viscous", "coulomb", "coulomb_vel", "alpha", "beta")
+
+#: Outputs of the plant kernel.
+PLANT_OUTPUTS = (
+    Field("qddot", ("n",), "rad/s^2 or m/s^2", "joint accelerations"),
+    Field("lam", ("m",), "N", "constraint force"),
+)
+
+# ----------------------------------------------------------------------------- simulation log
+#: Arrays of the closed-loop log (``<p>_log``: one row per control step), SimResult, npz/CSV.
+LOG_FIELDS = (
+    Field("t", (), "s", "time of the control step"),
+    Field("q", ("n",), "rad or m", "joint positions"),
+    Field("qdot", ("n",), "rad/s or m/s", "joint velocities"),
+    Field("u", ("n",), "N m or N", "commanded torques"),
+    Field("lam", ("m",), "N", "true constraint force"),
+    Field("lamd", ("m",), "N", "desired constraint force"),
+    Field("z1", ("nz",), "m or rad", "task coordinates"),
+    Field("z1d", ("nz",), "m or rad", "desired task coordinates"),
+    Field("z1_dot", ("nz",), "m/s or rad/s", "task coordinate rates"),
+    Field("z1d_dot", ("nz",), "m/s or rad/s", "desired task coordinate rates"),
+    Field("F", ("m",), "m", "constraint residual"),
+    Field("sigma", ("nsigma",), "1", "switching functions"),
+)
+
+# ----------------------------------------------------------------------------- status codes
+#: ``(value, NAME, message)`` of every status code; 0 is success.
+STATUS = (
+    (0, "OK", "ok"),
+    (1, "ERR_NULL", "a required pointer is NULL"),
+    (2, "ERR_NONFINITE", "an input is NaN or Inf"),
+    (3, "ERR_PARAM", "a gain or plant parameter is out of range"),
+    (4, "ERR_SINGULAR", "S = [S1; J] is singular at this configuration"),
+    (5, "ERR_PERIOD", "the control period must be positive"),
+    (6, "ERR_OUTPUT", "a computed output is not finite"),
+    (7, "ERR_KERNEL", "a CasADi kernel failed"),
+    (8, "ERR_LAW", "unknown law id"),
+    (9, "ERR_SIZE", "steps and substeps must be positive"),
+)
+
+#: Smallest accepted reciprocal condition of ``S = [S1; J]`` (min |R_ii| / max |R_ii| of its QR).
+RCOND_MIN = {"double": 1e-7, "float": 1e-4}
+
+
+def status_code(name: str) -> int:
+    """Value of the status code ``name`` (``"OK"``, ``"ERR_SINGULAR"``...)."""
+    for value, n, _ in STATUS:
+        if n == name:
+            return value
+    raise KeyError(name)
+
+
+def kernel_name(prefix: str, name: str) -> str:
+    """C symbol of kernel ``name`` of package ``prefix``."""
+    return f"{prefix}_kern_{name}"
+
+
+# ----------------------------------------------------------------------------- scenarios
+#: Plant scenarios: parameter values (a dict value keyed ``planar``/``other`` depends on the robot).
+SCENARIOS = {
+    "nominal": {},
+    "standard-mismatch": {"mass_scale": 1.3, "payload": {"planar": 0.5, "other": 1.0}, "viscous": 0.5,
+                          "coulomb": 0.2, "lam_noise": 0.05},
+}
+
+
+def scenario(name: str, robot: str = "") -> dict:
+    """Plant parameters of scenario ``name`` for a package of robot ``robot``.
+
+    Raises
+    ------
+    KeyError
+        For an unknown scenario name.
+    """
+    if name not in SCENARIOS:
+        raise KeyError(f"unknown plant scenario {name!r}; known: {', '.join(SCENARIOS)}")
+    kind = "planar" if str(robot).startswith("planar") else "other"
+    return {k: (v[kind] if isinstance(v, dict) else v) for k, v in SCENARIOS[name].items()}
+
+
+# ----------------------------------------------------------------------------- helpers
+def size(shape: tuple, dims: dict) -> int:
+    """Number of entries of ``shape`` with the dimensions ``dims`` (``{"n": 6, "m": 1, ...}``)."""
+    out = 1
+    for d in shape:
+        out *= dims[d]
+    return out
+
+
+def names(fields) -> tuple:
+    """Names of a tuple of :class:`Field`."""
+    return tuple(f.name for f in fields)
+
+
+def gain(name: str) -> Field:
+    """The :class:`Field` of gain ``name``."""
+    return {f.name: f for f in GAINS}[name]
+
+
+def plant_param(name: str) -> Field:
+    """The :class:`Field` of plant parameter ``name``."""
+    return {f.name: f for f in PLANT_PARAMS}[name]

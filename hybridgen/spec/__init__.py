@@ -1,0 +1,1 @@
+"""Task specification layer: the task-file format, its validation and the expression grammar."""

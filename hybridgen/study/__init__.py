@@ -1,0 +1,1 @@
+"""Study layer (numpy + the runtime): Monte-Carlo sweeps, chattering studies, figures, benchmarks."""

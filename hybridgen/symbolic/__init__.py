@@ -1,0 +1,1 @@
+"""Symbolic layer (CasADi SX + Pinocchio): robot, dynamics, constraints, coordinates, operators, laws."""
