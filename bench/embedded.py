@@ -57,7 +57,7 @@ def package_folder(name: str, real: str, workdir: str) -> str:
             sys.path.insert(0, ROOT)
         try:
             from hybridgen.codegen import generate
-            from hybridgen.task import load_task
+            from hybridgen.symbolic.task import load_task
         except ImportError as exc:
             raise SystemExit(f"the float variant is generated with hybridgen ({exc}); run with the project's "
                              f"Python: .venv/bin/python bench/embedded.py, or --variants double") from None
