@@ -17,7 +17,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from hybridgen.bench import bench_task, c_law_times, format_table, machine, planar_chain_task  # noqa: E402
-from hybridgen.task import load_task, task_names  # noqa: E402
+from hybridgen.symbolic.task import load_task, task_names  # noqa: E402
 
 
 def scaling(out_root, quick):
