@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from hybridgen.errors import DimensionError, ExpressionError
-from hybridgen.spec.expr import CONSTANTS, FUNCTIONS, MAX_LENGTH, names_used, parse
+from hybridgen.spec.expr import CONSTANTS, FUNCTIONS, MAX_LENGTH, names_used
+from hybridgen.symbolic.expression import parse
 
 RNG = np.random.default_rng(12345)
 
@@ -309,6 +310,28 @@ def test_bad_names_mapping(sym):
         parse("v", {"v": "1"})
 
 
-def test_unicode_columns_are_characters():
-    err = error_of("θ + θ.real", {"θ": casadi.SX.sym("th")})
-    assert err.position == (1, 5)
+def test_non_ascii_is_refused_with_its_column():
+    """Identifiers are ASCII: a full-width or Greek letter is refused before NFKC folds it."""
+    err = error_of("x + \u03b8", {"x": casadi.SX.sym("x")})
+    assert err.position == (1, 5) and "non-ASCII character" in str(err) and "U+03B8" in str(err)
+    # full-width 'sin(t)' would be NFKC-normalised to sin(t) by Python's parser
+    err = error_of("\uff53\uff49\uff4e(t)", {"t": casadi.SX.sym("t")})
+    assert err.position == (1, 1) and "U+FF53" in str(err)
+    with pytest.raises(ExpressionError, match="non-ASCII"):
+        names_used("t\n + \u00e9")
+
+
+def test_backend_independent_form():
+    """One grammar: compile once, evaluate with any backend that has the language's functions."""
+    from hybridgen.spec.expr import Backend, compile_expression
+    expr = compile_expression("atan2(p[1], 2) + max(t, 1)", "test")
+    assert expr.names == {"p", "t"}
+    numeric = Backend(functions={**{f: None for f in FUNCTIONS}, "atan2": math.atan2, "max": max},
+                      length=lambda v: len(v) if isinstance(v, list) else 1)
+    assert expr.evaluate(numeric, {"p": [0.0, 2.0], "t": 0.5}) == pytest.approx(math.pi / 4 + 1)
+    with pytest.raises(ExpressionError, match="out of range"):
+        compile_expression("p[2]").evaluate(numeric, {"p": [0.0, 1.0]})
+    with pytest.raises(ValueError, match="missing"):
+        Backend(functions={"sin": math.sin})
+    with pytest.raises(ExpressionError, match="integer literal"):
+        compile_expression("q[x]").check()

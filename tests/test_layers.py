@@ -3,6 +3,8 @@
 * ``runtime/`` and ``study/`` never import CasADi, Pinocchio, jinja2, nor the symbolic,
   codegen or oracle layers: a generated package plus the runtime works without them;
 * the symbolic, spec and codegen layers never import ctypes;
+* ``spec/`` (the task-file layer) imports numpy and tomllib but never CasADi, Pinocchio nor the
+  symbolic, codegen, runtime or oracle layers: a task file loads into frozen objects without them;
 * no module imports a network library;
 * there are no import cycles between hybridgen's modules (lazy imports included).
 """
@@ -88,6 +90,14 @@ def test_generation_side_never_imports_ctypes(layer):
     # codegen may hand a finished package to the runtime (build/load verbs), nothing else may
     if layer == "codegen":
         bad = {m: [i for i in v if i == "ctypes"] for m, v in bad.items()}
+    bad = {m: v for m, v in bad.items() if v}
+    assert not bad, bad
+
+
+def test_spec_needs_no_symbolic_tools():
+    forbidden = ("casadi", "pinocchio", "jinja2", "ctypes", "hybridgen.symbolic", "hybridgen.codegen",
+                 "hybridgen.runtime", "hybridgen.oracle", "hybridgen.study")
+    bad = {m: _hits(IMPORTS[m], forbidden) for m in MODULES if _layer(m) == "spec"}
     bad = {m: v for m, v in bad.items() if v}
     assert not bad, bad
 

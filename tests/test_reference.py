@@ -10,6 +10,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from hybridgen.errors import ExpressionError
 from hybridgen.symbolic.coordinates import Coordinate, ExpressionCoordinate
 from hybridgen.spec.gains import Gains
 from hybridgen.oracle.reference import ReferenceLaws
@@ -219,7 +220,14 @@ def test_reference_module_does_not_use_casadi():
         elif isinstance(node, ast.ImportFrom):
             imported.add(("." * node.level) + (node.module or ""))
     assert not any("casadi" in i for i in imported), imported
-    assert imported <= {"__future__", "ast", "math", "dataclasses", "numpy", "pinocchio", "hybridgen.spec.gains"}, imported
+    assert imported <= {"__future__", "math", "collections.abc", "dataclasses", "numpy", "pinocchio",
+                        "hybridgen.errors", "hybridgen.spec.expr", "hybridgen.spec.gains"}, imported
+    # one grammar: no function table or AST walk of its own, no private fields, no class-name dispatch
+    private = [node.attr for node in ast.walk(tree) if isinstance(node, ast.Attribute) and node.attr.startswith("_")
+               and not node.attr.startswith("__") and not (isinstance(node.value, ast.Name) and node.value.id == "self")]
+    assert not private, f"the oracle reads private attributes: {private}"
+    compares = [ast.unparse(node) for node in ast.walk(tree) if isinstance(node, ast.Compare) and "__name__" in ast.unparse(node)]
+    assert not compares, f"the oracle dispatches on class names: {compares}"
     code = "import sys, hybridgen.oracle.reference; sys.exit(1 if 'casadi' in sys.modules else 0)"
     assert subprocess.run([sys.executable, "-c", code], cwd=ROOT).returncode == 0
 
@@ -235,7 +243,7 @@ def test_unsupported_terms_raise_not_implemented():
     with pytest.raises(NotImplementedError, match="Exotic"):
         ReferenceLaws(dataclasses.replace(nt.task, coordinates=[Exotic()]))
     bad = ExpressionCoordinate(expression="x if y else z")
-    with pytest.raises(NotImplementedError, match="IfExp"):
+    with pytest.raises(ExpressionError, match="conditional expression is not allowed"):
         ReferenceLaws(dataclasses.replace(nt.task, coordinates=[bad]))
 
 

@@ -535,7 +535,7 @@ def test_cylinder_coordinates(ur5, rng, reference):
 
 def test_cylinder_coordinate_default_reference_near_x_axis():
     c = CylinderCoordinate(axis=[1.0, 0.0, 0.0])
-    assert np.allclose(c._e[0], [0.0, 1.0, 0.0]) and np.allclose(c._e[1], [0.0, 0.0, 1.0])
+    assert np.allclose(c.basis[0], [0.0, 1.0, 0.0]) and np.allclose(c.basis[1], [0.0, 0.0, 1.0])
     with pytest.raises(ConstraintError, match="parallel"):
         CylinderCoordinate(axis=[0, 0, 1], reference=[0, 0, 2])
     with pytest.raises(ConstraintError, match="'angle' or 'height'"):

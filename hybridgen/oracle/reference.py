@@ -29,20 +29,24 @@ Notes
 Hessian form of ``F``; it is obtained from drifts at three velocities by polarisation,
 ``H(a, b) = (H(a + b, a + b) - H(a, a) - H(b, b)) / 2``, where ``H(v, v) = Jdot(q, v) v``.
 
-The module reads the (already normalised) parameters of the task's constraint and
-coordinate objects, and dispatches on their class names, so that it imports neither
-CasADi nor the CasADi-based modules of hybridgen.
+The module reads the public, already normalised parameters of the task's constraint and
+coordinate objects and dispatches on their public ``type`` (the task-file type), so that
+it imports neither CasADi nor the CasADi-based modules of hybridgen.  User expressions
+go through the one grammar of :mod:`hybridgen.spec.expr` with the jet backend
+:data:`JETS` below.
 """
 
 from __future__ import annotations
 
-import ast
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
+from hybridgen.errors import ExpressionError
+from hybridgen.spec.expr import Backend, compile_expression
 from hybridgen.spec.gains import Gains
 
 __all__ = ["ReferenceLaws", "Geometry"]
@@ -191,68 +195,50 @@ def _hypot(a, b):
     return _sqrt(a * a + b * b)
 
 
-#: The functions of the task expression language (``hybridgen.expr.FUNCTIONS``), numerically.
-_FUNCTIONS = {
-    "sin": _sin, "cos": _cos, "tan": _tan, "asin": _asin, "acos": _acos, "atan": _atan,
-    "atan2": _atan2, "sinh": _sinh, "cosh": _cosh, "tanh": _tanh, "exp": _exp, "log": _log,
-    "sqrt": _sqrt, "abs": _abs, "fabs": _abs, "min": _fmin, "max": _fmax, "pow": lambda a, b: a ** b,
-    "floor": _floor, "ceil": _ceil, "sign": _signf, "hypot": _hypot,
-}
-_ARITY = {name: 2 if name in ("atan2", "min", "max", "pow", "hypot") else 1 for name in _FUNCTIONS}
-_CONSTANTS = {"pi": math.pi, "e": math.e, "tau": math.tau}
-_BINOPS = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b, ast.Mult: lambda a, b: a * b,
-           ast.Div: lambda a, b: a / b, ast.Pow: lambda a, b: a ** b}
+#: The jet backend of the task expression language (:mod:`hybridgen.spec.expr`): floats and jets.
+JETS = Backend(
+    functions={
+        "sin": _sin, "cos": _cos, "tan": _tan, "asin": _asin, "acos": _acos, "atan": _atan,
+        "atan2": _atan2, "sinh": _sinh, "cosh": _cosh, "tanh": _tanh, "exp": _exp, "log": _log,
+        "sqrt": _sqrt, "abs": _abs, "fabs": _abs, "min": _fmin, "max": _fmax, "pow": lambda a, b: a ** b,
+        "floor": _floor, "ceil": _ceil, "sign": _signf, "hypot": _hypot,
+    },
+    constant=float,
+    vector=list,
+    length=lambda v: len(v) if isinstance(v, _Vec) else 1,
+    index=lambda v, i: v[i],
+    shape=lambda v: (len(v), 1) if isinstance(v, (_Vec, list)) else (1, 1),
+    errors=(TypeError,),
+)
+
+
+class _Vec:
+    """A vector name (``p``, ``q``) whose entries are built lazily by ``entry(i)``."""
+
+    __slots__ = ("size", "entry")
+
+    def __init__(self, size, entry):
+        self.size, self.entry = size, entry
+
+    def __len__(self):
+        return self.size
+
+    def __getitem__(self, i):
+        return self.entry(i)
 
 
 def _compile(text: str, what: str):
-    """Compile an expression of the task language into ``fn(env)``.
+    """``fn(names) -> float or jet`` of a scalar expression of the task language (the shared grammar)."""
+    expr = compile_expression(text, what).check()
 
-    ``env(name)`` returns a float or a :class:`_Jet`; ``env.index(name, i)`` an entry of a
-    vector name.  Raises :class:`NotImplementedError` for constructs outside the language.
-    """
-    try:
-        tree = ast.parse(str(text).strip(), mode="eval")
-    except SyntaxError as exc:
-        raise NotImplementedError(f"{what}: cannot parse {text!r}: {exc.msg}") from None
-
-    def unsupported(node, construct):
-        raise NotImplementedError(f"{what}: {construct} in {text!r} is not supported by the reference "
-                                  f"implementation")
-
-    def build(node):
-        if isinstance(node, ast.Constant):
-            if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
-                unsupported(node, f"constant {node.value!r}")
-            val = float(node.value)
-            return lambda env: val
-        if isinstance(node, ast.Name):
-            name = node.id
-            if name in _CONSTANTS:
-                val = _CONSTANTS[name]
-                return lambda env: val
-            return lambda env: env(name)
-        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
-            f = build(node.operand)
-            return (lambda env: -f(env)) if isinstance(node.op, ast.USub) else f
-        if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
-            op, fl, fr = _BINOPS[type(node.op)], build(node.left), build(node.right)
-            return lambda env: op(fl(env), fr(env))
-        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in _FUNCTIONS \
-                and not node.keywords and len(node.args) == _ARITY[node.func.id]:
-            fn = _FUNCTIONS[node.func.id]
-            args = [build(a) for a in node.args]
-            if len(args) == 1:
-                a0 = args[0]
-                return lambda env: fn(a0(env))
-            a0, a1 = args
-            return lambda env: fn(a0(env), a1(env))
-        if isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name) \
-                and isinstance(node.slice, ast.Constant) and type(node.slice.value) is int:
-            name, i = node.value.id, node.slice.value
-            return lambda env: env.index(name, i)
-        unsupported(node, f"construct {type(node).__name__}")
-
-    return build(tree.body)
+    def fn(names):
+        value = expr.evaluate(JETS, names)
+        if isinstance(value, (list, _Vec)):
+            if len(value) != 1:
+                raise ExpressionError(f"{what} must be a scalar expression, got {len(value)} entries")
+            value = value[0]
+        return value
+    return fn
 
 
 # ============================================================================ frames
@@ -308,64 +294,58 @@ class _Frame:
         return _Jet(self.R[i, j], g[i], d1[i], d2[i])
 
 
-class _Env:
+class _Env(Mapping):
     """Names of user expressions (``x y z p r00..r22 q q0..``) as jets, built lazily."""
-
-    __slots__ = ("frame", "q", "qdot", "eye", "_cache")
 
     def __init__(self, frame, q, qdot, eye):
         self.frame, self.q, self.qdot, self.eye = frame, q, qdot, eye
         self._cache = {}
 
-    def _q(self, k):
-        if not 0 <= k < self.q.size:
-            raise NotImplementedError(f"joint index {k} out of range 0..{self.q.size - 1}")
-        return _Jet(self.q[k], self.eye[k], self.qdot[k], 0.0)
-
-    def __call__(self, name):
+    def __getitem__(self, name):
         c = self._cache.get(name)
         if c is not None:
             return c
+        n = self.q.size
         if name in ("x", "y", "z"):
             c = self.frame.p_jet("xyz".index(name))
+        elif name == "p":
+            c = _Vec(3, lambda i: self["xyz"[i]])
+        elif name == "q":
+            c = _Vec(n, lambda i: self[f"q{i}"])
         elif len(name) == 3 and name[0] == "r" and name[1] in "012" and name[2] in "012":
             c = self.frame.r_jet(int(name[1]), int(name[2]))
-        elif name[0] == "q" and name[1:].isdigit():
-            c = self._q(int(name[1:]))
-        elif name in ("p", "q"):
-            raise NotImplementedError(f"vector name {name!r} must be indexed, e.g. {name}[0]")
+        elif name in _joint_names(n):
+            k = int(name[1:])
+            c = _Jet(self.q[k], self.eye[k], self.qdot[k], 0.0)
         else:
-            raise NotImplementedError(f"unknown name {name!r} in an expression")
+            raise KeyError(name)
         self._cache[name] = c
         return c
+
+    def __iter__(self):
+        return iter(("x", "y", "z", "p", "q") + _ROTATION_NAMES + _joint_names(self.q.size))
+
+    def __len__(self):
+        return 14 + self.q.size
+
+    def __call__(self, name):
+        return self[name]
 
     def linear(self, e, c):
         """Jet of ``e . (p - c)`` on the frame."""
         return self.frame.linear_jet(e, c)
 
-    def index(self, name, i):
-        if name == "p":
-            if not 0 <= i < 3:
-                raise NotImplementedError(f"index {i} out of range for 'p'")
-            return self(("x", "y", "z")[i])
-        if name == "q":
-            return self(f"q{i}")
-        raise NotImplementedError(f"name {name!r} cannot be indexed")
+
+_ROTATION_NAMES = tuple(f"r{i}{j}" for i in range(3) for j in range(3))
 
 
-class _TimeEnv:
+def _joint_names(n):
+    return tuple(f"q{k}" for k in range(n))
+
+
+def _time_env(t):
     """The single name ``t`` of reference expressions, as a jet with ``t' = 1``, ``t'' = 0``."""
-
-    def __init__(self, t):
-        self.t = _Jet(float(t), np.ones(1), 1.0, 0.0)
-
-    def __call__(self, name):
-        if name != "t":
-            raise NotImplementedError(f"unknown name {name!r} in a reference expression (only t)")
-        return self.t
-
-    def index(self, name, i):
-        raise NotImplementedError(f"name {name!r} cannot be indexed in a reference expression")
+    return {"t": _Jet(float(t), np.ones(1), 1.0, 0.0)}
 
 
 def _jet_rows(jets, n):
@@ -462,65 +442,57 @@ def _cylinder_angle(c, e1, e2):
     return mk
 
 
-def _joint_index(robot, joint):
-    names = robot.joint_names
-    if isinstance(joint, str):
-        if joint not in names:
-            raise NotImplementedError(f"joint coordinate: no joint {joint!r}")
-        return names.index(joint)
-    k = int(joint)
-    if not 0 <= k < len(names):
-        raise NotImplementedError(f"joint coordinate: index {k} out of range")
-    return k
+def _sign(inside):
+    return -1.0 if inside else 1.0
+
+
+#: Constraint ``type`` -> evaluator maker, from the public, normalised parameters of the object.
+_CONSTRAINT_TERMS = {
+    "plane": lambda c, eye: _linear_in_p(np.asarray(c.n, float)[None, :], np.asarray(c.p0, float)),
+    "line": lambda c, eye: _linear_in_p(np.array(c.basis, dtype=float), np.asarray(c.p0, float)),
+    "point": lambda c, eye: _linear_in_p(np.eye(3), np.asarray(c.p0, float)),
+    "sphere": lambda c, eye: _quadratic(np.eye(3), np.asarray(c.c, float), float(c.r), _sign(c.inside)),
+    "cylinder": lambda c, eye: _quadratic(np.eye(3) - np.outer(c.a, c.a), np.asarray(c.c, float), float(c.r),
+                                          _sign(c.inside)),
+    "axis": lambda c, eye: _axis(np.asarray(c.a, float), np.array(c.basis, dtype=float)),
+    "expression": lambda c, eye: _jets([_compile(e, f"constraint expression {k}")
+                                        for k, e in enumerate(c.expressions)], eye),
+}
+
+
+def _cylinder_coordinate(c, eye):
+    a, center = np.asarray(c.a, float), np.asarray(c.c, float)
+    if c.which == "height":
+        return _linear_in_p(a[None, :], center)
+    e1, e2 = (np.asarray(e, float) for e in c.basis)
+    return _jets([_cylinder_angle(center, e1, e2)], eye)
+
+
+#: Coordinate ``type`` -> evaluator maker ``(coordinate, joint names, eye)``.
+_COORDINATE_TERMS = {
+    "position": lambda c, names, eye: _linear_in_p(np.asarray(c.d, float)[None, :], np.asarray(c.o, float)),
+    "orientation": lambda c, names, eye: _jets([_orientation(c.angle)], eye),
+    "sphere": lambda c, names, eye: _jets([_sphere_angle(np.asarray(c.c, float), c.angle)], eye),
+    "cylinder": lambda c, names, eye: _cylinder_coordinate(c, eye),
+    "joint": lambda c, names, eye: _joint(c.index(names), eye.shape[0]),
+    "expression": lambda c, names, eye: _jets([_compile(c.expression, "coordinate expression")], eye),
+}
 
 
 def _constraint_term(part, eye):
-    kind = type(part).__name__
-    if kind == "Plane":
-        return _linear_in_p(np.asarray(part._n, float)[None, :], np.asarray(part._p0, float))
-    if kind == "Line":
-        return _linear_in_p(np.array(part._e, dtype=float), np.asarray(part._p0, float))
-    if kind == "Point":
-        return _linear_in_p(np.eye(3), np.asarray(part._p0, float))
-    if kind == "Sphere":
-        return _quadratic(np.eye(3), np.asarray(part._c, float), float(part._r), -1.0 if part.inside else 1.0)
-    if kind == "Cylinder":
-        a = np.asarray(part._a, float)
-        return _quadratic(np.eye(3) - np.outer(a, a), np.asarray(part._c, float), float(part._r),
-                          -1.0 if part.inside else 1.0)
-    if kind == "AxisAlignment":
-        return _axis(np.asarray(part._a, float), np.array(part._e, dtype=float))
-    if kind == "Expression":
-        exprs = [part.expressions] if isinstance(part.expressions, str) else list(part.expressions)
-        return _jets([_compile(e, f"constraint expression {k}") for k, e in enumerate(exprs)], eye)
-    raise NotImplementedError(f"ReferenceLaws: constraint type {kind!r} is not supported (supported: Plane, "
-                              f"Sphere, Cylinder, Line, Point, AxisAlignment, Expression)")
+    kind = getattr(part, "type", None)
+    if kind not in _CONSTRAINT_TERMS:
+        raise NotImplementedError(f"ReferenceLaws: constraint type {kind!r} ({type(part).__name__}) is not "
+                                  f"supported (supported: {', '.join(_CONSTRAINT_TERMS)})")
+    return _CONSTRAINT_TERMS[kind](part, eye)
 
 
 def _coordinate_term(coord, robot, eye):
-    kind = type(coord).__name__
-    n = eye.shape[0]
-    if kind == "Position":
-        return _linear_in_p(np.asarray(coord._d, float)[None, :], np.asarray(coord._o, float))
-    if kind == "Orientation":
-        return _jets([_orientation(coord.angle)], eye)
-    if kind == "SphereAngle":
-        return _jets([_sphere_angle(np.asarray(coord._c, float), coord.angle)], eye)
-    if kind == "CylinderCoordinate":
-        c, a = np.asarray(coord._c, float), np.asarray(coord._a, float)
-        if coord.which == "height":
-            return _linear_in_p(a[None, :], c)
-        if coord.which == "angle":
-            e1, e2 = (np.asarray(e, float) for e in coord._e)
-            return _jets([_cylinder_angle(c, e1, e2)], eye)
-        raise NotImplementedError(f"cylinder coordinate {coord.which!r} is not supported")
-    if kind == "JointCoordinate":
-        return _joint(_joint_index(robot, coord.joint), n)
-    if kind == "ExpressionCoordinate":
-        return _jets([_compile(coord.expression, "coordinate expression")], eye)
-    raise NotImplementedError(f"ReferenceLaws: coordinate type {kind!r} is not supported (supported: Position, "
-                              f"Orientation, SphereAngle, CylinderCoordinate, JointCoordinate, "
-                              f"ExpressionCoordinate)")
+    kind = getattr(coord, "type", None)
+    if kind not in _COORDINATE_TERMS:
+        raise NotImplementedError(f"ReferenceLaws: coordinate type {kind!r} ({type(coord).__name__}) is not "
+                                  f"supported (supported: {', '.join(_COORDINATE_TERMS)})")
+    return _COORDINATE_TERMS[kind](coord, robot.joint_names, eye)
 
 
 # ============================================================================ public API
@@ -720,7 +692,7 @@ class ReferenceLaws:
 
         The task's reference expressions are differentiated with second-order jets.
         """
-        env = _TimeEnv(t)
+        env = _time_env(t)
 
         def rows(makers):
             v = np.zeros(len(makers))

@@ -7,7 +7,10 @@ multiplier ``lam`` is the contact force in newtons (or a torque in N·m for the
 orientation constraint), positive when the surface pushes the tool towards the
 free side (the side the normal points to).
 
-Registry: :data:`CONSTRAINTS` maps the task-file ``type`` to the class.
+Registry: :data:`CONSTRAINTS` maps the task-file ``type`` to the class; each class
+carries its ``type`` and exposes its normalised parameters as public attributes
+(``p0``, ``n`` unit normal, ``c`` centre, ``r`` radius, ``a`` unit axis, ``basis`` the
+two unit vectors ``e1, e2`` orthogonal to a direction), which the numeric oracle reads.
 """
 
 from __future__ import annotations
@@ -121,6 +124,8 @@ class Constraint:
 
     frame: str | None = field(default=None, kw_only=True)
     m = 1
+    #: Task-file ``type`` of the constraint (public: the oracle dispatches on it).
+    type = None
 
     def expr(self, kin: FrameKinematics):  # pragma: no cover - abstract
         raise NotImplementedError
@@ -133,16 +138,18 @@ class Constraint:
 class Plane(Constraint):
     """``n . (p - p0) = 0``; ``normal`` points to the free side (lam > 0: pressing)."""
 
+    type = "plane"
+
     point: Sequence[float] = (0.0, 0.0, 0.0)
     normal: Sequence[float] = (0.0, 0.0, 1.0)
 
     def __post_init__(self):
-        self._p0 = _vec3(self.point, "plane point")
-        self._n = _unit(self.normal, "plane normal")
+        self.p0 = _vec3(self.point, "plane point")
+        self.n = _unit(self.normal, "plane normal")
 
     def expr(self, kin):
         _, p = kin.placement(self.frame)
-        return ca.dot(ca.SX(self._n), p - ca.SX(self._p0))
+        return ca.dot(ca.SX(self.n), p - ca.SX(self.p0))
 
 
 @dataclass
@@ -150,18 +157,20 @@ class Sphere(Constraint):
     """``(|p - c|^2 - r^2) / (2 r) = 0``: the tool on a sphere, touching from outside
     (``inside = false``, lam > 0 pushes outward) or from inside (``inside = true``)."""
 
+    type = "sphere"
+
     center: Sequence[float] = (0.0, 0.0, 0.0)
     radius: float = 1.0
     inside: bool = False
 
     def __post_init__(self):
-        self._c = _vec3(self.center, "sphere center")
-        self._r = _positive(self.radius, "sphere radius")
+        self.c = _vec3(self.center, "sphere center")
+        self.r = _positive(self.radius, "sphere radius")
 
     def expr(self, kin):
         _, p = kin.placement(self.frame)
-        d = p - ca.SX(self._c)
-        f = (ca.dot(d, d) - self._r ** 2) / (2 * self._r)
+        d = p - ca.SX(self.c)
+        f = (ca.dot(d, d) - self.r ** 2) / (2 * self.r)
         return -f if self.inside else f
 
 
@@ -169,22 +178,24 @@ class Sphere(Constraint):
 class Cylinder(Constraint):
     """Distance to the axis through ``point`` along ``axis`` equals ``radius`` (unit gradient)."""
 
+    type = "cylinder"
+
     point: Sequence[float] = (0.0, 0.0, 0.0)
     axis: Sequence[float] = (0.0, 0.0, 1.0)
     radius: float = 1.0
     inside: bool = False
 
     def __post_init__(self):
-        self._c = _vec3(self.point, "cylinder point")
-        self._a = _unit(self.axis, "cylinder axis")
-        self._r = _positive(self.radius, "cylinder radius")
+        self.c = _vec3(self.point, "cylinder point")
+        self.a = _unit(self.axis, "cylinder axis")
+        self.r = _positive(self.radius, "cylinder radius")
 
     def expr(self, kin):
         _, p = kin.placement(self.frame)
-        d = p - ca.SX(self._c)
-        a = ca.SX(self._a)
+        d = p - ca.SX(self.c)
+        a = ca.SX(self.a)
         d = d - ca.dot(d, a) * a
-        f = (ca.dot(d, d) - self._r ** 2) / (2 * self._r)
+        f = (ca.dot(d, d) - self.r ** 2) / (2 * self.r)
         return -f if self.inside else f
 
 
@@ -192,33 +203,37 @@ class Cylinder(Constraint):
 class Line(Constraint):
     """The frame origin stays on a line (m = 2): ``[e1; e2] . (p - p0) = 0``."""
 
+    type = "line"
+
     point: Sequence[float] = (0.0, 0.0, 0.0)
     direction: Sequence[float] = (1.0, 0.0, 0.0)
     m = 2
 
     def __post_init__(self):
-        self._p0 = _vec3(self.point, "line point")
-        self._e = orthonormal_complement(_unit(self.direction, "line direction"))
+        self.p0 = _vec3(self.point, "line point")
+        self.basis = orthonormal_complement(_unit(self.direction, "line direction"))
 
     def expr(self, kin):
         _, p = kin.placement(self.frame)
-        d = p - ca.SX(self._p0)
-        return ca.vertcat(*[ca.dot(ca.SX(e), d) for e in self._e])
+        d = p - ca.SX(self.p0)
+        return ca.vertcat(*[ca.dot(ca.SX(e), d) for e in self.basis])
 
 
 @dataclass
 class Point(Constraint):
     """The frame origin is fixed at a point (m = 3)."""
 
+    type = "point"
+
     point: Sequence[float] = (0.0, 0.0, 0.0)
     m = 3
 
     def __post_init__(self):
-        self._p0 = _vec3(self.point, "point")
+        self.p0 = _vec3(self.point, "point")
 
     def expr(self, kin):
         _, p = kin.placement(self.frame)
-        return p - ca.SX(self._p0)
+        return p - ca.SX(self.p0)
 
 
 @dataclass
@@ -229,23 +244,27 @@ class AxisAlignment(Constraint):
     torques (N·m) about ``e2`` and ``-e1`` for a unit axis.
     """
 
+    type = "axis"
+
     axis: Sequence[float] = (0.0, 0.0, 1.0)
     direction: Sequence[float] = (0.0, 0.0, -1.0)
     m = 2
 
     def __post_init__(self):
-        self._a = _unit(self.axis, "tool axis")
-        self._e = orthonormal_complement(_unit(self.direction, "axis direction"))
+        self.a = _unit(self.axis, "tool axis")
+        self.basis = orthonormal_complement(_unit(self.direction, "axis direction"))
 
     def expr(self, kin):
         R, _ = kin.placement(self.frame)
-        aw = ca.mtimes(R, ca.SX(self._a))
-        return ca.vertcat(*[ca.dot(ca.SX(e), aw) for e in self._e])
+        aw = ca.mtimes(R, ca.SX(self.a))
+        return ca.vertcat(*[ca.dot(ca.SX(e), aw) for e in self.basis])
 
 
 @dataclass
 class Expression(Constraint):
     """User expression(s) of ``x y z p r00..r22 q q0..``, one per equation."""
+
+    type = "expression"
 
     expressions: Sequence[str] = ()
 
@@ -257,7 +276,7 @@ class Expression(Constraint):
         self.m = len(self.expressions)
 
     def expr(self, kin):
-        from hybridgen.spec.expr import parse
+        from hybridgen.symbolic.expression import parse
         names = kin.names(self.frame)
         rows = []
         for k, text in enumerate(self.expressions):
@@ -272,6 +291,8 @@ class Expression(Constraint):
 @dataclass
 class Stack(Constraint):
     """Several constraints stacked: ``F = [F_1; F_2; ...]``."""
+
+    type = "stack"
 
     parts: Sequence[Constraint] = ()
 

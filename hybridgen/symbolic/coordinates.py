@@ -5,11 +5,15 @@ along the task: choose ``n - m`` coordinates that, together with the constraint,
 fix the configuration locally (e.g. the two in-plane positions of a tool on a
 table, plus joint coordinates to fix the redundancy of a 7-DoF arm).
 
-Registry: :data:`COORDINATES` maps the task-file ``type`` to the class.
+Registry: :data:`COORDINATES` maps the task-file ``type`` to the class; each class
+carries its ``type`` and exposes its normalised parameters as public attributes
+(``d`` unit direction and ``o`` origin of a position, ``c`` centre, ``a`` unit axis,
+``basis`` of a cylinder angle, :meth:`JointCoordinate.index`).
 """
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -31,6 +35,8 @@ class Coordinate:
 
     frame: str | None = field(default=None, kw_only=True)
     size = 1
+    #: Task-file ``type`` of the coordinate (public: the oracle dispatches on it).
+    type = None
 
     def expr(self, kin: FrameKinematics):  # pragma: no cover - abstract
         raise NotImplementedError
@@ -40,6 +46,8 @@ class Coordinate:
 class Position(Coordinate):
     """Position of the frame origin along ``axis`` ('x', 'y', 'z' or a vector), relative to ``origin``."""
 
+    type = "position"
+
     axis: object = "x"
     origin: Sequence[float] = (0.0, 0.0, 0.0)
 
@@ -47,19 +55,21 @@ class Position(Coordinate):
         if isinstance(self.axis, str):
             if self.axis not in _AXIS_NAMES:
                 raise ConstraintError(f"position axis must be 'x', 'y', 'z' or a vector, got {self.axis!r}")
-            self._d = np.array(_AXIS_NAMES[self.axis])
+            self.d = np.array(_AXIS_NAMES[self.axis])
         else:
-            self._d = _unit(self.axis, "position axis")
-        self._o = _vec3(self.origin, "position origin")
+            self.d = _unit(self.axis, "position axis")
+        self.o = _vec3(self.origin, "position origin")
 
     def expr(self, kin):
         _, p = kin.placement(self.frame)
-        return ca.dot(ca.SX(self._d), p - ca.SX(self._o))
+        return ca.dot(ca.SX(self.d), p - ca.SX(self.o))
 
 
 @dataclass
 class Orientation(Coordinate):
     """An angle of the frame's orientation: ``roll``, ``pitch`` or ``yaw`` (Z-Y-X Euler angles)."""
+
+    type = "orientation"
 
     angle: str = "yaw"
 
@@ -80,17 +90,19 @@ class Orientation(Coordinate):
 class SphereAngle(Coordinate):
     """Azimuth (about z) or elevation (from the x-y plane) of the frame seen from ``center``."""
 
+    type = "sphere"
+
     center: Sequence[float] = (0.0, 0.0, 0.0)
     angle: str = "azimuth"
 
     def __post_init__(self):
-        self._c = _vec3(self.center, "sphere center")
+        self.c = _vec3(self.center, "sphere center")
         if self.angle not in ("azimuth", "elevation"):
             raise ConstraintError(f"sphere angle must be 'azimuth' or 'elevation', got {self.angle!r}")
 
     def expr(self, kin):
         _, p = kin.placement(self.frame)
-        d = p - ca.SX(self._c)
+        d = p - ca.SX(self.c)
         if self.angle == "azimuth":
             return ca.atan2(d[1], d[0])
         return ca.atan2(d[2], ca.sqrt(d[0] ** 2 + d[1] ** 2))
@@ -105,61 +117,73 @@ class CylinderCoordinate(Coordinate):
     axis; put the reference where the tool works to keep away from the +-pi cut.
     """
 
+    type = "cylinder"
+
     point: Sequence[float] = (0.0, 0.0, 0.0)
     axis: Sequence[float] = (0.0, 0.0, 1.0)
     which: str = "angle"
     reference: Sequence[float] | None = None
 
     def __post_init__(self):
-        self._c = _vec3(self.point, "cylinder point")
-        self._a = _unit(self.axis, "cylinder axis")
+        self.c = _vec3(self.point, "cylinder point")
+        self.a = _unit(self.axis, "cylinder axis")
         if self.reference is None:
-            ref = np.array([1.0, 0.0, 0.0]) if abs(self._a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+            ref = np.array([1.0, 0.0, 0.0]) if abs(self.a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
         else:
             ref = _unit(self.reference, "cylinder reference direction")
-        e1 = ref - np.dot(ref, self._a) * self._a
+        e1 = ref - np.dot(ref, self.a) * self.a
         if np.linalg.norm(e1) < 1e-9:
             raise ConstraintError("cylinder reference direction must not be parallel to the axis")
         e1 /= np.linalg.norm(e1)
-        self._e = (e1, np.cross(self._a, e1))
+        self.basis = (e1, np.cross(self.a, e1))
         if self.which not in ("angle", "height"):
             raise ConstraintError(f"cylinder coordinate must be 'angle' or 'height', got {self.which!r}")
 
     def expr(self, kin):
         _, p = kin.placement(self.frame)
-        d = p - ca.SX(self._c)
+        d = p - ca.SX(self.c)
         if self.which == "height":
-            return ca.dot(ca.SX(self._a), d)
-        return ca.atan2(ca.dot(ca.SX(self._e[1]), d), ca.dot(ca.SX(self._e[0]), d))
+            return ca.dot(ca.SX(self.a), d)
+        return ca.atan2(ca.dot(ca.SX(self.basis[1]), d), ca.dot(ca.SX(self.basis[0]), d))
 
 
 @dataclass
 class JointCoordinate(Coordinate):
     """A joint coordinate ``q_i`` (by name or index), e.g. to fix a 7-DoF arm's redundancy."""
 
+    type = "joint"
+
     joint: object = 0
 
-    def expr(self, kin):
-        names = kin.robot.joint_names
+    def index(self, joint_names) -> int:
+        """Position of the joint in ``joint_names`` (raises :class:`ConstraintError`)."""
+        names = list(joint_names)
         if isinstance(self.joint, str):
             if self.joint not in names:
                 raise ConstraintError(f"joint coordinate: no joint {self.joint!r} (joints: {', '.join(names)})")
-            k = names.index(self.joint)
-        else:
-            k = int(self.joint)
-            if not 0 <= k < len(names):
-                raise ConstraintError(f"joint coordinate: index {k} out of range 0..{len(names) - 1}")
-        return kin.q[k]
+            return names.index(self.joint)
+        if isinstance(self.joint, bool) or not isinstance(self.joint, numbers.Integral):
+            raise ConstraintError(f"joint coordinate: joint must be a joint name or an integer index, "
+                                  f"got {self.joint!r}")
+        k = int(self.joint)
+        if not 0 <= k < len(names):
+            raise ConstraintError(f"joint coordinate: index {k} out of range 0..{len(names) - 1}")
+        return k
+
+    def expr(self, kin):
+        return kin.q[self.index(kin.robot.joint_names)]
 
 
 @dataclass
 class ExpressionCoordinate(Coordinate):
     """A user expression of ``x y z p r00..r22 q q0..``."""
 
+    type = "expression"
+
     expression: str = ""
 
     def expr(self, kin):
-        from hybridgen.spec.expr import parse
+        from hybridgen.symbolic.expression import parse
         e = parse(self.expression, kin.names(self.frame), what="coordinate expression")
         if e.numel() != 1:
             raise ConstraintError(f"coordinate expression {self.expression!r} must be scalar")

@@ -127,7 +127,7 @@ class Task:
 
     def references(self, t):
         """``(z1d, z1d', z1d'', lamd, lamd')`` as SX of the scalar symbol ``t``."""
-        from hybridgen.spec.expr import parse
+        from hybridgen.symbolic.expression import parse
         z = ca.vertcat(*[parse(e, {"t": t}, what=f"reference.z1d[{k}]") for k, e in enumerate(self.z1d)])
         lam = ca.vertcat(*[parse(e, {"t": t}, what=f"reference.lamd[{k}]") for k, e in enumerate(self.lamd)])
         zd = ca.jacobian(z, t)
@@ -368,7 +368,7 @@ def _check_expressions(task: Task) -> None:
     t = ca.SX.sym("t")
     for key in ("z1d", "lamd"):
         for k, e in enumerate(getattr(task, key)):
-            from hybridgen.spec.expr import parse
+            from hybridgen.symbolic.expression import parse
             try:
                 v = parse(e, {"t": t}, what="expression")
             except ExpressionError as exc:
