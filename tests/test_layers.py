@@ -155,3 +155,14 @@ def test_runtime_works_when_casadi_and_pinocchio_are_absent(tmp_path):
     env = dict(os.environ, PYTHONPATH=f"{tmp_path}{os.pathsep}{ROOT}")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, env=env)
     assert out.returncode == 0 and out.stdout.strip() == "6", out.stderr
+
+
+def test_mujoco_plant_needs_no_symbolic_tools():
+    # the MuJoCo closed loop runs from a generated package and an MJCF: numpy + mujoco + the
+    # ctypes runtime; only hybridgen.mujoco.mjcf (building the MJCF) may use Pinocchio
+    forbidden = ("casadi", "pinocchio", "hybridgen.symbolic", "hybridgen.codegen", "hybridgen.oracle",
+                 "hybridgen.spec.expr", "hybridgen.mujoco.mjcf")
+    plant = [m for m in MODULES if m in ("hybridgen.mujoco.plant", "hybridgen.mujoco.layout", "hybridgen.mujoco")]
+    assert "hybridgen.mujoco.plant" in plant
+    bad = {m: _hits(IMPORTS[m], forbidden) for m in plant}
+    assert not {m: v for m, v in bad.items() if v}, bad
