@@ -37,65 +37,169 @@ def _fail(message: str, code: int) -> int:
     return code
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2) instead of usage plus error."""
+
+    def error(self, message):
+        raise SystemExit(_fail(f"{self.prog}: {message} (see {self.prog} --help)", 2))
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    import math
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive finite number, got {text!r}")
+    return v
+
+
+def _nonnegative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return v
+
+
+_TASK_HELP = "task: a shipped task name (hybridgen tasks), a path to a .toml task file"
+_PKG_HELP = _TASK_HELP + ", or the folder of a generated package (run as it is)"
+_BUILD_HELP = "folder where packages are generated and reused while up to date (default out/packages)"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hybridgen", description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="command", required=True)
+    """The ``hybridgen`` argument parser (every option has help; errors are one line)."""
+    from hybridgen import __version__
+    from hybridgen.interface import SCENARIOS
+    plants = ", ".join(SCENARIOS)
+    p = _Parser(prog="hybridgen", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"hybridgen {__version__}",
+                   help="print the version and exit")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     c = sub.add_parser("check", help="rank and conditioning of J, A, S along the desired trajectory")
-    c.add_argument("task", help="task name or TOML path")
-    c.add_argument("--samples", type=int, default=101)
+    c.add_argument("task", help=_TASK_HELP)
+    c.add_argument("--samples", type=_positive_int, default=101, help="samples along the trajectory (default 101)")
     c.set_defaults(func=_cmd_check)
     t = sub.add_parser("tasks", help="list the shipped example tasks")
     t.set_defaults(func=_cmd_tasks)
     d = sub.add_parser("demo", help="generate, build and simulate the default task " + DEFAULT_TASK +
                        " with both laws on the nominal and the mismatched plant")
-    d.add_argument("--task", default=DEFAULT_TASK)
-    d.add_argument("--out", default=os.path.join("out", "demo"))
+    d.add_argument("--task", default=DEFAULT_TASK, help=_TASK_HELP + f" (default {DEFAULT_TASK})")
+    d.add_argument("--out", default=os.path.join("out", "demo"), help="output folder (default out/demo)")
     d.set_defaults(func=_cmd_demo)
     g = sub.add_parser("generate", help="generate the C package of a task")
-    g.add_argument("task")
-    g.add_argument("--out", help="output folder (default generated/<task>)")
-    g.add_argument("--real", choices=("double", "float"), default="double")
+    g.add_argument("task", help=_TASK_HELP)
+    g.add_argument("--out", help="output folder (default generated/<task>); written atomically")
+    g.add_argument("--real", choices=("double", "float"), default="double", help="floating-point type of the C code")
     g.set_defaults(func=_cmd_generate)
     b = sub.add_parser("build", help="compile a generated package (shared library for the runtime)")
     b.add_argument("package", help="folder of a generated package")
-    b.add_argument("--force", action="store_true")
+    b.add_argument("--force", action="store_true", help="recompile even if the library is up to date")
     b.set_defaults(func=_cmd_build)
     s = sub.add_parser("simulate", help="closed-loop simulation in C; writes .npz and .png")
-    s.add_argument("task")
-    s.add_argument("--law", default="ctc", help="ctc, ctc_desired or vsc")
-    s.add_argument("--plant", default=None, help="plant scenario: nominal, standard-mismatch")
-    s.add_argument("--duration", type=float, default=None)
-    s.add_argument("--out", default=None, help="output .npz (a .png is written beside it)")
-    s.add_argument("--build-dir", default=os.path.join("out", "packages"))
+    s.add_argument("task", help=_PKG_HELP)
+    s.add_argument("--law", default="ctc", help="law name (ctc, ctc_desired, vsc; default ctc)")
+    s.add_argument("--plant", default=None, help=f"plant scenario: {plants} (default: the task's)")
+    s.add_argument("--duration", type=_positive_float, default=None, help="seconds (default: the task's)")
+    s.add_argument("--out", default=None, help="output .npz, a .png is written beside it (default <task>_<law>.npz)")
+    s.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
     s.add_argument("--set", action="append", default=[], metavar="GAIN=VALUE",
                    help="override a run-time gain, e.g. --set Ks1=[2,2,5,2,40] --set phi1=0.05 (no regeneration)")
     s.set_defaults(func=_cmd_simulate)
     sw = sub.add_parser("sweep", help="Monte-Carlo robustness sweep over random plant mismatches (all cores)")
-    sw.add_argument("task")
-    sw.add_argument("--n", type=int, default=200)
-    sw.add_argument("--duration", type=float, default=3.0)
-    sw.add_argument("--seed", type=int, default=0)
-    sw.add_argument("--out", default=os.path.join("out", "sweep"))
-    sw.add_argument("--build-dir", default=os.path.join("out", "packages"))
+    sw.add_argument("task", help=_PKG_HELP)
+    sw.add_argument("--n", type=_positive_int, default=200, help="number of random plants (default 200)")
+    sw.add_argument("--duration", type=_positive_float, default=3.0, help="seconds per run (default 3)")
+    sw.add_argument("--seed", type=_nonnegative_int, default=0, help="seed of the random plants (default 0)")
+    sw.add_argument("--out", default=os.path.join("out", "sweep"), help="folder for the figure and JSON")
+    sw.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
     sw.set_defaults(func=_cmd_sweep)
     ch = sub.add_parser("chattering", help="VSC chattering vs tracking: boundary layers and the As/K trade-off")
-    ch.add_argument("task")
-    ch.add_argument("--plant", default="standard-mismatch")
-    ch.add_argument("--duration", type=float, default=3.0)
-    ch.add_argument("--build-dir", default=os.path.join("out", "packages"))
+    ch.add_argument("task", help=_PKG_HELP)
+    ch.add_argument("--plant", default="standard-mismatch", help=f"plant scenario: {plants}")
+    ch.add_argument("--duration", type=_positive_float, default=3.0, help="seconds per run (default 3)")
+    ch.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
     ch.set_defaults(func=_cmd_chattering)
     rp = sub.add_parser("report", help="regenerate the README's study figures and table")
-    rp.add_argument("tasks", nargs="*", default=["planar2_wall", "ur5_table"])
-    rp.add_argument("--out", default=os.path.join("docs", "figures"))
-    rp.add_argument("--build-dir", default=os.path.join("out", "packages"))
+    rp.add_argument("tasks", nargs="*", default=["planar2_wall", "ur5_table"], help="tasks (default planar2_wall ur5_table)")
+    rp.add_argument("--out", default=os.path.join("docs", "figures"), help="folder for the figures")
+    rp.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
     rp.set_defaults(func=_cmd_report)
     be = sub.add_parser("bench", help="time the laws: C, ctypes runtime, CasADi VM, numpy+Pinocchio; simulation")
     be.add_argument("tasks", nargs="*", help="tasks (default: all shipped tasks)")
     be.add_argument("--json", help="write the figures to this JSON file")
     be.add_argument("--full", action="store_true", help="more repeats (slower, steadier)")
-    be.add_argument("--build-dir", default=os.path.join("out", "bench"))
+    be.add_argument("--build-dir", default=os.path.join("out", "bench"), help="folder for the timed packages")
     be.set_defaults(func=_cmd_bench)
     return p
+
+
+# --------------------------------------------------------------------------- argument checks (before any work)
+def _output_file(path: str, what: str = "--out") -> str:
+    """Refuse an output file path that cannot be written (checked before any work)."""
+    from hybridgen.errors import TaskError
+    full = os.path.abspath(path)
+    if os.path.isdir(full):
+        raise TaskError(f"{path} is a folder; give a file name", what)
+    parent = os.path.dirname(full)
+    if not os.path.isdir(parent):
+        raise TaskError(f"folder {parent} does not exist", what)
+    if not os.access(parent, os.W_OK | os.X_OK) or (os.path.exists(full) and not os.access(full, os.W_OK)):
+        raise TaskError(f"{path} cannot be written (read-only folder or file)", what)
+    return full
+
+
+def _output_dir(path: str, what: str) -> str:
+    """Refuse an output folder that is a file or lies in a folder that cannot be written."""
+    from hybridgen.errors import TaskError
+    full = os.path.abspath(path)
+    probe = full
+    while not os.path.exists(probe):
+        probe = os.path.dirname(probe)
+    if not os.path.isdir(probe):
+        raise TaskError(f"{probe} is a file, not a folder", what)
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise TaskError(f"folder {probe} cannot be written", what)
+    return full
+
+
+def _check_plant(name: str, what: str = "--plant") -> str:
+    from hybridgen.errors import TaskError
+    from hybridgen.interface import SCENARIOS
+    if name is not None and name not in SCENARIOS:
+        raise TaskError(f"unknown plant scenario {name!r}; known: {', '.join(SCENARIOS)}", what)
+    return name
+
+
+#: largest simulation log the CLI allocates, in bytes
+MAX_LOG_BYTES = 2 << 30
+
+
+def _check_run(pkg, law: str, duration: float | None) -> None:
+    """Law known to the package and a log that fits in memory (before simulating)."""
+    from hybridgen.errors import TaskError
+    if law not in pkg.laws:
+        raise TaskError(f"unknown law {law!r}; this package has {', '.join(pkg.laws)}", "--law")
+    T = pkg.spec["duration"] if duration is None else duration
+    steps = T / pkg.spec["period"]
+    row = sum(max(f["size"], 1) for f in pkg.spec["log_fields"]) * 8 + 4
+    if steps * row > MAX_LOG_BYTES:
+        raise TaskError(f"{T:g} s at the control period {pkg.spec['period']:g} s needs a log of "
+                        f"{steps * row / 2**30:.1f} GiB, more than the {MAX_LOG_BYTES / 2**30:g} GiB allowed; "
+                        f"give a shorter --duration", "--duration")
 
 
 def _progress(msg: str) -> None:
@@ -105,9 +209,14 @@ def _progress(msg: str) -> None:
 def _cmd_generate(args) -> int:
     from hybridgen.codegen import generate
     from hybridgen.symbolic.task import load_task
-    task = load_task(args.task)
+    if args.out:
+        _output_dir(args.out, "--out")
+    from hybridgen.codegen.reuse import source_hash
+    path = _task_path(args.task)
+    task = load_task(path)
     out = args.out or os.path.join("generated", task.name)
-    generate(task, out, real=args.real, progress=_progress)
+    _output_dir(out, "--out")
+    generate(task, out, real=args.real, progress=_progress, source_hash=source_hash(path, args.real))
     print(out)
     return 0
 
@@ -118,28 +227,78 @@ def _cmd_build(args) -> int:
     return 0
 
 
-def _package_for(task_spec: str, out_root: str, real: str = "double"):
-    """Generate (into out_root/<task>) and load the package of a task."""
-    from hybridgen.codegen import generate
+def _task_path(arg: str) -> str:
+    """The task file of a shipped task name or a path (TaskError otherwise)."""
+    from hybridgen.errors import TaskError
+    if os.path.isfile(arg):
+        return arg
+    tasks = os.path.join(os.path.dirname(os.path.abspath(__file__)), "tasks")
+    path = os.path.join(tasks, f"{arg}.toml")
+    if os.path.basename(arg) == arg and os.path.isfile(path):
+        return path
+    names = sorted(f[:-5] for f in os.listdir(tasks) if f.endswith(".toml"))
+    raise TaskError(f"no task file {arg!r}: give a path to a .toml file, a package folder or one of the shipped "
+                    f"tasks ({', '.join(names)})")
+
+
+def _task_name(path: str) -> str | None:
+    """The ``name`` a task file declares (its file name otherwise); None if unreadable."""
+    import tomllib
+    try:
+        with open(path, "rb") as fh:
+            name = tomllib.load(fh).get("name")
+    except (OSError, ValueError, tomllib.TOMLDecodeError):
+        return None
+    stem = os.path.splitext(os.path.basename(path))[0]
+    return name if isinstance(name, str) and name.isidentifier() else (stem if name is None else None)
+
+
+def _package_for(arg: str, out_root: str, real: str = "double", law: str | None = None):
+    """The loaded package of ``arg``: a package folder as it is, or a task's package.
+
+    A task's package lives in ``out_root/<name>``; it is reused while its recorded
+    content hash equals the task's (:mod:`hybridgen.codegen.reuse`) and regenerated
+    otherwise.  A ``law`` unknown to the law registry is refused before generation.
+    """
+    from hybridgen.errors import TaskError
     from hybridgen.runtime import load
+    if os.path.isdir(arg):
+        if not os.path.isfile(os.path.join(arg, "spec.json")):
+            raise TaskError(f"{arg} is a folder but not a generated package (no spec.json)")
+        return load(arg)
+    from hybridgen.codegen.reuse import is_reuse_possible, source_hash
+    path = _task_path(arg)
+    digest = source_hash(path, real)
+    name = _task_name(path)
+    if name and is_reuse_possible(os.path.join(out_root, name), digest):
+        _progress(f"{name}: reusing the up-to-date package in {os.path.join(out_root, name)}")
+        return load(os.path.join(out_root, name))
+    from hybridgen.codegen import generate
+    from hybridgen.symbolic.laws import LAWS
     from hybridgen.symbolic.task import load_task
-    task = load_task(task_spec)
+    if law is not None and law not in LAWS:
+        raise TaskError(f"unknown law {law!r}; known laws: {', '.join(LAWS)}", "--law")
+    task = load_task(path)
     folder = os.path.join(out_root, task.name)
-    generate(task, folder, real=real, progress=_progress)
+    generate(task, folder, real=real, progress=_progress, source_hash=digest)
     _progress(f"{task.name}: compiling")
-    return task, load(folder)
+    return load(folder)
 
 
 def _cmd_simulate(args) -> int:
-    from hybridgen.study.plots import plot_result
-    task, pkg = _package_for(args.task, args.build_dir)
-    plant = args.plant or task.settings.plant
-    params = pkg.params(**_gain_overrides(task, args.set)) if args.set else None
-    _progress(f"{task.name}: simulating {args.law} on the {plant} plant")
-    res = pkg.simulate(args.law, args.duration, plant=plant, sigma0=_sigma0(task, pkg, args.law), params=params)
-    out = args.out or f"{task.name}_{args.law}.npz"
+    out = _output_file(args.out) if args.out else None
+    _output_dir(args.build_dir, "--build-dir")
+    _check_plant(args.plant)
+    pkg = _package_for(args.task, args.build_dir, law=args.law)
+    _check_run(pkg, args.law, args.duration)
+    plant = args.plant or pkg.spec["plant_scenario"]
+    params = pkg.params(**_gain_overrides(pkg, args.set)) if args.set else None
+    _progress(f"{pkg.prefix}: simulating {args.law} on the {plant} plant")
+    res = pkg.simulate(args.law, args.duration, plant=plant, sigma0=_sigma0(pkg, args.law), params=params)
+    out = out or _output_file(f"{pkg.prefix}_{args.law}.npz")
     res.save(out)
     png = os.path.splitext(out)[0] + ".png"
+    from hybridgen.study.plots import plot_result
     plot_result(res, png)
     print(_table([res]))
     print(f"wrote {out} and {png}")
@@ -148,27 +307,42 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
-def _gain_overrides(task, items) -> dict:
-    """``NAME=VALUE`` run-time gain overrides (JSON values), validated like task-file gains."""
+def _gain_overrides(pkg, items) -> dict:
+    """``NAME=VALUE`` run-time gain overrides (JSON values), validated like task-file gains.
+
+    The package's own defaults (``spec.json``) complete the set, so the checks that
+    involve several gains and the control period apply.
+    """
     import json
 
-    from hybridgen.errors import TaskError
+    import numpy as np
+
+    from hybridgen.errors import GainError, TaskError
+    from hybridgen.spec.gains import Gains
     values = {}
     for item in items:
         name, sep, text = item.partition("=")
         if not sep:
-            raise TaskError(f"--set expects NAME=VALUE (e.g. Ks1=[2,2,5,2,40]), got {item!r}")
+            raise TaskError(f"expects NAME=VALUE (e.g. Ks1=[2,2,5,2,40]), got {item!r}", "--set")
         try:
             values[name.strip()] = json.loads(text)
         except json.JSONDecodeError:
-            raise TaskError(f"--set {name}: {text!r} is not a number or a JSON list") from None
-    gains = task.with_gains(**values).gains
-    gains.validate(period=task.settings.period)
+            raise TaskError(f"{name}: {text!r} is not a number or a JSON list", "--set") from None
+    defaults = {}
+    for p in pkg.spec["params"]:
+        d = np.asarray(p["default"], dtype=float)
+        k = int(round(np.sqrt(d.size)))
+        defaults[p["name"]] = d.reshape(k, k, order="F").tolist() if len(p["shape"]) == 2 else d.tolist()
+    try:
+        gains = Gains.from_values(pkg.nz, pkg.nlam, {**defaults, **values}, where="--set")
+        gains.validate(where="--set", period=pkg.spec["period"])
+    except GainError as exc:
+        raise TaskError(str(exc)) from None
     return {k: gains.as_dict()[k] for k in values}
 
 
-def _sigma0(task, pkg, law):
-    if law == "vsc" and task.settings.vsc_start == "off":
+def _sigma0(pkg, law):
+    if law == "vsc" and pkg.spec["vsc_start"] == "off":
         return [0.5] * pkg.nsigma
     return None
 
@@ -186,19 +360,21 @@ def _table(results) -> str:
 
 def _cmd_demo(args) -> int:
     from hybridgen.study.plots import plot_comparison
-    task, pkg = _package_for(args.task, os.path.join(args.out, "packages"))
+    _output_dir(args.out, "--out")
+    pkg = _package_for(args.task, os.path.join(args.out, "packages"))
+    os.makedirs(args.out, exist_ok=True)
     results = []
     for plant in ("nominal", "standard-mismatch"):
         for law in ("ctc", "vsc"):
-            _progress(f"{task.name}: simulating {law} on the {plant} plant ({task.settings.duration:g} s)")
+            _progress(f"{pkg.prefix}: simulating {law} on the {plant} plant ({pkg.spec['duration']:g} s)")
             r = pkg.simulate(law, plant=plant)
-            r.save(os.path.join(args.out, f"{task.name}_{law}_{plant}.npz"))
+            r.save(os.path.join(args.out, f"{pkg.prefix}_{law}_{plant}.npz"))
             results.append(r)
     print(_table(results))
     for plant in ("nominal", "standard-mismatch"):
-        png = os.path.join(args.out, f"{task.name}_{plant}.png")
+        png = os.path.join(args.out, f"{pkg.prefix}_{plant}.png")
         plot_comparison([r for r in results if r.plant == plant], png,
-                        title=f"{task.name}: CTC vs VSC, {plant} plant")
+                        title=f"{pkg.prefix}: CTC vs VSC, {plant} plant")
         print(f"wrote {png}")
     bad = [r for r in results if not r.success]
     if bad:
@@ -226,24 +402,30 @@ def _cmd_sweep(args) -> int:
     import json
 
     from hybridgen.study.sweep import sweep
-    task, pkg = _package_for(args.task, args.build_dir)
-    _progress(f"{task.name}: {args.n} random plants x 2 laws on {os.cpu_count()} cores")
+    _output_dir(args.out, "--out")
+    _output_dir(args.build_dir, "--build-dir")
+    pkg = _package_for(args.task, args.build_dir)
+    _check_run(pkg, "vsc" if "vsc" in pkg.laws else pkg.laws[0], args.duration)
+    _progress(f"{pkg.prefix}: {args.n} random plants x 2 laws on {os.cpu_count()} cores")
     res = sweep(pkg.folder, args.n, duration=args.duration, seed=args.seed)
     print(res.table())
     os.makedirs(args.out, exist_ok=True)
-    png = res.plot(os.path.join(args.out, f"{task.name}_sweep.png"))
-    js = os.path.join(args.out, f"{task.name}_sweep.json")
+    png = res.plot(os.path.join(args.out, f"{pkg.prefix}_sweep.png"))
+    js = os.path.join(args.out, f"{pkg.prefix}_sweep.json")
     with open(js, "w") as fh:
-        json.dump({"task": task.name, "n": args.n, "ranges": res.ranges, "summary": res.summary()}, fh, indent=1)
+        json.dump({"task": pkg.prefix, "n": args.n, "ranges": res.ranges, "summary": res.summary()}, fh, indent=1)
     print(f"wrote {png} and {js}")
     return 0
 
 
 def _cmd_chattering(args) -> int:
     from hybridgen.study.sweep import chattering_study, chattering_table
-    task, pkg = _package_for(args.task, args.build_dir)
+    _check_plant(args.plant)
+    _output_dir(args.build_dir, "--build-dir")
+    pkg = _package_for(args.task, args.build_dir, law="vsc")
+    _check_run(pkg, "vsc", args.duration)
     rows = chattering_study(pkg.folder, plant=args.plant, duration=args.duration)
-    print(f"{task.name}: VSC on the {args.plant} plant, {args.duration:g} s")
+    print(f"{pkg.prefix}: VSC on the {args.plant} plant, {args.duration:g} s")
     print(chattering_table(rows))
     return 0
 
@@ -251,10 +433,15 @@ def _cmd_chattering(args) -> int:
 def _cmd_report(args) -> int:
     """Regenerate the README's study: summary table and CTC-vs-VSC figures on the mismatched plant."""
     from hybridgen.study.plots import plot_comparison
+    _output_dir(args.out, "--out")
+    _output_dir(args.build_dir, "--build-dir")
+    for name in args.tasks:
+        if not os.path.isdir(name):
+            _task_path(name)
     os.makedirs(args.out, exist_ok=True)
     results = []
     for name in args.tasks:
-        task, pkg = _package_for(name, args.build_dir)
+        pkg = _package_for(name, args.build_dir)
         pair = []
         for law in ("ctc", "vsc"):
             for plant in ("nominal", "standard-mismatch"):
@@ -262,8 +449,8 @@ def _cmd_report(args) -> int:
                 results.append(r)
                 if plant == "standard-mismatch":
                     pair.append(r)
-        png = os.path.join(args.out, f"{task.name}_mismatch.png")
-        plot_comparison(pair, png, title=f"{task.name}: CTC vs VSC on the standard-mismatch plant")
+        png = os.path.join(args.out, f"{pkg.prefix}_mismatch.png")
+        plot_comparison(pair, png, title=f"{pkg.prefix}: CTC vs VSC on the standard-mismatch plant")
         print(f"wrote {png}")
     print(_table(results))
     return 0
@@ -271,13 +458,15 @@ def _cmd_report(args) -> int:
 
 def main(argv=None) -> int:
     from hybridgen.errors import HybridgenError
-    args = build_parser().parse_args(argv)
     try:
+        args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
     except SystemExit as exc:
         return int(exc.code or 0)
     except HybridgenError as exc:
         return _fail(str(exc), 2 if isinstance(exc, ValueError) else 1)
+    except OSError as exc:  # a file system failure during the run (disk full, removed folder...)
+        return _fail(f"{exc.filename or ''}: {exc.strerror or exc}".lstrip(": "), 1)
     except KeyboardInterrupt:  # pragma: no cover
         return _fail("interrupted", 130)
 

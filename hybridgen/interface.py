@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 __all__ = ["ABI_VERSION", "Field", "GAINS", "MEASURED", "REFERENCE", "LAW_INPUTS", "LAW_OUTPUTS", "INIT_INPUTS",
            "COORDINATE_OUTPUTS", "PLANT_PARAMS", "LOG_FIELDS", "STATUS", "RCOND_MIN", "SCENARIOS", "RULES",
+           "UNCERTAINTY_BOX",
            "kernel_name", "size", "names", "gain", "plant_param", "scenario", "status_code"]
 
 #: Version of the generated C API and of ``spec.json``; checked by :func:`hybridgen.runtime.load`.
@@ -66,6 +67,9 @@ class Field:
         Key of :data:`RULES`.
     ctype : str
         ``real`` (the package's real type) or ``ulong``.
+    setting : str or None
+        Name of the task setting (:class:`hybridgen.symbolic.task.Settings`) that gives
+        the default for a task, instead of ``default``.
     """
 
     name: str
@@ -75,6 +79,7 @@ class Field:
     default: float | None = None
     rule: str = "any"
     ctype: str = "real"
+    setting: str | None = None
 
     @property
     def matrix(self) -> bool:
@@ -154,9 +159,9 @@ PLANT_PARAMS = (
           "nonnegative"),
     Field("coulomb_vel", (), "rad/s", "velocity scale of the Coulomb friction's tanh", 0.05, "positive"),
     Field("alpha", (), "1/s", "Baumgarte velocity gain (default: task simulation.baumgarte_alpha)", None,
-          "nonnegative"),
+          "nonnegative", setting="baumgarte_alpha"),
     Field("beta", (), "1/s", "Baumgarte position gain (default: task simulation.baumgarte_beta)", None,
-          "nonnegative"),
+          "nonnegative", setting="baumgarte_beta"),
     Field("torque_limit", ("n",), "N m", "actuator saturation |u| <= limit applied by the plant (0 = none)", 0.0,
           "nonnegative"),
     Field("lam_noise", (), "N", "standard deviation of Gaussian noise on the measured force", 0.0, "nonnegative"),
@@ -228,6 +233,12 @@ SCENARIOS = {
     "standard-mismatch": {"mass_scale": 1.3, "payload": {"planar": 0.5, "other": 1.0}, "viscous": 0.5,
                           "coulomb": 0.2, "lam_noise": 0.05},
 }
+
+
+#: The standard uncertainty box of Monte-Carlo sweeps: plant parameter -> (low, high), drawn
+#: uniformly per entry (per joint for joint-sized parameters).
+UNCERTAINTY_BOX = {"mass_scale": (0.8, 1.5), "payload": (0.0, 1.0), "viscous": (0.0, 1.0), "coulomb": (0.0, 0.4),
+                   "lam_noise": (0.0, 0.1)}
 
 
 def scenario(name: str, robot: str = "") -> dict:

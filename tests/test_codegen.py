@@ -9,6 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from hybridgen import cli
 from hybridgen.codegen import build_kernels, generate
 from hybridgen.runtime.integrate import rk4_zoh
 from hybridgen.symbolic.laws.base import INIT_INPUTS, LAW_INPUTS
@@ -30,7 +31,7 @@ def test_generated_is_up_to_date_and_deterministic(name, tmp_path):
     ref = os.path.join(GENERATED, name)
     assert os.path.isdir(ref), f"generated/{name} missing: run `python cli.py generate {name}`"
     out = tmp_path / name
-    generate(load_task(name), str(out))
+    assert cli.main(["generate", name, "--out", str(out)]) == 0   # how generated/ is made
     assert sources(out) == sources(ref)
     for f in sources(out):
         assert filecmp.cmp(out / f, os.path.join(ref, f), shallow=False), \
@@ -57,7 +58,7 @@ def test_package_compiles_strictly_with_make_and_cmake(name, real, tmp_path):
         assert bad not in syms, bad
     if real == "double":
         env = dict(os.environ, CFLAGS="-O1 -Werror")
-        subprocess.run(["make", "-s"], cwd=folder, check=True, capture_output=True, env=env)
+        subprocess.run(["make", "-s", "all", "shared"], cwd=folder, check=True, capture_output=True, env=env)
         assert (folder / f"lib{P}.a").exists() and (folder / f"lib{P}.so").exists()
         bdir = folder / "cmake-build"
         subprocess.run(["cmake", "-S", ".", "-B", str(bdir), "-DCMAKE_C_FLAGS=-Werror", "-DCMAKE_BUILD_TYPE=Release"],

@@ -32,7 +32,7 @@ import numpy as np
 import pytest
 
 from hybridgen.runtime import build as runtime_build, load
-from hybridgen.interface import scenario as _scenario, status_code
+from hybridgen.interface import STATUS, scenario as _scenario, status_code
 from conftest import ROOT, relerr
 
 _spec = importlib.util.spec_from_file_location("bench_embedded", os.path.join(ROOT, "bench", "embedded.py"))
@@ -473,10 +473,9 @@ def test_replay_float_on_arm_error(name, builder, folder, work, say):
 def simulation_input(pkg, path, law, steps, plant="standard-mismatch"):
     """Input of ``replay sim``: law, steps, dt, substeps, q0, qdot0, sigma0 flag and values, plant struct."""
     pp = pkg.plant_params(plant)
-    vals = []
-    for fname, _ in pkg.Plant._fields_:
-        v = getattr(pp, fname)
-        vals += [float(v)] if fname == "seed" else [float(x) for x in v]
+    fields = pkg.spec["plant_params"]
+    vals = [float(x) for f in fields if f["ctype"] == "real" for x in getattr(pp, f["name"])]
+    vals += [float(getattr(pp, f["name"])) for f in fields if f["ctype"] == "ulong"]
     row = [pkg.law_id(law), steps, pkg.spec["period"], pkg.spec["substeps"], *pkg.q0, *pkg.qdot0, 0,
            *np.zeros(pkg.nsigma), *vals]
     with open(path, "w") as fh:
@@ -850,14 +849,20 @@ def test_nonpositive_period_is_refused(name, real, folder):
         assert st in (OK, ERR_OUTPUT)
 
 
+def out_of_range(fields):
+    """(name, value just outside the declared range) of every range-checked field of spec.json."""
+    bad = {"positive": (0.0, -1.0), "nonnegative": (-1e-9, -0.5)}
+    return [(f["name"], v) for f in fields if f["rule"] in bad for v in bad[f["rule"]]]
+
+
 @pytest.mark.parametrize("name", PACKAGES)
 def test_out_of_range_parameters_null_and_bad_ids(name, folder):
     require("cc")
     pkg = Raw.of(folder(name, "double"))
     base = Case(pkg)
     fn = pkg.fn
-    # gains that must be positive (K1..K3, Ks1, Ks2) or non-negative (phi1, phi2)
-    for field, bad in (("K1", 0.0), ("K2", -1.0), ("K3", 0.0), ("Ks1", -2.0), ("Ks2", 0.0), ("phi1", -0.1), ("phi2", -1e-9)):
+    # every gain the declaration says must be positive or non-negative, just outside its range
+    for field, bad in out_of_range(pkg.spec["params"]):
         for i in range(len(getattr(base.p, field))):
             c = base.copy()
             getattr(c.p, field)[i] = bad
@@ -869,8 +874,7 @@ def test_out_of_range_parameters_null_and_bad_ids(name, folder):
                 assert fn["law_reset"](pkg.law_id(law), C.byref(c.p), C.byref(s), *c.ptrs("q", "qdot", "lam"), None) == ERR_PARAM
             assert simulate_raw(c, "vsc")[:3] == (ERR_PARAM, 0, True)
     # plant parameters
-    for field, bad in (("mass_scale", 0.0), ("viscous", -0.1), ("coulomb", -1.0), ("torque_limit", -1.0),
-                       ("payload", -0.5), ("coulomb_vel", 0.0), ("alpha", -1.0), ("beta", -1.0), ("lam_noise", -0.1)):
+    for field, bad in out_of_range(p for p in pkg.spec["plant_params"] if p["ctype"] == "real"):
         c = base.copy()
         getattr(c.pp, field)[0] = bad
         outs = [sentinel(pkg, pkg.nq), sentinel(pkg, pkg.nlam)]
@@ -912,8 +916,10 @@ def test_out_of_range_parameters_null_and_bad_ids(name, folder):
         st, untouched, _ = law_step(c, base.state(law))
         assert st == ERR_OUTPUT and untouched, (law, st)
     # one distinct message per documented status
-    msgs = [pkg.status_string(k) for k in range(10)]
-    assert len(set(msgs)) == 10 and pkg.status_string(10) == pkg.status_string(-1) == "unknown status"
+    n = len(STATUS)
+    msgs = [pkg.status_string(k) for k in range(n)]
+    assert msgs == [m for _, _, m in STATUS]
+    assert len(set(msgs)) == n and pkg.status_string(n) == pkg.status_string(-1) == "unknown status"
 
 
 # --------------------------------------------------------------------------- 6. sanitizers, valgrind

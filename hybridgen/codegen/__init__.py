@@ -1,6 +1,17 @@
-"""Code generation: validate -> generate -> build -> load (see :mod:`hybridgen.codegen.pipeline`)."""
+"""Code generation: validate -> generate -> build -> load (see :mod:`hybridgen.codegen.pipeline`).
 
-from hybridgen.codegen.pipeline import (GenerationContext, build, build_kernels, generate,  # noqa: F401
-                                        spec_dict, validate, load)
+The pipeline verbs are re-exported lazily, so that :mod:`hybridgen.codegen.reuse`
+(content-hash reuse checks) imports without CasADi.
+"""
 
-__all__ = ["GenerationContext", "build", "build_kernels", "generate", "spec_dict", "validate", "load"]
+_EXPORTS = ("GenerationContext", "build", "build_kernels", "generate", "spec_dict", "validate", "load")
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name):
+    """Import a pipeline verb on first use (PEP 562)."""
+    if name in _EXPORTS:
+        from hybridgen.codegen import pipeline
+        return getattr(pipeline, name)
+    raise AttributeError(f"module 'hybridgen.codegen' has no attribute {name!r}")

@@ -10,10 +10,20 @@ __all__ = ["plot_result", "plot_comparison"]
 
 
 def _plt():
+    """pyplot on the Agg backend (for multi-panel study figures)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt
+
+
+def _figure(rows: int, cols: int, figsize, **kw):
+    """A Figure on an Agg canvas without pyplot (cheaper to import; nothing global)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(rows, cols, squeeze=False, **kw)[:, 0] if cols == 1 else fig.subplots(rows, cols, **kw)
 
 
 def plot_result(res, path: str, title: str | None = None) -> str:
@@ -23,10 +33,9 @@ def plot_result(res, path: str, title: str | None = None) -> str:
 
 def plot_comparison(results, path: str, title: str = "") -> str:
     """Overlay several :class:`~hybridgen.runtime.SimResult` (e.g. CTC vs VSC on one plant)."""
-    plt = _plt()
     has_sigma = any(r.sigma.size and np.any(r.sigma) for r in results)
     rows = 4 if has_sigma else 3
-    fig, ax = plt.subplots(rows, 1, figsize=(8, 2.3 * rows), sharex=True)
+    fig, ax = _figure(rows, 1, (8, 2.3 * rows), sharex=True)
     for r in results:
         label = f"{r.law} ({r.plant})"
         ax[0].semilogy(r.t, np.linalg.norm(r.e, axis=1) + 1e-16, label=label)
@@ -48,8 +57,7 @@ def plot_comparison(results, path: str, title: str = "") -> str:
     ax[0].legend(fontsize=7)
     ax[1].legend(fontsize=7)
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.07, top=0.94, hspace=0.12)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

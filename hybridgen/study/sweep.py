@@ -17,13 +17,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hybridgen.interface import PLANT_PARAMS, UNCERTAINTY_BOX, plant_param
 from hybridgen.runtime import load
 
 __all__ = ["SWEEP_RANGES", "sweep", "SweepResult", "chattering_study"]
 
-# parameter -> (low, high); scale factors are multiplicative, the rest absolute
-SWEEP_RANGES = {"mass_scale": (0.8, 1.5), "payload": (0.0, 1.0), "viscous": (0.0, 1.0), "coulomb": (0.0, 0.4),
-                "lam_noise": (0.0, 0.1)}
+#: plant parameter -> (low, high): the standard uncertainty box of the declaration
+SWEEP_RANGES = UNCERTAINTY_BOX
 METRICS = ("rms_motion", "rms_force", "chattering", "peak_torque")
 
 _worker_pkg = None
@@ -46,16 +46,20 @@ def _run_one(job):
 
 
 def sample_plants(n: int, nq: int, seed: int = 0, ranges: dict | None = None) -> list[dict]:
-    """``n`` random plants: per-link mass scales, payload, friction and force noise in ``ranges``."""
+    """``n`` random plants drawn uniformly from the box ``ranges`` (default the standard box).
+
+    Joint-sized parameters get one draw per joint; integer parameters (the noise seed)
+    are numbered ``1..n`` so that every run has its own reproducible noise.
+    """
     ranges = dict(SWEEP_RANGES, **(ranges or {}))
     rng = np.random.default_rng(seed)
     plants = []
     for k in range(n):
-        p = {"mass_scale": rng.uniform(*ranges["mass_scale"], size=nq).tolist(),
-             "payload": float(rng.uniform(*ranges["payload"])),
-             "viscous": rng.uniform(*ranges["viscous"], size=nq).tolist(),
-             "coulomb": rng.uniform(*ranges["coulomb"], size=nq).tolist(),
-             "lam_noise": float(rng.uniform(*ranges["lam_noise"])), "seed": k + 1}
+        p = {}
+        for name, (lo, hi) in ranges.items():
+            f = plant_param(name)
+            p[name] = rng.uniform(lo, hi, size=nq).tolist() if f.shape == ("n",) else float(rng.uniform(lo, hi))
+        p.update({f.name: k + 1 for f in PLANT_PARAMS if f.ctype == "ulong"})
         plants.append(p)
     return plants
 

@@ -30,6 +30,6 @@ typedef F(log) log_t;
 #define NSIGMA K(NSIGMA)
 #define NXMAX (K(NX_MAX) > 0 ? K(NX_MAX) : 1)
 #define NLAWS K(NLAWS)
-#define NSTATUS 10 /* documented status codes are 0 .. K(ERR_SIZE) */
+#define NSTATUS K(NSTATUS)
 
 #endif

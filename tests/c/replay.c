@@ -10,7 +10,8 @@
  *                   law keeps its state across records; law_reset at record 0 with sigma0 = 0.5,
  *                   so that the switching functions start off the surface) and plant(u_ctc).
  * replay sim FILE   FILE = law steps dt substeps q0[NQ] qdot0[NQ] sigma0_flag sigma0[NSIGMA]
- *                   followed by the plant struct in declaration order (seed last).
+ *                   followed by the plant struct: its real fields in declaration order, then
+ *                   its integer fields (the seed), as the header's X-macros list them.
  *                   Runs <p>_simulate, prints one row per completed step, then "simend 0 STATUS DONE".
  *
  * Input numbers are read as double and rounded to the package's real type; outputs are
@@ -87,7 +88,7 @@ static int records(void) {
 }
 
 static int simulation(void) {
-  int law, steps, substeps, flag, st, done = -1, k;
+  int law, steps, substeps, flag, st, done = -1, k, ok;
   double seed;
   real dt, q0[NQ], qdot0[NQ], sigma0[NSIGMA];
   params_t p;
@@ -101,11 +102,12 @@ static int simulation(void) {
     return 3;
   F(default_params)(&p);
   F(default_plant)(&pp);
-  if (!rd(pp.mass_scale, NQ) || !rd(pp.payload, 1) || !rd(pp.viscous, NQ) || !rd(pp.coulomb, NQ) ||
-      !rd(pp.coulomb_vel, 1) || !rd(pp.alpha, 1) || !rd(pp.beta, 1) || !rd(pp.torque_limit, NQ) ||
-      !rd(pp.lam_noise, 1) || fscanf(in, "%lf", &seed) != 1)
-    return 4;
-  pp.seed = (unsigned long)seed;
+  ok = 1;
+#define READ_REAL(name, n) ok = ok && rd(pp.name, n);
+#define READ_ULONG(name) ok = ok && fscanf(in, "%lf", &seed) == 1 && ((pp.name = (unsigned long)seed), 1);
+  K(PLANT_REAL_FIELDS)(READ_REAL)
+  K(PLANT_ULONG_FIELDS)(READ_ULONG)
+  if (!ok) return 4;
   buf = (real*)calloc((size_t)steps * (1 + 2 * NZ + 2 * NLAM + 2 * NQ), sizeof(real));
   status = (int*)calloc((size_t)steps, sizeof(int));
   if (!buf || !status) return 5;
