@@ -19,7 +19,8 @@ from hybridgen.symbolic.consistency import NumericTask, check_task, project
 from hybridgen.errors import (ConstraintError, ConvergenceError, ExpressionError, FrameError, HybridgenError,
                               RobotError, SingularityError, TaskError, UnsupportedJointError)
 from hybridgen.symbolic.robot import EXAMPLE_ROBOTS, Robot
-from hybridgen.symbolic.task import TASKS_DIR, load_task
+from hybridgen.spec.task import TASKS_DIR
+from hybridgen.symbolic.task import load_task
 
 BASE_PATH = os.path.join(TASKS_DIR, "planar2_wall.toml")
 with open(BASE_PATH, encoding="utf-8") as _fh:
@@ -79,7 +80,8 @@ def test_unknown_robot_from_example():
 
 
 def test_unknown_robot_in_task_file(tmp_path):
-    path = write(tmp_path, edited('name = "planar"\nn = 2', 'name = "nosuch"'))
+    path = write(tmp_path, edited('name = "planar"\nn = 2\nlengths = [1.0, 1.0]\nmasses = [1.0, 1.0]',
+                                  'name = "nosuch"'))
     err = task_error(path)
     msg = str(err)
     assert err.key == "robot"
@@ -257,6 +259,7 @@ def test_rank_deficient_constraint_generic_guess():
 def test_too_many_constraints():
     d = base()
     d["constraint"].append({"type": "plane", "point": [0.0, 0.5, 0.0], "normal": [0.0, 1.0, 0.0]})
+    d["reference"]["lamd"] = ["10", "10"]
     err = task_error(d)
     assert err.key == "constraint" and "m = 2" in str(err) and "n = 2" in str(err)
 
@@ -359,7 +362,7 @@ def test_malformed_constraint_expression():
     d = base()
     d["constraint"] = [{"type": "expression", "expressions": ["1.2 - x)"]}]
     err = task_error(d)
-    assert err.key == "constraint[0]" and "malformed" in str(err)
+    assert err.key == "constraint[0].expressions[0]" and "malformed" in str(err)
 
 
 @pytest.mark.parametrize("text, needle", [("", "empty"), ("t t", "malformed"), ("q0", "unknown name 'q0'"),
@@ -406,8 +409,7 @@ def test_unsafe_constraint_expression(text, needles):
     d = base()
     d["constraint"] = [{"type": "expression", "expressions": [text]}]
     err = task_error(d)
-    assert err.key == "constraint[0]"
-    assert "constraint expression 0" in str(err)
+    assert err.key == "constraint[0].expressions[0]"
     for needle in needles:
         assert needle in str(err)
 
@@ -416,7 +418,7 @@ def test_unsafe_coordinate_expression():
     d = base()
     d["coordinate"] = [{"type": "expression", "expression": "y.real"}]
     err = task_error(d)
-    assert err.key == "coordinate[0]" and "unsafe" in str(err) and ".real" in str(err)
+    assert err.key == "coordinate[0].expression" and "unsafe" in str(err) and ".real" in str(err)
 
 
 # --------------------------------------------------------------------------- 10. dimensions
@@ -490,7 +492,7 @@ def test_period_not_positive(value):
     d = base()
     d["control"]["period"] = value
     err = task_error(d)
-    assert err.key == "control.period" and "must be positive" in str(err)
+    assert err.key == "control.period" and "must be a number > 0" in str(err)
 
 
 def test_other_settings():
@@ -498,13 +500,13 @@ def test_other_settings():
     d["control"]["ctc_feedforward"] = "predicted"
     err = task_error(d)
     assert err.key == "control.ctc_feedforward"
-    assert "'measured' or 'desired'" in str(err) and "'predicted'" in str(err)
+    assert "one of 'measured', 'desired'" in str(err) and "'predicted'" in str(err)
     d = base()
     d["simulation"]["substeps"] = 1.5
     assert task_error(d).key == "simulation.substeps"
     d = base()
     d["simulation"]["baumgarte_alpha"] = -1
-    assert "must be >= 0" in str(task_error(d))
+    assert "must be a number >= 0" in str(task_error(d))
     d = base()
     d["simulation"]["duration"] = True
     assert task_error(d).key == "simulation.duration"
@@ -540,7 +542,7 @@ def test_unknown_constraint_type():
     d = base()
     d["constraint"][0]["type"] = "torus"
     err = task_error(d)
-    assert err.key == "constraint[0]"
+    assert err.key == "constraint[0].type"
     assert "unknown constraint type 'torus'" in str(err) and "plane" in str(err)
 
 
@@ -548,14 +550,15 @@ def test_constraint_bad_parameters():
     d = base()
     d["constraint"][0]["radius"] = 1.0
     err = task_error(d)
-    assert err.key == "constraint[0]" and "allowed keys" in str(err) and "normal" in str(err)
+    assert err.key == "constraint[0].radius" and "allowed keys" in str(err) and "normal" in str(err)
     d = base()
     d["constraint"][0]["normal"] = [0.0, 0.0, 0.0]
     err = task_error(d)
-    assert err.key == "constraint[0]" and "non-zero" in str(err)
+    assert err.key == "constraint[0].normal" and "non-zero" in str(err)
     d = base()
     d["constraint"] = [{"type": "sphere", "center": [1.0, 0.0, 0.0], "radius": -1}]
-    assert "radius must be positive" in str(task_error(d))
+    err = task_error(d)
+    assert err.key == "constraint[0].radius" and "must be a number > 0" in str(err) and "-1" in str(err)
     d = base()
     del d["constraint"][0]["type"]
     assert "missing 'type'" in str(task_error(d))
@@ -565,18 +568,19 @@ def test_unknown_coordinate_type():
     d = base()
     d["coordinate"][0]["type"] = "torus"
     err = task_error(d)
-    assert err.key == "coordinate[0]"
+    assert err.key == "coordinate[0].type"
     assert "unknown coordinate type 'torus'" in str(err) and "position" in str(err)
 
 
 def test_coordinate_bad_parameters():
     d = base()
     d["coordinate"][0]["axis"] = "w"
-    assert "position axis" in str(task_error(d))
+    err = task_error(d)
+    assert err.key == "coordinate[0].axis" and "must be 'x', 'y', 'z' or a direction" in str(err)
     d = base()
     d["coordinate"] = [{"type": "joint", "joint": "elbow"}]
     err = task_error(d)
-    assert err.key == "coordinate[0]" and "'elbow'" in str(err) and "joint1" in str(err)
+    assert err.key == "coordinate[0].joint" and "'elbow'" in str(err) and "joint1" in str(err)
 
 
 @pytest.mark.parametrize("extra", [0, 1])
@@ -584,6 +588,8 @@ def test_coordinate_count(extra):
     d = base()
     if extra:
         d["coordinate"].append({"type": "position", "axis": "x"})
+        d["reference"]["z1d"].append("0")
+        d["initial"]["z1_offset"].append(0.0)
         got = 2
     else:
         d["coordinate"] = []
@@ -599,8 +605,8 @@ def test_coordinate_count(extra):
     ("As1", 1, "Hurwitz"),
     ("phi1", -0.1, ">= 0"),
     ("Ks2", 0, "must be positive"),
-    ("K3", [1.0, 2.0], "1 numbers"),
-    ("As2", [[-1.0, 0.0], [0.0, -1.0]], "1x1"),
+    ("K3", [1.0, 2.0], "must have 1 entries, got 2"),
+    ("As2", [[-1.0, 0.0], [0.0, -1.0]], "must have 1 entries, got 2"),
     ("K2", "stiff", "number"),
 ])
 def test_invalid_gains(gain, value, needle):
@@ -615,7 +621,8 @@ def test_invalid_gains(gain, value, needle):
 def test_unknown_gain():
     d = base()
     d["gains"]["Kp"] = 1
-    assert "unknown gain(s) Kp" in str(task_error(d))
+    err = task_error(d)
+    assert err.key == "gains.Kp" and "unknown key 'Kp'" in str(err) and "K1" in str(err)
 
 
 def test_with_gains_validates():
@@ -643,7 +650,8 @@ def test_cli_bad_task_file(tmp_path, capsys):
 
 
 def test_cli_unknown_robot(tmp_path, capsys):
-    path = write(tmp_path, edited('name = "planar"\nn = 2', 'name = "nosuch"'))
+    path = write(tmp_path, edited('name = "planar"\nn = 2\nlengths = [1.0, 1.0]\nmasses = [1.0, 1.0]',
+                                  'name = "nosuch"'))
     assert cli.main(["check", path]) != 0
     line = _one_error_line(capsys)
     assert line.startswith("hybridgen: error: robot: unknown robot 'nosuch'")

@@ -15,7 +15,7 @@ from hybridgen.symbolic.coordinates import Coordinate, ExpressionCoordinate
 from hybridgen.spec.gains import Gains
 from hybridgen.oracle.reference import ReferenceLaws
 from hybridgen.runtime import load
-from hybridgen.symbolic.task import task_names
+from hybridgen.spec.task import task_names
 from conftest import ROOT, relerr
 from helpers import admissible_states, numeric_task
 

@@ -23,7 +23,8 @@ from hybridgen.symbolic.coordinates import (COORDINATES, CylinderCoordinate, Exp
                                    Orientation, Position, SphereAngle, make_coordinate)
 from hybridgen.errors import ConstraintError
 from hybridgen.symbolic.robot import EXAMPLE_ROBOTS, Robot, example_robots_dir, load_robot, planar_arm
-from hybridgen.symbolic.task import Task, load_task, task_names
+from hybridgen.spec.task import task_names
+from hybridgen.symbolic.task import Task, load_task
 from conftest import relerr
 
 TASKS = task_names()
@@ -126,9 +127,10 @@ def test_task_defaults():
     d = {"robot": {"name": "planar", "n": 2}, "frame": "tip",
          "constraint": {"type": "plane", "point": [1.2, 0, 0], "normal": [-1, 0, 0]},
          "coordinate": {"type": "position", "axis": "y"},
-         "reference": {"z1d": "0.1*t", "lamd": 5}}
+         "reference": {"z1d": ["0.1*t"], "lamd": ["5"]}}
     t = load_task(d)
     assert t.name == "task" and t.z1d == ["0.1*t"] and t.lamd == ["5"]
+    assert t.spec is not None and t.spec.constraints[0].type == "plane" and t.spec.nz == 1
     assert np.array_equal(t.q_guess, [0.0, 0.0]) and np.array_equal(t.z1_offset, [0.0])
     assert t.settings.period == 1e-3 and t.settings.ctc_feedforward == "measured"
     assert t.settings.duration == 5.0 and t.settings.substeps == 1

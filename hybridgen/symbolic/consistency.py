@@ -4,7 +4,11 @@
 * :func:`initial_state` gives ``q0`` on the manifold and the trajectory (plus an
   optional initial motion error) and ``q0' = Q1 m^-1 z1d'(0)``.
 * :func:`check_task` samples the desired trajectory and reports rank and condition
-  numbers of ``J``, ``A`` and ``S`` (``hybridgen check TASK``).
+  numbers of ``J``, ``A`` and ``S`` (``hybridgen check TASK``); between two samples it
+  brackets a sign change of ``det S`` (a singularity the samples straddle).
+* :func:`check_references` evaluates every reference and its derivatives at the control
+  period over the whole duration (at most :data:`REFERENCE_SAMPLES` points) and refuses
+  non-finite values, naming the key (``reference.lamd[0]``) and the time.
 """
 
 from __future__ import annotations
@@ -14,11 +18,51 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from hybridgen.errors import ConstraintError, ConvergenceError, SingularityError
+from hybridgen.errors import ConstraintError, ConvergenceError, SingularityError, TaskError
 
-__all__ = ["NumericTask", "project", "initial_state", "check_task", "CheckReport"]
+__all__ = ["NumericTask", "project", "initial_state", "check_task", "check_references", "CheckReport",
+           "REFERENCE_SAMPLES"]
 
 COND_LIMIT = 1e7  # consistent with the generated code's default RCOND_MIN of 1e-7
+#: Most reference evaluations of :func:`check_references` (the control period, or finer than it
+#: never; coarser only when duration / period exceeds it).
+REFERENCE_SAMPLES = 200_001
+#: Bisection steps locating a sign change of det S between two samples of :func:`check_task`.
+BRACKET_STEPS = 30
+
+
+def check_references(task, *, samples: int | None = None, duration: float | None = None) -> None:
+    """Refuse references (z1d, lamd) or derivatives that are not finite at some control instant.
+
+    The references are evaluated at ``t = k * period`` for ``k = 0 .. duration / period``
+    (evenly spaced, at most :data:`REFERENCE_SAMPLES` points).  CasADi computes in real
+    arithmetic, so a complex value (``sqrt`` of a negative number, ``log`` of one) is a NaN.
+
+    Raises
+    ------
+    TaskError
+        ``reference.z1d[k]`` or ``reference.lamd[k]``, with the first time and the value.
+    """
+    s = task.settings
+    T = s.duration if duration is None else float(duration)
+    count = samples or min(int(round(T / s.period)) + 1, REFERENCE_SAMPLES)
+    times = np.linspace(0.0, T, max(count, 2))
+    t = ca.SX.sym("t")
+    z, zd, zdd, lam, lamd = task.references(t)
+    f = ca.Function("refs", [t], [ca.vertcat(z, zd, zdd), ca.vertcat(lam, lamd)])
+    with np.errstate(all="ignore"):
+        Z, L = (np.array(v, dtype=float) for v in f.map(times.size)(ca.DM(times).T))
+    for key, values, count_ in (("z1d", Z, len(task.z1d)), ("lamd", L, len(task.lamd))):
+        bad = ~np.isfinite(values)
+        if not bad.any():
+            continue
+        row, col = np.argwhere(bad)[np.argmin(np.argwhere(bad)[:, 1])]
+        k, order = row % count_, row // count_
+        what = ["value", "first derivative", "second derivative"][order] if key == "z1d" else \
+            ["value", "derivative"][order]
+        raise TaskError(f"the reference {getattr(task, key)[k]!r} is not finite at t = {times[col]:.6g} s (its {what} "
+                        f"is {values[row, col]}); a reference and its derivatives must be finite and real at every "
+                        f"control instant in [0, {T:g}] s", f"reference.{key}[{k}]")
 
 
 class NumericTask:
@@ -137,6 +181,8 @@ def check_task(task, *, samples: int = 101, duration: float | None = None, cond_
 
     Raises
     ------
+    TaskError
+        A reference is not finite at some control instant (:func:`check_references`).
     ConstraintError
         ``J`` loses rank (the constraint equations are dependent).
     SingularityError
@@ -146,8 +192,15 @@ def check_task(task, *, samples: int = 101, duration: float | None = None, cond_
     """
     nt = nt or NumericTask(task)
     T = task.settings.duration if duration is None else duration
+    try:
+        check_references(task, duration=T)
+    except TaskError as exc:
+        if raise_on_fail:
+            raise
+        empty = np.array([])
+        return CheckReport(task.name, empty, empty, empty, empty, empty, empty, False, str(exc), empty)
     times = np.linspace(0.0, T, samples)
-    cJ, cA, cS, rJ, rS, qs = [], [], [], [], [], []
+    cJ, cA, cS, rJ, rS, qs, dets = [], [], [], [], [], [], []
     q = task.q_guess
     ok, msg = True, "J full rank and S well conditioned along the whole desired trajectory"
     err = None
@@ -164,14 +217,29 @@ def check_task(task, *, samples: int = 101, duration: float | None = None, cond_
             return CheckReport(task.name, times[:len(cJ)], np.array(cJ), np.array(cA), np.array(cS), np.array(rJ),
                                np.array(rS), False, msg, np.array(qs))
         J, S, A = (np.array(f(q)) for f in (nt.J, nt.S, nt.A))
+        if not (np.all(np.isfinite(J)) and np.all(np.isfinite(S))):
+            msg = (f"at t = {t:g} s on the desired trajectory: J or S is not finite at q = "
+                   f"{np.round(q, 4).tolist()} (a constraint or coordinate is not differentiable there)")
+            if raise_on_fail:
+                raise SingularityError(f"task {task.name!r}: {msg}")
+            return CheckReport(task.name, times[:len(cJ)], np.array(cJ), np.array(cA), np.array(cS), np.array(rJ),
+                               np.array(rS), False, msg, np.array(qs))
         sJ = np.linalg.svd(J, compute_uv=False)
         sS = np.linalg.svd(S, compute_uv=False)
         rJ.append(int(np.sum(sJ > sJ[0] * 1e-12)))
         rS.append(int(np.sum(sS > sS[0] * 1e-12)))
         cJ.append(sJ[0] / sJ[-1] if sJ[-1] > 0 else np.inf)
         cS.append(sS[0] / sS[-1] if sS[-1] > 0 else np.inf)
-        cA.append(np.linalg.cond(A))
+        with np.errstate(all="ignore"):
+            cA.append(np.linalg.cond(A) if np.all(np.isfinite(A)) else np.inf)
+        dets.append(_orientation(nt, q, S))
         qs.append(q)
+        if ok and len(dets) > 1 and dets[-1] * dets[-2] < 0:
+            t_star, q_star = _bracket(nt, float(times[len(dets) - 2]), float(t), qs[-2], dets[-2])
+            ok, msg = False, (f"S = [S1; J] is singular between the samples t = {times[len(dets) - 2]:g} s and "
+                              f"t = {t:g} s: det S changes sign, near t = {t_star:.6g} s at q = "
+                              f"{np.round(q_star, 4).tolist()} (bad choice of s1 or a workspace singularity)")
+            err = SingularityError
         if ok and (rJ[-1] < task.m or cJ[-1] > cond_limit):
             ok, msg = False, (f"the constraint Jacobian J is rank-deficient at t = {t:g} s (rank {rJ[-1]} < m = "
                               f"{task.m}, cond {cJ[-1]:.3e}): the constraint equations are dependent there")
@@ -187,3 +255,25 @@ def check_task(task, *, samples: int = 101, duration: float | None = None, cond_
     if not ok and raise_on_fail:
         raise err(f"task {task.name!r}: {msg}")
     return rep
+
+
+def _orientation(nt: NumericTask, q, S=None) -> float:
+    """Sign of det S at ``q`` (0 when S is not finite)."""
+    S = np.array(nt.S(q)) if S is None else S
+    return float(np.sign(np.linalg.det(S))) if np.all(np.isfinite(S)) else 0.0
+
+
+def _bracket(nt: NumericTask, t0: float, t1: float, q0, sign0: float):
+    """Bisect ``[t0, t1]`` for the sign change of det S along the projected trajectory."""
+    q = q0
+    for _ in range(BRACKET_STEPS):
+        tm = 0.5 * (t0 + t1)
+        try:
+            qm = project(nt, nt.references(tm)[0], q)
+        except (SingularityError, ConvergenceError, ConstraintError):
+            return tm, q
+        if _orientation(nt, qm) == sign0:
+            t0, q = tm, qm
+        else:
+            t1 = tm
+    return 0.5 * (t0 + t1), q

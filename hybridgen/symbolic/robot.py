@@ -153,10 +153,16 @@ class Robot:
                     f"(Python: lock=['{model.names[jid]}'], task file: robot.lock = ['{model.names[jid]}'])")
             kind, axis, continuous = _SUPPORTED[short]
             if axis is None:
-                axis = np.asarray(jm.extract().axis, dtype=float)
-                axis = axis / np.linalg.norm(axis)
+                axis = _joint_axis(model, jid, kind)
+                norm = float(np.linalg.norm(axis)) if np.all(np.isfinite(axis)) else math.nan
+                if not math.isfinite(norm) or norm < 1e-9:
+                    raise RobotError(f"robot '{name}': joint '{model.names[jid]}' has the axis "
+                                     f"{np.asarray(axis).tolist()}, which cannot be normalised; give a finite, "
+                                     f"non-zero axis")
+                axis = axis / norm
             M = model.jointPlacements[jid]
             Y = model.inertias[jid]
+            _check_body(name, model.names[jid], M, Y)
             self.joints.append(JointInfo(
                 name=model.names[jid], index=jid, parent=int(model.parents[jid]), kind=kind,
                 axis=_snap(np.asarray(axis, dtype=float)), continuous=continuous,
@@ -165,6 +171,12 @@ class Robot:
                 inertia=np.array(Y.inertia, dtype=float)))
         if not self.joints:
             raise RobotError(f"robot '{name}' has no movable joint left; check robot.lock / robot.joints")
+        g = np.asarray(model.gravity.linear, dtype=float)
+        if not np.all(np.isfinite(g)):
+            raise RobotError(f"robot '{name}': gravity {g.tolist()} is not finite")
+        for fr in model.frames:
+            if not (np.all(np.isfinite(fr.placement.translation)) and np.all(np.isfinite(fr.placement.rotation))):
+                raise RobotError(f"robot '{name}': frame '{fr.name}' has a non-finite placement (origin xyz/rpy)")
         self.nq = len(self.joints)
         self.tool_frame = tool_frame
         self._symbolic = None
@@ -286,6 +298,48 @@ class Robot:
         return f"Robot({self.name!r}, nq={self.nq}, joints={self.joint_names})"
 
 
+def _joint_axis(model: pin.Model, jid: int, kind: str) -> np.ndarray:
+    """Axis of a one-DoF joint in its own frame: the column of its local Jacobian at the neutral
+    configuration (works for every Pinocchio joint model, including the unbounded unaligned
+    revolute joint, whose Python binding has no ``axis``)."""
+    axis = getattr(model.joints[jid].extract(), "axis", None)
+    if axis is not None:
+        return np.asarray(axis, dtype=float)
+    data = model.createData()
+    pin.computeJointJacobians(model, data, pin.neutral(model))
+    J = pin.getJointJacobian(model, data, jid, pin.ReferenceFrame.LOCAL)[:, model.joints[jid].idx_v]
+    return np.array(J[3:] if kind == "revolute" else J[:3], dtype=float)
+
+
+#: Relative tolerance of the inertia checks (eigenvalues and triangle inequality).
+INERTIA_TOL = 1e-9
+
+
+def _check_body(robot: str, joint: str, M, Y) -> None:
+    """Physics of the body carried by ``joint``: finite placement, positive finite mass, positive
+    definite rotational inertia about the centre of mass satisfying the triangle inequality."""
+    where = f"robot '{robot}': joint '{joint}'"
+    if not (np.all(np.isfinite(M.translation)) and np.all(np.isfinite(M.rotation))):
+        raise RobotError(f"{where} has a non-finite origin (xyz/rpy) {np.asarray(M.translation).tolist()}")
+    mass = float(Y.mass)
+    if not math.isfinite(mass) or mass <= 0:
+        raise RobotError(f"{where}: the mass of the body it carries must be positive and finite, got {mass!r}; "
+                         f"give the link an <inertial> with a positive mass, or lock the joint")
+    com, inertia = np.asarray(Y.lever, dtype=float), np.asarray(Y.inertia, dtype=float)
+    if not (np.all(np.isfinite(com)) and np.all(np.isfinite(inertia))):
+        raise RobotError(f"{where}: the centre of mass {com.tolist()} or the inertia of the body it carries is not "
+                         f"finite")
+    eig = np.linalg.eigvalsh(0.5 * (inertia + inertia.T))
+    scale = max(float(np.max(np.abs(eig))), 1e-300)
+    if eig[0] <= INERTIA_TOL * scale:
+        raise RobotError(f"{where}: the rotational inertia of the body it carries must be positive definite, got "
+                         f"eigenvalues {np.round(eig, 12).tolist()}")
+    a, b, c = eig
+    if a + b < c * (1 - INERTIA_TOL):
+        raise RobotError(f"{where}: the principal inertias {np.round(eig, 12).tolist()} of the body it carries break "
+                         f"the triangle inequality (I1 + I2 >= I3): no rigid body has them")
+
+
 def _refuse_mimic(path: str, model: pin.Model, name: str) -> None:
     """Mimic joints are not independent coordinates: refuse them unless they are locked."""
     import xml.etree.ElementTree as ET
@@ -377,12 +431,17 @@ def planar_arm(n: int = 2, lengths: Sequence[float] | float = 1.0, masses: Seque
 
     L = vec(lengths, "lengths")
     M = vec(masses, "masses")
-    if np.any(L <= 0) or np.any(M <= 0):
-        raise RobotError("planar arm: lengths and masses must be positive")
+    if not (np.all(np.isfinite(L)) and np.all(np.isfinite(M))) or np.any(L <= 0) or np.any(M <= 0):
+        raise RobotError(f"planar arm: lengths and masses must be positive and finite, got lengths {L.tolist()}, "
+                         f"masses {M.tolist()}")
     I = M * L ** 2 / 12.0 if inertias is None else vec(inertias, "inertias")
     C = L / 2.0 if coms is None else vec(coms, "coms")
-    if np.any(I < 0):
-        raise RobotError("planar arm: inertias must be non-negative")
+    if not np.all(np.isfinite(I)) or np.any(I <= 0):
+        raise RobotError(f"planar arm: inertias must be positive and finite, got {I.tolist()}")
+    if not np.all(np.isfinite(C)):
+        raise RobotError(f"planar arm: coms must be finite, got {C.tolist()}")
+    if not math.isfinite(float(gravity)):
+        raise RobotError(f"planar arm: gravity must be finite, got {gravity!r}")
     model = pin.Model()
     model.gravity = pin.Motion(np.array([0.0, -gravity, 0.0]), np.zeros(3))
     parent = 0
