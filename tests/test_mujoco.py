@@ -80,7 +80,8 @@ def test_mjcf_dynamics_equal_pinocchio(name, tmp_path, rng):
 def test_unphysical_inertia_is_refused(tmp_path):
     path = tmp_path / "bad.urdf"
     path.write_text(MIXED_URDF.format(izz=0.01))  # principal moments violate A + B >= C
-    with pytest.raises(HybridgenError, match="joint 'j1'.*A \\+ B >= C"):
+    # refused by the Robot itself or, for a model that bypasses that check, by build_mjcf
+    with pytest.raises(HybridgenError, match=r"'j1'.*(A \+ B >= C|triangle inequality)"):
         build_mjcf(Robot.from_urdf(str(path)))
 
 
