@@ -99,6 +99,20 @@ def main():
     print("\ntargets:")
     for name, ok, val in checks:
         print(f"  {'PASS' if ok else 'FAIL'}  {name}: {val}")
+    # hand-written Pinocchio C++ law against the generated C, same binary (bench/pinocchio_baseline.py)
+    print("\nPinocchio C++ baseline (bench/pinocchio/, interleaved in one binary):")
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import pinocchio_baseline as pcpp
+    try:
+        base = pcpp.run_baseline(quick=args.quick, log=print)
+    except pcpp.ToolchainMissing as exc:
+        print(f"  skipped: {exc}")
+    else:
+        print(pcpp.format_table(base))
+        for t, r in base.items():
+            print(f"  {t}: generated C {r['c_ns']:.0f} ns, Pinocchio C++ {r['pin_ns']:.0f} ns per call: "
+                  f"C {r['ratio']:.2f}x faster (max rel diff {r['max_rel_err']:.1e})")
+        out["pinocchio_cpp"] = {t: {k: v for k, v in r.items() if k != "output"} for t, r in base.items()}
     out["checks"] = [{"check": c, "pass": bool(ok), "value": v} for c, ok, v in checks]
     with open(args.json, "w") as fh:
         json.dump(out, fh, indent=1, sort_keys=True)
