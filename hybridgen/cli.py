@@ -65,6 +65,17 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _nonnegative_float(text: str) -> float:
+    import math
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return v
+
+
 def _nonnegative_int(text: str) -> int:
     try:
         v = int(text)
@@ -112,7 +123,16 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="closed-loop simulation in C; writes .npz and .png")
     s.add_argument("task", help=_PKG_HELP)
     s.add_argument("--law", default="ctc", help="law name (ctc, ctc_desired, vsc; default ctc)")
-    s.add_argument("--plant", default=None, help=f"plant scenario: {plants} (default: the task's)")
+    s.add_argument("--plant", default=None, help=f"plant: a scenario of the project's plant ({plants}; default "
+                   "the task's) or 'mujoco' (MuJoCo with compliant frictional contact; needs the mujoco extra "
+                   "and a task, not a package folder)")
+    s.add_argument("--friction", type=_nonnegative_float, default=0.0,
+                   help="--plant mujoco: Coulomb friction coefficient of the surface (default 0)")
+    s.add_argument("--contact-time", type=_positive_float, default=0.002,
+                   help="--plant mujoco: contact time constant in s (MuJoCo solref; default 0.002 = stiff)")
+    s.add_argument("--sampling", choices=("average", "instantaneous"), default="average",
+                   help="--plant mujoco: force fed to the controller, the period average (default) or the "
+                   "instantaneous contact force")
     s.add_argument("--duration", type=_positive_float, default=None, help="seconds (default: the task's)")
     s.add_argument("--out", default=None, help="output .npz, a .png is written beside it (default <task>_<law>.npz)")
     s.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
@@ -176,11 +196,16 @@ def _output_dir(path: str, what: str) -> str:
     return full
 
 
-def _check_plant(name: str, what: str = "--plant") -> str:
+def _check_plant(name: str, what: str = "--plant", mujoco: bool = False) -> str:
     from hybridgen.errors import TaskError
     from hybridgen.interface import SCENARIOS
-    if name is not None and name not in SCENARIOS:
-        raise TaskError(f"unknown plant scenario {name!r}; known: {', '.join(SCENARIOS)}", what)
+    known = list(SCENARIOS) + (["mujoco"] if mujoco else [])
+    if name is not None and name not in known:
+        raise TaskError(f"unknown plant {name!r}; known: {', '.join(known)}", what)
+    if name == "mujoco":
+        import importlib.util
+        if importlib.util.find_spec("mujoco") is None:
+            raise TaskError("the MuJoCo plant needs the mujoco package: pip install 'hybridgen[mujoco]'", what)
     return name
 
 
@@ -288,13 +313,25 @@ def _package_for(arg: str, out_root: str, real: str = "double", law: str | None 
 def _cmd_simulate(args) -> int:
     out = _output_file(args.out) if args.out else None
     _output_dir(args.build_dir, "--build-dir")
-    _check_plant(args.plant)
+    _check_plant(args.plant, mujoco=True)
+    if args.plant == "mujoco" and os.path.isdir(args.task):
+        from hybridgen.errors import TaskError
+        raise TaskError("the MuJoCo plant is built from the task (its robot and surfaces): give the task, "
+                        "not a package folder", "--plant")
     pkg = _package_for(args.task, args.build_dir, law=args.law)
     _check_run(pkg, args.law, args.duration)
     plant = args.plant or pkg.spec["plant_scenario"]
     params = pkg.params(**_gain_overrides(pkg, args.set)) if args.set else None
     _progress(f"{pkg.prefix}: simulating {args.law} on the {plant} plant")
-    res = pkg.simulate(args.law, args.duration, plant=plant, sigma0=_sigma0(pkg, args.law), params=params)
+    if plant == "mujoco":
+        from hybridgen.mujoco.mjcf import build_mjcf
+        from hybridgen.mujoco.plant import simulate_mujoco
+        from hybridgen.symbolic.task import load_task
+        xml = build_mjcf(load_task(_task_path(args.task)), friction=args.friction, solref=(args.contact_time, 1.0))
+        res = simulate_mujoco(pkg, xml, args.law, args.duration, sampling=args.sampling, params=params,
+                              sigma0=_sigma0(pkg, args.law))
+    else:
+        res = pkg.simulate(args.law, args.duration, plant=plant, sigma0=_sigma0(pkg, args.law), params=params)
     out = out or _output_file(f"{pkg.prefix}_{args.law}.npz")
     res.save(out)
     png = os.path.splitext(out)[0] + ".png"

@@ -2,6 +2,8 @@
 
 import os
 
+import pytest
+
 import numpy as np
 
 from hybridgen import cli
@@ -64,3 +66,18 @@ def test_simulate_with_runtime_gain_overrides(tmp_path, capsys):
     assert cli.main(args + ["--set", "phi1=0.0001"]) == 2  # too thin for dt = 1 ms
     assert "too thin" in capsys.readouterr().err
     assert cli.main(args + ["--set", "K1"]) == 2
+
+
+def test_simulate_on_the_mujoco_plant(tmp_path, capsys):
+    pytest.importorskip("mujoco")
+    out = tmp_path / "m.npz"
+    assert cli.main(["simulate", "planar2_wall", "--law", "vsc", "--plant", "mujoco", "--friction", "0.3",
+                     "--duration", "1", "--build-dir", str(tmp_path / "b"), "--out", str(out)]) == 0
+    import numpy as np
+    data = np.load(out)
+    assert str(data["plant"]) == "mujoco" and int(data["status"]) == 0 and data["q"].shape[0] == 1000
+    capsys.readouterr()
+    pkg = tmp_path / "b" / "planar2_wall"
+    assert cli.main(["simulate", str(pkg), "--plant", "mujoco"]) == 2          # needs the task, not a package
+    assert "--plant" in capsys.readouterr().err
+    assert cli.main(["simulate", "planar2_wall", "--plant", "mujoco", "--friction", "-1"]) == 2
