@@ -21,6 +21,7 @@ __all__ = ["bench_task", "planar_chain_task", "machine", "format_table"]
 
 
 def machine() -> str:
+    """One line describing this machine: CPU, cores, OS, compiler, CasADi, Pinocchio and numpy versions."""
     cpu = ""
     try:
         with open("/proc/cpuinfo") as fh:
@@ -188,6 +189,7 @@ def planar_chain_task(n: int):
 
 
 def format_table(results: list) -> str:
+    """The per-law timing table of :func:`bench_task` results (one row per task and law)."""
     head = (f"{'task':18s} {'law':5s} {'C ns':>8s} {'runtime us':>11s} {'CasADi VM us':>13s} {'np+pin us':>10s} "
             f"{'np+pin/C':>9s} {'instr':>6s}")
     lines = [head, "-" * len(head)]

@@ -494,6 +494,11 @@ def _cmd_report(args) -> int:
 
 
 def main(argv=None) -> int:
+    """Run ``hybridgen`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code.
+
+    0 on success, 2 for bad input (one line on stderr naming the key or argument),
+    1 for other failures; never a traceback for a user error.
+    """
     from hybridgen.errors import HybridgenError
     try:
         args = build_parser().parse_args(argv)

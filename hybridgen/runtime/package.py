@@ -158,6 +158,7 @@ class Package:
             raise RuntimeStatusError(f"{self.prefix}_{name}", status, self.status_string(status))
 
     def status_string(self, status: int) -> str:
+        """Text of a status code (``<p>_status_string``)."""
         return self._fn["status_string"](int(status)).decode()
 
     def _arr(self, x, size: int, what: str):
@@ -265,6 +266,7 @@ class Package:
         return Controller(self, law, params)
 
     def law_id(self, law: str) -> int:
+        """The C law id (``<P>_LAW_<NAME>``) of a law name; HybridgenError for a name the package lacks."""
         if law not in self.laws:
             raise HybridgenError(f"unknown law {law!r}; this package has {', '.join(self.laws)}")
         return self.laws.index(law)
@@ -334,6 +336,7 @@ class Controller:
         self._reset = False
 
     def reset(self, q, qdot, lam, sigma0=None) -> None:
+        """Initialise the law state at ``(q, qdot)`` with the measured force ``lam`` (``sigma0=None``: on the sliding surface)."""
         pkg = self.pkg
         a = [pkg._arr(q, pkg.nq, "q"), pkg._arr(qdot, pkg.nq, "qdot"), pkg._arr(lam, pkg.nlam, "lam")]
         s0 = None if sigma0 is None else pkg._arr(sigma0, pkg.nsigma, "sigma0")
@@ -343,6 +346,7 @@ class Controller:
 
     @property
     def x(self) -> np.ndarray:
+        """The law state (a copy of its ``nx`` entries)."""
         return np.array(self.state.x[:self.pkg.law_info[self.law]["nx"]], dtype=float)
 
     def step(self, q, qdot, lam, ref, dt: float) -> np.ndarray:

@@ -83,6 +83,7 @@ class SweepResult:
         return out
 
     def table(self) -> str:
+        """Median and 95th percentile of every metric, per law, as a text table."""
         s = self.summary()
         head = f"{'law':5s} {'metric':12s} {'median':>11s} {'95th pct':>11s}"
         lines = [f"{self.task}: {len(self.plants)} random plants", head, "-" * len(head)]
@@ -93,6 +94,7 @@ class SweepResult:
         return "\n".join(lines)
 
     def plot(self, path: str) -> str:
+        """Histogram figure of the motion and force errors of both laws; returns ``path``."""
         from hybridgen.study.plots import _plt
         plt = _plt()
         fig, ax = plt.subplots(1, 2, figsize=(9, 3.6))
@@ -144,6 +146,7 @@ def chattering_study(folder: str, *, plant: str = "standard-mismatch", duration:
 
 
 def chattering_table(rows) -> str:
+    """The rows of :func:`chattering_study` as a text table."""
     head = f"{'variant':16s} {'As':>6s} {'K':>5s} {'phi':>6s} {'rms e':>10s} {'rms lam':>10s} {'chatter (N m/s)':>16s}"
     lines = [head, "-" * len(head)]
     for r in rows:
