@@ -75,6 +75,7 @@ class Key:
 
     @property
     def range(self) -> str:
+        """The allowed values in words (for messages and the docs)."""
         parts = []
         if self.minimum is not None:
             parts.append(f"{'>' if self.exclusive_minimum else '>='} {self.minimum:g}")
@@ -369,6 +370,7 @@ def check_expressions(v, key: str, size: int | None, channel: str = "") -> tuple
 
 
 def check_string(v, key: str) -> str:
+    """``v`` if it is a string, else TaskError naming ``key``."""
     if not isinstance(v, str):
         raise TaskError(f"must be a string, got {_show(v)} ({_type_name(v)})", key)
     if not v or len(v) > 4096 or "\x00" in v:
@@ -377,6 +379,7 @@ def check_string(v, key: str) -> str:
 
 
 def check_choice(v, key: str, spec: Key) -> str:
+    """``v`` if it is one of ``spec.choices``, else TaskError naming ``key``."""
     if not isinstance(v, str) or v not in spec.choices:
         raise TaskError(f"must be {spec.range}, got {_show(v)}", key)
     return v
@@ -668,6 +671,7 @@ def write() -> list:
 
 
 def main(argv=None) -> int:
+    """``python -m hybridgen.spec.schema [--check]``: write (or check) docs/task-format.md and its JSON Schema."""
     argv = sys.argv[1:] if argv is None else argv
     if "--check" in argv:
         stale = [p for p, t in outputs().items() if not os.path.isfile(p) or open(p, encoding="utf-8").read() != t]

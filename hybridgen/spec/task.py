@@ -172,10 +172,12 @@ class TaskSpec:
 
     @property
     def m(self) -> int:
+        """Number of constraint equations."""
         return sum(c.size for c in self.constraints)
 
     @property
     def nz(self) -> int:
+        """Number of motion coordinates (n - m)."""
         return sum(c.size for c in self.coordinates)
 
 

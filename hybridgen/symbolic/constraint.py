@@ -45,6 +45,7 @@ class FrameKinematics:
         self._cache: dict[str, tuple] = {}
 
     def placement(self, frame: str | None = None):
+        """``(R, p)`` of ``frame`` (default: the task frame) as SX expressions of q."""
         frame = frame or self.default_frame
         if frame not in self._cache:
             self._cache[frame] = self.robot.symbolic().frame_placement(frame, self.q)
@@ -76,6 +77,7 @@ class FrameSymbols(FrameKinematics):
     """
 
     def placement(self, frame: str | None = None):
+        """``(R, p)`` of ``frame`` (default: the task frame) as SX symbols."""
         frame = frame or self.default_frame
         if frame not in self._cache:
             self.robot.frame_id(frame)  # validates the name
@@ -128,9 +130,11 @@ class Constraint:
     type = None
 
     def expr(self, kin: FrameKinematics):  # pragma: no cover - abstract
+        """The constraint equations ``F(q)`` (``size`` x 1 SX) on the frame kinematics ``kin``; ``F = 0`` on the surface, ``F > 0`` on the free side."""
         raise NotImplementedError
 
     def describe(self) -> str:
+        """One line naming the primitive and its parameters (for messages and reports)."""
         return type(self).__name__.lower()
 
 
@@ -302,9 +306,11 @@ class Stack(Constraint):
         self.m = sum(p.m for p in self.parts)
 
     def expr(self, kin):
+        """All parts' equations stacked (m x 1 SX)."""
         return ca.vertcat(*[p.expr(kin) for p in self.parts])
 
     def describe(self) -> str:
+        """The parts' descriptions joined with ``; ``."""
         return " + ".join(p.describe() for p in self.parts)
 
 

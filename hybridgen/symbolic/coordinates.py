@@ -39,6 +39,7 @@ class Coordinate:
     type = None
 
     def expr(self, kin: FrameKinematics):  # pragma: no cover - abstract
+        """The coordinates ``s1(q)`` (``size`` x 1 SX) on the frame kinematics ``kin``."""
         raise NotImplementedError
 
 

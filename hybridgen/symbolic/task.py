@@ -71,14 +71,17 @@ class Task:
 
     @property
     def n(self) -> int:
+        """Number of joints."""
         return self.robot.nq
 
     @property
     def m(self) -> int:
+        """Number of constraint equations."""
         return self.constraint.m
 
     @property
     def nz(self) -> int:
+        """Number of motion coordinates, n - m."""
         return self.n - self.m
 
     # ---------------------------------------------------------------- symbolic pieces
