@@ -134,7 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--plant mujoco: force fed to the controller, the period average (default) or the "
                    "instantaneous contact force")
     s.add_argument("--duration", type=_positive_float, default=None, help="seconds (default: the task's)")
-    s.add_argument("--out", default=None, help="output .npz, a .png is written beside it (default <task>_<law>.npz)")
+    s.add_argument("--out", default=None, help="output .npz, .csv or .json (joint names and units in the file); "
+                   "a .png is written beside it (default <task>_<law>.npz)")
     s.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
     s.add_argument("--set", action="append", default=[], metavar="GAIN=VALUE",
                    help="override a run-time gain, e.g. --set Ks1=[2,2,5,2,40] --set phi1=0.05 (no regeneration)")
@@ -312,6 +313,9 @@ def _package_for(arg: str, out_root: str, real: str = "double", law: str | None 
 
 def _cmd_simulate(args) -> int:
     out = _output_file(args.out) if args.out else None
+    if out and os.path.splitext(out)[1].lower() not in (".npz", ".csv", ".json"):
+        from hybridgen.errors import TaskError
+        raise TaskError(f"{args.out}: use a .npz, .csv or .json file name", "--out")
     _output_dir(args.build_dir, "--build-dir")
     _check_plant(args.plant, mujoco=True)
     if args.plant == "mujoco" and os.path.isdir(args.task):
@@ -333,7 +337,7 @@ def _cmd_simulate(args) -> int:
     else:
         res = pkg.simulate(args.law, args.duration, plant=plant, sigma0=_sigma0(pkg, args.law), params=params)
     out = out or _output_file(f"{pkg.prefix}_{args.law}.npz")
-    res.save(out)
+    res.export(out)
     png = os.path.splitext(out)[0] + ".png"
     from hybridgen.study.plots import plot_result
     plot_result(res, png)

@@ -81,3 +81,25 @@ def test_simulate_on_the_mujoco_plant(tmp_path, capsys):
     assert cli.main(["simulate", str(pkg), "--plant", "mujoco"]) == 2          # needs the task, not a package
     assert "--plant" in capsys.readouterr().err
     assert cli.main(["simulate", "planar2_wall", "--plant", "mujoco", "--friction", "-1"]) == 2
+
+
+def test_runs_export_as_csv_and_json_with_joint_names_and_units(tmp_path):
+    import csv
+    import json
+    build = str(tmp_path / "b")
+    for ext in ("csv", "json"):
+        assert cli.main(["simulate", "ur5_table", "--law", "vsc", "--duration", "0.2", "--build-dir", build,
+                         "--out", str(tmp_path / f"r.{ext}")]) == 0
+    spec = json.loads(open(os.path.join(build, "ur5_table", "spec.json")).read())
+    rows = list(csv.reader(open(tmp_path / "r.csv")))
+    head = rows[0]
+    assert len(rows) == 201 and head[0] == "t [s]"
+    for j in spec["joints"]:
+        assert f"q:{j} [rad]" in head and f"u:{j} [N m]" in head
+    assert "z1:position x [m]" in head and "lam:plane [N]" in head and "lamd:plane [N]" in head
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert doc["joints"] == spec["joints"] and doc["status"] == 0 and doc["metrics"]["rms_force"] >= 0
+    cols = {c["name"]: c for c in doc["columns"]}
+    assert cols["t"]["unit"] == "s" and len(cols["t"]["values"]) == 200
+    assert [float(r[head.index("lam:plane [N]")]) for r in rows[1:4]] == cols["lam:plane"]["values"][:3]
+    assert cli.main(["simulate", "ur5_table", "--build-dir", build, "--out", str(tmp_path / "r.txt")]) == 2

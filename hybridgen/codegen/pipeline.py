@@ -193,6 +193,7 @@ def spec_dict(task, ctx: GenerationContext, laws: dict, real: str) -> dict:
         "prefix": P, "PREFIX": P.upper(), "generator": f"hybridgen {__version__}", "abi": ABI_VERSION,
         "casadi": ".".join(ca.__version__.split(".")[:2]), "real": real, "task": task.name, "description": task.description,
         "robot": task.robot.name, "frame": task.frame, "joints": task.robot.joint_names,
+        "joint_units": ["m" if j.kind == "prismatic" else "rad" for j in task.robot.joints],
         "nq": n, "nz": nz, "nlam": m, "nsigma": nz + m, "nx_max": max(v["nx"] for v in laws.values()),
         "laws": [laws[k] for k in laws], "params": params, "plant_params": plant, "kernels": kernels,
         "measured": _fields(interface.MEASURED, dims), "ref_fields": _fields(interface.REFERENCE, dims),
@@ -203,6 +204,10 @@ def spec_dict(task, ctx: GenerationContext, laws: dict, real: str) -> dict:
         "rcond_min": interface.RCOND_MIN[real], "period": task.settings.period,
         "substeps": task.settings.substeps, "duration": task.settings.duration,
         "z1d": task.z1d, "lamd": task.lamd,
+        "coordinates": [{"label": c.label(task.robot), "unit": c.unit_for(task.robot)} for c in task.coordinates
+                        for _ in range(c.size)],
+        "constraints": [{"label": part.type if part.m == 1 else f"{part.type}[{i}]", "unit": part.force_unit}
+                        for part in task.constraint.parts for i in range(part.m)],
         "q_guess": [float(v) for v in task.q_guess], "z1_offset": [float(v) for v in task.z1_offset],
         "vsc_start": task.settings.vsc_start, "plant_scenario": task.settings.plant,
         "ctc_feedforward": task.settings.ctc_feedforward,

@@ -38,6 +38,7 @@ SIGNATURES = {
     "info": ("s", []),
     "default_params": (None, ["P:params"]),
     "check_params": ("i", ["P:params"]),
+    "set_params": ("i", ["P:params"]),
     "default_plant": (None, ["P:plant"]),
     "references": ("i", ["R", "P:ref"]),
     "coordinates": ("i", ["A", "A", "A", "A", "A"]),
@@ -119,7 +120,9 @@ class Package:
         self.dtype = np.float64 if spec["real"] == "double" else np.float32
         self.nq, self.nz, self.nlam, self.nsigma = spec["nq"], spec["nz"], spec["nlam"], spec["nsigma"]
         R = self.real
-        self.Params = _struct(f"{P}_params", [(p["name"], R * max(p["size"], 1)) for p in spec["params"]])
+        # the gains, then the validation stamp written by <p>_set_params (api.h)
+        self.Params = _struct(f"{P}_params", [(p["name"], R * max(p["size"], 1)) for p in spec["params"]]
+                              + [("stamp", C.c_uint64)])
         self.Ref = _struct(f"{P}_ref", [(f["name"], R * max(f["size"], 1)) for f in spec["ref_fields"]])
         self.State = _struct(f"{P}_state", [("law", C.c_int), ("x", R * max(spec["nx_max"], 1))])
         self.Plant = _struct(f"{P}_plant_params", [(p["name"], C.c_ulong if p["ctype"] == "ulong" else R * p["size"])
@@ -149,6 +152,9 @@ class Package:
         self.info = info
         self.laws = [law["name"] for law in spec["laws"]]
         self.law_info = {law["name"]: law for law in spec["laws"]}
+        #: what a SimResult needs to label its columns (joint names, coordinate labels, units)
+        self.result_meta = {k: spec.get(k) for k in ("joints", "joint_units", "coordinates", "constraints",
+                                                      "log_fields")}
         self.q0 = np.array(spec.get("q0", spec["q_guess"]), dtype=float)
         self.qdot0 = np.array(spec.get("qdot0", np.zeros(self.nq)), dtype=float)
 
@@ -198,7 +204,7 @@ class Package:
         p = self.Params()
         self._fn["default_params"](C.byref(p))
         self._fill(p, gains, "gain")
-        self._check("check_params", self._fn["check_params"](C.byref(p)))
+        self._check("set_params", self._fn["set_params"](C.byref(p)))
         return p
 
     def plant_params(self, plant=None, **overrides):
@@ -306,7 +312,7 @@ class Package:
                                    f"{self.status_string(st)}"
         return SimResult(law=law, task=self.prefix, dt=dt, status=int(st), message=msg, steps=k,
                          plant=plant if isinstance(plant, str) else ("custom" if plant else "nominal"),
-                         status_log=status[:k].copy(), arrays=out)
+                         status_log=status[:k].copy(), arrays=out, meta=self.result_meta)
 
 
 class Reference(dict):
@@ -384,6 +390,7 @@ class SimResult:
     plant: str
     arrays: dict = field(repr=False, default_factory=dict)
     status_log: np.ndarray = field(repr=False, default=None)
+    meta: dict = field(repr=False, default_factory=dict)
 
     def __getattr__(self, name):
         arrays = self.__dict__.get("arrays", {})
@@ -415,6 +422,68 @@ class SimResult:
             "chattering": float(du.sum() / T),
             "peak_torque": float(np.max(np.abs(self.u))) if self.u.size else float("nan"),
         }
+
+    def columns(self) -> list:
+        """``(column name, unit, 1-D array)`` of every logged quantity, one column per entry.
+
+        Joint quantities are named by joint (``q:panda_joint1``), task coordinates and
+        forces by their labels (``z1:position x``, ``lam:plane``), with SI units.
+        """
+        meta = self.meta
+        names = {"n": meta.get("joints"), "nz": [c["label"] for c in meta.get("coordinates", [])],
+                 "m": [c["label"] for c in meta.get("constraints", [])]}
+        units = {"n": meta.get("joint_units"), "nz": [c["unit"] for c in meta.get("coordinates", [])],
+                 "m": [c["unit"] for c in meta.get("constraints", [])]}
+        derived = {"qdot": "/s", "z1_dot": "/s", "z1d_dot": "/s", "u": None}
+        cols = []
+        for f in meta.get("log_fields", [{"name": k, "shape": [], "unit": ""} for k in self.arrays]):
+            a = self.arrays.get(f["name"])
+            if a is None:
+                continue
+            a = a.reshape(len(a), -1)
+            dim = f["shape"][0] if f["shape"] else None
+            for j in range(a.shape[1]):
+                label = (names.get(dim) or [None] * a.shape[1])[j] if dim in names else None
+                unit = (units.get(dim) or [None] * a.shape[1])[j] if dim in units else None
+                if f["name"] == "u" and unit:
+                    unit = "N" if unit == "m" else "N m"
+                elif f["name"] in ("lam", "lamd", "F") and dim == "m":
+                    unit = unit if f["name"] != "F" else "m"
+                elif unit and derived.get(f["name"]):
+                    unit += derived[f["name"]]
+                col = f["name"] if not f["shape"] else f"{f['name']}:{label if label else j}"
+                cols.append((col, unit or f["unit"], a[:, j]))
+        return cols
+
+    def to_csv(self, path: str) -> str:
+        """Write the log as CSV: a header row ``name [unit]``, then one row per control step."""
+        import csv
+        cols = self.columns()
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow([f"{name} [{unit}]" for name, unit, _ in cols])
+            for k in range(self.steps):
+                w.writerow([f"{c[k]:.17g}" for _, _, c in cols])
+        return path
+
+    def to_json(self, path: str) -> str:
+        """Write the run as JSON: law, task, plant, status, metrics, joint names and every column with its unit."""
+        import json
+        doc = {"task": self.task, "law": self.law, "plant": self.plant, "status": self.status,
+               "message": self.message, "dt": self.dt, "steps": self.steps, "metrics": self.metrics,
+               "joints": self.meta.get("joints"),
+               "columns": [{"name": n, "unit": u, "values": c.tolist()} for n, u, c in self.columns()]}
+        with open(path, "w") as fh:
+            json.dump(doc, fh)
+        return path
+
+    def export(self, path: str) -> str:
+        """Write the run in the format of the file extension: ``.npz``, ``.csv`` or ``.json``."""
+        ext = os.path.splitext(path)[1].lower()
+        writers = {".npz": self.save, ".csv": self.to_csv, ".json": self.to_json}
+        if ext not in writers:
+            raise HybridgenError(f"cannot write {path!r}: use a .npz, .csv or .json file name")
+        return writers[ext](path)
 
     def save(self, path: str) -> str:
         """Write all arrays, the status and the metrics (``metric_<name>``) to ``.npz``."""

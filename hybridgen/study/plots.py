@@ -31,33 +31,64 @@ def plot_result(res, path: str, title: str | None = None) -> str:
     return plot_comparison([res], path, title=title or f"{res.task}: {res.law} on {res.plant} plant")
 
 
+_STYLES = ("-", "--", ":", "-.")
+
+
+def _labels(res, key: str, n: int):
+    items = res.meta.get(key) or []
+    return [(items[i]["label"], items[i]["unit"]) if i < len(items) else (str(i), "") for i in range(n)]
+
+
 def plot_comparison(results, path: str, title: str = "") -> str:
-    """Overlay several :class:`~hybridgen.runtime.SimResult` (e.g. CTC vs VSC on one plant)."""
+    """Overlay several :class:`~hybridgen.runtime.SimResult` (e.g. several laws on one plant).
+
+    Panels: the motion error of every task coordinate with its unit (translations and
+    angles on separate axes), every force component against its desired value, the
+    torques of every joint, the switching functions (when any law has them) and the
+    constraint residual.  Each law has its own line style; every curve is in a legend.
+    """
+    r0 = results[0]
+    coords = _labels(r0, "coordinates", r0.z1.shape[1])
+    lin = [i for i, (_, u) in enumerate(coords) if u == "m"]
+    ang = [i for i in range(len(coords)) if i not in lin]
     has_sigma = any(r.sigma.size and np.any(r.sigma) for r in results)
-    rows = 4 if has_sigma else 3
-    fig, ax = _figure(rows, 1, (8, 2.3 * rows), sharex=True)
-    for r in results:
-        label = f"{r.law} ({r.plant})"
-        ax[0].semilogy(r.t, np.linalg.norm(r.e, axis=1) + 1e-16, label=label)
-        line, = ax[1].plot(r.t, r.lam[:, 0], label=f"lam {label}")
-        ax[2].semilogy(r.t, np.max(np.abs(r.F), axis=1) + 1e-18, label=label)
+    panels = (["lin"] if lin else []) + (["ang"] if ang else []) + ["force", "torque"] + \
+        (["sigma"] if has_sigma else []) + ["F"]
+    fig, axes = _figure(len(panels), 1, (9, 2.2 * len(panels)), sharex=True)
+    ax = dict(zip(panels, axes))
+    colors = [f"C{k}" for k in range(10)]
+    for li, r in enumerate(results):
+        ls = _STYLES[li % len(_STYLES)]
+        tag = f"{r.law}" + (f" ({r.plant})" if len({x.plant for x in results}) > 1 else "")
+        e = r.e
+        for key, idx in (("lin", lin), ("ang", ang)):
+            for i in idx:
+                name, unit = coords[i]
+                ax[key].semilogy(r.t, np.abs(e[:, i]) + 1e-16, ls=ls, color=colors[i % 10], lw=0.9,
+                                 label=f"{name} [{unit}], {tag}")
+        for i, (name, unit) in enumerate(_labels(r, "constraints", r.lam.shape[1])):
+            ax["force"].plot(r.t, r.lam[:, i], ls=ls, color=colors[i % 10], lw=0.9, label=f"lam {name} [{unit}], {tag}")
+        joints = r.meta.get("joints") or [str(j) for j in range(r.u.shape[1])]
+        for j in range(r.u.shape[1]):
+            ax["torque"].plot(r.t, r.u[:, j], ls=ls, color=colors[j % 10], lw=0.6, label=f"u {joints[j]}, {tag}")
         if has_sigma and r.sigma.size and np.any(r.sigma):
             for j in range(r.sigma.shape[1]):
-                ax[3].plot(r.t, r.sigma[:, j], lw=0.6, color=line.get_color(), ls=("-", "--", ":", "-.")[j % 4],
-                           label=f"sigma{j + 1} {r.law}")
-    ax[1].plot(results[0].t, results[0].lamd[:, 0], "k--", lw=1, label="lamd")
-    ax[0].set_ylabel("|z1 - z1d|")
-    ax[1].set_ylabel("force lam[0] (N)")
-    ax[2].set_ylabel("|F(q)|")
-    if has_sigma:
-        ax[3].set_ylabel("sigma (VSC)")
-    ax[-1].set_xlabel("t (s)")
-    for a in ax:
+                ax["sigma"].plot(r.t, r.sigma[:, j], ls=ls, color=colors[j % 10], lw=0.6,
+                                 label=f"sigma{j + 1}, {tag}")
+        ax["F"].semilogy(r.t, np.max(np.abs(r.F), axis=1) + 1e-18, ls=ls, color="C0", lw=0.9, label=tag)
+    for i, (name, unit) in enumerate(_labels(r0, "constraints", r0.lamd.shape[1])):
+        ax["force"].plot(r0.t, r0.lamd[:, i], "k", ls=(0, (4, 2)), lw=1.2, label=f"lamd {name} [{unit}]")
+    ylabels = {"lin": "|z1 - z1d| (m)", "ang": "|z1 - z1d| (rad, 1)", "force": "force (N)",
+               "torque": "torque (N m)", "sigma": "sigma (VSC)", "F": "|F(q)|"}
+    for key, a in ax.items():
+        a.set_ylabel(ylabels[key])
         a.grid(True, alpha=0.3)
-    ax[0].legend(fontsize=7)
-    ax[1].legend(fontsize=7)
+        handles, labels = a.get_legend_handles_labels()
+        if handles:
+            a.legend(fontsize=6, ncol=max(1, min(4, len(handles) // 6 + 1)), loc="upper right")
+    axes[-1].set_xlabel("t (s)")
     fig.suptitle(title)
-    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.07, top=0.94, hspace=0.12)
+    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.05, top=0.95, hspace=0.1)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=110)
     return path

@@ -127,6 +127,8 @@ class Constraint:
     frame: str | None = field(default=None, kw_only=True)
     m = 1
     #: Task-file ``type`` of the constraint (public: the oracle dispatches on it).
+    #: SI unit of the multiplier ``lam`` of each equation: a force for position constraints.
+    force_unit = "N"
     type = None
 
     def expr(self, kin: FrameKinematics):  # pragma: no cover - abstract
@@ -248,6 +250,7 @@ class AxisAlignment(Constraint):
     torques (N·m) about ``e2`` and ``-e1`` for a unit axis.
     """
 
+    force_unit = "N m"
     type = "axis"
 
     axis: Sequence[float] = (0.0, 0.0, 1.0)
@@ -268,6 +271,7 @@ class AxisAlignment(Constraint):
 class Expression(Constraint):
     """User expression(s) of ``x y z p r00..r22 q q0..``, one per equation."""
 
+    force_unit = "1"
     type = "expression"
 
     expressions: Sequence[str] = ()

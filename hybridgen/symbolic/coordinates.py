@@ -42,12 +42,24 @@ class Coordinate:
         """The coordinates ``s1(q)`` (``size`` x 1 SX) on the frame kinematics ``kin``."""
         raise NotImplementedError
 
+    #: SI unit of the coordinate (``m`` or ``rad``; ``1`` for user expressions).
+    unit = "1"
+
+    def label(self, robot=None) -> str:
+        """Short name for tables, plots and exported files (e.g. ``position y``)."""
+        return self.type
+
+    def unit_for(self, robot) -> str:
+        """SI unit of the coordinate on ``robot`` (a joint coordinate depends on the joint's type)."""
+        return self.unit
+
 
 @dataclass
 class Position(Coordinate):
     """Position of the frame origin along ``axis`` ('x', 'y', 'z' or a vector), relative to ``origin``."""
 
     type = "position"
+    unit = "m"
 
     axis: object = "x"
     origin: Sequence[float] = (0.0, 0.0, 0.0)
@@ -65,12 +77,17 @@ class Position(Coordinate):
         _, p = kin.placement(self.frame)
         return ca.dot(ca.SX(self.d), p - ca.SX(self.o))
 
+    def label(self, robot=None) -> str:
+        """``position x`` (or ``position [dx, dy, dz]`` for a vector axis)."""
+        return f"position {self.axis}" if isinstance(self.axis, str) else f"position {np.round(self.d, 3).tolist()}"
+
 
 @dataclass
 class Orientation(Coordinate):
     """An angle of the frame's orientation: ``roll``, ``pitch`` or ``yaw`` (Z-Y-X Euler angles)."""
 
     type = "orientation"
+    unit = "rad"
 
     angle: str = "yaw"
 
@@ -86,12 +103,17 @@ class Orientation(Coordinate):
             return ca.atan2(-R[2, 0], ca.sqrt(R[0, 0] ** 2 + R[1, 0] ** 2))
         return ca.atan2(R[2, 1], R[2, 2])
 
+    def label(self, robot=None) -> str:
+        """``orientation roll|pitch|yaw``."""
+        return f"orientation {self.angle}"
+
 
 @dataclass
 class SphereAngle(Coordinate):
     """Azimuth (about z) or elevation (from the x-y plane) of the frame seen from ``center``."""
 
     type = "sphere"
+    unit = "rad"
 
     center: Sequence[float] = (0.0, 0.0, 0.0)
     angle: str = "azimuth"
@@ -107,6 +129,10 @@ class SphereAngle(Coordinate):
         if self.angle == "azimuth":
             return ca.atan2(d[1], d[0])
         return ca.atan2(d[2], ca.sqrt(d[0] ** 2 + d[1] ** 2))
+
+    def label(self, robot=None) -> str:
+        """``sphere azimuth|elevation``."""
+        return f"sphere {self.angle}"
 
 
 @dataclass
@@ -147,6 +173,14 @@ class CylinderCoordinate(Coordinate):
             return ca.dot(ca.SX(self.a), d)
         return ca.atan2(ca.dot(ca.SX(self.basis[1]), d), ca.dot(ca.SX(self.basis[0]), d))
 
+    def label(self, robot=None) -> str:
+        """``cylinder angle|height``."""
+        return f"cylinder {self.which}"
+
+    def unit_for(self, robot) -> str:
+        """``rad`` for the angle, ``m`` for the height."""
+        return "m" if self.which == "height" else "rad"
+
 
 @dataclass
 class JointCoordinate(Coordinate):
@@ -174,6 +208,15 @@ class JointCoordinate(Coordinate):
     def expr(self, kin):
         return kin.q[self.index(kin.robot.joint_names)]
 
+    def label(self, robot=None) -> str:
+        """``joint <name>``."""
+        return f"joint {robot.joint_names[self.index(robot.joint_names)] if robot is not None else self.joint}"
+
+    def unit_for(self, robot) -> str:
+        """``rad`` for a revolute or continuous joint, ``m`` for a prismatic one."""
+        j = robot.joints[self.index(robot.joint_names)]
+        return "m" if j.kind == "prismatic" else "rad"
+
 
 @dataclass
 class ExpressionCoordinate(Coordinate):
@@ -189,6 +232,11 @@ class ExpressionCoordinate(Coordinate):
         if e.numel() != 1:
             raise ConstraintError(f"coordinate expression {self.expression!r} must be scalar")
         return e
+
+    def label(self, robot=None) -> str:
+        """The expression text (shortened)."""
+        text = " ".join(self.expression.split())
+        return text if len(text) <= 28 else text[:25] + "..."
 
 
 COORDINATES = {"position": Position, "orientation": Orientation, "sphere": SphereAngle,
