@@ -38,7 +38,6 @@ SIGNATURES = {
     "info": ("s", []),
     "default_params": (None, ["P:params"]),
     "check_params": ("i", ["P:params"]),
-    "set_params": ("i", ["P:params"]),
     "default_plant": (None, ["P:plant"]),
     "references": ("i", ["R", "P:ref"]),
     "coordinates": ("i", ["A", "A", "A", "A", "A"]),
@@ -120,9 +119,7 @@ class Package:
         self.dtype = np.float64 if spec["real"] == "double" else np.float32
         self.nq, self.nz, self.nlam, self.nsigma = spec["nq"], spec["nz"], spec["nlam"], spec["nsigma"]
         R = self.real
-        # the gains, then the validation stamp written by <p>_set_params (api.h)
-        self.Params = _struct(f"{P}_params", [(p["name"], R * max(p["size"], 1)) for p in spec["params"]]
-                              + [("stamp", C.c_uint64)])
+        self.Params = _struct(f"{P}_params", [(p["name"], R * max(p["size"], 1)) for p in spec["params"]])
         self.Ref = _struct(f"{P}_ref", [(f["name"], R * max(f["size"], 1)) for f in spec["ref_fields"]])
         self.State = _struct(f"{P}_state", [("law", C.c_int), ("x", R * max(spec["nx_max"], 1))])
         self.Plant = _struct(f"{P}_plant_params", [(p["name"], C.c_ulong if p["ctype"] == "ulong" else R * p["size"])
@@ -204,7 +201,7 @@ class Package:
         p = self.Params()
         self._fn["default_params"](C.byref(p))
         self._fill(p, gains, "gain")
-        self._check("set_params", self._fn["set_params"](C.byref(p)))
+        self._check("check_params", self._fn["check_params"](C.byref(p)))
         return p
 
     def plant_params(self, plant=None, **overrides):
@@ -410,17 +407,33 @@ class SimResult:
 
     @property
     def metrics(self) -> dict:
-        """RMS motion and force errors after 1 s, max |F|, chattering (N m/s) and peak torque."""
+        """Figures of merit of the run (errors after the first second, when the run is longer).
+
+        ``rms_motion``, ``peak_motion`` (norm of z1 - z1d), ``rms_force``, ``peak_force``
+        (norm of lam - lamd), ``settling_motion`` (s: the last time the motion error is
+        above 5 % of its initial value or 1e-4, whichever is larger), ``max_F`` (largest
+        constraint residual), ``chattering`` (total variation of the torques per second,
+        N m/s), ``rms_torque_rate`` (N m/s) and ``peak_torque``.
+        """
         after = self.t >= 1.0 if self.t.size and self.t[-1] > 1.0 else np.ones_like(self.t, dtype=bool)
-        e, fe = self.e[after], (self.lam - self.lamd)[after]
+        en = np.linalg.norm(self.e, axis=1) if self.t.size else np.zeros(0)
+        fn = np.linalg.norm(self.lam - self.lamd, axis=1) if self.t.size else np.zeros(0)
         du = np.abs(np.diff(self.u, axis=0)).sum(axis=1) if len(self.u) > 1 else np.zeros(1)
+        rate = np.linalg.norm(np.diff(self.u, axis=0), axis=1) / self.dt if len(self.u) > 1 else np.zeros(1)
         T = max(self.t[-1] - self.t[0], self.dt) if self.t.size else self.dt
+        nan = float("nan")
+        band = max(0.05 * en[0], 1e-4) if en.size else 0.0
+        above = np.nonzero(en > band)[0]
         return {
-            "rms_motion": float(np.sqrt(np.mean(np.sum(e ** 2, axis=1)))) if e.size else float("nan"),
-            "rms_force": float(np.sqrt(np.mean(np.sum(fe ** 2, axis=1)))) if fe.size else float("nan"),
-            "max_F": float(np.max(np.abs(self.F))) if self.F.size else float("nan"),
+            "rms_motion": float(np.sqrt(np.mean(en[after] ** 2))) if en[after].size else nan,
+            "peak_motion": float(np.max(en[after])) if en[after].size else nan,
+            "rms_force": float(np.sqrt(np.mean(fn[after] ** 2))) if fn[after].size else nan,
+            "peak_force": float(np.max(fn[after])) if fn[after].size else nan,
+            "settling_motion": float(self.t[above[-1]] - self.t[0] + self.dt) if above.size else 0.0,
+            "max_F": float(np.max(np.abs(self.F))) if self.F.size else nan,
             "chattering": float(du.sum() / T),
-            "peak_torque": float(np.max(np.abs(self.u))) if self.u.size else float("nan"),
+            "rms_torque_rate": float(np.sqrt(np.mean(rate ** 2))),
+            "peak_torque": float(np.max(np.abs(self.u))) if self.u.size else nan,
         }
 
     def columns(self) -> list:
