@@ -11,6 +11,8 @@ import os
 import sys
 
 DEFAULT_TASK = "planar2_wall"
+#: tasks of the law comparison (README "Which law when")
+COMPARE_TASKS = ("planar2_wall", "ur5_table", "panda_plane")
 
 
 def _cmd_check(args) -> int:
@@ -154,9 +156,27 @@ def build_parser() -> argparse.ArgumentParser:
     ch.add_argument("--duration", type=_positive_float, default=3.0, help="seconds per run (default 3)")
     ch.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
     ch.set_defaults(func=_cmd_chattering)
+    cp = sub.add_parser("compare", help="every law side by side on the same tasks and scenarios: table, figures, "
+                        "C cost per call")
+    cp.add_argument("tasks", nargs="*", default=list(COMPARE_TASKS), help=_PKG_HELP + " (default "
+                    + " ".join(COMPARE_TASKS) + ")")
+    cp.add_argument("--laws", default=None, help="comma-separated laws (default: every law of the package)")
+    cp.add_argument("--scenarios", default="nominal,standard-mismatch,monte-carlo,mujoco",
+                    help="comma-separated: nominal, standard-mismatch, monte-carlo, mujoco (default all)")
+    cp.add_argument("--duration", type=_positive_float, default=3.0, help="seconds per run (default 3)")
+    cp.add_argument("--mc", type=_positive_int, default=20, help="random plants of the monte-carlo scenario")
+    cp.add_argument("--friction", type=_nonnegative_float, default=0.3, help="surface friction of the mujoco scenario")
+    cp.add_argument("--no-cost", action="store_true", help="skip timing the C laws (cost per call)")
+    cp.add_argument("--out", default=os.path.join("out", "compare"), help="folder for the figures and the table")
+    cp.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
+    cp.set_defaults(func=_cmd_compare)
     rp = sub.add_parser("report", help="regenerate the README's study figures and table")
-    rp.add_argument("tasks", nargs="*", default=["planar2_wall", "ur5_table"], help="tasks (default planar2_wall ur5_table)")
+    rp.add_argument("tasks", nargs="*", default=list(COMPARE_TASKS), help="tasks (default "
+                    + " ".join(COMPARE_TASKS) + ")")
     rp.add_argument("--out", default=os.path.join("docs", "figures"), help="folder for the figures")
+    rp.add_argument("--duration", type=_positive_float, default=3.0, help="seconds per run (default 3)")
+    rp.add_argument("--mc", type=_positive_int, default=50, help="random plants of the monte-carlo scenario")
+    rp.add_argument("--friction", type=_nonnegative_float, default=0.3, help="surface friction of the mujoco scenario")
     rp.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
     rp.set_defaults(func=_cmd_report)
     be = sub.add_parser("bench", help="time the laws: C, ctypes runtime, CasADi VM, numpy+Pinocchio; simulation")
@@ -471,30 +491,58 @@ def _cmd_chattering(args) -> int:
     return 0
 
 
-def _cmd_report(args) -> int:
-    """Regenerate the README's study: summary table and CTC-vs-VSC figures on the mismatched plant."""
-    from hybridgen.study.plots import plot_comparison
+def _cmd_compare(args) -> int:
+    """Every law on every task and scenario: the table (text and Markdown) and the figures."""
+    from hybridgen.errors import TaskError
+    from hybridgen.study.compare import SCENARIOS, compare
+    scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    bad = [s for s in scenarios if s not in SCENARIOS]
+    if bad or not scenarios:
+        raise TaskError(f"unknown scenario(s) {', '.join(bad) or '(none given)'}; known: {', '.join(SCENARIOS)}",
+                        "--scenarios")
+    if "mujoco" in scenarios:
+        _check_plant("mujoco", "--scenarios", mujoco=True)
     _output_dir(args.out, "--out")
     _output_dir(args.build_dir, "--build-dir")
     for name in args.tasks:
         if not os.path.isdir(name):
             _task_path(name)
-    os.makedirs(args.out, exist_ok=True)
-    results = []
+    laws = [s.strip() for s in args.laws.split(",")] if args.laws else None
+    folders, models, costs = {}, {}, {}
     for name in args.tasks:
         pkg = _package_for(name, args.build_dir)
-        pair = []
-        for law in ("ctc", "vsc"):
-            for plant in ("nominal", "standard-mismatch"):
-                r = pkg.simulate(law, plant=plant)
-                results.append(r)
-                if plant == "standard-mismatch":
-                    pair.append(r)
-        png = os.path.join(args.out, f"{pkg.prefix}_mismatch.png")
-        plot_comparison(pair, png, title=f"{pkg.prefix}: CTC vs VSC on the standard-mismatch plant")
-        print(f"wrote {png}")
-    print(_table(results))
+        for law in laws or []:
+            _check_run(pkg, law, args.duration)
+        folders[pkg.prefix] = pkg.folder
+        if "mujoco" in scenarios and not os.path.isdir(name):
+            from hybridgen.mujoco.mjcf import MujocoConstraintError, build_mjcf
+            from hybridgen.symbolic.task import load_task
+            try:
+                models[pkg.prefix] = build_mjcf(load_task(_task_path(name)), friction=args.friction)
+            except MujocoConstraintError as exc:
+                _progress(f"{pkg.prefix}: no MuJoCo scenario ({exc})")
+        if not args.no_cost:
+            from hybridgen.bench import c_law_times
+            _progress(f"{pkg.prefix}: timing the C laws")
+            for law, v in c_law_times(pkg.folder, pkg.spec, repeats=5, calls=5000).items():
+                costs[(pkg.prefix, law)] = v["median"]
+    _progress(f"comparing {', '.join(laws or ['every law'])} on {', '.join(folders)}: {', '.join(scenarios)}")
+    res = compare(folders, laws=laws, scenarios=scenarios, duration=args.duration, mc_runs=args.mc,
+                  mujoco_models=models, friction=args.friction, costs=costs)
+    os.makedirs(args.out, exist_ok=True)
+    print(res.table())
+    md = os.path.join(args.out, "compare.md")
+    with open(md, "w") as fh:
+        fh.write(res.table(markdown=True) + "\n")
+    paths = res.plot(args.out)
+    print(f"wrote {md} and {len(paths)} figures in {args.out}")
     return 0
+
+
+def _cmd_report(args) -> int:
+    """Regenerate the README's study: the law comparison table and figures in docs/figures."""
+    args.laws, args.scenarios, args.no_cost = None, "nominal,standard-mismatch,monte-carlo,mujoco", False
+    return _cmd_compare(args)
 
 
 def main(argv=None) -> int:

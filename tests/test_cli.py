@@ -103,3 +103,19 @@ def test_runs_export_as_csv_and_json_with_joint_names_and_units(tmp_path):
     assert cols["t"]["unit"] == "s" and len(cols["t"]["values"]) == 200
     assert [float(r[head.index("lam:plane [N]")]) for r in rows[1:4]] == cols["lam:plane"]["values"][:3]
     assert cli.main(["simulate", "ur5_table", "--build-dir", build, "--out", str(tmp_path / "r.txt")]) == 2
+
+
+def test_compare_every_law_on_the_scenarios(tmp_path, capsys):
+    out = tmp_path / "c"
+    assert cli.main(["compare", "planar2_wall", "--scenarios", "nominal,standard-mismatch,monte-carlo",
+                     "--mc", "4", "--duration", "1.5", "--build-dir", str(tmp_path / "b"), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    import json
+    laws = [law["name"] for law in json.loads((tmp_path / "b" / "planar2_wall" / "spec.json").read_text())["laws"]]
+    md = (out / "compare.md").read_text().splitlines()
+    assert len(md) == 2 + 3 * len(laws)                     # header + one row per scenario and law
+    for law in laws:
+        assert sum(f"| {law} |" in line for line in md) == 3 and law in text
+    assert (out / "planar2_wall_standard-mismatch_laws.png").is_file()
+    assert (out / "planar2_wall_laws_summary.png").is_file()
+    assert cli.main(["compare", "planar2_wall", "--scenarios", "nominal,windy", "--out", str(out)]) == 2

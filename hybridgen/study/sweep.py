@@ -124,7 +124,7 @@ def sweep(folder: str, n: int = 200, *, laws=("ctc", "vsc"), duration: float = 3
     else:
         _init_worker(pkg.folder)
         results = [_run_one(j) for j in jobs]
-    metrics = {law: {name: np.array([r[law][name] for r in results]) for name in METRICS + ("status",)}
+    metrics = {law: {name: np.array([r[law][name] for r in results]) for name in results[0][law]}
                for law in laws}
     return SweepResult(pkg.prefix, plants, metrics, dict(SWEEP_RANGES, **(ranges or {})))
 
