@@ -19,7 +19,7 @@ def _cmd_check(args) -> int:
     from hybridgen.symbolic.consistency import check_task
     from hybridgen.symbolic.task import load_task
     task = load_task(args.task)
-    rep = check_task(task, samples=args.samples, raise_on_fail=False)
+    rep = check_task(task, samples=args.samples, raise_on_fail=False, limits=True, margin=args.margin)
     print(rep.summary())
     if not rep.ok:
         raise SystemExit(_fail(f"check failed: {rep.message}", 1))
@@ -105,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check", help="rank and conditioning of J, A, S along the desired trajectory")
     c.add_argument("task", help=_TASK_HELP)
     c.add_argument("--samples", type=_positive_int, default=101, help="samples along the trajectory (default 101)")
+    c.add_argument("--margin", type=_nonnegative_float, default=0.02,
+                   help="margin kept from the joint position limits, rad or m (default 0.02); the control-period "
+                   "pass also checks velocity and effort limits")
     c.set_defaults(func=_cmd_check)
     t = sub.add_parser("tasks", help="list the shipped example tasks")
     t.set_defaults(func=_cmd_tasks)

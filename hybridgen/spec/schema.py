@@ -240,8 +240,15 @@ SECTIONS = {
             "N (N m for axis constraints)", None, required=True),
     ),
     "initial": (
-        Key("q_guess", "vector", "initial guess of the configuration for the Newton projection", "n", "rad or m",
-            0.0),
+        Key("q_guess", "vector", "preferred configuration: the start is the solution of s(q) = [z1d(0); 0] it "
+            "leads to (see ik); none: the middle of the joint ranges", "n", "rad or m", None),
+        Key("ik", "choice", "how the start configuration is found: 'newton' projects q_guess; 'limits' runs a "
+            "limit-aware damped-least-squares inverse kinematics from several seeds and keeps the solution inside "
+            "the joint limits nearest q_guess (or the middle of the ranges); 'auto' projects q_guess when given and "
+            "falls back to 'limits' when the result violates a limit", "", "", "auto",
+            choices=("auto", "newton", "limits")),
+        Key("z1", "vector", "start pose of simulations in task coordinates (instead of z1_offset: the initial "
+            "motion error is z1 - z1d(0)); none: z1d(0) + z1_offset", "nz", "m or rad", None),
         Key("z1_offset", "vector", "initial motion error z1(0) - z1d(0) of simulations", "nz", "m or rad", 0.0),
     ),
     "gains": _GAIN_KEYS,

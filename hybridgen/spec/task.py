@@ -145,7 +145,8 @@ class TaskSpec:
     z1d, lamd : tuple of str
         Reference expressions of ``t`` (nz and m of them).
     q_guess : tuple of float or None
-        None: zeros (the size n is known once the robot is loaded).
+        None: zeros (the size n is known once the robot is loaded); the start configuration
+        then comes from the limit-aware inverse kinematics.
     z1_offset : tuple of float
     gains : Gains
     settings : Settings
@@ -153,6 +154,10 @@ class TaskSpec:
         Absolute path of the file ('' for a dict).
     base : str
         Folder that relative paths (``robot.urdf``) are resolved against.
+    ik : str
+        ``initial.ik``: ``auto``, ``newton`` or ``limits`` (how the start configuration is found).
+    z1_start : tuple of float or None
+        ``initial.z1``: start pose in task coordinates (None: ``z1d(0) + z1_offset``).
     """
 
     name: str
@@ -169,6 +174,8 @@ class TaskSpec:
     settings: Settings
     source: str = ""
     base: str = ""
+    ik: str = "auto"
+    z1_start: tuple | None = None
 
     @property
     def m(self) -> int:
@@ -375,9 +382,13 @@ def load_spec(source: str | os.PathLike | dict, *, name: str | None = None) -> T
     q_guess = check_value(init["q_guess"], "initial.q_guess", ikeys["q_guess"], dims) if "q_guess" in init else None
     z1_offset = check_value(init["z1_offset"], "initial.z1_offset", ikeys["z1_offset"], dims) \
         if "z1_offset" in init else (0.0,) * nz
+    ik = check_value(init["ik"], "initial.ik", ikeys["ik"], dims) if "ik" in init else "auto"
+    z1_start = check_value(init["z1"], "initial.z1", ikeys["z1"], dims) if "z1" in init else None
+    if z1_start is not None and "z1_offset" in init:
+        raise TaskError("give the start pose either as z1 or as z1_offset, not both", "initial.z1")
 
     settings = _settings(data)
     gains = _gains(data, nz, m, settings.period)
     return TaskSpec(name=name, description=description, frame=frame, robot=robot, constraints=constraints,
-                    coordinates=coordinates, z1d=z1d, lamd=lamd, q_guess=q_guess, z1_offset=z1_offset, gains=gains,
+                    coordinates=coordinates, z1d=z1d, lamd=lamd, q_guess=q_guess, z1_offset=z1_offset, gains=gains, ik=ik, z1_start=z1_start,
                     settings=settings, source=path, base=base)

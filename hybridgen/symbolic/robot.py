@@ -38,6 +38,8 @@ for _a, _v in _AXES.items():
 _SUPPORTED["JointModelRevoluteUnaligned"] = ("revolute", None, False)
 _SUPPORTED["JointModelRevoluteUnboundedUnaligned"] = ("revolute", None, True)
 _SUPPORTED["JointModelPrismaticUnaligned"] = ("prismatic", None, False)
+#: A URDF limit at or beyond this magnitude is "no limit" (Pinocchio's default is the largest double).
+_UNBOUNDED = 1e10
 
 
 @dataclass(frozen=True)
@@ -286,6 +288,40 @@ class Robot:
                     lo, hi = max(lo, llo), min(hi, lhi)
             q[k] = rng.uniform(lo, hi)
         return q
+
+    # ------------------------------------------------------------------ limits (URDF <limit>)
+    def position_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lower, upper)`` joint position limits in hybridgen coordinates (rad or m).
+
+        Continuous joints, and limits Pinocchio stores as unbounded (``|limit| >= 1e10``, an
+        empty range or a non-finite value), are ``-inf`` / ``+inf``.
+        """
+        lo, hi = np.full(self.nq, -np.inf), np.full(self.nq, np.inf)
+        for k, j in enumerate(self.joints):
+            if j.continuous:
+                continue
+            iq = self.model.joints[j.index].idx_q
+            a, b = float(self.model.lowerPositionLimit[iq]), float(self.model.upperPositionLimit[iq])
+            if math.isfinite(a) and math.isfinite(b) and b > a:
+                lo[k] = a if abs(a) < _UNBOUNDED else -np.inf
+                hi[k] = b if abs(b) < _UNBOUNDED else np.inf
+        return lo, hi
+
+    def velocity_limits(self) -> np.ndarray:
+        """Joint speed limits ``|qdot| <= limit`` (rad/s or m/s); ``inf`` where the URDF gives none (0 or unbounded)."""
+        return self._positive_limits(self.model.velocityLimit)
+
+    def effort_limits(self) -> np.ndarray:
+        """Joint torque/force limits ``|u| <= limit`` (N m or N); ``inf`` where the URDF gives none (0 or unbounded)."""
+        return self._positive_limits(self.model.effortLimit)
+
+    def _positive_limits(self, values) -> np.ndarray:
+        out = np.full(self.nq, np.inf)
+        for k, j in enumerate(self.joints):
+            v = float(values[self.model.joints[j.index].idx_v])
+            if math.isfinite(v) and 0.0 < v < _UNBOUNDED:
+                out[k] = v
+        return out
 
     def symbolic(self):
         """The :class:`hybridgen.dynamics.SymbolicModel` of this robot (cached)."""
