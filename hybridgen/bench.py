@@ -47,7 +47,7 @@ def _median_time(fn, n: int, repeats: int) -> float:
 
 def c_law_times(folder: str, spec: dict, *, repeats: int = 11, calls: int = 20000, cflags=("-O2",)) -> dict:
     """ns per call of each law in a C harness loop (median and min over repeats)."""
-    from hybridgen.codegen import _env
+    from hybridgen.codegen.pipeline import _env
     text = _env().get_template("bench_harness.c.j2").render(repeats=repeats, calls=calls, **spec)
     P = spec["prefix"]
     with tempfile.TemporaryDirectory() as tmp:
