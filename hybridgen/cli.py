@@ -152,6 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--seed", type=_nonnegative_int, default=0, help="seed of the random plants (default 0)")
     sw.add_argument("--out", default=os.path.join("out", "sweep"), help="folder for the figure and JSON")
     sw.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
+    _executor_options(sw)
     sw.set_defaults(func=_cmd_sweep)
     ch = sub.add_parser("chattering", help="VSC chattering vs tracking: boundary layers and the As/K trade-off")
     ch.add_argument("task", help=_PKG_HELP)
@@ -468,10 +469,16 @@ def _cmd_sweep(args) -> int:
     from hybridgen.study.sweep import sweep
     _output_dir(args.out, "--out")
     _output_dir(args.build_dir, "--build-dir")
+    _check_executor(args)
     pkg = _package_for(args.task, args.build_dir)
     _check_run(pkg, "vsc" if "vsc" in pkg.laws else pkg.laws[0], args.duration)
     _progress(f"{pkg.prefix}: {args.n} random plants x 2 laws on {os.cpu_count()} cores")
-    res = sweep(pkg.folder, args.n, duration=args.duration, seed=args.seed)
+    executor = _executor(args)
+    try:
+        res = sweep(pkg.folder, args.n, duration=args.duration, seed=args.seed, executor=executor)
+    finally:
+        if executor is not None:
+            executor.close()
     print(res.table())
     os.makedirs(args.out, exist_ok=True)
     png = res.plot(os.path.join(args.out, f"{pkg.prefix}_sweep.png"))
@@ -480,6 +487,33 @@ def _cmd_sweep(args) -> int:
         json.dump({"task": pkg.prefix, "n": args.n, "ranges": res.ranges, "summary": res.summary()}, fh, indent=1)
     print(f"wrote {png} and {js}")
     return 0
+
+
+def _executor_options(parser) -> None:
+    """``--executor`` / ``--dask`` of the commands that run Monte-Carlo jobs (sweep, tune)."""
+    parser.add_argument("--executor", choices=("local", "dask"), default="local",
+                        help="where the jobs run: local process pool (default) or a Dask cluster (a new local one "
+                        "unless --dask gives a scheduler; needs the cluster extra)")
+    parser.add_argument("--dask", metavar="ADDRESS", default=None,
+                        help="address of a Dask scheduler (e.g. tcp://host:8786); implies --executor dask")
+
+
+def _check_executor(args) -> None:
+    """Refuse a Dask executor without dask.distributed (before any work)."""
+    import importlib.util
+
+    from hybridgen.errors import TaskError
+    if (args.executor == "dask" or args.dask) and importlib.util.find_spec("distributed") is None:
+        raise TaskError("the Dask executor needs dask.distributed: pip install 'hybridgen[cluster]'",
+                        "--dask" if args.dask else "--executor")
+
+
+def _executor(args):
+    """The executor of ``--executor`` / ``--dask`` (None: the local process pool)."""
+    if not (args.executor == "dask" or args.dask):
+        return None
+    from hybridgen.study.sweep import DaskExecutor
+    return DaskExecutor(args.dask)
 
 
 def _cmd_chattering(args) -> int:

@@ -1,6 +1,11 @@
 """Robustness and chattering studies on a generated package (runtime side: numpy + ctypes).
 
 * :func:`sweep` -- Monte-Carlo over random plant mismatches, both laws, all cores.
+* :class:`LocalExecutor` (a process pool, the default) and :class:`DaskExecutor` (a Dask
+  distributed cluster) run the jobs of a sweep: each job is one C call per law on a
+  generated package; Dask workers receive the package folder's files once (scattered)
+  and load (build if needed) it in a private folder.  :func:`make_executor` picks one from
+  ``"local"``, ``"dask"`` (a :class:`distributed.LocalCluster`) or a scheduler address.
 * :func:`chattering_study` -- the VSC law's chattering against tracking, for pure ``sgn``
   and boundary layers, and the ``As`` / ``K`` trade-off the paper describes (large
   ``|As|``, small ``K``: fast reaching with little chattering).
@@ -11,7 +16,11 @@ Chattering is measured as the total variation of the torques per second,
 
 from __future__ import annotations
 
+import hashlib
+import io
 import os
+import tarfile
+import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
@@ -20,7 +29,8 @@ import numpy as np
 from hybridgen.interface import PLANT_PARAMS, UNCERTAINTY_BOX, plant_param
 from hybridgen.runtime import load
 
-__all__ = ["SWEEP_RANGES", "sweep", "SweepResult", "chattering_study"]
+__all__ = ["SWEEP_RANGES", "sweep", "SweepResult", "chattering_study", "LocalExecutor", "DaskExecutor",
+           "make_executor", "run_jobs"]
 
 #: plant parameter -> (low, high): the standard uncertainty box of the declaration
 SWEEP_RANGES = UNCERTAINTY_BOX
@@ -34,15 +44,146 @@ def _init_worker(folder):
     _worker_pkg = load(folder)
 
 
-def _run_one(job):
-    plant, laws, duration = job
+def _run_one(job, pkg=None):
+    """One job: ``(plant, laws, duration[, params])`` -> ``{law: metrics + status}`` (one C call per law)."""
+    plant, laws, duration = job[:3]
+    params = job[3] if len(job) > 3 else None
+    pkg = pkg or _worker_pkg
     out = {}
     for law in laws:
-        r = _worker_pkg.simulate(law, duration, plant=plant)
+        p = params.get(law) if isinstance(params, dict) and law in params else params
+        r = pkg.simulate(law, duration, plant=plant, params=pkg.params(**p) if isinstance(p, dict) else p)
         m = r.metrics
         m["status"] = r.status
         out[law] = m
     return out
+
+
+# --------------------------------------------------------------------------- executors
+class LocalExecutor:
+    """Jobs on a local process pool (``workers`` processes, default all cores; 1: in this process)."""
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None):
+        self.workers = workers or os.cpu_count() or 1
+
+    def map(self, folder: str, jobs: list) -> list:
+        """Results of ``jobs`` on the package in ``folder``, in order."""
+        if self.workers > 1 and len(jobs) > 1:
+            with ProcessPoolExecutor(self.workers, initializer=_init_worker, initargs=(folder,)) as ex:
+                return list(ex.map(_run_one, jobs, chunksize=max(1, len(jobs) // (4 * self.workers))))
+        _init_worker(folder)
+        return [_run_one(j) for j in jobs]
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+def _package_blob(folder: str) -> tuple[str, bytes]:
+    """``(digest, tar bytes)`` of a package folder (sources, spec.json and the built library)."""
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
+        for root, dirs, files in os.walk(folder):
+            dirs.sort()
+            for f in sorted(files):
+                if f.endswith((".o", ".a")):
+                    continue
+                full = os.path.join(root, f)
+                tar.add(full, arcname=os.path.relpath(full, folder))
+    data = buf.getvalue()
+    return hashlib.sha256(data).hexdigest()[:16], data
+
+
+_REMOTE = {}
+
+
+def _remote_package(blob):
+    """The package of a scattered blob on a Dask worker (extracted and loaded once per process)."""
+    digest, data = blob
+    if digest not in _REMOTE:
+        root = os.path.join(tempfile.gettempdir(), f"hybridgen-worker-{os.getpid()}-{digest}")
+        if not os.path.isdir(root):
+            tmp = root + ".part"
+            os.makedirs(tmp, exist_ok=True)
+            with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
+                tar.extractall(tmp, filter="data")
+            os.replace(tmp, root)
+        _REMOTE[digest] = load(root)
+    return _REMOTE[digest]
+
+
+def _dask_chunk(blob, jobs):
+    pkg = _remote_package(blob)
+    return [_run_one(j, pkg) for j in jobs]
+
+
+class DaskExecutor:
+    """Jobs on a Dask distributed cluster: ``address`` of a scheduler, or a new local cluster.
+
+    The package folder is scattered to every worker once; jobs go in chunks of ``chunk``.
+    Needs ``pip install 'hybridgen[cluster]'``.
+    """
+
+    name = "dask"
+
+    def __init__(self, address: str | None = None, *, client=None, chunk: int = 50, workers: int | None = None):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError as exc:  # pragma: no cover - optional extra
+            from hybridgen.errors import TaskError
+            raise TaskError("the Dask executor needs dask.distributed: pip install 'hybridgen[cluster]'",
+                            "--executor") from exc
+        self._own = client is None
+        self._cluster = None
+        if client is None:
+            if address:
+                client = Client(address)
+            else:
+                self._cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                                             processes=True, dashboard_address=None)
+                client = Client(self._cluster)
+        self.client = client
+        self.chunk = max(1, int(chunk))
+
+    def map(self, folder: str, jobs: list) -> list:
+        """Results of ``jobs`` on the package in ``folder``, in order."""
+        blob = self.client.scatter(_package_blob(folder), broadcast=True)
+        chunks = [jobs[k:k + self.chunk] for k in range(0, len(jobs), self.chunk)]
+        futures = self.client.map(_dask_chunk, [blob] * len(chunks), chunks, pure=False)
+        out = []
+        for part in self.client.gather(futures):
+            out.extend(part)
+        return out
+
+    def close(self) -> None:
+        """Close the client (and the local cluster this executor started)."""
+        if self._own:
+            self.client.close()
+            if self._cluster is not None:
+                self._cluster.close()
+
+
+def make_executor(spec=None, *, workers: int | None = None):
+    """An executor from ``spec``: None or ``"local"`` (process pool), ``"dask"`` (a local Dask cluster),
+    a scheduler address (``tcp://host:8786``), or an executor object (returned as it is)."""
+    if spec is None or spec == "local":
+        return LocalExecutor(workers)
+    if hasattr(spec, "map"):
+        return spec
+    if spec == "dask":
+        return DaskExecutor(workers=workers)
+    return DaskExecutor(str(spec))
+
+
+def run_jobs(folder: str, jobs: list, executor=None, workers: int | None = None) -> list:
+    """Run ``jobs`` (``(plant, laws, duration[, params])``) on ``executor`` (default: local pool)."""
+    ex = make_executor(executor, workers=workers)
+    try:
+        return ex.map(folder, jobs)
+    finally:
+        if ex is not executor:
+            ex.close()
 
 
 def sample_plants(n: int, nq: int, seed: int = 0, ranges: dict | None = None) -> list[dict]:
@@ -112,18 +253,19 @@ class SweepResult:
 
 
 def sweep(folder: str, n: int = 200, *, laws=("ctc", "vsc"), duration: float = 3.0, seed: int = 0,
-          ranges: dict | None = None, workers: int | None = None) -> SweepResult:
-    """Monte-Carlo robustness sweep over random plants, in parallel over all cores."""
+          ranges: dict | None = None, workers: int | None = None, executor=None,
+          params: dict | None = None) -> SweepResult:
+    """Monte-Carlo robustness sweep over random plants, in parallel over all cores (or on ``executor``).
+
+    ``executor``: None / ``"local"`` (process pool of ``workers``), ``"dask"``, a Dask scheduler
+    address, or an executor object (:func:`make_executor`); the results are equal for the
+    same ``seed`` whichever runs them.  ``params``: run-time gains for every run (a dict of
+    gain values, or ``{law: {gain: value}}``).
+    """
     pkg = load(folder)
     plants = sample_plants(n, pkg.nq, seed, ranges)
-    jobs = [(p, tuple(laws), duration) for p in plants]
-    workers = workers or os.cpu_count() or 1
-    if workers > 1:
-        with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(pkg.folder,)) as ex:
-            results = list(ex.map(_run_one, jobs, chunksize=max(1, n // (4 * workers))))
-    else:
-        _init_worker(pkg.folder)
-        results = [_run_one(j) for j in jobs]
+    jobs = [(p, tuple(laws), duration, params) for p in plants]
+    results = run_jobs(pkg.folder, jobs, executor, workers)
     metrics = {law: {name: np.array([r[law][name] for r in results]) for name in results[0][law]}
                for law in laws}
     return SweepResult(pkg.prefix, plants, metrics, dict(SWEEP_RANGES, **(ranges or {})))
