@@ -144,8 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("tasks", nargs="*", default=list(COMPARE_TASKS), help=_PKG_HELP + " (default "
                     + " ".join(COMPARE_TASKS) + ")")
     cp.add_argument("--laws", default=None, help="comma-separated laws (default: every law of the package)")
-    cp.add_argument("--scenarios", default="nominal,standard-mismatch,monte-carlo,mujoco",
-                    help="comma-separated: nominal, standard-mismatch, monte-carlo, mujoco (default all)")
+    cp.add_argument("--scenarios", default="nominal,standard-mismatch,monte-carlo,compliant-friction,mujoco",
+                    help="comma-separated: nominal, standard-mismatch, monte-carlo, compliant-friction, mujoco "
+                    "(default all)")
     cp.add_argument("--duration", type=_positive_float, default=3.0, help="seconds per run (default 3)")
     cp.add_argument("--mc", type=_positive_int, default=20, help="random plants of the monte-carlo scenario")
     cp.add_argument("--friction", type=_nonnegative_float, default=0.3, help="surface friction of the mujoco scenario")
@@ -557,7 +558,8 @@ def _cmd_compare(args) -> int:
 
 def _cmd_report(args) -> int:
     """Regenerate the README's study: the law comparison table and figures in docs/figures."""
-    args.laws, args.scenarios, args.no_cost = None, "nominal,standard-mismatch,monte-carlo,mujoco", False
+    args.laws, args.no_cost = None, False
+    args.scenarios = "nominal,standard-mismatch,monte-carlo,compliant-friction,mujoco"
     return _cmd_compare(args)
 
 

@@ -162,6 +162,14 @@ PLANT_PARAMS = (
           "nonnegative", setting="baumgarte_alpha"),
     Field("beta", (), "1/s", "Baumgarte position gain (default: task simulation.baumgarte_beta)", None,
           "nonnegative", setting="baumgarte_beta"),
+    Field("contact_stiffness", (), "N/m", "0: rigid contact (KKT); > 0: compliant one-sided Kelvin-Voigt contact",
+          0.0, "nonnegative"),
+    Field("contact_damping", (), "N s/m", "damping of the compliant contact", 0.0, "nonnegative"),
+    Field("surface_mu", (), "1", "Coulomb friction coefficient of the surface at the tool point", 0.0,
+          "nonnegative"),
+    Field("surface_viscous", (), "N s/m", "viscous friction of the surface at the tool point", 0.0, "nonnegative"),
+    Field("surface_slip_vel", (), "m/s", "slip velocity below which Coulomb friction is regularised", 1e-3,
+          "positive"),
     Field("torque_limit", ("n",), "N m", "actuator saturation |u| <= limit applied by the plant (0 = none)", 0.0,
           "nonnegative"),
     Field("lam_noise", (), "N", "standard deviation of Gaussian noise on the measured force", 0.0, "nonnegative"),
@@ -169,7 +177,8 @@ PLANT_PARAMS = (
 )
 
 #: Plant parameters that are inputs of the plant kernel (the rest act in the loop).
-PLANT_KERNEL_PARAMS = ("mass_scale", "payload", "viscous", "coulomb", "coulomb_vel", "alpha", "beta")
+PLANT_KERNEL_PARAMS = ("mass_scale", "payload", "viscous", "coulomb", "coulomb_vel", "alpha", "beta",
+                       "contact_stiffness", "contact_damping", "surface_mu", "surface_viscous", "surface_slip_vel")
 
 #: Outputs of the plant kernel.
 PLANT_OUTPUTS = (
@@ -232,6 +241,8 @@ SCENARIOS = {
     "nominal": {},
     "standard-mismatch": {"mass_scale": 1.3, "payload": {"planar": 0.5, "other": 1.0}, "viscous": 0.5,
                           "coulomb": 0.2, "lam_noise": 0.05},
+    # a stiff one-sided contact (1e5 N/m, about critically damped for a few kg) with Coulomb friction 0.3
+    "compliant-friction": {"contact_stiffness": 1e5, "contact_damping": 1e3, "surface_mu": 0.3},
 }
 
 

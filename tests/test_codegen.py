@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from hybridgen import cli
+from hybridgen.interface import PLANT_KERNEL_PARAMS
 from hybridgen.codegen import build_kernels, generate
 from hybridgen.runtime.integrate import rk4_zoh
 from hybridgen.symbolic.laws.base import INIT_INPUTS, LAW_INPUTS
@@ -123,10 +124,9 @@ def test_c_matches_casadi(name, rng):
             if ctl.sigma.size and out["sigma"].numel():
                 assert relerr(ctl.sigma, np.array(out["sigma"]).ravel()) < 1e-12
         plant = pkg.plant_params("standard-mismatch")
-        pvals = {name_: np.array(getattr(plant, name_)[:]) for name_, _ in plant._fields_ if name_ != "seed"}
+        pvals = {k: np.atleast_1d(getattr(plant, k)) for k in PLANT_KERNEL_PARAMS}
         qddot, lam_p = pkg.plant(q, qdot, u, plant)
-        p_ca = fns["plant"](q=q, qdot=qdot, u=u, **{k: pvals[k] for k in ("mass_scale", "payload", "viscous", "coulomb",
-                                                                       "coulomb_vel", "alpha", "beta")})
+        p_ca = fns["plant"](q=q, qdot=qdot, u=u, **pvals)
         assert relerr(qddot, np.array(p_ca["qddot"]).ravel()) < 1e-12
         assert relerr(lam_p, np.array(p_ca["lam"]).ravel()) < 1e-12
 
@@ -134,8 +134,7 @@ def test_c_matches_casadi(name, rng):
 def python_simulation(task, fns, pkg, law, steps, dt, plant):
     """Pure-Python loop of the same CasADi functions with the same ZOH + RK4 scheme as the C loop."""
     defaults = gain_defaults(pkg)
-    pv = {k: np.array(getattr(plant, k)[:]) for k in ("mass_scale", "payload", "viscous", "coulomb", "coulomb_vel",
-                                                       "alpha", "beta")}
+    pv = {k: np.array(getattr(plant, k)[:]) for k in PLANT_KERNEL_PARAMS}
     f_plant = lambda q, qdot, u: [np.array(v).ravel() for v in fns["plant"](q, qdot, u, *pv.values())]
     q, qdot = pkg.q0.copy(), pkg.qdot0.copy()
     ref0 = {k: np.array(v).ravel() for k, v in fns["refs"](t=0.0).items()}

@@ -30,7 +30,7 @@ typedef double panda_plane_real;
 /* X-macros over the fields of the parameter structs, for generic C code (serialisation,
  * logging, test harnesses): X(name, number of entries). */
 #define PANDA_PLANE_PARAMS_FIELDS(X) X(K1, 6) X(K2, 6) X(K3, 1) X(As1, 36) X(As2, 1) X(Ks1, 6) X(Ks2, 1) X(phi1, 6) X(phi2, 1) 
-#define PANDA_PLANE_PLANT_REAL_FIELDS(X) X(mass_scale, 7) X(payload, 1) X(viscous, 7) X(coulomb, 7) X(coulomb_vel, 1) X(alpha, 1) X(beta, 1) X(torque_limit, 7) X(lam_noise, 1) 
+#define PANDA_PLANE_PLANT_REAL_FIELDS(X) X(mass_scale, 7) X(payload, 1) X(viscous, 7) X(coulomb, 7) X(coulomb_vel, 1) X(alpha, 1) X(beta, 1) X(contact_stiffness, 1) X(contact_damping, 1) X(surface_mu, 1) X(surface_viscous, 1) X(surface_slip_vel, 1) X(torque_limit, 7) X(lam_noise, 1) 
 #define PANDA_PLANE_PLANT_ULONG_FIELDS(X) X(seed) 
 #define PANDA_PLANE_NSTATUS 10   /* status codes are 0 .. PANDA_PLANE_NSTATUS - 1 */
 
@@ -107,6 +107,11 @@ typedef struct {
   panda_plane_real coulomb_vel[1];   /* velocity scale of the Coulomb friction's tanh [rad/s] */
   panda_plane_real alpha[1];   /* Baumgarte velocity gain (default: task simulation.baumgarte_alpha) [1/s] */
   panda_plane_real beta[1];   /* Baumgarte position gain (default: task simulation.baumgarte_beta) [1/s] */
+  panda_plane_real contact_stiffness[1];   /* 0: rigid contact (KKT); > 0: compliant one-sided Kelvin-Voigt contact [N/m] */
+  panda_plane_real contact_damping[1];   /* damping of the compliant contact [N s/m] */
+  panda_plane_real surface_mu[1];   /* Coulomb friction coefficient of the surface at the tool point [1] */
+  panda_plane_real surface_viscous[1];   /* viscous friction of the surface at the tool point [N s/m] */
+  panda_plane_real surface_slip_vel[1];   /* slip velocity below which Coulomb friction is regularised [m/s] */
   panda_plane_real torque_limit[7];   /* actuator saturation |u| <= limit applied by the plant (0 = none) [N m] */
   panda_plane_real lam_noise[1];   /* standard deviation of Gaussian noise on the measured force [N] */
   unsigned long seed;   /* seed of the force-measurement noise */

@@ -175,7 +175,7 @@ const casadi_int* planar2_wall_kern_plant_sparsity_in(casadi_int i);
 const casadi_int* planar2_wall_kern_plant_sparsity_out(casadi_int i);
 int planar2_wall_kern_plant_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar2_wall_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define planar2_wall_kern_plant_SZ_ARG 10
+#define planar2_wall_kern_plant_SZ_ARG 15
 #define planar2_wall_kern_plant_SZ_RES 2
 #define planar2_wall_kern_plant_SZ_IW 0
 #define planar2_wall_kern_plant_SZ_W 0

@@ -30,7 +30,7 @@ typedef double planar3_circle_real;
 /* X-macros over the fields of the parameter structs, for generic C code (serialisation,
  * logging, test harnesses): X(name, number of entries). */
 #define PLANAR3_CIRCLE_PARAMS_FIELDS(X) X(K1, 2) X(K2, 2) X(K3, 1) X(As1, 4) X(As2, 1) X(Ks1, 2) X(Ks2, 1) X(phi1, 2) X(phi2, 1) 
-#define PLANAR3_CIRCLE_PLANT_REAL_FIELDS(X) X(mass_scale, 3) X(payload, 1) X(viscous, 3) X(coulomb, 3) X(coulomb_vel, 1) X(alpha, 1) X(beta, 1) X(torque_limit, 3) X(lam_noise, 1) 
+#define PLANAR3_CIRCLE_PLANT_REAL_FIELDS(X) X(mass_scale, 3) X(payload, 1) X(viscous, 3) X(coulomb, 3) X(coulomb_vel, 1) X(alpha, 1) X(beta, 1) X(contact_stiffness, 1) X(contact_damping, 1) X(surface_mu, 1) X(surface_viscous, 1) X(surface_slip_vel, 1) X(torque_limit, 3) X(lam_noise, 1) 
 #define PLANAR3_CIRCLE_PLANT_ULONG_FIELDS(X) X(seed) 
 #define PLANAR3_CIRCLE_NSTATUS 10   /* status codes are 0 .. PLANAR3_CIRCLE_NSTATUS - 1 */
 
@@ -107,6 +107,11 @@ typedef struct {
   planar3_circle_real coulomb_vel[1];   /* velocity scale of the Coulomb friction's tanh [rad/s] */
   planar3_circle_real alpha[1];   /* Baumgarte velocity gain (default: task simulation.baumgarte_alpha) [1/s] */
   planar3_circle_real beta[1];   /* Baumgarte position gain (default: task simulation.baumgarte_beta) [1/s] */
+  planar3_circle_real contact_stiffness[1];   /* 0: rigid contact (KKT); > 0: compliant one-sided Kelvin-Voigt contact [N/m] */
+  planar3_circle_real contact_damping[1];   /* damping of the compliant contact [N s/m] */
+  planar3_circle_real surface_mu[1];   /* Coulomb friction coefficient of the surface at the tool point [1] */
+  planar3_circle_real surface_viscous[1];   /* viscous friction of the surface at the tool point [N s/m] */
+  planar3_circle_real surface_slip_vel[1];   /* slip velocity below which Coulomb friction is regularised [m/s] */
   planar3_circle_real torque_limit[3];   /* actuator saturation |u| <= limit applied by the plant (0 = none) [N m] */
   planar3_circle_real lam_noise[1];   /* standard deviation of Gaussian noise on the measured force [N] */
   unsigned long seed;   /* seed of the force-measurement noise */

@@ -175,7 +175,7 @@ const casadi_int* planar3_circle_kern_plant_sparsity_in(casadi_int i);
 const casadi_int* planar3_circle_kern_plant_sparsity_out(casadi_int i);
 int planar3_circle_kern_plant_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar3_circle_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define planar3_circle_kern_plant_SZ_ARG 10
+#define planar3_circle_kern_plant_SZ_ARG 15
 #define planar3_circle_kern_plant_SZ_RES 2
 #define planar3_circle_kern_plant_SZ_IW 0
 #define planar3_circle_kern_plant_SZ_W 0

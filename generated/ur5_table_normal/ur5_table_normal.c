@@ -132,6 +132,11 @@ void ur5_table_normal_default_plant(ur5_table_normal_plant_params* p) {
   p->coulomb_vel[0] = 0.050000000000000003;
   p->alpha[0] = 20;
   p->beta[0] = 20;
+  p->contact_stiffness[0] = 0;
+  p->contact_damping[0] = 0;
+  p->surface_mu[0] = 0;
+  p->surface_viscous[0] = 0;
+  p->surface_slip_vel[0] = 0.001;
   p->torque_limit[0] = 0;
   p->torque_limit[1] = 0;
   p->torque_limit[2] = 0;
@@ -152,6 +157,11 @@ static int check_plant(const ur5_table_normal_plant_params* p) {
   if (!all_finite(p->coulomb_vel, 1)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
   if (!all_finite(p->alpha, 1)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
   if (!all_finite(p->beta, 1)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->contact_stiffness, 1)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->contact_damping, 1)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->surface_mu, 1)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->surface_viscous, 1)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->surface_slip_vel, 1)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
   if (!all_finite(p->torque_limit, 6)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
   if (!all_finite(p->lam_noise, 1)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
   for (i = 0; i < 6; ++i) if (p->mass_scale[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
@@ -161,6 +171,11 @@ static int check_plant(const ur5_table_normal_plant_params* p) {
   for (i = 0; i < 1; ++i) if (p->coulomb_vel[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->alpha[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->beta[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->contact_stiffness[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->contact_damping[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->surface_mu[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->surface_viscous[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->surface_slip_vel[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   for (i = 0; i < 6; ++i) if (p->torque_limit[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->lam_noise[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   return UR5_TABLE_NORMAL_OK;
@@ -480,6 +495,11 @@ static int plant_eval(const ur5_table_normal_plant_params* pp, const real* q, co
   arg[7] = pp->coulomb_vel;
   arg[8] = pp->alpha;
   arg[9] = pp->beta;
+  arg[10] = pp->contact_stiffness;
+  arg[11] = pp->contact_damping;
+  arg[12] = pp->surface_mu;
+  arg[13] = pp->surface_viscous;
+  arg[14] = pp->surface_slip_vel;
   res[0] = qddot; res[1] = lam;
   return call_plant(arg, res);
 }

@@ -30,7 +30,7 @@ typedef double ur5_table_normal_real;
 /* X-macros over the fields of the parameter structs, for generic C code (serialisation,
  * logging, test harnesses): X(name, number of entries). */
 #define UR5_TABLE_NORMAL_PARAMS_FIELDS(X) X(K1, 3) X(K2, 3) X(K3, 3) X(As1, 9) X(As2, 9) X(Ks1, 3) X(Ks2, 3) X(phi1, 3) X(phi2, 3) 
-#define UR5_TABLE_NORMAL_PLANT_REAL_FIELDS(X) X(mass_scale, 6) X(payload, 1) X(viscous, 6) X(coulomb, 6) X(coulomb_vel, 1) X(alpha, 1) X(beta, 1) X(torque_limit, 6) X(lam_noise, 1) 
+#define UR5_TABLE_NORMAL_PLANT_REAL_FIELDS(X) X(mass_scale, 6) X(payload, 1) X(viscous, 6) X(coulomb, 6) X(coulomb_vel, 1) X(alpha, 1) X(beta, 1) X(contact_stiffness, 1) X(contact_damping, 1) X(surface_mu, 1) X(surface_viscous, 1) X(surface_slip_vel, 1) X(torque_limit, 6) X(lam_noise, 1) 
 #define UR5_TABLE_NORMAL_PLANT_ULONG_FIELDS(X) X(seed) 
 #define UR5_TABLE_NORMAL_NSTATUS 10   /* status codes are 0 .. UR5_TABLE_NORMAL_NSTATUS - 1 */
 
@@ -107,6 +107,11 @@ typedef struct {
   ur5_table_normal_real coulomb_vel[1];   /* velocity scale of the Coulomb friction's tanh [rad/s] */
   ur5_table_normal_real alpha[1];   /* Baumgarte velocity gain (default: task simulation.baumgarte_alpha) [1/s] */
   ur5_table_normal_real beta[1];   /* Baumgarte position gain (default: task simulation.baumgarte_beta) [1/s] */
+  ur5_table_normal_real contact_stiffness[1];   /* 0: rigid contact (KKT); > 0: compliant one-sided Kelvin-Voigt contact [N/m] */
+  ur5_table_normal_real contact_damping[1];   /* damping of the compliant contact [N s/m] */
+  ur5_table_normal_real surface_mu[1];   /* Coulomb friction coefficient of the surface at the tool point [1] */
+  ur5_table_normal_real surface_viscous[1];   /* viscous friction of the surface at the tool point [N s/m] */
+  ur5_table_normal_real surface_slip_vel[1];   /* slip velocity below which Coulomb friction is regularised [m/s] */
   ur5_table_normal_real torque_limit[6];   /* actuator saturation |u| <= limit applied by the plant (0 = none) [N m] */
   ur5_table_normal_real lam_noise[1];   /* standard deviation of Gaussian noise on the measured force [N] */
   unsigned long seed;   /* seed of the force-measurement noise */

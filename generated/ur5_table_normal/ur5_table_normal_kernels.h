@@ -175,7 +175,7 @@ const casadi_int* ur5_table_normal_kern_plant_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_plant_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_plant_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_plant_SZ_ARG 10
+#define ur5_table_normal_kern_plant_SZ_ARG 15
 #define ur5_table_normal_kern_plant_SZ_RES 2
 #define ur5_table_normal_kern_plant_SZ_IW 0
 #define ur5_table_normal_kern_plant_SZ_W 0

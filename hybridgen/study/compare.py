@@ -3,8 +3,9 @@
 :func:`compare` runs each law of each package on each scenario and collects the figures
 of merit of :attr:`hybridgen.runtime.package.SimResult.metrics`:
 
-* ``nominal`` and ``standard-mismatch`` -- the project's plant (plant scenarios of
-  :data:`hybridgen.interface.SCENARIOS`);
+* ``nominal``, ``standard-mismatch`` and ``compliant-friction`` -- the project's plant
+  (plant scenarios of :data:`hybridgen.interface.SCENARIOS`; a compliant contact is
+  integrated with :data:`SUBSTEPS` RK4 steps per period);
 * ``monte-carlo`` -- random plants from the standard uncertainty box
   (:data:`hybridgen.interface.UNCERTAINTY_BOX`): the median of each metric over the
   runs, and the number of failed runs;
@@ -30,7 +31,10 @@ from hybridgen.study.sweep import sweep
 __all__ = ["SCENARIOS", "METRICS", "compare", "Comparison"]
 
 #: Scenarios of a comparison, in table order.
-SCENARIOS = ("nominal", "standard-mismatch", "monte-carlo", "mujoco")
+SCENARIOS = ("nominal", "standard-mismatch", "monte-carlo", "compliant-friction", "mujoco")
+
+#: RK4 substeps per control period of the project's plant, per scenario (stiff contacts need more).
+SUBSTEPS = {"compliant-friction": 4}
 
 #: Metrics shown in the comparison table: (key, heading, format).
 METRICS = (("rms_motion", "rms e", "{:.2e}"), ("peak_motion", "peak e", "{:.2e}"),
@@ -183,7 +187,8 @@ def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 
                 from hybridgen.mujoco.plant import simulate_mujoco
                 run = lambda law: simulate_mujoco(pkg, model, law, duration, friction=friction)  # noqa: E731
             else:
-                run = lambda law: pkg.simulate(law, duration, plant=scenario)  # noqa: E731
+                run = lambda law: pkg.simulate(law, duration, plant=scenario,  # noqa: E731
+                                               substeps=SUBSTEPS.get(scenario))
             results = []
             for law in names:
                 r = run(law)

@@ -14,12 +14,72 @@ from hybridgen.symbolic.linalg import ldl, ldl_solve, spd_solve
 __all__ = ["plant_expressions"]
 
 
-def plant_expressions(model) -> tuple[dict, dict]:
-    """Constrained forward dynamics with Baumgarte stabilisation and model mismatch.
+#: constraint types whose equation is a contact with a surface (one-sided when compliant)
+CONTACT_TYPES = ("plane", "sphere", "cylinder")
 
-    ``[D, -J^T; J, 0] [q''; lam] = [u - c - tau_f; -Jdot q' - 2 alpha J q' - beta^2 F]``
-    with link inertias scaled by ``mass_scale``, a point ``payload`` (kg) at the task
-    frame and friction ``tau_f = viscous q' + coulomb tanh(q' / coulomb_vel)``.
+
+def contact_geometry(model) -> list:
+    """Per constraint equation: ``(contact, normal, Jp)`` as SX of q.
+
+    ``contact`` says whether the equation is a surface contact (plane, sphere or cylinder),
+    ``normal`` is the Cartesian gradient ``dF_i/dp`` of the equation at the tool point (it
+    points to the free side), ``Jp`` the tool point's translational Jacobian ``dp/dq``
+    (3 x n).  Other equations (axis, line, point, expressions) get ``None, None``.
+    """
+    from hybridgen.symbolic.constraint import FrameKinematics, FrameSymbols
+    task, q = model.task, model.q
+    kin, sym = FrameKinematics(task.robot, q, task.frame), FrameSymbols(task.robot, q, task.frame)
+    rows = []
+    for part in task.constraint.parts:
+        if part.type not in CONTACT_TYPES:
+            rows += [(False, None, None)] * part.m
+            continue
+        Fs = part.expr(sym)
+        Rs, ps = sym.placement(part.frame)
+        R, pq = kin.placement(part.frame)
+        grad = ca.substitute(ca.jacobian(Fs, ps).T, ca.vertcat(ca.vec(Rs), ps), ca.vertcat(ca.vec(R), pq))
+        rows.append((True, grad, ca.jacobian(pq, q)))
+    return rows
+
+
+def friction_torque(rows, lam, qdot, mu, viscous, v_eps):
+    """Generalised torque of surface friction at the tool point of every contact equation.
+
+    ``f = -(mu |lam| v_t / sqrt(|v_t|^2 + v_eps^2) + viscous v_t)`` with the tangential
+    slip velocity ``v_t = v - n (n . v)``, ``v = Jp q'`` and ``n`` the unit normal: Coulomb
+    friction regularised below the slip velocity ``v_eps`` plus viscous friction; it acts
+    through ``Jp^T``.  For stacked constraints every contact equation contributes its own.
+    """
+    tau = ca.SX.zeros(qdot.numel(), 1)
+    for i, (contact, normal, Jp) in enumerate(rows):
+        if not contact:
+            continue
+        nhat = normal / ca.norm_2(normal)
+        v = ca.mtimes(Jp, qdot)
+        vt = v - nhat * ca.dot(nhat, v)
+        f = -(mu * ca.fabs(lam[i]) * vt / ca.sqrt(ca.dot(vt, vt) + v_eps ** 2) + viscous * vt)
+        tau += ca.mtimes(Jp.T, f)
+    return tau
+
+
+def plant_expressions(model) -> tuple[dict, dict]:
+    """Forward dynamics of the arm on its surface, rigid or compliant, with model mismatch.
+
+    Rigid (``contact_stiffness = 0``, the default): the KKT system with Baumgarte
+    stabilisation, ``[D, -J^T; J, 0] [q''; lam] = [u - c - tau_f + tau_s; -Jdot q' -
+    2 alpha J q' - beta^2 F]`` (two-sided: lam may be negative).
+
+    Compliant (``contact_stiffness = k > 0``): ``D q'' = u - c - tau_f + J^T lam + tau_s``
+    with a Kelvin-Voigt force per equation, ``lam_i = max(0, -k F_i - d F_i')`` while the
+    tool penetrates a contact surface (``F_i < 0``) and 0 otherwise (one-sided: the tool
+    can leave and come back); a non-contact equation (axis, line...) is a two-sided spring
+    ``-k F_i - d F_i'``.  ``d`` is ``contact_damping``.
+
+    Link inertias are scaled by ``mass_scale``, a point ``payload`` (kg) sits at the task
+    frame, joint friction is ``tau_f = viscous q' + coulomb tanh(q' / coulomb_vel)`` and
+    ``tau_s`` is the surface friction of :func:`friction_torque` (``surface_mu``,
+    ``surface_viscous``, ``surface_slip_vel``); in the rigid model its magnitude uses the
+    frictionless multiplier and the constraint force is then solved with it.
     """
     M = model
     n = M.n
@@ -37,12 +97,34 @@ def plant_expressions(model) -> tuple[dict, dict]:
     tau_f = s["viscous"] * qdot + s["coulomb"] * ca.tanh(qdot / s["coulomb_vel"])
     L, d = ldl(D)
     b = s["u"] - c - tau_f
+    rows = contact_geometry(M)
+    with_friction = any(r[0] for r in rows)
+
+    def surface(lam):
+        return friction_torque(rows, lam, qdot, s["surface_mu"], s["surface_viscous"], s["surface_slip_vel"])
+
+    # rigid: KKT with Baumgarte; surface friction from the frictionless multiplier, then re-solved
     sol = ldl_solve(L, d, ca.horzcat(b, M.J.T))
     Dinv_b, DinvJT = sol[:, 0], sol[:, 1:]
     A = ca.mtimes(M.J, DinvJT)
     gamma = -M.Jdot_qdot - 2 * s["alpha"] * M.Jqdot - s["beta"] ** 2 * M.F
-    lam = spd_solve(A, gamma - ca.mtimes(M.J, Dinv_b))
-    qddot = Dinv_b + ca.mtimes(DinvJT, lam)
+    lam_r = spd_solve(A, gamma - ca.mtimes(M.J, Dinv_b))
+    if with_friction:
+        Dinv_bs = Dinv_b + ldl_solve(L, d, surface(lam_r))
+        lam_r = spd_solve(A, gamma - ca.mtimes(M.J, Dinv_bs))
+    else:
+        Dinv_bs = Dinv_b
+    qddot_r = Dinv_bs + ca.mtimes(DinvJT, lam_r)
+    # compliant: Kelvin-Voigt, one-sided on contact surfaces
+    k, damp = s["contact_stiffness"], s["contact_damping"]
+    spring = -k * M.F - damp * M.Jqdot
+    lam_c = ca.vertcat(*[ca.if_else(M.F[i] < 0, ca.fmax(spring[i], 0), 0) if rows[i][0] else spring[i]
+                         for i in range(M.m)])
+    rhs_c = b + ca.mtimes(M.J.T, lam_c) + (surface(lam_c) if with_friction else 0)
+    qddot_c = ldl_solve(L, d, rhs_c)
+    compliant = k > 0
+    qddot = ca.if_else(compliant, qddot_c, qddot_r)
+    lam = ca.if_else(compliant, lam_c, lam_r)
     inputs = {"q": q, "qdot": qdot, "u": s["u"]}
     inputs.update({k: s[k] for k in PLANT_KERNEL_PARAMS})
     return inputs, dict(zip(names(PLANT_OUTPUTS), (qddot, lam)))
