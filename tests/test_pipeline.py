@@ -128,3 +128,17 @@ def test_version_flag():
     out = subprocess.run([sys.executable, "cli.py", "--version"], cwd=ROOT, capture_output=True, text=True)
     from hybridgen import __version__
     assert out.returncode == 0 and out.stdout.strip() == f"hybridgen {__version__}"
+
+
+def test_every_command_and_option_has_help():
+    import argparse
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    missing = []
+    for name, p in sub.choices.items():
+        if not p.description and not any(c.dest == name and c.help for c in sub._choices_actions):
+            missing.append(name)
+        for action in p._actions:
+            if not isinstance(action, argparse._HelpAction) and not (action.help or "").strip():
+                missing.append(f"{name} {'/'.join(action.option_strings) or action.dest}")
+    assert not missing, missing
