@@ -36,7 +36,7 @@ __all__ = ["ABI_VERSION", "Field", "GAINS", "MEASURED", "REFERENCE", "LAW_INPUTS
            "kernel_name", "size", "names", "gain", "plant_param", "scenario", "status_code"]
 
 #: Version of the generated C API and of ``spec.json``; checked by :func:`hybridgen.runtime.load`.
-ABI_VERSION = 2
+ABI_VERSION = 3
 
 #: Rules a value must satisfy (checked in Python and, except ``hurwitz``, in the generated C).
 RULES = {

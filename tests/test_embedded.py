@@ -216,7 +216,9 @@ class Raw:
 
         def struct(name, fields):
             return type(name, (C.Structure,), {"_fields_": fields})
-        self.Params = struct("params", [(p["name"], R * max(p["size"], 1)) for p in spec["params"]])
+        gains = [(p["name"], R * max(p["size"], 1)) for p in spec["params"]]
+        self.Params = struct("params", gains + [("validated", R * sum(t._length_ for _, t in gains)),
+                                                ("validated_tag", C.c_uint64)])
         self.Ref = struct("ref", [(f["name"], R * f["size"]) for f in spec["ref_fields"]])
         self.State = struct("state", [("law", C.c_int), ("x", R * max(spec["nx_max"], 1))])
         self.Plant = struct("plant", [(p["name"], C.c_ulong if p["ctype"] == "ulong" else R * p["size"])
@@ -227,6 +229,7 @@ class Raw:
         protos = {
             "status_string": (C.c_char_p, [I]), "info": (C.c_char_p, []),
             "default_params": (None, [S(self.Params)]), "check_params": (I, [S(self.Params)]),
+            "set_params": (I, [S(self.Params)]),
             "default_plant": (None, [S(self.Plant)]), "references": (I, [R, S(self.Ref)]),
             "coordinates": (I, [A, A, A, A, A]), "ctc": (I, [S(self.Params), A, A, S(self.Ref), A]),
             "law_reset": (I, [I, S(self.Params), S(self.State), A, A, A, A]),
@@ -296,8 +299,8 @@ def test_cross_compiles_for_cortex_m(name, real, work, folder, say):
     r = arm_row(name, real, work)
     assert all(os.path.getsize(o) > 0 for o in r["objects"])
     assert not r["forbidden"], f"{name}/{real} references {r['forbidden']}"
-    # nothing but the package itself, memcpy/memset, libm and libgcc's ARM EABI helpers
-    allowed = {"memcpy", "memset"} | DOUBLE_LIBM | {f + "f" for f in DOUBLE_LIBM}
+    # nothing but the package itself, memcpy/memset/memcmp, libm and libgcc's ARM EABI helpers
+    allowed = {"memcpy", "memset", "memcmp"} | DOUBLE_LIBM | {f + "f" for f in DOUBLE_LIBM}
     extra = {s for s in r["undefined"] - emb.defined_symbols(r["objects"])
              if s not in allowed and not s.startswith("__aeabi_")}
     assert not extra, f"{name}/{real} depends on {sorted(extra)}"
@@ -574,8 +577,9 @@ def clone(struct):
 
 
 def struct_fields(struct):
-    """(field name, length) of the real-array fields of a ctypes struct."""
-    return [(n, len(getattr(struct, n))) for n, t in struct._fields_ if hasattr(t, "_length_")]
+    """(field name, length) of the real-array fields of a ctypes struct (not the params' validated copy)."""
+    return [(n, len(getattr(struct, n))) for n, t in struct._fields_ if hasattr(t, "_length_")
+            and not n.startswith("validated")]
 
 
 class Case:
@@ -920,6 +924,61 @@ def test_out_of_range_parameters_null_and_bad_ids(name, folder):
     msgs = [pkg.status_string(k) for k in range(n)]
     assert msgs == [m for _, _, m in STATUS]
     assert len(set(msgs)) == n and pkg.status_string(n) == pkg.status_string(-1) == "unknown status"
+
+
+@pytest.mark.parametrize("real", ["double", "float"])
+@pytest.mark.parametrize("name", PACKAGES)
+def test_gains_are_validated_once_when_set(name, real, folder):
+    """Issue 14.2: set_params validates and keeps a copy; the stepping functions only compare with it.
+
+    A valid gain edited after validation is refused (ERR_PARAM, outputs untouched) until
+    set_params is called again; an invalid one gives the status of check_params; set_params
+    leaves an invalid struct untouched; check_params never writes."""
+    require("cc")
+    pkg = Raw.of(folder(name, real))
+    base = Case(pkg)
+    fn = pkg.fn
+    assert fn["set_params"](None) == ERR_NULL
+    p = pkg.params()                                   # default_params: validated
+    assert fn["check_params"](C.byref(p)) == OK
+    before = raw(p)
+    assert fn["set_params"](C.byref(p)) == OK and raw(p) == before   # validating the same gains again
+    fields = [(n, len(getattr(p, n))) for n, _ in pkg.Params._fields_ if not n.startswith("validated")]
+    assert pkg.Params.validated.offset == sum(k for _, k in fields) * C.sizeof(pkg.real) == pkg.Params.validated.size
+    for field, k in fields:
+        for i in range(k):
+            c = base.copy()
+            v = getattr(c.p, field)[i]
+            getattr(c.p, field)[i] = v * 1.5 if v != 0 else 0.25   # still valid: same signs, finite
+            assert fn["check_params"](C.byref(c.p)) == OK
+            for law in pkg.laws:
+                st, untouched, _ = law_step(c, base.state(law))
+                assert st == ERR_PARAM and untouched, (law, field, i, st)
+                s = pkg.State()
+                before_s = raw(s)
+                assert fn["law_reset"](pkg.law_id(law), C.byref(c.p), C.byref(s), *c.ptrs("q", "qdot", "lam"),
+                                       None) == ERR_PARAM and raw(s) == before_s
+            u = sentinel(pkg, pkg.nq)
+            assert fn["ctc"](C.byref(c.p), c.ptr(c.q), c.ptr(c.qdot), C.byref(c.ref), c.ptr(u)) == ERR_PARAM
+            assert u.tobytes() == sentinel(pkg, pkg.nq).tobytes()
+            assert simulate_raw(c, "ctc", steps=2)[:3] == (ERR_PARAM, 0, True)
+            # validated again: accepted
+            assert fn["set_params"](C.byref(c.p)) == OK
+            assert fn["ctc"](C.byref(c.p), c.ptr(c.q), c.ptr(c.qdot), C.byref(c.ref), c.ptr(u)) == OK
+            # an invalid edit: set_params refuses and leaves the struct as it was
+            getattr(c.p, field)[i] = float("nan")
+            snap = raw(c.p)
+            assert fn["set_params"](C.byref(c.p)) == ERR_NONFINITE and raw(c.p) == snap
+            assert fn["ctc"](C.byref(c.p), c.ptr(c.q), c.ptr(c.qdot), C.byref(c.ref), c.ptr(u)) == ERR_NONFINITE
+    # a corrupted copy or tag over valid gains, and an all-zero struct
+    c = base.copy()
+    c.p.validated_tag ^= 1 << 40
+    assert law_step(c, base.state(pkg.laws[0]))[:2] == (ERR_PARAM, True)
+    c = base.copy()
+    c.p.validated[3] = -c.p.validated[3]
+    assert law_step(c, base.state(pkg.laws[0]))[:2] == (ERR_PARAM, True)
+    c.p = pkg.Params()
+    assert law_step(c, base.state(pkg.laws[0]))[:2] == (ERR_PARAM, True)
 
 
 # --------------------------------------------------------------------------- 6. sanitizers, valgrind

@@ -38,6 +38,7 @@ SIGNATURES = {
     "info": ("s", []),
     "default_params": (None, ["P:params"]),
     "check_params": ("i", ["P:params"]),
+    "set_params": ("i", ["P:params"]),
     "default_plant": (None, ["P:plant"]),
     "references": ("i", ["R", "P:ref"]),
     "coordinates": ("i", ["A", "A", "A", "A", "A"]),
@@ -119,7 +120,10 @@ class Package:
         self.dtype = np.float64 if spec["real"] == "double" else np.float32
         self.nq, self.nz, self.nlam, self.nsigma = spec["nq"], spec["nz"], spec["nlam"], spec["nsigma"]
         R = self.real
-        self.Params = _struct(f"{P}_params", [(p["name"], R * max(p["size"], 1)) for p in spec["params"]])
+        # the gains, then the copy of the validated gains written by <p>_set_params (api.h)
+        gains = [(p["name"], R * max(p["size"], 1)) for p in spec["params"]]
+        self.Params = _struct(f"{P}_params", gains + [("validated", R * sum(t._length_ for _, t in gains)),
+                                                      ("validated_tag", C.c_uint64)])
         self.Ref = _struct(f"{P}_ref", [(f["name"], R * max(f["size"], 1)) for f in spec["ref_fields"]])
         self.State = _struct(f"{P}_state", [("law", C.c_int), ("x", R * max(spec["nx_max"], 1))])
         self.Plant = _struct(f"{P}_plant_params", [(p["name"], C.c_ulong if p["ctype"] == "ulong" else R * p["size"])
@@ -201,7 +205,7 @@ class Package:
         p = self.Params()
         self._fn["default_params"](C.byref(p))
         self._fill(p, gains, "gain")
-        self._check("check_params", self._fn["check_params"](C.byref(p)))
+        self._check("set_params", self._fn["set_params"](C.byref(p)))
         return p
 
     def plant_params(self, plant=None, **overrides):

@@ -30,9 +30,9 @@
 
 #define SENT 0xA5
 
-enum { FN_REFS, FN_COORDS, FN_CTC, FN_RESET, FN_STEP, FN_PLANT, FN_SIM, FN_CHECK, FN_STRINGS, NFN };
+enum { FN_REFS, FN_COORDS, FN_CTC, FN_RESET, FN_STEP, FN_PLANT, FN_SIM, FN_CHECK, FN_SET, FN_STRINGS, NFN };
 static const char* fn_names[NFN] = {"references", "coordinates", "ctc", "law_reset", "law_step",
-                                    "plant", "simulate", "check_params", "status_string/info"};
+                                    "plant", "simulate", "check_params", "set_params", "status_string/info"};
 static long hist[NFN][NSTATUS + 1];
 static long violations;
 static uint64_t rng_s;
@@ -121,13 +121,21 @@ static int record(long it, int fn, int st) {
   return 1;
 }
 
+/* Gains: the validated defaults, or edited ones -- validated again with set_params (which leaves
+ * the struct untouched when they are invalid), or not (a valid edit must then be refused with
+ * ERR_PARAM), or with a corrupted validated copy or tag. */
 static void gen_params(params_t* p) {
   real* a = (real*)p;
-  int n = (int)(sizeof *p / sizeof(real));
+  int n = (int)(offsetof(params_t, validated) / sizeof(real));   /* the gains precede the copy */
   F(default_params)(p);
-  if (chance(0.6)) return;
-  if (chance(0.15)) { fill(a, n, 0, 0); return; }
-  a[pick(n)] = chance(0.5) ? adversarial() : (real)-(real)unif() * 10;   /* negative gain */
+  if (chance(0.5)) return;
+  switch (pick(4)) {
+    case 0: fill(a, n, 0, 0); break;
+    case 1: a[pick(n)] = chance(0.5) ? adversarial() : (real)-(real)unif() * 10; break;   /* negative gain */
+    case 2: a[pick(n)] *= (real)(1.0 + unif()); break;                            /* a valid edit */
+    default: if (chance(0.5)) p->validated_tag ^= (uint64_t)1 << pick(64); else p->validated[pick(n)] = adversarial(); break;
+  }
+  if (chance(0.5)) (void)F(set_params)(p);
 }
 
 static void gen_plant(plant_t* pp) {
@@ -284,10 +292,23 @@ int main(int argc, char** argv) {
             if (!isfinite(lt[k]) || (lg.status && lst[k] != 0)) fail(it, f, st, "bad log row");
         break;
       }
-      case FN_CHECK:
+      case FN_CHECK: {
+        params_t before = p;
         st = F(check_params)(chance(0.05) ? 0 : &p);
         record(it, f, st);
+        if (memcmp(&before, &p, sizeof p)) fail(it, f, st, "check_params modified the struct");
         break;
+      }
+      case FN_SET: {
+        /* set_params: the struct untouched on error; on success accepted by the stepping functions */
+        params_t before = p;
+        st = F(set_params)(chance(0.05) ? 0 : &p);
+        if (!record(it, f, st)) break;
+        if (st && memcmp(&before, &p, sizeof p)) fail(it, f, st, "params written on error");
+        if (st != F(check_params)(&p) && !(st == K(ERR_NULL))) fail(it, f, st, "set_params and check_params disagree");
+        if (!st && F(ctc)(&p, q, qdot, &ref, u) == K(ERR_PARAM)) fail(it, f, st, "ctc refused validated gains");
+        break;
+      }
       default: {
         const char* a = F(status_string)((int)(next() % 25) - 5);
         const char* b = F(info)();
