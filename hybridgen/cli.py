@@ -133,6 +133,41 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
     _executor_options(sw)
     sw.set_defaults(func=_cmd_sweep)
+    tu = sub.add_parser("tune", help="design every run-time gain from requirements and an uncertainty box, "
+                        "validated by a Monte-Carlo sweep (--write updates the task file's [gains])")
+    tu.add_argument("task", help=_TASK_HELP)
+    tu.add_argument("--uncertainty", default=None, metavar="NAME=LO..HI,...",
+                    help="uncertainty box, e.g. mass=0.8..1.5,payload=0..1,viscous=0..1,coulomb=0..0.4,noise=0..0.1 "
+                    "(parameters not named keep the standard box)")
+    tu.add_argument("--motion-bandwidth", type=_positive_float, default=10.0,
+                    help="wn of the motion error, K1 = 2 wn, K2 = wn^2, rad/s (default 10; lowered to keep the "
+                    "sampled-loop phase margin and the effort limits)")
+    tu.add_argument("--force-bandwidth", type=_positive_float, default=50.0,
+                    help="K3, rad/s (default 50; at most 1/5 of the sensor and contact bandwidths)")
+    tu.add_argument("--reaching-bandwidth", type=_positive_float, default=30.0,
+                    help="-As, rad/s (default 30; |As| dt <= 0.1)")
+    tu.add_argument("--sensor-bandwidth", type=_positive_float, default=None,
+                    help="force sensor bandwidth, rad/s (default the Nyquist rate pi/dt)")
+    tu.add_argument("--contact-bandwidth", type=_positive_float, default=None,
+                    help="contact bandwidth, rad/s (default: a rigid contact)")
+    tu.add_argument("--phase-margin", type=_positive_float, default=60.0,
+                    help="phase margin of the sampled motion loop, degrees (default 60)")
+    tu.add_argument("--motion-error", type=_positive_float, default=2e-3,
+                    help="bound on the RMS motion error after 1 s of every coordinate, m or rad (default 2e-3)")
+    tu.add_argument("--force-error", type=_positive_float, default=0.5,
+                    help="bound on the RMS force error after 1 s, N (default 0.5)")
+    tu.add_argument("--torque-rate", type=_positive_float, default=1e3,
+                    help="bound on the RMS torque rate, N m/s (default 1e3)")
+    tu.add_argument("--n", type=_positive_int, default=200, help="plants of the final validation sweep (default 200)")
+    tu.add_argument("--n-tune", type=_positive_int, default=50,
+                    help="plants of each validation sweep while iterating (default 50)")
+    tu.add_argument("--write", action="store_true",
+                    help="rewrite the task file's [gains] table with the design (only when the validation passes)")
+    tu.add_argument("--out", default=os.path.join("out", "tune"), help="folder for the figure and JSON "
+                    "(default out/tune)")
+    tu.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
+    _executor_options(tu)
+    tu.set_defaults(func=_cmd_tune)
     ch = sub.add_parser("chattering", help="VSC chattering vs tracking: boundary layers and the As/K trade-off")
     ch.add_argument("task", help=_PKG_HELP)
     ch.add_argument("--plant", default="standard-mismatch", help=f"plant scenario: {plants}")
@@ -466,6 +501,56 @@ def _cmd_sweep(args) -> int:
     with open(js, "w") as fh:
         json.dump({"task": pkg.prefix, "n": args.n, "ranges": res.ranges, "summary": res.summary()}, fh, indent=1)
     print(f"wrote {png} and {js}")
+    return 0
+
+
+def _cmd_tune(args) -> int:
+    """Design the gains, validate them by Monte-Carlo sweeps, print the design; --write updates [gains]."""
+    import json
+
+    from hybridgen.errors import TaskError
+    if os.path.isdir(args.task):
+        raise TaskError("tune designs from the task file (it needs the model): give the task, not a package folder",
+                        "task")
+    path = _task_path(args.task)
+    from hybridgen.design.tune import Requirements, parse_uncertainty
+    box = parse_uncertainty(args.uncertainty)
+    if args.write and not os.access(path, os.W_OK):
+        raise TaskError(f"{path} cannot be written", "--write")
+    _output_dir(args.out, "--out")
+    _output_dir(args.build_dir, "--build-dir")
+    _check_executor(args)
+    req = Requirements(motion_bandwidth=args.motion_bandwidth, force_bandwidth=args.force_bandwidth,
+                       reaching_bandwidth=args.reaching_bandwidth, sensor_bandwidth=args.sensor_bandwidth,
+                       contact_bandwidth=args.contact_bandwidth, phase_margin=args.phase_margin,
+                       motion_error=args.motion_error, force_error=args.force_error, torque_rate=args.torque_rate)
+    from hybridgen.design.tune import format_design, gains_for_file, tune
+    executor = _executor(args)
+    try:
+        d, final, history = tune(path, box=box, req=req, n_tune=args.n_tune, n=args.n, build_dir=args.build_dir,
+                                 executor=executor, progress=_progress)
+    finally:
+        if executor is not None:
+            executor.close()
+    for r, _, v in history:
+        print(f"round {r}: " + ("meets every bound" if not v.failures(req.tune_margin) else
+                                f"misses {', '.join(v.failures(req.tune_margin))} (bounds x {req.tune_margin:g})"))
+    print(format_design(d))
+    print(final.table())
+    os.makedirs(args.out, exist_ok=True)
+    png = final.plot(os.path.join(args.out, f"{d.task}_tune.png"))
+    js = os.path.join(args.out, f"{d.task}_tune.json")
+    with open(js, "w") as fh:
+        json.dump({"task": d.task, "box": d.box, "gains": gains_for_file(d.gains), "rows": d.rows, "notes": d.notes,
+                   "validation": final.summary()}, fh, indent=1)
+    print(f"wrote {png} and {js}")
+    if not final.ok:
+        raise SystemExit(_fail(f"tune: the design misses {', '.join(final.failures())} on the {args.n}-plant "
+                               f"sweep{'; the task file is left as it is' if args.write else ''}", 1))
+    if args.write:
+        from hybridgen.design.taskfile import write_gains
+        write_gains(path, gains_for_file(d.gains), comment="designed by hybridgen tune (see README, Tuning)")
+        print(f"wrote the [gains] of {path}")
     return 0
 
 

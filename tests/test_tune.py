@@ -1,0 +1,152 @@
+"""hybridgen tune (issue 11.3): the uncertainty box, the designed gains against their bounds,
+a small validation sweep and the --write round trip."""
+
+import os
+import shutil
+import tomllib
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from hybridgen.errors import TaskError
+from hybridgen.interface import UNCERTAINTY_BOX
+
+TASK = os.path.join(ROOT, "hybridgen", "tasks", "planar2_wall.toml")
+
+
+# --------------------------------------------------------------------------- --uncertainty
+def test_uncertainty_parser():
+    from hybridgen.design.tune import parse_uncertainty
+    assert parse_uncertainty(None) == UNCERTAINTY_BOX
+    box = parse_uncertainty("mass=0.9..1.2, payload=0..2,viscous=0.1..0.1,coulomb=0")
+    assert box["mass_scale"] == (0.9, 1.2) and box["payload"] == (0.0, 2.0)
+    assert box["viscous"] == (0.1, 0.1) and box["coulomb"] == (0.0, 0.0)
+    assert box["lam_noise"] == UNCERTAINTY_BOX["lam_noise"]          # not named: the standard box
+    assert parse_uncertainty("lam_noise=0..0.2")["lam_noise"] == (0.0, 0.2)
+
+
+@pytest.mark.parametrize("text, words", [
+    ("mass", "NAME=LOW..HIGH"),
+    ("mass=1.5..0.8", "LOW must be <= HIGH"),
+    ("mass=0..1", "must be > 0"),
+    ("viscous=-1..1", "must be >= 0"),
+    ("inertia=1..2", "unknown plant parameter"),
+    ("payload=a..b", "two numbers"),
+    ("payload=0..inf", "finite"),
+    ("payload=0..1,payload=0..2", "twice"),
+    ("payload=0..1,,", "empty entry"),
+])
+def test_uncertainty_errors(text, words):
+    from hybridgen.design.tune import parse_uncertainty
+    with pytest.raises(TaskError) as err:
+        parse_uncertainty(text)
+    assert str(err.value).startswith("--uncertainty: ") and words in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+# --------------------------------------------------------------------------- the design
+@pytest.fixture(scope="module")
+def planar_design():
+    from hybridgen.design.tune import design
+    from hybridgen.symbolic.task import load_task
+    task = load_task(TASK)
+    return task, design(task)
+
+
+def test_designed_gains_meet_their_bounds(planar_design):
+    from hybridgen.design.tune import zoh_phase_margin
+    from hybridgen.spec.gains import Gains
+    task, d = planar_design
+    g, b, dt = d.gains, d.bounds, task.settings.period
+    # the reaching condition: K above the equivalent disturbance bound of every channel
+    assert np.all(g["Ks1"] > b["d1"]) and np.all(g["Ks2"] > b["d2"])
+    assert np.all(b["d1"] > 0)
+    # the boundary layers: the sampled-loop condition the generator checks, with margin
+    for K, phi, As in (("Ks1", "phi1", "As1"), ("Ks2", "phi2", "As2")):
+        a = np.abs(np.diag(g[As]))
+        assert np.all(g[phi] > g[K] * dt / (2 - a * dt))
+        assert np.all((a + g[K] / g[phi]) * dt <= 1.0)
+    # the delayed force loop
+    assert np.all((g["K3"] + np.abs(np.diag(g["As2"])) + g["Ks2"] / g["phi2"]) * dt < 1.0)
+    # K1, K2: critically damped, stable with the phase margin at the control period (zero-order hold)
+    assert np.allclose(g["K1"] ** 2, 4 * g["K2"], rtol=1e-3)
+    for wn in np.sqrt(g["K2"]):
+        pm, rho = zoh_phase_margin(float(wn), dt)
+        assert rho < 1 and pm >= d.requirements.phase_margin
+    assert zoh_phase_margin(2.5 / dt, dt)[1] > 1 or zoh_phase_margin(2.5 / dt, dt)[0] < 0
+    Gains(**g).validate("tune", period=dt)
+    # the table names every gain with its bound
+    assert [r[0] for r in d.rows][:9] == ["K1", "K2", "K3", "As1", "As2", "Ks1", "Ks2", "phi1", "phi2"]
+
+
+def test_disturbance_grows_with_the_box(planar_design):
+    from hybridgen.design.tune import design
+    task, d = planar_design
+    small = dict(UNCERTAINTY_BOX, mass_scale=(0.95, 1.05), payload=(0.0, 0.1), viscous=(0.0, 0.1), coulomb=(0, 0.04))
+    d2 = design(task, box=small)
+    assert np.all(d2.bounds["d1"] < d.bounds["d1"]) and np.all(d2.gains["Ks1"] < d.gains["Ks1"])
+
+
+def test_validation_sweep_meets_the_acceptance(planar_design):
+    from hybridgen.design.validate import validate
+    task, d = planar_design
+    v = validate(os.path.join(ROOT, "generated", "planar2_wall"), 12, d.gains, box=d.box, limits=d.bounds["umax"],
+                 req=d.requirements, seed=3, workers=1)
+    s = v.summary()
+    assert v.ok, v.table()
+    assert s["failed"] == 0 and s["n"] == 12
+    assert s["rms_motion"]["max"] <= 2e-3 and s["rms_force"]["max"] <= 0.5
+    assert s["rms_torque_rate"]["max"] <= 1e3
+    assert "rms_motion" in v.table()
+
+
+# --------------------------------------------------------------------------- --write
+def test_rewrite_gains_keeps_the_rest():
+    from hybridgen.design.taskfile import rewrite_gains
+    text = ("name = 'x'  # a comment\n[gains]   # defaults\nK1 = 20\nKs1 = [\n  1,\n  2,\n]  # old\n"
+            "Kp_rc = 5  # someone else's gain\n\n[simulation]\nduration = 2.0\n")
+    out = rewrite_gains(text, {"K1": 30.0, "Ks1": [3.5, 4.0], "phi1": [0.01, 0.02]}, comment="tuned")
+    data = tomllib.loads(out)
+    assert data["gains"] == {"K1": 30, "Ks1": [3.5, 4], "phi1": [0.01, 0.02], "Kp_rc": 5}
+    assert "name = 'x'  # a comment\n[gains]   # defaults\n# tuned\n" in out
+    assert "Kp_rc = 5  # someone else's gain" in out and out.endswith("[simulation]\nduration = 2.0\n")
+    assert rewrite_gains(out, {"K1": 30.0, "Ks1": [3.5, 4.0], "phi1": [0.01, 0.02]}, comment="tuned") == out
+    # no [gains] table: one is inserted before [simulation]
+    out2 = rewrite_gains("name = 'x'\n[simulation]\nduration = 2.0\n", {"K3": 40.0})
+    assert tomllib.loads(out2)["gains"] == {"K3": 40} and out2.index("[gains]") < out2.index("[simulation]")
+    with pytest.raises(TaskError):
+        rewrite_gains("name = 'x'\ngains.K1 = 3\n", {"K1": 1.0})
+
+
+def test_tune_write_round_trip(tmp_path, capsys):
+    from hybridgen.cli import main
+    from hybridgen.spec.task import load_spec
+    path = str(tmp_path / "planar2_wall.toml")
+    shutil.copy(TASK, path)
+    before = open(path).read()
+    rc = main(["tune", path, "--n", "8", "--n-tune", "8", "--write", "--out", str(tmp_path / "out"),
+               "--build-dir", str(tmp_path / "pk"), "--uncertainty", "mass=0.9..1.3,payload=0..0.5"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert "Ks1" in out and "phi1" in out and "> K dt/(2 - |As| dt)" in out and "failed runs" in out
+    assert os.path.isfile(tmp_path / "out" / "planar2_wall_tune.png")
+    after = open(path).read()
+    written = tomllib.loads(after)["gains"]
+    spec = load_spec(path)
+    for k in ("K1", "K2", "K3", "Ks1", "Ks2", "phi1", "phi2"):
+        assert k in written
+    assert np.all(np.asarray(spec.gains.phi1) > 0)
+    # everything outside [gains] is kept byte for byte
+    strip = lambda s: s[:s.index("[gains]")] + s[s.index("[control]"):]  # noqa: E731
+    assert strip(after) == strip(before)
+
+
+def test_tune_argument_errors(capsys):
+    from hybridgen.cli import main
+    assert main(["tune", TASK, "--uncertainty", "mass=2..1"]) == 2
+    assert "--uncertainty: mass_scale: LOW must be <= HIGH" in capsys.readouterr().err
+    assert main(["tune", "no_such_task"]) == 2
+    assert main(["tune", os.path.join(ROOT, "generated", "planar2_wall")]) == 2
+    assert "give the task, not a package folder" in capsys.readouterr().err
+    assert main(["tune", TASK, "--n", "0"]) == 2
