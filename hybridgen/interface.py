@@ -100,6 +100,24 @@ GAINS = (
     Field("Ks2", ("m",), "1/s", "switching gain of the force channels", 2.0, "positive"),
     Field("phi1", ("nz",), "1", "boundary-layer width of the motion channels (0 = pure sgn)", 0.0, "nonnegative"),
     Field("phi2", ("m",), "1", "boundary-layer width of the force channels (0 = pure sgn)", 0.0, "nonnegative"),
+    # baseline laws (docs/baselines.md): rc Raibert-Craig, osc Khatib operational space, imp admittance
+    Field("Kp_rc", ("nz",), "N/m or N m/rad", "rc: motion stiffness, task force -Kp_rc e - Kd_rc e' through S1^T",
+          100.0, "positive"),
+    Field("Kd_rc", ("nz",), "N s/m or N m s/rad", "rc: motion damping", 20.0, "positive"),
+    Field("Kf_rc", ("m",), "1", "rc: proportional force gain, lamc = lamd + Kf (lamd - lam) + Ki int(lamd - lam) "
+          "(< 1 on a stiff contact)", 0.5, "nonnegative"),
+    Field("Ki_rc", ("m",), "1/s", "rc: integral force gain", 20.0, "nonnegative"),
+    Field("Kp_os", ("nz",), "1/s^2", "osc: motion stiffness, e'' + Kd_os e' + Kp_os e = 0", 100.0, "positive"),
+    Field("Kd_os", ("nz",), "1/s", "osc: motion damping", 20.0, "positive"),
+    Field("Kf_os", ("m",), "1", "osc: proportional force gain (< 1 on a stiff contact)", 0.5, "nonnegative"),
+    Field("Ki_os", ("m",), "1/s", "osc: integral force gain", 20.0, "nonnegative"),
+    Field("Kn_os", ("nz",), "1/s", "osc: null-space damping of the joint-type (self-motion) coordinates", 10.0,
+          "nonnegative"),
+    Field("M_imp", ("m",), "kg or kg m^2", "imp: target mass (> half the contact-direction inertia A^-1)", 10.0,
+          "positive"),
+    Field("D_imp", ("m",), "N s/m or N m s/rad", "imp: target damping", 200.0, "positive"),
+    Field("K_imp", ("m",), "N/m or N m/rad", "imp: target stiffness; set-point offset lamd / K_imp into the surface",
+          1000.0, "positive"),
 )
 
 # ----------------------------------------------------------------------------- law signature

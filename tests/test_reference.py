@@ -208,6 +208,35 @@ def test_non_default_gains_match_c(name):
             assert relerr(R.ctc(q, qdot, ref, gains), pkg.ctc(q, qdot, ref, params)) < TOL_C
 
 
+BASELINES = ["rc", "osc", "imp"]
+
+
+@pytest.mark.parametrize("law", BASELINES)
+@pytest.mark.parametrize("name", TASKS)
+def test_baseline_laws_match_c(name, law):
+    """Baseline laws (docs/baselines.md): the oracle's literal formulas (osc with Lambda formed) vs the C."""
+    nt, _, R, pkg, gains = setup(name)
+    nz, m = nt.task.nz, nt.task.m
+    rng = np.random.default_rng(13)
+    step = getattr(R, f"{law}_step")
+    ctrl = pkg.controller(law, pkg.params())
+    for k, (t, q, qdot) in enumerate(states(nt, 13)):
+        ref = pkg.references(t)
+        ref["z1d"] = ref["z1d"] + 0.01 * rng.normal(size=nz)
+        ref["z1d_dot"] = ref["z1d_dot"] + 0.1 * rng.normal(size=nz)
+        lam = ref["lamd"] + rng.normal(size=m)
+        ctrl.reset(q, qdot, lam)
+        assert relerr(R.baseline_init(law, q, qdot, lam), ctrl.x) < TOL_C
+        x = 0.01 * rng.normal(size=ctrl.x.size)
+        for i, xi in enumerate(x):
+            ctrl.state.x[i] = xi
+        dt = rng.uniform(1e-4, 2e-3)
+        u_c = ctrl.step(q, qdot, lam, ref, dt=dt)
+        u, x_next = step(q, qdot, lam, ref, x, dt, gains)
+        assert relerr(u, u_c) < TOL_C, k
+        assert relerr(x_next, ctrl.x) < TOL_C, k
+
+
 # ------------------------------------------------------------------ independence and errors
 def test_reference_module_does_not_use_casadi():
     path = os.path.join(ROOT, "hybridgen", "oracle", "reference.py")

@@ -75,7 +75,8 @@ def test_designed_gains_meet_their_bounds(planar_design):
         pm, rho = zoh_phase_margin(float(wn), dt)
         assert rho < 1 and pm >= d.requirements.phase_margin
     assert zoh_phase_margin(2.5 / dt, dt)[1] > 1 or zoh_phase_margin(2.5 / dt, dt)[0] < 0
-    Gains(**g).validate("tune", period=dt)
+    # the gains tune does not design (other laws') keep the task's values
+    Gains(**{k: g.get(k, getattr(task.gains, k)) for k in Gains.DEFAULTS}).validate("tune", period=dt)
     # the table names every gain with its bound
     assert [r[0] for r in d.rows][:9] == ["K1", "K2", "K3", "As1", "As2", "Ks1", "Ks2", "phi1", "phi2"]
 

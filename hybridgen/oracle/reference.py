@@ -898,3 +898,102 @@ class ReferenceLaws:
         s0 = np.zeros(nz + self.m) if sigma0 is None else np.asarray(sigma0, dtype=float).reshape(-1)
         geo, q, qdot, *_ = self._evaluate(q, qdot)
         return np.concatenate([-(geo.S1 @ qdot) + s0[:nz], lam / g.K3 + s0[nz:], lam])
+
+    # ------------------------------------------------------------------ baseline laws (docs/baselines.md)
+    def _pi_force(self, g, suffix, lam, lamd, xi):
+        """``(lamc, xi')`` of the PI force loop ``lamc = lamd + Kf (lamd - lam) + Ki xi``, ``xi' = lamd - lam``."""
+        err = lamd - lam
+        return lamd + getattr(g, f"Kf_{suffix}") * err + getattr(g, f"Ki_{suffix}") * xi, err
+
+    def rc_step(self, q, qdot, lam, ref, x, dt, gains):
+        """Raibert-Craig hybrid law (Jacobian-transpose form, gravity and velocity terms compensated).
+
+        ``w1 = -Kp_rc e - Kd_rc e'``, ``lamc = lamd + Kf_rc (lamd - lam) + Ki_rc xi``,
+        ``u = c(q, q') + S1^T w1 - J^T lamc``, ``x = xi``, ``x_next = xi + dt (lamd - lam)``.
+
+        Returns
+        -------
+        u : ndarray (n,)
+        x_next : ndarray (m,)
+        """
+        g = self._gains(gains)
+        z1d, z1d_dot, _, lamd, _ = self._ref(ref)
+        lam = np.asarray(lam, dtype=float).reshape(-1)
+        xi = np.asarray(x, dtype=float).reshape(-1)
+        geo, q, qdot, pq, pv, _ = self._evaluate(q, qdot)
+        w1 = -g.Kp_rc * (geo.s1 - z1d) - g.Kd_rc * (geo.S1 @ qdot - z1d_dot)
+        lamc, xi_dot = self._pi_force(g, "rc", lam, lamd, xi)
+        u = self._rnea(pq, pv, np.zeros(self.n)) + geo.S1.T @ w1 - geo.J.T @ lamc
+        return u, xi + float(dt) * xi_dot
+
+    def osc_step(self, q, qdot, lam, ref, x, dt, gains):
+        """Khatib operational-space hybrid law in the constraint frame.
+
+        ``a1 = z1d'' - Kd_os e' - Kp_os e`` (``-Kn_os z1'`` on joint-type coordinates),
+        ``lamc`` the PI force command with ``Kf_os``, ``Ki_os``; with the operational-space
+        inertia ``Lambda = S^-T D S^-1`` and ``mu + p = S^-T c - Lambda [S1dot q'; Jdot q']``::
+
+            u = S^T (Lambda [a1; 0] + mu + p) - J^T lamc
+
+        computed here literally (``D`` from CRBA, ``Lambda`` by explicit solves).
+
+        Returns
+        -------
+        u : ndarray (n,)
+        x_next : ndarray (m,)
+        """
+        g = self._gains(gains)
+        z1d, z1d_dot, z1d_ddot, lamd, _ = self._ref(ref)
+        lam = np.asarray(lam, dtype=float).reshape(-1)
+        xi = np.asarray(x, dtype=float).reshape(-1)
+        geo, q, qdot, pq, pv, _ = self._evaluate(q, qdot)
+        z1_dot = geo.S1 @ qdot
+        a1 = z1d_ddot - g.Kd_os * (z1_dot - z1d_dot) - g.Kp_os * (geo.s1 - z1d)
+        null = np.array([c.type == "joint" for c in self.task.coordinates for _ in range(c.size)])
+        a1[null] = -(g.Kn_os * z1_dot)[null]
+        lamc, xi_dot = self._pi_force(g, "os", lam, lamd, xi)
+        D = self._inertia(pq)
+        c = self._rnea(pq, pv, np.zeros(self.n))
+        Sinv = np.linalg.inv(geo.S)
+        Lam = Sinv.T @ D @ Sinv
+        mu_p = Sinv.T @ c - Lam @ np.concatenate([geo.S1dot_qdot, geo.Jdot_qdot])
+        u = geo.S.T @ (Lam @ np.concatenate([a1, np.zeros(self.m)]) + mu_p) - geo.J.T @ lamc
+        return u, xi + float(dt) * xi_dot
+
+    def imp_step(self, q, qdot, lam, ref, x, dt, gains):
+        """Admittance (impedance) law: target mass-damper-spring in the force directions.
+
+        State ``x = [x_c; v_c]``; ``x_0 = -lamd / K_imp``;
+        ``v_c' = (lam - D_imp v_c - K_imp (x_c - x_0)) / M_imp``;
+        ``a_F = v_c' + D_imp / M_imp (v_c - J q') + K_imp / M_imp (x_c - F)``;
+        ``a1 = z1d'' - K1 e' - K2 e``;
+        ``u = D S^-1 [a1 - S1dot q'; a_F - Jdot q'] + c - J^T lam`` (``D`` from CRBA here).
+
+        Returns
+        -------
+        u : ndarray (n,)
+        x_next : ndarray (2 m,)
+        """
+        g = self._gains(gains)
+        m = self.m
+        z1d, z1d_dot, z1d_ddot, lamd, _ = self._ref(ref)
+        lam = np.asarray(lam, dtype=float).reshape(-1)
+        x = np.asarray(x, dtype=float).reshape(-1)
+        x_c, v_c = x[:m], x[m:]
+        geo, q, qdot, pq, pv, _ = self._evaluate(q, qdot)
+        x_0 = -lamd / g.K_imp
+        v_c_dot = (lam - g.D_imp * v_c - g.K_imp * (x_c - x_0)) / g.M_imp
+        a_F = v_c_dot + g.D_imp / g.M_imp * (v_c - geo.J @ qdot) + g.K_imp / g.M_imp * (x_c - geo.F)
+        a1 = z1d_ddot - g.K1 * (geo.S1 @ qdot - z1d_dot) - g.K2 * (geo.s1 - z1d)
+        qddot = np.linalg.solve(geo.S, np.concatenate([a1 - geo.S1dot_qdot, a_F - geo.Jdot_qdot]))
+        u = self._inertia(pq) @ qddot + self._rnea(pq, pv, np.zeros(self.n)) - geo.J.T @ lam
+        return u, x + float(dt) * np.concatenate([v_c, v_c_dot])
+
+    def baseline_init(self, law, q, qdot, lam=None) -> np.ndarray:
+        """Initial state of a baseline law: ``xi = 0`` (``rc``, ``osc``); ``[F(q); J q']`` (``imp``)."""
+        if law in ("rc", "osc"):
+            return np.zeros(self.m)
+        if law == "imp":
+            geo = self.geometry(q, qdot)
+            return np.concatenate([geo.F, geo.J @ np.asarray(qdot, dtype=float).reshape(-1)])
+        raise KeyError(law)

@@ -9,5 +9,6 @@ loop and the runtime handle any of them.
 
 from .base import LAW_INPUTS, LAW_OUTPUTS, Law, LAWS, get_law, register  # noqa: F401
 from . import ctc, vsc  # noqa: F401,E402  (registration side effect)
+from . import rc, osc, imp  # noqa: F401,E402  (baseline laws, docs/baselines.md)
 
 __all__ = ["Law", "LAWS", "LAW_INPUTS", "LAW_OUTPUTS", "get_law", "register"]
