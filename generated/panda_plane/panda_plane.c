@@ -117,6 +117,43 @@ void panda_plane_default_params(panda_plane_params* p) {
   p->phi1[4] = 0;
   p->phi1[5] = 0;
   p->phi2[0] = 0;
+  p->Kp_rc[0] = 1000;
+  p->Kp_rc[1] = 450;
+  p->Kp_rc[2] = 40;
+  p->Kp_rc[3] = 15;
+  p->Kp_rc[4] = 0.69999999999999996;
+  p->Kp_rc[5] = 4;
+  p->Kd_rc[0] = 200;
+  p->Kd_rc[1] = 90;
+  p->Kd_rc[2] = 8;
+  p->Kd_rc[3] = 3;
+  p->Kd_rc[4] = 0.14000000000000001;
+  p->Kd_rc[5] = 0.80000000000000004;
+  p->Kf_rc[0] = 0.5;
+  p->Ki_rc[0] = 20;
+  p->Kp_os[0] = 100;
+  p->Kp_os[1] = 100;
+  p->Kp_os[2] = 100;
+  p->Kp_os[3] = 100;
+  p->Kp_os[4] = 100;
+  p->Kp_os[5] = 100;
+  p->Kd_os[0] = 20;
+  p->Kd_os[1] = 20;
+  p->Kd_os[2] = 20;
+  p->Kd_os[3] = 20;
+  p->Kd_os[4] = 20;
+  p->Kd_os[5] = 20;
+  p->Kf_os[0] = 0.5;
+  p->Ki_os[0] = 20;
+  p->Kn_os[0] = 10;
+  p->Kn_os[1] = 10;
+  p->Kn_os[2] = 10;
+  p->Kn_os[3] = 10;
+  p->Kn_os[4] = 10;
+  p->Kn_os[5] = 10;
+  p->M_imp[0] = 5;
+  p->D_imp[0] = 141;
+  p->K_imp[0] = 1000;
   p->validated_tag = 0;
   memset(p->validated, 0, sizeof p->validated);
   if (panda_plane_check_params(p) == PANDA_PLANE_OK) params_stamp(p);
@@ -134,6 +171,18 @@ int panda_plane_check_params(const panda_plane_params* p) {
   if (!all_finite(p->Ks2, 1)) return PANDA_PLANE_ERR_NONFINITE;
   if (!all_finite(p->phi1, 6)) return PANDA_PLANE_ERR_NONFINITE;
   if (!all_finite(p->phi2, 1)) return PANDA_PLANE_ERR_NONFINITE;
+  if (!all_finite(p->Kp_rc, 6)) return PANDA_PLANE_ERR_NONFINITE;
+  if (!all_finite(p->Kd_rc, 6)) return PANDA_PLANE_ERR_NONFINITE;
+  if (!all_finite(p->Kf_rc, 1)) return PANDA_PLANE_ERR_NONFINITE;
+  if (!all_finite(p->Ki_rc, 1)) return PANDA_PLANE_ERR_NONFINITE;
+  if (!all_finite(p->Kp_os, 6)) return PANDA_PLANE_ERR_NONFINITE;
+  if (!all_finite(p->Kd_os, 6)) return PANDA_PLANE_ERR_NONFINITE;
+  if (!all_finite(p->Kf_os, 1)) return PANDA_PLANE_ERR_NONFINITE;
+  if (!all_finite(p->Ki_os, 1)) return PANDA_PLANE_ERR_NONFINITE;
+  if (!all_finite(p->Kn_os, 6)) return PANDA_PLANE_ERR_NONFINITE;
+  if (!all_finite(p->M_imp, 1)) return PANDA_PLANE_ERR_NONFINITE;
+  if (!all_finite(p->D_imp, 1)) return PANDA_PLANE_ERR_NONFINITE;
+  if (!all_finite(p->K_imp, 1)) return PANDA_PLANE_ERR_NONFINITE;
   for (i = 0; i < 6; ++i) if (p->K1[i] <= 0) return PANDA_PLANE_ERR_PARAM;
   for (i = 0; i < 6; ++i) if (p->K2[i] <= 0) return PANDA_PLANE_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->K3[i] <= 0) return PANDA_PLANE_ERR_PARAM;
@@ -141,6 +190,18 @@ int panda_plane_check_params(const panda_plane_params* p) {
   for (i = 0; i < 1; ++i) if (p->Ks2[i] <= 0) return PANDA_PLANE_ERR_PARAM;
   for (i = 0; i < 6; ++i) if (p->phi1[i] < 0) return PANDA_PLANE_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->phi2[i] < 0) return PANDA_PLANE_ERR_PARAM;
+  for (i = 0; i < 6; ++i) if (p->Kp_rc[i] <= 0) return PANDA_PLANE_ERR_PARAM;
+  for (i = 0; i < 6; ++i) if (p->Kd_rc[i] <= 0) return PANDA_PLANE_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->Kf_rc[i] < 0) return PANDA_PLANE_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->Ki_rc[i] < 0) return PANDA_PLANE_ERR_PARAM;
+  for (i = 0; i < 6; ++i) if (p->Kp_os[i] <= 0) return PANDA_PLANE_ERR_PARAM;
+  for (i = 0; i < 6; ++i) if (p->Kd_os[i] <= 0) return PANDA_PLANE_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->Kf_os[i] < 0) return PANDA_PLANE_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->Ki_os[i] < 0) return PANDA_PLANE_ERR_PARAM;
+  for (i = 0; i < 6; ++i) if (p->Kn_os[i] < 0) return PANDA_PLANE_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->M_imp[i] <= 0) return PANDA_PLANE_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->D_imp[i] <= 0) return PANDA_PLANE_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->K_imp[i] <= 0) return PANDA_PLANE_ERR_PARAM;
   return PANDA_PLANE_OK;
 }
 
@@ -282,6 +343,42 @@ static int call_vsc_init(const real** arg, real** res) {
   return panda_plane_kern_vsc_init(arg, res, iw, w, 0) ? PANDA_PLANE_ERR_KERNEL : PANDA_PLANE_OK;
 }
 
+static int call_rc(const real** arg, real** res) {
+  int iw[panda_plane_kern_rc_SZ_IW + 1];
+  real w[panda_plane_kern_rc_SZ_W + 1];
+  return panda_plane_kern_rc(arg, res, iw, w, 0) ? PANDA_PLANE_ERR_KERNEL : PANDA_PLANE_OK;
+}
+
+static int call_rc_init(const real** arg, real** res) {
+  int iw[panda_plane_kern_rc_init_SZ_IW + 1];
+  real w[panda_plane_kern_rc_init_SZ_W + 1];
+  return panda_plane_kern_rc_init(arg, res, iw, w, 0) ? PANDA_PLANE_ERR_KERNEL : PANDA_PLANE_OK;
+}
+
+static int call_osc(const real** arg, real** res) {
+  int iw[panda_plane_kern_osc_SZ_IW + 1];
+  real w[panda_plane_kern_osc_SZ_W + 1];
+  return panda_plane_kern_osc(arg, res, iw, w, 0) ? PANDA_PLANE_ERR_KERNEL : PANDA_PLANE_OK;
+}
+
+static int call_osc_init(const real** arg, real** res) {
+  int iw[panda_plane_kern_osc_init_SZ_IW + 1];
+  real w[panda_plane_kern_osc_init_SZ_W + 1];
+  return panda_plane_kern_osc_init(arg, res, iw, w, 0) ? PANDA_PLANE_ERR_KERNEL : PANDA_PLANE_OK;
+}
+
+static int call_imp(const real** arg, real** res) {
+  int iw[panda_plane_kern_imp_SZ_IW + 1];
+  real w[panda_plane_kern_imp_SZ_W + 1];
+  return panda_plane_kern_imp(arg, res, iw, w, 0) ? PANDA_PLANE_ERR_KERNEL : PANDA_PLANE_OK;
+}
+
+static int call_imp_init(const real** arg, real** res) {
+  int iw[panda_plane_kern_imp_init_SZ_IW + 1];
+  real w[panda_plane_kern_imp_init_SZ_W + 1];
+  return panda_plane_kern_imp_init(arg, res, iw, w, 0) ? PANDA_PLANE_ERR_KERNEL : PANDA_PLANE_OK;
+}
+
 static int call_refs(const real** arg, real** res) {
   int iw[panda_plane_kern_refs_SZ_IW + 1];
   real w[panda_plane_kern_refs_SZ_W + 1];
@@ -365,6 +462,18 @@ static int law_ctc(const panda_plane_params* p, const real* x, const real* q, co
   arg[16] = p->Ks2;
   arg[17] = p->phi1;
   arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
   res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
   st = call_ctc(arg, res);
   if (st) return st;
@@ -398,6 +507,18 @@ static int law_ctc_desired(const panda_plane_params* p, const real* x, const rea
   arg[16] = p->Ks2;
   arg[17] = p->phi1;
   arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
   res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
   st = call_ctc_desired(arg, res);
   if (st) return st;
@@ -431,8 +552,155 @@ static int law_vsc(const panda_plane_params* p, const real* x, const real* q, co
   arg[16] = p->Ks2;
   arg[17] = p->phi1;
   arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
   res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
   st = call_vsc(arg, res);
+  if (st) return st;
+  if (!(rcond >= (real)PANDA_PLANE_RCOND_MIN)) return PANDA_PLANE_ERR_SINGULAR;
+  return PANDA_PLANE_OK;
+}
+
+/* Raibert-Craig hybrid control: PD motion, PI force, Jacobian-transpose torques, c(q, q') compensation */
+static int law_rc(const panda_plane_params* p, const real* x, const real* q, const real* qdot,
+                     const real* lam, const panda_plane_ref* ref, real dt, real* u, real* x_next, real* sigma) {
+  const real* arg[panda_plane_kern_rc_SZ_ARG];
+  real* res[panda_plane_kern_rc_SZ_RES];
+  real rcond = 0;
+  int st;
+  arg[0] = q;
+  arg[1] = qdot;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
+  arg[12] = p->K3;
+  arg[13] = p->As1;
+  arg[14] = p->As2;
+  arg[15] = p->Ks1;
+  arg[16] = p->Ks2;
+  arg[17] = p->phi1;
+  arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
+  res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
+  st = call_rc(arg, res);
+  if (st) return st;
+  if (!(rcond >= (real)PANDA_PLANE_RCOND_MIN)) return PANDA_PLANE_ERR_SINGULAR;
+  return PANDA_PLANE_OK;
+}
+
+/* Khatib operational-space hybrid control: decoupled PD motion, PI force, null-space damping */
+static int law_osc(const panda_plane_params* p, const real* x, const real* q, const real* qdot,
+                     const real* lam, const panda_plane_ref* ref, real dt, real* u, real* x_next, real* sigma) {
+  const real* arg[panda_plane_kern_osc_SZ_ARG];
+  real* res[panda_plane_kern_osc_SZ_RES];
+  real rcond = 0;
+  int st;
+  arg[0] = q;
+  arg[1] = qdot;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
+  arg[12] = p->K3;
+  arg[13] = p->As1;
+  arg[14] = p->As2;
+  arg[15] = p->Ks1;
+  arg[16] = p->Ks2;
+  arg[17] = p->phi1;
+  arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
+  res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
+  st = call_osc(arg, res);
+  if (st) return st;
+  if (!(rcond >= (real)PANDA_PLANE_RCOND_MIN)) return PANDA_PLANE_ERR_SINGULAR;
+  return PANDA_PLANE_OK;
+}
+
+/* impedance/admittance control: target mass-damper-spring, force through a set-point offset */
+static int law_imp(const panda_plane_params* p, const real* x, const real* q, const real* qdot,
+                     const real* lam, const panda_plane_ref* ref, real dt, real* u, real* x_next, real* sigma) {
+  const real* arg[panda_plane_kern_imp_SZ_ARG];
+  real* res[panda_plane_kern_imp_SZ_RES];
+  real rcond = 0;
+  int st;
+  arg[0] = q;
+  arg[1] = qdot;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
+  arg[12] = p->K3;
+  arg[13] = p->As1;
+  arg[14] = p->As2;
+  arg[15] = p->Ks1;
+  arg[16] = p->Ks2;
+  arg[17] = p->phi1;
+  arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
+  res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
+  st = call_imp(arg, res);
   if (st) return st;
   if (!(rcond >= (real)PANDA_PLANE_RCOND_MIN)) return PANDA_PLANE_ERR_SINGULAR;
   return PANDA_PLANE_OK;
@@ -444,6 +712,9 @@ static int law_eval(int law, const panda_plane_params* p, const real* x, const r
     case PANDA_PLANE_LAW_CTC: return law_ctc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
     case PANDA_PLANE_LAW_CTC_DESIRED: return law_ctc_desired(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
     case PANDA_PLANE_LAW_VSC: return law_vsc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
+    case PANDA_PLANE_LAW_RC: return law_rc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
+    case PANDA_PLANE_LAW_OSC: return law_osc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
+    case PANDA_PLANE_LAW_IMP: return law_imp(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
     default: return PANDA_PLANE_ERR_LAW;
   }
 }
@@ -453,6 +724,9 @@ static int law_nx(int law) {
     case PANDA_PLANE_LAW_CTC: return 0;
     case PANDA_PLANE_LAW_CTC_DESIRED: return 0;
     case PANDA_PLANE_LAW_VSC: return 8;
+    case PANDA_PLANE_LAW_RC: return 1;
+    case PANDA_PLANE_LAW_OSC: return 1;
+    case PANDA_PLANE_LAW_IMP: return 2;
     default: return -1;
   }
 }
@@ -462,6 +736,9 @@ static int law_uses_lam(int law) {
     case PANDA_PLANE_LAW_CTC: return 0;
     case PANDA_PLANE_LAW_CTC_DESIRED: return 0;
     case PANDA_PLANE_LAW_VSC: return 1;
+    case PANDA_PLANE_LAW_RC: return 1;
+    case PANDA_PLANE_LAW_OSC: return 1;
+    case PANDA_PLANE_LAW_IMP: return 1;
     default: return 0;
   }
 }
@@ -498,7 +775,7 @@ int panda_plane_ctc(const panda_plane_params* p, const real* q, const real* qdot
 
 int panda_plane_law_reset(int law, const panda_plane_params* p, panda_plane_state* s, const real* q,
                  const real* qdot, const real* lam, const real* sigma0) {
-  const real* arg[13];
+  const real* arg[25];
   real* res[1];
   real x_[NXMAX], zero[NSIGMA];
   int st = PANDA_PLANE_OK, nx, i;
@@ -524,11 +801,26 @@ int panda_plane_law_reset(int law, const panda_plane_params* p, panda_plane_stat
   arg[10] = p->Ks2;
   arg[11] = p->phi1;
   arg[12] = p->phi2;
+  arg[13] = p->Kp_rc;
+  arg[14] = p->Kd_rc;
+  arg[15] = p->Kf_rc;
+  arg[16] = p->Ki_rc;
+  arg[17] = p->Kp_os;
+  arg[18] = p->Kd_os;
+  arg[19] = p->Kf_os;
+  arg[20] = p->Ki_os;
+  arg[21] = p->Kn_os;
+  arg[22] = p->M_imp;
+  arg[23] = p->D_imp;
+  arg[24] = p->K_imp;
   res[0] = x_;
   switch (law) {
     case PANDA_PLANE_LAW_CTC: st = call_ctc_init(arg, res); break;
     case PANDA_PLANE_LAW_CTC_DESIRED: st = call_ctc_desired_init(arg, res); break;
     case PANDA_PLANE_LAW_VSC: st = call_vsc_init(arg, res); break;
+    case PANDA_PLANE_LAW_RC: st = call_rc_init(arg, res); break;
+    case PANDA_PLANE_LAW_OSC: st = call_osc_init(arg, res); break;
+    case PANDA_PLANE_LAW_IMP: st = call_imp_init(arg, res); break;
     default: return PANDA_PLANE_ERR_LAW;
   }
   if (st) return st;

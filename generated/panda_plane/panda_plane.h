@@ -31,7 +31,7 @@ typedef double panda_plane_real;
 
 /* X-macros over the fields of the parameter structs, for generic C code (serialisation,
  * logging, test harnesses): X(name, number of entries). */
-#define PANDA_PLANE_PARAMS_FIELDS(X) X(K1, 6) X(K2, 6) X(K3, 1) X(As1, 36) X(As2, 1) X(Ks1, 6) X(Ks2, 1) X(phi1, 6) X(phi2, 1) 
+#define PANDA_PLANE_PARAMS_FIELDS(X) X(K1, 6) X(K2, 6) X(K3, 1) X(As1, 36) X(As2, 1) X(Ks1, 6) X(Ks2, 1) X(phi1, 6) X(phi2, 1) X(Kp_rc, 6) X(Kd_rc, 6) X(Kf_rc, 1) X(Ki_rc, 1) X(Kp_os, 6) X(Kd_os, 6) X(Kf_os, 1) X(Ki_os, 1) X(Kn_os, 6) X(M_imp, 1) X(D_imp, 1) X(K_imp, 1) 
 #define PANDA_PLANE_PLANT_REAL_FIELDS(X) X(mass_scale, 7) X(payload, 1) X(viscous, 7) X(coulomb, 7) X(coulomb_vel, 1) X(alpha, 1) X(beta, 1) X(contact_stiffness, 1) X(contact_damping, 1) X(surface_mu, 1) X(surface_viscous, 1) X(surface_slip_vel, 1) X(torque_limit, 7) X(lam_noise, 1) 
 #define PANDA_PLANE_PLANT_ULONG_FIELDS(X) X(seed) 
 #define PANDA_PLANE_NSTATUS 10   /* status codes are 0 .. PANDA_PLANE_NSTATUS - 1 */
@@ -61,12 +61,18 @@ const char* panda_plane_status_string(int status);
 enum {
   PANDA_PLANE_LAW_CTC = 0,   /* computed-torque hybrid law (30), (31), (39), measured-velocity force feed-forward (state 0) */
   PANDA_PLANE_LAW_CTC_DESIRED = 1,   /* computed-torque hybrid law with the paper's desired-velocity force feed-forward (31) (state 0) */
-  PANDA_PLANE_LAW_VSC = 2   /* dynamic-compensator variable-structure law (42)-(54), reaching law (51) (state 8) */
+  PANDA_PLANE_LAW_VSC = 2,   /* dynamic-compensator variable-structure law (42)-(54), reaching law (51) (state 8) */
+  PANDA_PLANE_LAW_RC = 3,   /* Raibert-Craig hybrid control: PD motion, PI force, Jacobian-transpose torques, c(q, q') compensation (state 1) */
+  PANDA_PLANE_LAW_OSC = 4,   /* Khatib operational-space hybrid control: decoupled PD motion, PI force, null-space damping (state 1) */
+  PANDA_PLANE_LAW_IMP = 5   /* impedance/admittance control: target mass-damper-spring, force through a set-point offset (state 2) */
 };
-#define PANDA_PLANE_NLAWS 3
+#define PANDA_PLANE_NLAWS 6
 #define PANDA_PLANE_NX_CTC 0
 #define PANDA_PLANE_NX_CTC_DESIRED 0
 #define PANDA_PLANE_NX_VSC 8
+#define PANDA_PLANE_NX_RC 1
+#define PANDA_PLANE_NX_OSC 1
+#define PANDA_PLANE_NX_IMP 2
 
 /* Run-time gains (defaults from the task file: panda_plane_default_params).
  * The gains are validated once, when they are set, not at every control step:
@@ -89,8 +95,20 @@ typedef struct {
   panda_plane_real Ks2[1];   /* switching gain of the force channels [1/s] */
   panda_plane_real phi1[6];   /* boundary-layer width of the motion channels (0 = pure sgn) [1] */
   panda_plane_real phi2[1];   /* boundary-layer width of the force channels (0 = pure sgn) [1] */
+  panda_plane_real Kp_rc[6];   /* rc: motion stiffness, task force -Kp_rc e - Kd_rc e' through S1^T [N/m or N m/rad] */
+  panda_plane_real Kd_rc[6];   /* rc: motion damping [N s/m or N m s/rad] */
+  panda_plane_real Kf_rc[1];   /* rc: proportional force gain, lamc = lamd + Kf (lamd - lam) + Ki int(lamd - lam) (< 1 on a stiff contact) [1] */
+  panda_plane_real Ki_rc[1];   /* rc: integral force gain [1/s] */
+  panda_plane_real Kp_os[6];   /* osc: motion stiffness, e'' + Kd_os e' + Kp_os e = 0 [1/s^2] */
+  panda_plane_real Kd_os[6];   /* osc: motion damping [1/s] */
+  panda_plane_real Kf_os[1];   /* osc: proportional force gain (< 1 on a stiff contact) [1] */
+  panda_plane_real Ki_os[1];   /* osc: integral force gain [1/s] */
+  panda_plane_real Kn_os[6];   /* osc: null-space damping of the joint-type (self-motion) coordinates [1/s] */
+  panda_plane_real M_imp[1];   /* imp: target mass (> half the contact-direction inertia A^-1) [kg or kg m^2] */
+  panda_plane_real D_imp[1];   /* imp: target damping [N s/m or N m s/rad] */
+  panda_plane_real K_imp[1];   /* imp: target stiffness; set-point offset lamd / K_imp into the surface [N/m or N m/rad] */
   /* not gains: the copy of the gains validated by panda_plane_set_params / _default_params */
-  panda_plane_real validated[64];
+  panda_plane_real validated[101];
   uint64_t validated_tag;
 } panda_plane_params;
 

@@ -31,6 +31,11 @@ extern "C" {
 /* Add prefix to internal symbols */
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
+#define casadi_f10 CASADI_PREFIX(f10)
+#define casadi_f11 CASADI_PREFIX(f11)
+#define casadi_f12 CASADI_PREFIX(f12)
+#define casadi_f13 CASADI_PREFIX(f13)
+#define casadi_f14 CASADI_PREFIX(f14)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -38,6 +43,7 @@ extern "C" {
 #define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_f8 CASADI_PREFIX(f8)
+#define casadi_f9 CASADI_PREFIX(f9)
 #define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_fmin CASADI_PREFIX(fmin)
@@ -97,7 +103,7 @@ static const casadi_int casadi_s1[3] = {1, 1, 1};
 static const casadi_int casadi_s2[3] = {0, 1, 1};
 static const casadi_int casadi_s3[3] = {3, 1, 1};
 
-/* planar2_wall_kern_ctc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(u[2],xdot[0],x_next[0],sigma[0],rcond) */
+/* planar2_wall_kern_ctc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[0],x_next[0],sigma[0],rcond) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -261,7 +267,7 @@ void planar2_wall_kern_ctc_incref(void) {
 void planar2_wall_kern_ctc_decref(void) {
 }
 
-casadi_int planar2_wall_kern_ctc_n_in(void) { return 19;}
+casadi_int planar2_wall_kern_ctc_n_in(void) { return 31;}
 
 casadi_int planar2_wall_kern_ctc_n_out(void) { return 5;}
 
@@ -294,6 +300,18 @@ const char* planar2_wall_kern_ctc_name_in(casadi_int i) {
     case 16: return "Ks2";
     case 17: return "phi1";
     case 18: return "phi2";
+    case 19: return "Kp_rc";
+    case 20: return "Kd_rc";
+    case 21: return "Kf_rc";
+    case 22: return "Ki_rc";
+    case 23: return "Kp_os";
+    case 24: return "Kd_os";
+    case 25: return "Kf_os";
+    case 26: return "Ki_os";
+    case 27: return "Kn_os";
+    case 28: return "M_imp";
+    case 29: return "D_imp";
+    case 30: return "K_imp";
     default: return 0;
   }
 }
@@ -332,6 +350,18 @@ const casadi_int* planar2_wall_kern_ctc_sparsity_in(casadi_int i) {
     case 16: return casadi_s1;
     case 17: return casadi_s1;
     case 18: return casadi_s1;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
+    case 25: return casadi_s1;
+    case 26: return casadi_s1;
+    case 27: return casadi_s1;
+    case 28: return casadi_s1;
+    case 29: return casadi_s1;
+    case 30: return casadi_s1;
     default: return 0;
   }
 }
@@ -350,7 +380,7 @@ const casadi_int* planar2_wall_kern_ctc_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_ctc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 19;
+  if (sz_arg) *sz_arg = 31;
   if (sz_res) *sz_res = 5;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -359,14 +389,14 @@ int planar2_wall_kern_ctc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 
 int planar2_wall_kern_ctc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 19*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 5*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_ctc_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(x0[0]) */
+/* planar2_wall_kern_ctc_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(x0[0]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
@@ -390,7 +420,7 @@ void planar2_wall_kern_ctc_init_incref(void) {
 void planar2_wall_kern_ctc_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_ctc_init_n_in(void) { return 13;}
+casadi_int planar2_wall_kern_ctc_init_n_in(void) { return 25;}
 
 casadi_int planar2_wall_kern_ctc_init_n_out(void) { return 1;}
 
@@ -417,6 +447,18 @@ const char* planar2_wall_kern_ctc_init_name_in(casadi_int i) {
     case 10: return "Ks2";
     case 11: return "phi1";
     case 12: return "phi2";
+    case 13: return "Kp_rc";
+    case 14: return "Kd_rc";
+    case 15: return "Kf_rc";
+    case 16: return "Ki_rc";
+    case 17: return "Kp_os";
+    case 18: return "Kd_os";
+    case 19: return "Kf_os";
+    case 20: return "Ki_os";
+    case 21: return "Kn_os";
+    case 22: return "M_imp";
+    case 23: return "D_imp";
+    case 24: return "K_imp";
     default: return 0;
   }
 }
@@ -445,6 +487,18 @@ const casadi_int* planar2_wall_kern_ctc_init_sparsity_in(casadi_int i) {
     case 10: return casadi_s1;
     case 11: return casadi_s1;
     case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s1;
+    case 18: return casadi_s1;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
     default: return 0;
   }
 }
@@ -459,7 +513,7 @@ const casadi_int* planar2_wall_kern_ctc_init_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_ctc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 13;
+  if (sz_arg) *sz_arg = 25;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -468,14 +522,14 @@ int planar2_wall_kern_ctc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casa
 
 int planar2_wall_kern_ctc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_ctc_desired:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(u[2],xdot[0],x_next[0],sigma[0],rcond) */
+/* planar2_wall_kern_ctc_desired:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[0],x_next[0],sigma[0],rcond) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -689,7 +743,7 @@ void planar2_wall_kern_ctc_desired_incref(void) {
 void planar2_wall_kern_ctc_desired_decref(void) {
 }
 
-casadi_int planar2_wall_kern_ctc_desired_n_in(void) { return 19;}
+casadi_int planar2_wall_kern_ctc_desired_n_in(void) { return 31;}
 
 casadi_int planar2_wall_kern_ctc_desired_n_out(void) { return 5;}
 
@@ -722,6 +776,18 @@ const char* planar2_wall_kern_ctc_desired_name_in(casadi_int i) {
     case 16: return "Ks2";
     case 17: return "phi1";
     case 18: return "phi2";
+    case 19: return "Kp_rc";
+    case 20: return "Kd_rc";
+    case 21: return "Kf_rc";
+    case 22: return "Ki_rc";
+    case 23: return "Kp_os";
+    case 24: return "Kd_os";
+    case 25: return "Kf_os";
+    case 26: return "Ki_os";
+    case 27: return "Kn_os";
+    case 28: return "M_imp";
+    case 29: return "D_imp";
+    case 30: return "K_imp";
     default: return 0;
   }
 }
@@ -760,6 +826,18 @@ const casadi_int* planar2_wall_kern_ctc_desired_sparsity_in(casadi_int i) {
     case 16: return casadi_s1;
     case 17: return casadi_s1;
     case 18: return casadi_s1;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
+    case 25: return casadi_s1;
+    case 26: return casadi_s1;
+    case 27: return casadi_s1;
+    case 28: return casadi_s1;
+    case 29: return casadi_s1;
+    case 30: return casadi_s1;
     default: return 0;
   }
 }
@@ -778,7 +856,7 @@ const casadi_int* planar2_wall_kern_ctc_desired_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_ctc_desired_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 19;
+  if (sz_arg) *sz_arg = 31;
   if (sz_res) *sz_res = 5;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -787,14 +865,14 @@ int planar2_wall_kern_ctc_desired_work(casadi_int *sz_arg, casadi_int* sz_res, c
 
 int planar2_wall_kern_ctc_desired_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 19*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 5*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_ctc_desired_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(x0[0]) */
+/* planar2_wall_kern_ctc_desired_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(x0[0]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
@@ -818,7 +896,7 @@ void planar2_wall_kern_ctc_desired_init_incref(void) {
 void planar2_wall_kern_ctc_desired_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_ctc_desired_init_n_in(void) { return 13;}
+casadi_int planar2_wall_kern_ctc_desired_init_n_in(void) { return 25;}
 
 casadi_int planar2_wall_kern_ctc_desired_init_n_out(void) { return 1;}
 
@@ -845,6 +923,18 @@ const char* planar2_wall_kern_ctc_desired_init_name_in(casadi_int i) {
     case 10: return "Ks2";
     case 11: return "phi1";
     case 12: return "phi2";
+    case 13: return "Kp_rc";
+    case 14: return "Kd_rc";
+    case 15: return "Kf_rc";
+    case 16: return "Ki_rc";
+    case 17: return "Kp_os";
+    case 18: return "Kd_os";
+    case 19: return "Kf_os";
+    case 20: return "Ki_os";
+    case 21: return "Kn_os";
+    case 22: return "M_imp";
+    case 23: return "D_imp";
+    case 24: return "K_imp";
     default: return 0;
   }
 }
@@ -873,6 +963,18 @@ const casadi_int* planar2_wall_kern_ctc_desired_init_sparsity_in(casadi_int i) {
     case 10: return casadi_s1;
     case 11: return casadi_s1;
     case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s1;
+    case 18: return casadi_s1;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
     default: return 0;
   }
 }
@@ -887,7 +989,7 @@ const casadi_int* planar2_wall_kern_ctc_desired_init_sparsity_out(casadi_int i) 
 
 int planar2_wall_kern_ctc_desired_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 13;
+  if (sz_arg) *sz_arg = 25;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -896,14 +998,14 @@ int planar2_wall_kern_ctc_desired_init_work(casadi_int *sz_arg, casadi_int* sz_r
 
 int planar2_wall_kern_ctc_desired_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_vsc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[3],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(u[2],xdot[3],x_next[3],sigma[2],rcond) */
+/* planar2_wall_kern_vsc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[3],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[3],x_next[3],sigma[2],rcond) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1133,7 +1235,7 @@ void planar2_wall_kern_vsc_incref(void) {
 void planar2_wall_kern_vsc_decref(void) {
 }
 
-casadi_int planar2_wall_kern_vsc_n_in(void) { return 19;}
+casadi_int planar2_wall_kern_vsc_n_in(void) { return 31;}
 
 casadi_int planar2_wall_kern_vsc_n_out(void) { return 5;}
 
@@ -1166,6 +1268,18 @@ const char* planar2_wall_kern_vsc_name_in(casadi_int i) {
     case 16: return "Ks2";
     case 17: return "phi1";
     case 18: return "phi2";
+    case 19: return "Kp_rc";
+    case 20: return "Kd_rc";
+    case 21: return "Kf_rc";
+    case 22: return "Ki_rc";
+    case 23: return "Kp_os";
+    case 24: return "Kd_os";
+    case 25: return "Kf_os";
+    case 26: return "Ki_os";
+    case 27: return "Kn_os";
+    case 28: return "M_imp";
+    case 29: return "D_imp";
+    case 30: return "K_imp";
     default: return 0;
   }
 }
@@ -1204,6 +1318,18 @@ const casadi_int* planar2_wall_kern_vsc_sparsity_in(casadi_int i) {
     case 16: return casadi_s1;
     case 17: return casadi_s1;
     case 18: return casadi_s1;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
+    case 25: return casadi_s1;
+    case 26: return casadi_s1;
+    case 27: return casadi_s1;
+    case 28: return casadi_s1;
+    case 29: return casadi_s1;
+    case 30: return casadi_s1;
     default: return 0;
   }
 }
@@ -1222,7 +1348,7 @@ const casadi_int* planar2_wall_kern_vsc_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_vsc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 19;
+  if (sz_arg) *sz_arg = 31;
   if (sz_res) *sz_res = 5;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1231,14 +1357,14 @@ int planar2_wall_kern_vsc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 
 int planar2_wall_kern_vsc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 19*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 5*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_vsc_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(x0[3]) */
+/* planar2_wall_kern_vsc_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(x0[3]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
@@ -1288,7 +1414,7 @@ void planar2_wall_kern_vsc_init_incref(void) {
 void planar2_wall_kern_vsc_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_vsc_init_n_in(void) { return 13;}
+casadi_int planar2_wall_kern_vsc_init_n_in(void) { return 25;}
 
 casadi_int planar2_wall_kern_vsc_init_n_out(void) { return 1;}
 
@@ -1315,6 +1441,18 @@ const char* planar2_wall_kern_vsc_init_name_in(casadi_int i) {
     case 10: return "Ks2";
     case 11: return "phi1";
     case 12: return "phi2";
+    case 13: return "Kp_rc";
+    case 14: return "Kd_rc";
+    case 15: return "Kf_rc";
+    case 16: return "Ki_rc";
+    case 17: return "Kp_os";
+    case 18: return "Kd_os";
+    case 19: return "Kf_os";
+    case 20: return "Ki_os";
+    case 21: return "Kn_os";
+    case 22: return "M_imp";
+    case 23: return "D_imp";
+    case 24: return "K_imp";
     default: return 0;
   }
 }
@@ -1343,6 +1481,18 @@ const casadi_int* planar2_wall_kern_vsc_init_sparsity_in(casadi_int i) {
     case 10: return casadi_s1;
     case 11: return casadi_s1;
     case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s1;
+    case 18: return casadi_s1;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
     default: return 0;
   }
 }
@@ -1357,7 +1507,7 @@ const casadi_int* planar2_wall_kern_vsc_init_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_vsc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 13;
+  if (sz_arg) *sz_arg = 25;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1366,7 +1516,1349 @@ int planar2_wall_kern_vsc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casa
 
 int planar2_wall_kern_vsc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar2_wall_kern_rc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x,dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot,x_next,sigma[0],rcond) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16;
+  a00=4.9050000000000002e+00;
+  a01=arg[0]? arg[0][0] : 0;
+  a02=cos(a01);
+  a00=(a00*a02);
+  a03=5.0000000000000000e-01;
+  a04=arg[0]? arg[0][1] : 0;
+  a05=cos(a04);
+  a06=9.8100000000000005e+00;
+  a07=(a06*a02);
+  a08=(a05*a07);
+  a04=sin(a04);
+  a01=sin(a01);
+  a06=(a06*a01);
+  a09=(a04*a06);
+  a08=(a08-a09);
+  a09=arg[1]? arg[1][0] : 0;
+  a10=(a04*a09);
+  a11=arg[1]? arg[1][1] : 0;
+  a12=(a10*a11);
+  a08=(a08-a12);
+  a12=(a03*a08);
+  a13=(a05*a09);
+  a14=(a09+a11);
+  a03=(a03*a14);
+  a03=(a13+a03);
+  a15=(a10*a03);
+  a16=(a13*a10);
+  a15=(a15-a16);
+  a12=(a12+a15);
+  a06=(a05*a06);
+  a07=(a04*a07);
+  a06=(a06+a07);
+  a13=(a13*a11);
+  a06=(a06+a13);
+  a03=(a14*a03);
+  a06=(a06-a03);
+  a06=(a04*a06);
+  a14=(a14*a10);
+  a08=(a08+a14);
+  a08=(a05*a08);
+  a06=(a06+a08);
+  a06=(a12+a06);
+  a00=(a00+a06);
+  a06=(a02*a05);
+  a08=(a01*a04);
+  a06=(a06-a08);
+  a08=(a02+a06);
+  a14=arg[19]? arg[19][0] : 0;
+  a05=(a01*a05);
+  a02=(a02*a04);
+  a05=(a05+a02);
+  a01=(a01+a05);
+  a02=arg[3]? arg[3][0] : 0;
+  a02=(a01-a02);
+  a14=(a14*a02);
+  a02=arg[20]? arg[20][0] : 0;
+  a09=(a08*a09);
+  a11=(a06*a11);
+  a09=(a09+a11);
+  a11=arg[4]? arg[4][0] : 0;
+  a09=(a09-a11);
+  a02=(a02*a09);
+  a14=(a14+a02);
+  a02=(a08*a14);
+  a00=(a00-a02);
+  a02=arg[6]? arg[6][0] : 0;
+  a09=arg[21]? arg[21][0] : 0;
+  a11=arg[2]? arg[2][0] : 0;
+  a11=(a02-a11);
+  a09=(a09*a11);
+  a02=(a02+a09);
+  a09=arg[22]? arg[22][0] : 0;
+  a04=arg[8]? arg[8][0] : 0;
+  a09=(a09*a04);
+  a02=(a02+a09);
+  a09=(a01*a02);
+  a00=(a00-a09);
+  if (res[0]!=0) res[0][0]=a00;
+  a14=(a06*a14);
+  a12=(a12-a14);
+  a02=(a05*a02);
+  a12=(a12-a02);
+  if (res[0]!=0) res[0][1]=a12;
+  if (res[1]!=0) res[1][0]=a11;
+  a12=arg[9]? arg[9][0] : 0;
+  a12=(a12*a11);
+  a04=(a04+a12);
+  if (res[2]!=0) res[2][0]=a04;
+  a04=2.;
+  a12=0.;
+  a12=(a12<=a08);
+  a12=(2.*a12);
+  a11=1.;
+  a12=(a12-a11);
+  a11=casadi_sq(a01);
+  a02=casadi_sq(a08);
+  a02=(a11+a02);
+  a02=sqrt(a02);
+  a12=(a12*a02);
+  a12=(a08+a12);
+  a02=casadi_sq(a12);
+  a02=(a02+a11);
+  a04=(a04/a02);
+  a02=(a12*a08);
+  a02=(a02+a11);
+  a02=(a04*a02);
+  a02=(a02*a12);
+  a08=(a08-a02);
+  a08=casadi_fabs(a08);
+  a12=(a12*a06);
+  a06=(a01*a05);
+  a12=(a12+a06);
+  a04=(a04*a12);
+  a04=(a04*a01);
+  a05=(a05-a04);
+  a05=casadi_fabs(a05);
+  a04=casadi_fmin(a08,a05);
+  a08=casadi_fmax(a08,a05);
+  a04=(a04/a08);
+  if (res[4]!=0) res[4][0]=a04;
+  return 0;
+}
+
+int planar2_wall_kern_rc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f6(arg, res, iw, w, mem);
+}
+
+int planar2_wall_kern_rc_checkout(void) {
+  return 0;
+}
+
+void planar2_wall_kern_rc_release(int mem) {
+  (void)mem;
+}
+
+void planar2_wall_kern_rc_incref(void) {
+}
+
+void planar2_wall_kern_rc_decref(void) {
+}
+
+casadi_int planar2_wall_kern_rc_n_in(void) { return 31;}
+
+casadi_int planar2_wall_kern_rc_n_out(void) { return 5;}
+
+casadi_real planar2_wall_kern_rc_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_rc_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "lam";
+    case 3: return "z1d";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
+    case 6: return "lamd";
+    case 7: return "lamd_dot";
+    case 8: return "x";
+    case 9: return "dt";
+    case 10: return "K1";
+    case 11: return "K2";
+    case 12: return "K3";
+    case 13: return "As1";
+    case 14: return "As2";
+    case 15: return "Ks1";
+    case 16: return "Ks2";
+    case 17: return "phi1";
+    case 18: return "phi2";
+    case 19: return "Kp_rc";
+    case 20: return "Kd_rc";
+    case 21: return "Kf_rc";
+    case 22: return "Ki_rc";
+    case 23: return "Kp_os";
+    case 24: return "Kd_os";
+    case 25: return "Kf_os";
+    case 26: return "Ki_os";
+    case 27: return "Kn_os";
+    case 28: return "M_imp";
+    case 29: return "D_imp";
+    case 30: return "K_imp";
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_rc_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "u";
+    case 1: return "xdot";
+    case 2: return "x_next";
+    case 3: return "sigma";
+    case 4: return "rcond";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_rc_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s1;
+    case 18: return casadi_s1;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
+    case 25: return casadi_s1;
+    case 26: return casadi_s1;
+    case 27: return casadi_s1;
+    case 28: return casadi_s1;
+    case 29: return casadi_s1;
+    case 30: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_rc_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar2_wall_kern_rc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 31;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar2_wall_kern_rc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar2_wall_kern_rc_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(x0) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0;
+  a0=0.;
+  if (res[0]!=0) res[0][0]=a0;
+  return 0;
+}
+
+int planar2_wall_kern_rc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f7(arg, res, iw, w, mem);
+}
+
+int planar2_wall_kern_rc_init_checkout(void) {
+  return 0;
+}
+
+void planar2_wall_kern_rc_init_release(int mem) {
+  (void)mem;
+}
+
+void planar2_wall_kern_rc_init_incref(void) {
+}
+
+void planar2_wall_kern_rc_init_decref(void) {
+}
+
+casadi_int planar2_wall_kern_rc_init_n_in(void) { return 25;}
+
+casadi_int planar2_wall_kern_rc_init_n_out(void) { return 1;}
+
+casadi_real planar2_wall_kern_rc_init_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_rc_init_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "lam";
+    case 3: return "sigma0";
+    case 4: return "K1";
+    case 5: return "K2";
+    case 6: return "K3";
+    case 7: return "As1";
+    case 8: return "As2";
+    case 9: return "Ks1";
+    case 10: return "Ks2";
+    case 11: return "phi1";
+    case 12: return "phi2";
+    case 13: return "Kp_rc";
+    case 14: return "Kd_rc";
+    case 15: return "Kf_rc";
+    case 16: return "Ki_rc";
+    case 17: return "Kp_os";
+    case 18: return "Kd_os";
+    case 19: return "Kf_os";
+    case 20: return "Ki_os";
+    case 21: return "Kn_os";
+    case 22: return "M_imp";
+    case 23: return "D_imp";
+    case 24: return "K_imp";
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_rc_init_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x0";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_rc_init_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s0;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s1;
+    case 18: return casadi_s1;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_rc_init_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar2_wall_kern_rc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 25;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar2_wall_kern_rc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar2_wall_kern_osc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x,dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot,x_next,sigma[0],rcond) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19;
+  a00=3.3333333333333331e-01;
+  a01=arg[5]? arg[5][0] : 0;
+  a02=arg[24]? arg[24][0] : 0;
+  a03=arg[0]? arg[0][0] : 0;
+  a04=cos(a03);
+  a05=arg[0]? arg[0][1] : 0;
+  a06=cos(a05);
+  a07=(a04*a06);
+  a03=sin(a03);
+  a05=sin(a05);
+  a08=(a03*a05);
+  a07=(a07-a08);
+  a08=(a04+a07);
+  a09=arg[1]? arg[1][0] : 0;
+  a10=(a08*a09);
+  a11=arg[1]? arg[1][1] : 0;
+  a12=(a07*a11);
+  a10=(a10+a12);
+  a12=arg[4]? arg[4][0] : 0;
+  a10=(a10-a12);
+  a02=(a02*a10);
+  a01=(a01-a02);
+  a02=arg[23]? arg[23][0] : 0;
+  a10=(a03*a06);
+  a12=(a04*a05);
+  a10=(a10+a12);
+  a12=(a03+a10);
+  a13=arg[3]? arg[3][0] : 0;
+  a13=(a12-a13);
+  a02=(a02*a13);
+  a01=(a01-a02);
+  a02=(a09*a03);
+  a02=(a09*a02);
+  a13=(a09+a11);
+  a14=(a13*a10);
+  a14=(a13*a14);
+  a02=(a02+a14);
+  a01=(a01+a02);
+  a02=2.;
+  a14=0.;
+  a14=(a14<=a08);
+  a14=(2.*a14);
+  a15=1.;
+  a14=(a14-a15);
+  a15=casadi_sq(a12);
+  a16=casadi_sq(a08);
+  a16=(a15+a16);
+  a16=sqrt(a16);
+  a14=(a14*a16);
+  a14=(a08+a14);
+  a16=casadi_sq(a14);
+  a16=(a16+a15);
+  a02=(a02/a16);
+  a16=(a14*a01);
+  a17=(a09*a04);
+  a17=(a09*a17);
+  a18=(a13*a07);
+  a18=(a13*a18);
+  a17=(a17+a18);
+  a18=(a12*a17);
+  a16=(a16-a18);
+  a16=(a02*a16);
+  a18=(a16*a14);
+  a01=(a01-a18);
+  a18=(a14*a07);
+  a19=(a12*a10);
+  a18=(a18+a19);
+  a18=(a02*a18);
+  a19=(a18*a14);
+  a07=(a07-a19);
+  a16=(a16*a12);
+  a17=(a17+a16);
+  a18=(a18*a12);
+  a18=(a10-a18);
+  a17=(a17/a18);
+  a07=(a07*a17);
+  a01=(a01+a07);
+  a07=(a14*a08);
+  a07=(a07+a15);
+  a02=(a02*a07);
+  a02=(a02*a14);
+  a08=(a08-a02);
+  a01=(a01/a08);
+  a02=(a00*a01);
+  a14=4.9050000000000002e+00;
+  a14=(a14*a04);
+  a02=(a02+a14);
+  a17=(a01-a17);
+  a00=(a00*a17);
+  a14=5.0000000000000000e-01;
+  a07=9.8100000000000005e+00;
+  a04=(a07*a04);
+  a04=(a04+a01);
+  a01=(a06*a04);
+  a07=(a07*a03);
+  a03=(a05*a07);
+  a01=(a01-a03);
+  a03=(a05*a09);
+  a15=(a03*a11);
+  a01=(a01-a15);
+  a15=(a14*a01);
+  a00=(a00+a15);
+  a09=(a06*a09);
+  a15=(a14*a13);
+  a15=(a09+a15);
+  a16=(a03*a15);
+  a19=(a09*a03);
+  a16=(a16-a19);
+  a00=(a00+a16);
+  a07=(a06*a07);
+  a04=(a05*a04);
+  a07=(a07+a04);
+  a09=(a09*a11);
+  a07=(a07+a09);
+  a15=(a13*a15);
+  a07=(a07-a15);
+  a05=(a05*a07);
+  a14=(a14*a17);
+  a01=(a01+a14);
+  a13=(a13*a03);
+  a01=(a01+a13);
+  a06=(a06*a01);
+  a05=(a05+a06);
+  a05=(a00+a05);
+  a02=(a02+a05);
+  a05=arg[6]? arg[6][0] : 0;
+  a06=arg[25]? arg[25][0] : 0;
+  a01=arg[2]? arg[2][0] : 0;
+  a01=(a05-a01);
+  a06=(a06*a01);
+  a05=(a05+a06);
+  a06=arg[26]? arg[26][0] : 0;
+  a13=arg[8]? arg[8][0] : 0;
+  a06=(a06*a13);
+  a05=(a05+a06);
+  a12=(a12*a05);
+  a02=(a02-a12);
+  if (res[0]!=0) res[0][0]=a02;
+  a10=(a10*a05);
+  a00=(a00-a10);
+  if (res[0]!=0) res[0][1]=a00;
+  if (res[1]!=0) res[1][0]=a01;
+  a00=arg[9]? arg[9][0] : 0;
+  a00=(a00*a01);
+  a13=(a13+a00);
+  if (res[2]!=0) res[2][0]=a13;
+  a08=casadi_fabs(a08);
+  a18=casadi_fabs(a18);
+  a13=casadi_fmin(a08,a18);
+  a08=casadi_fmax(a08,a18);
+  a13=(a13/a08);
+  if (res[4]!=0) res[4][0]=a13;
+  return 0;
+}
+
+int planar2_wall_kern_osc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f8(arg, res, iw, w, mem);
+}
+
+int planar2_wall_kern_osc_checkout(void) {
+  return 0;
+}
+
+void planar2_wall_kern_osc_release(int mem) {
+  (void)mem;
+}
+
+void planar2_wall_kern_osc_incref(void) {
+}
+
+void planar2_wall_kern_osc_decref(void) {
+}
+
+casadi_int planar2_wall_kern_osc_n_in(void) { return 31;}
+
+casadi_int planar2_wall_kern_osc_n_out(void) { return 5;}
+
+casadi_real planar2_wall_kern_osc_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_osc_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "lam";
+    case 3: return "z1d";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
+    case 6: return "lamd";
+    case 7: return "lamd_dot";
+    case 8: return "x";
+    case 9: return "dt";
+    case 10: return "K1";
+    case 11: return "K2";
+    case 12: return "K3";
+    case 13: return "As1";
+    case 14: return "As2";
+    case 15: return "Ks1";
+    case 16: return "Ks2";
+    case 17: return "phi1";
+    case 18: return "phi2";
+    case 19: return "Kp_rc";
+    case 20: return "Kd_rc";
+    case 21: return "Kf_rc";
+    case 22: return "Ki_rc";
+    case 23: return "Kp_os";
+    case 24: return "Kd_os";
+    case 25: return "Kf_os";
+    case 26: return "Ki_os";
+    case 27: return "Kn_os";
+    case 28: return "M_imp";
+    case 29: return "D_imp";
+    case 30: return "K_imp";
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_osc_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "u";
+    case 1: return "xdot";
+    case 2: return "x_next";
+    case 3: return "sigma";
+    case 4: return "rcond";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_osc_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s1;
+    case 18: return casadi_s1;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
+    case 25: return casadi_s1;
+    case 26: return casadi_s1;
+    case 27: return casadi_s1;
+    case 28: return casadi_s1;
+    case 29: return casadi_s1;
+    case 30: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_osc_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar2_wall_kern_osc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 31;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar2_wall_kern_osc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar2_wall_kern_osc_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(x0) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0;
+  a0=0.;
+  if (res[0]!=0) res[0][0]=a0;
+  return 0;
+}
+
+int planar2_wall_kern_osc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f9(arg, res, iw, w, mem);
+}
+
+int planar2_wall_kern_osc_init_checkout(void) {
+  return 0;
+}
+
+void planar2_wall_kern_osc_init_release(int mem) {
+  (void)mem;
+}
+
+void planar2_wall_kern_osc_init_incref(void) {
+}
+
+void planar2_wall_kern_osc_init_decref(void) {
+}
+
+casadi_int planar2_wall_kern_osc_init_n_in(void) { return 25;}
+
+casadi_int planar2_wall_kern_osc_init_n_out(void) { return 1;}
+
+casadi_real planar2_wall_kern_osc_init_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_osc_init_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "lam";
+    case 3: return "sigma0";
+    case 4: return "K1";
+    case 5: return "K2";
+    case 6: return "K3";
+    case 7: return "As1";
+    case 8: return "As2";
+    case 9: return "Ks1";
+    case 10: return "Ks2";
+    case 11: return "phi1";
+    case 12: return "phi2";
+    case 13: return "Kp_rc";
+    case 14: return "Kd_rc";
+    case 15: return "Kf_rc";
+    case 16: return "Ki_rc";
+    case 17: return "Kp_os";
+    case 18: return "Kd_os";
+    case 19: return "Kf_os";
+    case 20: return "Ki_os";
+    case 21: return "Kn_os";
+    case 22: return "M_imp";
+    case 23: return "D_imp";
+    case 24: return "K_imp";
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_osc_init_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x0";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_osc_init_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s0;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s1;
+    case 18: return casadi_s1;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_osc_init_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar2_wall_kern_osc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 25;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar2_wall_kern_osc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar2_wall_kern_imp:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[2],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[2],x_next[2],sigma[0],rcond) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25;
+  a00=3.3333333333333331e-01;
+  a01=arg[5]? arg[5][0] : 0;
+  a02=arg[10]? arg[10][0] : 0;
+  a03=arg[0]? arg[0][0] : 0;
+  a04=cos(a03);
+  a05=arg[0]? arg[0][1] : 0;
+  a06=cos(a05);
+  a07=(a04*a06);
+  a03=sin(a03);
+  a05=sin(a05);
+  a08=(a03*a05);
+  a07=(a07-a08);
+  a08=(a04+a07);
+  a09=arg[1]? arg[1][0] : 0;
+  a10=(a08*a09);
+  a11=arg[1]? arg[1][1] : 0;
+  a12=(a07*a11);
+  a10=(a10+a12);
+  a12=arg[4]? arg[4][0] : 0;
+  a10=(a10-a12);
+  a02=(a02*a10);
+  a01=(a01-a02);
+  a02=arg[11]? arg[11][0] : 0;
+  a10=(a03*a06);
+  a12=(a04*a05);
+  a10=(a10+a12);
+  a12=(a03+a10);
+  a13=arg[3]? arg[3][0] : 0;
+  a13=(a12-a13);
+  a02=(a02*a13);
+  a01=(a01-a02);
+  a02=(a09*a03);
+  a02=(a09*a02);
+  a13=(a09+a11);
+  a14=(a13*a10);
+  a14=(a13*a14);
+  a02=(a02+a14);
+  a01=(a01+a02);
+  a02=2.;
+  a14=0.;
+  a14=(a14<=a08);
+  a14=(2.*a14);
+  a15=1.;
+  a14=(a14-a15);
+  a15=casadi_sq(a12);
+  a16=casadi_sq(a08);
+  a16=(a15+a16);
+  a16=sqrt(a16);
+  a14=(a14*a16);
+  a14=(a08+a14);
+  a16=casadi_sq(a14);
+  a16=(a16+a15);
+  a02=(a02/a16);
+  a16=(a14*a01);
+  a17=arg[2]? arg[2][0] : 0;
+  a18=arg[29]? arg[29][0] : 0;
+  a19=arg[8]? arg[8][1] : 0;
+  a20=(a18*a19);
+  a20=(a17-a20);
+  a21=arg[30]? arg[30][0] : 0;
+  a22=arg[8]? arg[8][0] : 0;
+  a23=arg[6]? arg[6][0] : 0;
+  a23=(a23/a21);
+  a23=(a22+a23);
+  a23=(a21*a23);
+  a20=(a20-a23);
+  a23=arg[28]? arg[28][0] : 0;
+  a20=(a20/a23);
+  a18=(a18/a23);
+  a24=(a12*a09);
+  a25=(a10*a11);
+  a24=(a24+a25);
+  a24=(a19-a24);
+  a18=(a18*a24);
+  a18=(a20+a18);
+  a21=(a21/a23);
+  a23=1.2000000000000000e+00;
+  a23=(a08-a23);
+  a23=(a22+a23);
+  a21=(a21*a23);
+  a18=(a18+a21);
+  a21=(a09*a04);
+  a21=(a09*a21);
+  a23=(a13*a07);
+  a23=(a13*a23);
+  a21=(a21+a23);
+  a18=(a18-a21);
+  a21=(a12*a18);
+  a16=(a16+a21);
+  a16=(a02*a16);
+  a21=(a16*a14);
+  a01=(a01-a21);
+  a21=(a14*a07);
+  a23=(a12*a10);
+  a21=(a21+a23);
+  a21=(a02*a21);
+  a23=(a21*a14);
+  a07=(a07-a23);
+  a16=(a16*a12);
+  a18=(a18-a16);
+  a21=(a21*a12);
+  a21=(a10-a21);
+  a18=(a18/a21);
+  a07=(a07*a18);
+  a01=(a01-a07);
+  a07=(a14*a08);
+  a07=(a07+a15);
+  a02=(a02*a07);
+  a02=(a02*a14);
+  a08=(a08-a02);
+  a01=(a01/a08);
+  a02=(a00*a01);
+  a14=4.9050000000000002e+00;
+  a14=(a14*a04);
+  a02=(a02+a14);
+  a18=(a01+a18);
+  a00=(a00*a18);
+  a14=5.0000000000000000e-01;
+  a07=9.8100000000000005e+00;
+  a04=(a07*a04);
+  a04=(a04+a01);
+  a01=(a06*a04);
+  a07=(a07*a03);
+  a03=(a05*a07);
+  a01=(a01-a03);
+  a03=(a05*a09);
+  a15=(a03*a11);
+  a01=(a01-a15);
+  a15=(a14*a01);
+  a00=(a00+a15);
+  a09=(a06*a09);
+  a15=(a14*a13);
+  a15=(a09+a15);
+  a16=(a03*a15);
+  a23=(a09*a03);
+  a16=(a16-a23);
+  a00=(a00+a16);
+  a07=(a06*a07);
+  a04=(a05*a04);
+  a07=(a07+a04);
+  a09=(a09*a11);
+  a07=(a07+a09);
+  a15=(a13*a15);
+  a07=(a07-a15);
+  a05=(a05*a07);
+  a14=(a14*a18);
+  a01=(a01+a14);
+  a13=(a13*a03);
+  a01=(a01+a13);
+  a06=(a06*a01);
+  a05=(a05+a06);
+  a05=(a00+a05);
+  a02=(a02+a05);
+  a12=(a12*a17);
+  a02=(a02-a12);
+  if (res[0]!=0) res[0][0]=a02;
+  a10=(a10*a17);
+  a00=(a00-a10);
+  if (res[0]!=0) res[0][1]=a00;
+  if (res[1]!=0) res[1][0]=a19;
+  if (res[1]!=0) res[1][1]=a20;
+  a00=arg[9]? arg[9][0] : 0;
+  a10=(a00*a19);
+  a22=(a22+a10);
+  if (res[2]!=0) res[2][0]=a22;
+  a00=(a00*a20);
+  a19=(a19+a00);
+  if (res[2]!=0) res[2][1]=a19;
+  a08=casadi_fabs(a08);
+  a21=casadi_fabs(a21);
+  a19=casadi_fmin(a08,a21);
+  a08=casadi_fmax(a08,a21);
+  a19=(a19/a08);
+  if (res[4]!=0) res[4][0]=a19;
+  return 0;
+}
+
+int planar2_wall_kern_imp(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f10(arg, res, iw, w, mem);
+}
+
+int planar2_wall_kern_imp_checkout(void) {
+  return 0;
+}
+
+void planar2_wall_kern_imp_release(int mem) {
+  (void)mem;
+}
+
+void planar2_wall_kern_imp_incref(void) {
+}
+
+void planar2_wall_kern_imp_decref(void) {
+}
+
+casadi_int planar2_wall_kern_imp_n_in(void) { return 31;}
+
+casadi_int planar2_wall_kern_imp_n_out(void) { return 5;}
+
+casadi_real planar2_wall_kern_imp_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_imp_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "lam";
+    case 3: return "z1d";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
+    case 6: return "lamd";
+    case 7: return "lamd_dot";
+    case 8: return "x";
+    case 9: return "dt";
+    case 10: return "K1";
+    case 11: return "K2";
+    case 12: return "K3";
+    case 13: return "As1";
+    case 14: return "As2";
+    case 15: return "Ks1";
+    case 16: return "Ks2";
+    case 17: return "phi1";
+    case 18: return "phi2";
+    case 19: return "Kp_rc";
+    case 20: return "Kd_rc";
+    case 21: return "Kf_rc";
+    case 22: return "Ki_rc";
+    case 23: return "Kp_os";
+    case 24: return "Kd_os";
+    case 25: return "Kf_os";
+    case 26: return "Ki_os";
+    case 27: return "Kn_os";
+    case 28: return "M_imp";
+    case 29: return "D_imp";
+    case 30: return "K_imp";
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_imp_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "u";
+    case 1: return "xdot";
+    case 2: return "x_next";
+    case 3: return "sigma";
+    case 4: return "rcond";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_imp_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s0;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s1;
+    case 18: return casadi_s1;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
+    case 25: return casadi_s1;
+    case 26: return casadi_s1;
+    case 27: return casadi_s1;
+    case 28: return casadi_s1;
+    case 29: return casadi_s1;
+    case 30: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_imp_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s2;
+    case 4: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar2_wall_kern_imp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 31;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar2_wall_kern_imp_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar2_wall_kern_imp_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(x0[2]) */
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4, a5;
+  a0=arg[0]? arg[0][0] : 0;
+  a1=cos(a0);
+  a2=arg[0]? arg[0][1] : 0;
+  a3=cos(a2);
+  a4=(a1*a3);
+  a0=sin(a0);
+  a2=sin(a2);
+  a5=(a0*a2);
+  a4=(a4-a5);
+  a4=(a1+a4);
+  a5=1.2000000000000000e+00;
+  a4=(a4-a5);
+  a4=(-a4);
+  if (res[0]!=0) res[0][0]=a4;
+  a3=(a0*a3);
+  a1=(a1*a2);
+  a3=(a3+a1);
+  a0=(a0+a3);
+  a1=arg[1]? arg[1][0] : 0;
+  a0=(a0*a1);
+  a1=arg[1]? arg[1][1] : 0;
+  a3=(a3*a1);
+  a0=(a0+a3);
+  if (res[0]!=0) res[0][1]=a0;
+  return 0;
+}
+
+int planar2_wall_kern_imp_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f11(arg, res, iw, w, mem);
+}
+
+int planar2_wall_kern_imp_init_checkout(void) {
+  return 0;
+}
+
+void planar2_wall_kern_imp_init_release(int mem) {
+  (void)mem;
+}
+
+void planar2_wall_kern_imp_init_incref(void) {
+}
+
+void planar2_wall_kern_imp_init_decref(void) {
+}
+
+casadi_int planar2_wall_kern_imp_init_n_in(void) { return 25;}
+
+casadi_int planar2_wall_kern_imp_init_n_out(void) { return 1;}
+
+casadi_real planar2_wall_kern_imp_init_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_imp_init_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "lam";
+    case 3: return "sigma0";
+    case 4: return "K1";
+    case 5: return "K2";
+    case 6: return "K3";
+    case 7: return "As1";
+    case 8: return "As2";
+    case 9: return "Ks1";
+    case 10: return "Ks2";
+    case 11: return "phi1";
+    case 12: return "phi2";
+    case 13: return "Kp_rc";
+    case 14: return "Kd_rc";
+    case 15: return "Kf_rc";
+    case 16: return "Ki_rc";
+    case 17: return "Kp_os";
+    case 18: return "Kd_os";
+    case 19: return "Kf_os";
+    case 20: return "Ki_os";
+    case 21: return "Kn_os";
+    case 22: return "M_imp";
+    case 23: return "D_imp";
+    case 24: return "K_imp";
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_imp_init_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x0";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_imp_init_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s0;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s1;
+    case 18: return casadi_s1;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_imp_init_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+int planar2_wall_kern_imp_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 25;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar2_wall_kern_imp_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
@@ -1374,7 +2866,7 @@ int planar2_wall_kern_vsc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
 }
 
 /* planar2_wall_kern_refs:(t)->(z1d,z1d_dot,z1d_ddot,lamd,lamd_dot) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3;
   a0=2.9999999999999999e-01;
@@ -1401,7 +2893,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 int planar2_wall_kern_refs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f12(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_refs_checkout(void) {
@@ -1488,7 +2980,7 @@ int planar2_wall_kern_refs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 }
 
 /* planar2_wall_kern_coords:(q[2],qdot[2])->(z1,z1_dot,F) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5;
   a0=arg[0]? arg[0][0] : 0;
@@ -1520,7 +3012,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 int planar2_wall_kern_coords(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f13(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_coords_checkout(void) {
@@ -1605,7 +3097,7 @@ int planar2_wall_kern_coords_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 }
 
 /* planar2_wall_kern_plant:(q[2],qdot[2],u[2],mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel)->(qddot[2],lam) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -1831,7 +3323,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 int planar2_wall_kern_plant(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f14(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_plant_checkout(void) {

@@ -31,7 +31,7 @@ const casadi_int* planar2_wall_kern_ctc_sparsity_in(casadi_int i);
 const casadi_int* planar2_wall_kern_ctc_sparsity_out(casadi_int i);
 int planar2_wall_kern_ctc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar2_wall_kern_ctc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define planar2_wall_kern_ctc_SZ_ARG 19
+#define planar2_wall_kern_ctc_SZ_ARG 31
 #define planar2_wall_kern_ctc_SZ_RES 5
 #define planar2_wall_kern_ctc_SZ_IW 0
 #define planar2_wall_kern_ctc_SZ_W 0
@@ -49,7 +49,7 @@ const casadi_int* planar2_wall_kern_ctc_init_sparsity_in(casadi_int i);
 const casadi_int* planar2_wall_kern_ctc_init_sparsity_out(casadi_int i);
 int planar2_wall_kern_ctc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar2_wall_kern_ctc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define planar2_wall_kern_ctc_init_SZ_ARG 13
+#define planar2_wall_kern_ctc_init_SZ_ARG 25
 #define planar2_wall_kern_ctc_init_SZ_RES 1
 #define planar2_wall_kern_ctc_init_SZ_IW 0
 #define planar2_wall_kern_ctc_init_SZ_W 0
@@ -67,7 +67,7 @@ const casadi_int* planar2_wall_kern_ctc_desired_sparsity_in(casadi_int i);
 const casadi_int* planar2_wall_kern_ctc_desired_sparsity_out(casadi_int i);
 int planar2_wall_kern_ctc_desired_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar2_wall_kern_ctc_desired_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define planar2_wall_kern_ctc_desired_SZ_ARG 19
+#define planar2_wall_kern_ctc_desired_SZ_ARG 31
 #define planar2_wall_kern_ctc_desired_SZ_RES 5
 #define planar2_wall_kern_ctc_desired_SZ_IW 0
 #define planar2_wall_kern_ctc_desired_SZ_W 0
@@ -85,7 +85,7 @@ const casadi_int* planar2_wall_kern_ctc_desired_init_sparsity_in(casadi_int i);
 const casadi_int* planar2_wall_kern_ctc_desired_init_sparsity_out(casadi_int i);
 int planar2_wall_kern_ctc_desired_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar2_wall_kern_ctc_desired_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define planar2_wall_kern_ctc_desired_init_SZ_ARG 13
+#define planar2_wall_kern_ctc_desired_init_SZ_ARG 25
 #define planar2_wall_kern_ctc_desired_init_SZ_RES 1
 #define planar2_wall_kern_ctc_desired_init_SZ_IW 0
 #define planar2_wall_kern_ctc_desired_init_SZ_W 0
@@ -103,7 +103,7 @@ const casadi_int* planar2_wall_kern_vsc_sparsity_in(casadi_int i);
 const casadi_int* planar2_wall_kern_vsc_sparsity_out(casadi_int i);
 int planar2_wall_kern_vsc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar2_wall_kern_vsc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define planar2_wall_kern_vsc_SZ_ARG 19
+#define planar2_wall_kern_vsc_SZ_ARG 31
 #define planar2_wall_kern_vsc_SZ_RES 5
 #define planar2_wall_kern_vsc_SZ_IW 0
 #define planar2_wall_kern_vsc_SZ_W 0
@@ -121,10 +121,118 @@ const casadi_int* planar2_wall_kern_vsc_init_sparsity_in(casadi_int i);
 const casadi_int* planar2_wall_kern_vsc_init_sparsity_out(casadi_int i);
 int planar2_wall_kern_vsc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar2_wall_kern_vsc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define planar2_wall_kern_vsc_init_SZ_ARG 13
+#define planar2_wall_kern_vsc_init_SZ_ARG 25
 #define planar2_wall_kern_vsc_init_SZ_RES 1
 #define planar2_wall_kern_vsc_init_SZ_IW 0
 #define planar2_wall_kern_vsc_init_SZ_W 0
+int planar2_wall_kern_rc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int planar2_wall_kern_rc_checkout(void);
+void planar2_wall_kern_rc_release(int mem);
+void planar2_wall_kern_rc_incref(void);
+void planar2_wall_kern_rc_decref(void);
+casadi_int planar2_wall_kern_rc_n_in(void);
+casadi_int planar2_wall_kern_rc_n_out(void);
+casadi_real planar2_wall_kern_rc_default_in(casadi_int i);
+const char* planar2_wall_kern_rc_name_in(casadi_int i);
+const char* planar2_wall_kern_rc_name_out(casadi_int i);
+const casadi_int* planar2_wall_kern_rc_sparsity_in(casadi_int i);
+const casadi_int* planar2_wall_kern_rc_sparsity_out(casadi_int i);
+int planar2_wall_kern_rc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int planar2_wall_kern_rc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define planar2_wall_kern_rc_SZ_ARG 31
+#define planar2_wall_kern_rc_SZ_RES 5
+#define planar2_wall_kern_rc_SZ_IW 0
+#define planar2_wall_kern_rc_SZ_W 0
+int planar2_wall_kern_rc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int planar2_wall_kern_rc_init_checkout(void);
+void planar2_wall_kern_rc_init_release(int mem);
+void planar2_wall_kern_rc_init_incref(void);
+void planar2_wall_kern_rc_init_decref(void);
+casadi_int planar2_wall_kern_rc_init_n_in(void);
+casadi_int planar2_wall_kern_rc_init_n_out(void);
+casadi_real planar2_wall_kern_rc_init_default_in(casadi_int i);
+const char* planar2_wall_kern_rc_init_name_in(casadi_int i);
+const char* planar2_wall_kern_rc_init_name_out(casadi_int i);
+const casadi_int* planar2_wall_kern_rc_init_sparsity_in(casadi_int i);
+const casadi_int* planar2_wall_kern_rc_init_sparsity_out(casadi_int i);
+int planar2_wall_kern_rc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int planar2_wall_kern_rc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define planar2_wall_kern_rc_init_SZ_ARG 25
+#define planar2_wall_kern_rc_init_SZ_RES 1
+#define planar2_wall_kern_rc_init_SZ_IW 0
+#define planar2_wall_kern_rc_init_SZ_W 0
+int planar2_wall_kern_osc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int planar2_wall_kern_osc_checkout(void);
+void planar2_wall_kern_osc_release(int mem);
+void planar2_wall_kern_osc_incref(void);
+void planar2_wall_kern_osc_decref(void);
+casadi_int planar2_wall_kern_osc_n_in(void);
+casadi_int planar2_wall_kern_osc_n_out(void);
+casadi_real planar2_wall_kern_osc_default_in(casadi_int i);
+const char* planar2_wall_kern_osc_name_in(casadi_int i);
+const char* planar2_wall_kern_osc_name_out(casadi_int i);
+const casadi_int* planar2_wall_kern_osc_sparsity_in(casadi_int i);
+const casadi_int* planar2_wall_kern_osc_sparsity_out(casadi_int i);
+int planar2_wall_kern_osc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int planar2_wall_kern_osc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define planar2_wall_kern_osc_SZ_ARG 31
+#define planar2_wall_kern_osc_SZ_RES 5
+#define planar2_wall_kern_osc_SZ_IW 0
+#define planar2_wall_kern_osc_SZ_W 0
+int planar2_wall_kern_osc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int planar2_wall_kern_osc_init_checkout(void);
+void planar2_wall_kern_osc_init_release(int mem);
+void planar2_wall_kern_osc_init_incref(void);
+void planar2_wall_kern_osc_init_decref(void);
+casadi_int planar2_wall_kern_osc_init_n_in(void);
+casadi_int planar2_wall_kern_osc_init_n_out(void);
+casadi_real planar2_wall_kern_osc_init_default_in(casadi_int i);
+const char* planar2_wall_kern_osc_init_name_in(casadi_int i);
+const char* planar2_wall_kern_osc_init_name_out(casadi_int i);
+const casadi_int* planar2_wall_kern_osc_init_sparsity_in(casadi_int i);
+const casadi_int* planar2_wall_kern_osc_init_sparsity_out(casadi_int i);
+int planar2_wall_kern_osc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int planar2_wall_kern_osc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define planar2_wall_kern_osc_init_SZ_ARG 25
+#define planar2_wall_kern_osc_init_SZ_RES 1
+#define planar2_wall_kern_osc_init_SZ_IW 0
+#define planar2_wall_kern_osc_init_SZ_W 0
+int planar2_wall_kern_imp(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int planar2_wall_kern_imp_checkout(void);
+void planar2_wall_kern_imp_release(int mem);
+void planar2_wall_kern_imp_incref(void);
+void planar2_wall_kern_imp_decref(void);
+casadi_int planar2_wall_kern_imp_n_in(void);
+casadi_int planar2_wall_kern_imp_n_out(void);
+casadi_real planar2_wall_kern_imp_default_in(casadi_int i);
+const char* planar2_wall_kern_imp_name_in(casadi_int i);
+const char* planar2_wall_kern_imp_name_out(casadi_int i);
+const casadi_int* planar2_wall_kern_imp_sparsity_in(casadi_int i);
+const casadi_int* planar2_wall_kern_imp_sparsity_out(casadi_int i);
+int planar2_wall_kern_imp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int planar2_wall_kern_imp_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define planar2_wall_kern_imp_SZ_ARG 31
+#define planar2_wall_kern_imp_SZ_RES 5
+#define planar2_wall_kern_imp_SZ_IW 0
+#define planar2_wall_kern_imp_SZ_W 0
+int planar2_wall_kern_imp_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int planar2_wall_kern_imp_init_checkout(void);
+void planar2_wall_kern_imp_init_release(int mem);
+void planar2_wall_kern_imp_init_incref(void);
+void planar2_wall_kern_imp_init_decref(void);
+casadi_int planar2_wall_kern_imp_init_n_in(void);
+casadi_int planar2_wall_kern_imp_init_n_out(void);
+casadi_real planar2_wall_kern_imp_init_default_in(casadi_int i);
+const char* planar2_wall_kern_imp_init_name_in(casadi_int i);
+const char* planar2_wall_kern_imp_init_name_out(casadi_int i);
+const casadi_int* planar2_wall_kern_imp_init_sparsity_in(casadi_int i);
+const casadi_int* planar2_wall_kern_imp_init_sparsity_out(casadi_int i);
+int planar2_wall_kern_imp_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int planar2_wall_kern_imp_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define planar2_wall_kern_imp_init_SZ_ARG 25
+#define planar2_wall_kern_imp_init_SZ_RES 1
+#define planar2_wall_kern_imp_init_SZ_IW 0
+#define planar2_wall_kern_imp_init_SZ_W 0
 int planar2_wall_kern_refs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int planar2_wall_kern_refs_checkout(void);
 void planar2_wall_kern_refs_release(int mem);

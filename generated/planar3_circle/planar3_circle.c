@@ -69,6 +69,23 @@ void planar3_circle_default_params(planar3_circle_params* p) {
   p->phi1[0] = 0;
   p->phi1[1] = 0;
   p->phi2[0] = 0;
+  p->Kp_rc[0] = 20;
+  p->Kp_rc[1] = 30;
+  p->Kd_rc[0] = 4;
+  p->Kd_rc[1] = 6;
+  p->Kf_rc[0] = 0.5;
+  p->Ki_rc[0] = 20;
+  p->Kp_os[0] = 100;
+  p->Kp_os[1] = 100;
+  p->Kd_os[0] = 20;
+  p->Kd_os[1] = 20;
+  p->Kf_os[0] = 0.5;
+  p->Ki_os[0] = 20;
+  p->Kn_os[0] = 10;
+  p->Kn_os[1] = 10;
+  p->M_imp[0] = 1.5;
+  p->D_imp[0] = 77;
+  p->K_imp[0] = 1000;
   p->validated_tag = 0;
   memset(p->validated, 0, sizeof p->validated);
   if (planar3_circle_check_params(p) == PLANAR3_CIRCLE_OK) params_stamp(p);
@@ -86,6 +103,18 @@ int planar3_circle_check_params(const planar3_circle_params* p) {
   if (!all_finite(p->Ks2, 1)) return PLANAR3_CIRCLE_ERR_NONFINITE;
   if (!all_finite(p->phi1, 2)) return PLANAR3_CIRCLE_ERR_NONFINITE;
   if (!all_finite(p->phi2, 1)) return PLANAR3_CIRCLE_ERR_NONFINITE;
+  if (!all_finite(p->Kp_rc, 2)) return PLANAR3_CIRCLE_ERR_NONFINITE;
+  if (!all_finite(p->Kd_rc, 2)) return PLANAR3_CIRCLE_ERR_NONFINITE;
+  if (!all_finite(p->Kf_rc, 1)) return PLANAR3_CIRCLE_ERR_NONFINITE;
+  if (!all_finite(p->Ki_rc, 1)) return PLANAR3_CIRCLE_ERR_NONFINITE;
+  if (!all_finite(p->Kp_os, 2)) return PLANAR3_CIRCLE_ERR_NONFINITE;
+  if (!all_finite(p->Kd_os, 2)) return PLANAR3_CIRCLE_ERR_NONFINITE;
+  if (!all_finite(p->Kf_os, 1)) return PLANAR3_CIRCLE_ERR_NONFINITE;
+  if (!all_finite(p->Ki_os, 1)) return PLANAR3_CIRCLE_ERR_NONFINITE;
+  if (!all_finite(p->Kn_os, 2)) return PLANAR3_CIRCLE_ERR_NONFINITE;
+  if (!all_finite(p->M_imp, 1)) return PLANAR3_CIRCLE_ERR_NONFINITE;
+  if (!all_finite(p->D_imp, 1)) return PLANAR3_CIRCLE_ERR_NONFINITE;
+  if (!all_finite(p->K_imp, 1)) return PLANAR3_CIRCLE_ERR_NONFINITE;
   for (i = 0; i < 2; ++i) if (p->K1[i] <= 0) return PLANAR3_CIRCLE_ERR_PARAM;
   for (i = 0; i < 2; ++i) if (p->K2[i] <= 0) return PLANAR3_CIRCLE_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->K3[i] <= 0) return PLANAR3_CIRCLE_ERR_PARAM;
@@ -93,6 +122,18 @@ int planar3_circle_check_params(const planar3_circle_params* p) {
   for (i = 0; i < 1; ++i) if (p->Ks2[i] <= 0) return PLANAR3_CIRCLE_ERR_PARAM;
   for (i = 0; i < 2; ++i) if (p->phi1[i] < 0) return PLANAR3_CIRCLE_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->phi2[i] < 0) return PLANAR3_CIRCLE_ERR_PARAM;
+  for (i = 0; i < 2; ++i) if (p->Kp_rc[i] <= 0) return PLANAR3_CIRCLE_ERR_PARAM;
+  for (i = 0; i < 2; ++i) if (p->Kd_rc[i] <= 0) return PLANAR3_CIRCLE_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->Kf_rc[i] < 0) return PLANAR3_CIRCLE_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->Ki_rc[i] < 0) return PLANAR3_CIRCLE_ERR_PARAM;
+  for (i = 0; i < 2; ++i) if (p->Kp_os[i] <= 0) return PLANAR3_CIRCLE_ERR_PARAM;
+  for (i = 0; i < 2; ++i) if (p->Kd_os[i] <= 0) return PLANAR3_CIRCLE_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->Kf_os[i] < 0) return PLANAR3_CIRCLE_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->Ki_os[i] < 0) return PLANAR3_CIRCLE_ERR_PARAM;
+  for (i = 0; i < 2; ++i) if (p->Kn_os[i] < 0) return PLANAR3_CIRCLE_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->M_imp[i] <= 0) return PLANAR3_CIRCLE_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->D_imp[i] <= 0) return PLANAR3_CIRCLE_ERR_PARAM;
+  for (i = 0; i < 1; ++i) if (p->K_imp[i] <= 0) return PLANAR3_CIRCLE_ERR_PARAM;
   return PLANAR3_CIRCLE_OK;
 }
 
@@ -218,6 +259,42 @@ static int call_vsc_init(const real** arg, real** res) {
   return planar3_circle_kern_vsc_init(arg, res, iw, w, 0) ? PLANAR3_CIRCLE_ERR_KERNEL : PLANAR3_CIRCLE_OK;
 }
 
+static int call_rc(const real** arg, real** res) {
+  int iw[planar3_circle_kern_rc_SZ_IW + 1];
+  real w[planar3_circle_kern_rc_SZ_W + 1];
+  return planar3_circle_kern_rc(arg, res, iw, w, 0) ? PLANAR3_CIRCLE_ERR_KERNEL : PLANAR3_CIRCLE_OK;
+}
+
+static int call_rc_init(const real** arg, real** res) {
+  int iw[planar3_circle_kern_rc_init_SZ_IW + 1];
+  real w[planar3_circle_kern_rc_init_SZ_W + 1];
+  return planar3_circle_kern_rc_init(arg, res, iw, w, 0) ? PLANAR3_CIRCLE_ERR_KERNEL : PLANAR3_CIRCLE_OK;
+}
+
+static int call_osc(const real** arg, real** res) {
+  int iw[planar3_circle_kern_osc_SZ_IW + 1];
+  real w[planar3_circle_kern_osc_SZ_W + 1];
+  return planar3_circle_kern_osc(arg, res, iw, w, 0) ? PLANAR3_CIRCLE_ERR_KERNEL : PLANAR3_CIRCLE_OK;
+}
+
+static int call_osc_init(const real** arg, real** res) {
+  int iw[planar3_circle_kern_osc_init_SZ_IW + 1];
+  real w[planar3_circle_kern_osc_init_SZ_W + 1];
+  return planar3_circle_kern_osc_init(arg, res, iw, w, 0) ? PLANAR3_CIRCLE_ERR_KERNEL : PLANAR3_CIRCLE_OK;
+}
+
+static int call_imp(const real** arg, real** res) {
+  int iw[planar3_circle_kern_imp_SZ_IW + 1];
+  real w[planar3_circle_kern_imp_SZ_W + 1];
+  return planar3_circle_kern_imp(arg, res, iw, w, 0) ? PLANAR3_CIRCLE_ERR_KERNEL : PLANAR3_CIRCLE_OK;
+}
+
+static int call_imp_init(const real** arg, real** res) {
+  int iw[planar3_circle_kern_imp_init_SZ_IW + 1];
+  real w[planar3_circle_kern_imp_init_SZ_W + 1];
+  return planar3_circle_kern_imp_init(arg, res, iw, w, 0) ? PLANAR3_CIRCLE_ERR_KERNEL : PLANAR3_CIRCLE_OK;
+}
+
 static int call_refs(const real** arg, real** res) {
   int iw[planar3_circle_kern_refs_SZ_IW + 1];
   real w[planar3_circle_kern_refs_SZ_W + 1];
@@ -301,6 +378,18 @@ static int law_ctc(const planar3_circle_params* p, const real* x, const real* q,
   arg[16] = p->Ks2;
   arg[17] = p->phi1;
   arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
   res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
   st = call_ctc(arg, res);
   if (st) return st;
@@ -334,6 +423,18 @@ static int law_ctc_desired(const planar3_circle_params* p, const real* x, const 
   arg[16] = p->Ks2;
   arg[17] = p->phi1;
   arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
   res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
   st = call_ctc_desired(arg, res);
   if (st) return st;
@@ -367,8 +468,155 @@ static int law_vsc(const planar3_circle_params* p, const real* x, const real* q,
   arg[16] = p->Ks2;
   arg[17] = p->phi1;
   arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
   res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
   st = call_vsc(arg, res);
+  if (st) return st;
+  if (!(rcond >= (real)PLANAR3_CIRCLE_RCOND_MIN)) return PLANAR3_CIRCLE_ERR_SINGULAR;
+  return PLANAR3_CIRCLE_OK;
+}
+
+/* Raibert-Craig hybrid control: PD motion, PI force, Jacobian-transpose torques, c(q, q') compensation */
+static int law_rc(const planar3_circle_params* p, const real* x, const real* q, const real* qdot,
+                     const real* lam, const planar3_circle_ref* ref, real dt, real* u, real* x_next, real* sigma) {
+  const real* arg[planar3_circle_kern_rc_SZ_ARG];
+  real* res[planar3_circle_kern_rc_SZ_RES];
+  real rcond = 0;
+  int st;
+  arg[0] = q;
+  arg[1] = qdot;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
+  arg[12] = p->K3;
+  arg[13] = p->As1;
+  arg[14] = p->As2;
+  arg[15] = p->Ks1;
+  arg[16] = p->Ks2;
+  arg[17] = p->phi1;
+  arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
+  res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
+  st = call_rc(arg, res);
+  if (st) return st;
+  if (!(rcond >= (real)PLANAR3_CIRCLE_RCOND_MIN)) return PLANAR3_CIRCLE_ERR_SINGULAR;
+  return PLANAR3_CIRCLE_OK;
+}
+
+/* Khatib operational-space hybrid control: decoupled PD motion, PI force, null-space damping */
+static int law_osc(const planar3_circle_params* p, const real* x, const real* q, const real* qdot,
+                     const real* lam, const planar3_circle_ref* ref, real dt, real* u, real* x_next, real* sigma) {
+  const real* arg[planar3_circle_kern_osc_SZ_ARG];
+  real* res[planar3_circle_kern_osc_SZ_RES];
+  real rcond = 0;
+  int st;
+  arg[0] = q;
+  arg[1] = qdot;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
+  arg[12] = p->K3;
+  arg[13] = p->As1;
+  arg[14] = p->As2;
+  arg[15] = p->Ks1;
+  arg[16] = p->Ks2;
+  arg[17] = p->phi1;
+  arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
+  res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
+  st = call_osc(arg, res);
+  if (st) return st;
+  if (!(rcond >= (real)PLANAR3_CIRCLE_RCOND_MIN)) return PLANAR3_CIRCLE_ERR_SINGULAR;
+  return PLANAR3_CIRCLE_OK;
+}
+
+/* impedance/admittance control: target mass-damper-spring, force through a set-point offset */
+static int law_imp(const planar3_circle_params* p, const real* x, const real* q, const real* qdot,
+                     const real* lam, const planar3_circle_ref* ref, real dt, real* u, real* x_next, real* sigma) {
+  const real* arg[planar3_circle_kern_imp_SZ_ARG];
+  real* res[planar3_circle_kern_imp_SZ_RES];
+  real rcond = 0;
+  int st;
+  arg[0] = q;
+  arg[1] = qdot;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
+  arg[12] = p->K3;
+  arg[13] = p->As1;
+  arg[14] = p->As2;
+  arg[15] = p->Ks1;
+  arg[16] = p->Ks2;
+  arg[17] = p->phi1;
+  arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
+  res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
+  st = call_imp(arg, res);
   if (st) return st;
   if (!(rcond >= (real)PLANAR3_CIRCLE_RCOND_MIN)) return PLANAR3_CIRCLE_ERR_SINGULAR;
   return PLANAR3_CIRCLE_OK;
@@ -380,6 +628,9 @@ static int law_eval(int law, const planar3_circle_params* p, const real* x, cons
     case PLANAR3_CIRCLE_LAW_CTC: return law_ctc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
     case PLANAR3_CIRCLE_LAW_CTC_DESIRED: return law_ctc_desired(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
     case PLANAR3_CIRCLE_LAW_VSC: return law_vsc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
+    case PLANAR3_CIRCLE_LAW_RC: return law_rc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
+    case PLANAR3_CIRCLE_LAW_OSC: return law_osc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
+    case PLANAR3_CIRCLE_LAW_IMP: return law_imp(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
     default: return PLANAR3_CIRCLE_ERR_LAW;
   }
 }
@@ -389,6 +640,9 @@ static int law_nx(int law) {
     case PLANAR3_CIRCLE_LAW_CTC: return 0;
     case PLANAR3_CIRCLE_LAW_CTC_DESIRED: return 0;
     case PLANAR3_CIRCLE_LAW_VSC: return 4;
+    case PLANAR3_CIRCLE_LAW_RC: return 1;
+    case PLANAR3_CIRCLE_LAW_OSC: return 1;
+    case PLANAR3_CIRCLE_LAW_IMP: return 2;
     default: return -1;
   }
 }
@@ -398,6 +652,9 @@ static int law_uses_lam(int law) {
     case PLANAR3_CIRCLE_LAW_CTC: return 0;
     case PLANAR3_CIRCLE_LAW_CTC_DESIRED: return 0;
     case PLANAR3_CIRCLE_LAW_VSC: return 1;
+    case PLANAR3_CIRCLE_LAW_RC: return 1;
+    case PLANAR3_CIRCLE_LAW_OSC: return 1;
+    case PLANAR3_CIRCLE_LAW_IMP: return 1;
     default: return 0;
   }
 }
@@ -434,7 +691,7 @@ int planar3_circle_ctc(const planar3_circle_params* p, const real* q, const real
 
 int planar3_circle_law_reset(int law, const planar3_circle_params* p, planar3_circle_state* s, const real* q,
                  const real* qdot, const real* lam, const real* sigma0) {
-  const real* arg[13];
+  const real* arg[25];
   real* res[1];
   real x_[NXMAX], zero[NSIGMA];
   int st = PLANAR3_CIRCLE_OK, nx, i;
@@ -460,11 +717,26 @@ int planar3_circle_law_reset(int law, const planar3_circle_params* p, planar3_ci
   arg[10] = p->Ks2;
   arg[11] = p->phi1;
   arg[12] = p->phi2;
+  arg[13] = p->Kp_rc;
+  arg[14] = p->Kd_rc;
+  arg[15] = p->Kf_rc;
+  arg[16] = p->Ki_rc;
+  arg[17] = p->Kp_os;
+  arg[18] = p->Kd_os;
+  arg[19] = p->Kf_os;
+  arg[20] = p->Ki_os;
+  arg[21] = p->Kn_os;
+  arg[22] = p->M_imp;
+  arg[23] = p->D_imp;
+  arg[24] = p->K_imp;
   res[0] = x_;
   switch (law) {
     case PLANAR3_CIRCLE_LAW_CTC: st = call_ctc_init(arg, res); break;
     case PLANAR3_CIRCLE_LAW_CTC_DESIRED: st = call_ctc_desired_init(arg, res); break;
     case PLANAR3_CIRCLE_LAW_VSC: st = call_vsc_init(arg, res); break;
+    case PLANAR3_CIRCLE_LAW_RC: st = call_rc_init(arg, res); break;
+    case PLANAR3_CIRCLE_LAW_OSC: st = call_osc_init(arg, res); break;
+    case PLANAR3_CIRCLE_LAW_IMP: st = call_imp_init(arg, res); break;
     default: return PLANAR3_CIRCLE_ERR_LAW;
   }
   if (st) return st;

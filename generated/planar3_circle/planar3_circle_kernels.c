@@ -31,6 +31,11 @@ extern "C" {
 /* Add prefix to internal symbols */
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
+#define casadi_f10 CASADI_PREFIX(f10)
+#define casadi_f11 CASADI_PREFIX(f11)
+#define casadi_f12 CASADI_PREFIX(f12)
+#define casadi_f13 CASADI_PREFIX(f13)
+#define casadi_f14 CASADI_PREFIX(f14)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -38,6 +43,7 @@ extern "C" {
 #define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_f8 CASADI_PREFIX(f8)
+#define casadi_f9 CASADI_PREFIX(f9)
 #define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_fmin CASADI_PREFIX(fmin)
@@ -101,7 +107,7 @@ static const casadi_int casadi_s3[3] = {0, 1, 1};
 static const casadi_int casadi_s4[3] = {2, 2, 1};
 static const casadi_int casadi_s5[3] = {4, 1, 1};
 
-/* planar3_circle_kern_ctc:(q[3],qdot[3],lam,z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot,x[0],dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(u[3],xdot[0],x_next[0],sigma[0],rcond) */
+/* planar3_circle_kern_ctc:(q[3],qdot[3],lam,z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot,x[0],dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2,Kp_rc[2],Kd_rc[2],Kf_rc,Ki_rc,Kp_os[2],Kd_os[2],Kf_os,Ki_os,Kn_os[2],M_imp,D_imp,K_imp)->(u[3],xdot[0],x_next[0],sigma[0],rcond) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -543,7 +549,7 @@ void planar3_circle_kern_ctc_incref(void) {
 void planar3_circle_kern_ctc_decref(void) {
 }
 
-casadi_int planar3_circle_kern_ctc_n_in(void) { return 19;}
+casadi_int planar3_circle_kern_ctc_n_in(void) { return 31;}
 
 casadi_int planar3_circle_kern_ctc_n_out(void) { return 5;}
 
@@ -576,6 +582,18 @@ const char* planar3_circle_kern_ctc_name_in(casadi_int i) {
     case 16: return "Ks2";
     case 17: return "phi1";
     case 18: return "phi2";
+    case 19: return "Kp_rc";
+    case 20: return "Kd_rc";
+    case 21: return "Kf_rc";
+    case 22: return "Ki_rc";
+    case 23: return "Kp_os";
+    case 24: return "Kd_os";
+    case 25: return "Kf_os";
+    case 26: return "Ki_os";
+    case 27: return "Kn_os";
+    case 28: return "M_imp";
+    case 29: return "D_imp";
+    case 30: return "K_imp";
     default: return 0;
   }
 }
@@ -614,6 +632,18 @@ const casadi_int* planar3_circle_kern_ctc_sparsity_in(casadi_int i) {
     case 16: return casadi_s1;
     case 17: return casadi_s2;
     case 18: return casadi_s1;
+    case 19: return casadi_s2;
+    case 20: return casadi_s2;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s2;
+    case 24: return casadi_s2;
+    case 25: return casadi_s1;
+    case 26: return casadi_s1;
+    case 27: return casadi_s2;
+    case 28: return casadi_s1;
+    case 29: return casadi_s1;
+    case 30: return casadi_s1;
     default: return 0;
   }
 }
@@ -632,7 +662,7 @@ const casadi_int* planar3_circle_kern_ctc_sparsity_out(casadi_int i) {
 
 int planar3_circle_kern_ctc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 19;
+  if (sz_arg) *sz_arg = 31;
   if (sz_res) *sz_res = 5;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -641,14 +671,14 @@ int planar3_circle_kern_ctc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 
 int planar3_circle_kern_ctc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 19*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 5*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar3_circle_kern_ctc_init:(q[3],qdot[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(x0[0]) */
+/* planar3_circle_kern_ctc_init:(q[3],qdot[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2,Kp_rc[2],Kd_rc[2],Kf_rc,Ki_rc,Kp_os[2],Kd_os[2],Kf_os,Ki_os,Kn_os[2],M_imp,D_imp,K_imp)->(x0[0]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
@@ -672,7 +702,7 @@ void planar3_circle_kern_ctc_init_incref(void) {
 void planar3_circle_kern_ctc_init_decref(void) {
 }
 
-casadi_int planar3_circle_kern_ctc_init_n_in(void) { return 13;}
+casadi_int planar3_circle_kern_ctc_init_n_in(void) { return 25;}
 
 casadi_int planar3_circle_kern_ctc_init_n_out(void) { return 1;}
 
@@ -699,6 +729,18 @@ const char* planar3_circle_kern_ctc_init_name_in(casadi_int i) {
     case 10: return "Ks2";
     case 11: return "phi1";
     case 12: return "phi2";
+    case 13: return "Kp_rc";
+    case 14: return "Kd_rc";
+    case 15: return "Kf_rc";
+    case 16: return "Ki_rc";
+    case 17: return "Kp_os";
+    case 18: return "Kd_os";
+    case 19: return "Kf_os";
+    case 20: return "Ki_os";
+    case 21: return "Kn_os";
+    case 22: return "M_imp";
+    case 23: return "D_imp";
+    case 24: return "K_imp";
     default: return 0;
   }
 }
@@ -727,6 +769,18 @@ const casadi_int* planar3_circle_kern_ctc_init_sparsity_in(casadi_int i) {
     case 10: return casadi_s1;
     case 11: return casadi_s2;
     case 12: return casadi_s1;
+    case 13: return casadi_s2;
+    case 14: return casadi_s2;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s2;
+    case 18: return casadi_s2;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s2;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
     default: return 0;
   }
 }
@@ -741,7 +795,7 @@ const casadi_int* planar3_circle_kern_ctc_init_sparsity_out(casadi_int i) {
 
 int planar3_circle_kern_ctc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 13;
+  if (sz_arg) *sz_arg = 25;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -750,14 +804,14 @@ int planar3_circle_kern_ctc_init_work(casadi_int *sz_arg, casadi_int* sz_res, ca
 
 int planar3_circle_kern_ctc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar3_circle_kern_ctc_desired:(q[3],qdot[3],lam,z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot,x[0],dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(u[3],xdot[0],x_next[0],sigma[0],rcond) */
+/* planar3_circle_kern_ctc_desired:(q[3],qdot[3],lam,z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot,x[0],dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2,Kp_rc[2],Kd_rc[2],Kf_rc,Ki_rc,Kp_os[2],Kd_os[2],Kf_os,Ki_os,Kn_os[2],M_imp,D_imp,K_imp)->(u[3],xdot[0],x_next[0],sigma[0],rcond) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1374,7 +1428,7 @@ void planar3_circle_kern_ctc_desired_incref(void) {
 void planar3_circle_kern_ctc_desired_decref(void) {
 }
 
-casadi_int planar3_circle_kern_ctc_desired_n_in(void) { return 19;}
+casadi_int planar3_circle_kern_ctc_desired_n_in(void) { return 31;}
 
 casadi_int planar3_circle_kern_ctc_desired_n_out(void) { return 5;}
 
@@ -1407,6 +1461,18 @@ const char* planar3_circle_kern_ctc_desired_name_in(casadi_int i) {
     case 16: return "Ks2";
     case 17: return "phi1";
     case 18: return "phi2";
+    case 19: return "Kp_rc";
+    case 20: return "Kd_rc";
+    case 21: return "Kf_rc";
+    case 22: return "Ki_rc";
+    case 23: return "Kp_os";
+    case 24: return "Kd_os";
+    case 25: return "Kf_os";
+    case 26: return "Ki_os";
+    case 27: return "Kn_os";
+    case 28: return "M_imp";
+    case 29: return "D_imp";
+    case 30: return "K_imp";
     default: return 0;
   }
 }
@@ -1445,6 +1511,18 @@ const casadi_int* planar3_circle_kern_ctc_desired_sparsity_in(casadi_int i) {
     case 16: return casadi_s1;
     case 17: return casadi_s2;
     case 18: return casadi_s1;
+    case 19: return casadi_s2;
+    case 20: return casadi_s2;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s2;
+    case 24: return casadi_s2;
+    case 25: return casadi_s1;
+    case 26: return casadi_s1;
+    case 27: return casadi_s2;
+    case 28: return casadi_s1;
+    case 29: return casadi_s1;
+    case 30: return casadi_s1;
     default: return 0;
   }
 }
@@ -1463,7 +1541,7 @@ const casadi_int* planar3_circle_kern_ctc_desired_sparsity_out(casadi_int i) {
 
 int planar3_circle_kern_ctc_desired_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 19;
+  if (sz_arg) *sz_arg = 31;
   if (sz_res) *sz_res = 5;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1472,14 +1550,14 @@ int planar3_circle_kern_ctc_desired_work(casadi_int *sz_arg, casadi_int* sz_res,
 
 int planar3_circle_kern_ctc_desired_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 19*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 5*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar3_circle_kern_ctc_desired_init:(q[3],qdot[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(x0[0]) */
+/* planar3_circle_kern_ctc_desired_init:(q[3],qdot[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2,Kp_rc[2],Kd_rc[2],Kf_rc,Ki_rc,Kp_os[2],Kd_os[2],Kf_os,Ki_os,Kn_os[2],M_imp,D_imp,K_imp)->(x0[0]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
@@ -1503,7 +1581,7 @@ void planar3_circle_kern_ctc_desired_init_incref(void) {
 void planar3_circle_kern_ctc_desired_init_decref(void) {
 }
 
-casadi_int planar3_circle_kern_ctc_desired_init_n_in(void) { return 13;}
+casadi_int planar3_circle_kern_ctc_desired_init_n_in(void) { return 25;}
 
 casadi_int planar3_circle_kern_ctc_desired_init_n_out(void) { return 1;}
 
@@ -1530,6 +1608,18 @@ const char* planar3_circle_kern_ctc_desired_init_name_in(casadi_int i) {
     case 10: return "Ks2";
     case 11: return "phi1";
     case 12: return "phi2";
+    case 13: return "Kp_rc";
+    case 14: return "Kd_rc";
+    case 15: return "Kf_rc";
+    case 16: return "Ki_rc";
+    case 17: return "Kp_os";
+    case 18: return "Kd_os";
+    case 19: return "Kf_os";
+    case 20: return "Ki_os";
+    case 21: return "Kn_os";
+    case 22: return "M_imp";
+    case 23: return "D_imp";
+    case 24: return "K_imp";
     default: return 0;
   }
 }
@@ -1558,6 +1648,18 @@ const casadi_int* planar3_circle_kern_ctc_desired_init_sparsity_in(casadi_int i)
     case 10: return casadi_s1;
     case 11: return casadi_s2;
     case 12: return casadi_s1;
+    case 13: return casadi_s2;
+    case 14: return casadi_s2;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s2;
+    case 18: return casadi_s2;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s2;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
     default: return 0;
   }
 }
@@ -1572,7 +1674,7 @@ const casadi_int* planar3_circle_kern_ctc_desired_init_sparsity_out(casadi_int i
 
 int planar3_circle_kern_ctc_desired_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 13;
+  if (sz_arg) *sz_arg = 25;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1581,14 +1683,14 @@ int planar3_circle_kern_ctc_desired_init_work(casadi_int *sz_arg, casadi_int* sz
 
 int planar3_circle_kern_ctc_desired_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar3_circle_kern_vsc:(q[3],qdot[3],lam,z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot,x[4],dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(u[3],xdot[4],x_next[4],sigma[3],rcond) */
+/* planar3_circle_kern_vsc:(q[3],qdot[3],lam,z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot,x[4],dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2,Kp_rc[2],Kd_rc[2],Kf_rc,Ki_rc,Kp_os[2],Kd_os[2],Kf_os,Ki_os,Kn_os[2],M_imp,D_imp,K_imp)->(u[3],xdot[4],x_next[4],sigma[3],rcond) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -2126,7 +2228,7 @@ void planar3_circle_kern_vsc_incref(void) {
 void planar3_circle_kern_vsc_decref(void) {
 }
 
-casadi_int planar3_circle_kern_vsc_n_in(void) { return 19;}
+casadi_int planar3_circle_kern_vsc_n_in(void) { return 31;}
 
 casadi_int planar3_circle_kern_vsc_n_out(void) { return 5;}
 
@@ -2159,6 +2261,18 @@ const char* planar3_circle_kern_vsc_name_in(casadi_int i) {
     case 16: return "Ks2";
     case 17: return "phi1";
     case 18: return "phi2";
+    case 19: return "Kp_rc";
+    case 20: return "Kd_rc";
+    case 21: return "Kf_rc";
+    case 22: return "Ki_rc";
+    case 23: return "Kp_os";
+    case 24: return "Kd_os";
+    case 25: return "Kf_os";
+    case 26: return "Ki_os";
+    case 27: return "Kn_os";
+    case 28: return "M_imp";
+    case 29: return "D_imp";
+    case 30: return "K_imp";
     default: return 0;
   }
 }
@@ -2197,6 +2311,18 @@ const casadi_int* planar3_circle_kern_vsc_sparsity_in(casadi_int i) {
     case 16: return casadi_s1;
     case 17: return casadi_s2;
     case 18: return casadi_s1;
+    case 19: return casadi_s2;
+    case 20: return casadi_s2;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s2;
+    case 24: return casadi_s2;
+    case 25: return casadi_s1;
+    case 26: return casadi_s1;
+    case 27: return casadi_s2;
+    case 28: return casadi_s1;
+    case 29: return casadi_s1;
+    case 30: return casadi_s1;
     default: return 0;
   }
 }
@@ -2215,7 +2341,7 @@ const casadi_int* planar3_circle_kern_vsc_sparsity_out(casadi_int i) {
 
 int planar3_circle_kern_vsc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 19;
+  if (sz_arg) *sz_arg = 31;
   if (sz_res) *sz_res = 5;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -2224,14 +2350,14 @@ int planar3_circle_kern_vsc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 
 int planar3_circle_kern_vsc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 19*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 5*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar3_circle_kern_vsc_init:(q[3],qdot[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2)->(x0[4]) */
+/* planar3_circle_kern_vsc_init:(q[3],qdot[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2,Kp_rc[2],Kd_rc[2],Kf_rc,Ki_rc,Kp_os[2],Kd_os[2],Kf_os,Ki_os,Kn_os[2],M_imp,D_imp,K_imp)->(x0[4]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -2344,7 +2470,7 @@ void planar3_circle_kern_vsc_init_incref(void) {
 void planar3_circle_kern_vsc_init_decref(void) {
 }
 
-casadi_int planar3_circle_kern_vsc_init_n_in(void) { return 13;}
+casadi_int planar3_circle_kern_vsc_init_n_in(void) { return 25;}
 
 casadi_int planar3_circle_kern_vsc_init_n_out(void) { return 1;}
 
@@ -2371,6 +2497,18 @@ const char* planar3_circle_kern_vsc_init_name_in(casadi_int i) {
     case 10: return "Ks2";
     case 11: return "phi1";
     case 12: return "phi2";
+    case 13: return "Kp_rc";
+    case 14: return "Kd_rc";
+    case 15: return "Kf_rc";
+    case 16: return "Ki_rc";
+    case 17: return "Kp_os";
+    case 18: return "Kd_os";
+    case 19: return "Kf_os";
+    case 20: return "Ki_os";
+    case 21: return "Kn_os";
+    case 22: return "M_imp";
+    case 23: return "D_imp";
+    case 24: return "K_imp";
     default: return 0;
   }
 }
@@ -2399,6 +2537,18 @@ const casadi_int* planar3_circle_kern_vsc_init_sparsity_in(casadi_int i) {
     case 10: return casadi_s1;
     case 11: return casadi_s2;
     case 12: return casadi_s1;
+    case 13: return casadi_s2;
+    case 14: return casadi_s2;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s2;
+    case 18: return casadi_s2;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s2;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
     default: return 0;
   }
 }
@@ -2413,7 +2563,7 @@ const casadi_int* planar3_circle_kern_vsc_init_sparsity_out(casadi_int i) {
 
 int planar3_circle_kern_vsc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 13;
+  if (sz_arg) *sz_arg = 25;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -2422,7 +2572,2133 @@ int planar3_circle_kern_vsc_init_work(casadi_int *sz_arg, casadi_int* sz_res, ca
 
 int planar3_circle_kern_vsc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar3_circle_kern_rc:(q[3],qdot[3],lam,z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot,x,dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2,Kp_rc[2],Kd_rc[2],Kf_rc,Ki_rc,Kp_os[2],Kd_os[2],Kf_os,Ki_os,Kn_os[2],M_imp,D_imp,K_imp)->(u[3],xdot,x_next,sigma[0],rcond) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26;
+  a00=5.8860000000000010e+00;
+  a01=arg[0]? arg[0][0] : 0;
+  a02=cos(a01);
+  a00=(a00*a02);
+  a03=2.9999999999999999e-01;
+  a04=arg[0]? arg[0][1] : 0;
+  a05=cos(a04);
+  a06=9.8100000000000005e+00;
+  a07=(a06*a02);
+  a08=(a05*a07);
+  a04=sin(a04);
+  a01=sin(a01);
+  a06=(a06*a01);
+  a09=(a04*a06);
+  a08=(a08-a09);
+  a09=8.0000000000000004e-01;
+  a10=arg[1]? arg[1][0] : 0;
+  a11=(a09*a10);
+  a12=(a04*a11);
+  a13=arg[1]? arg[1][1] : 0;
+  a14=(a12*a13);
+  a08=(a08-a14);
+  a14=(a03*a08);
+  a11=(a05*a11);
+  a15=(a10+a13);
+  a03=(a03*a15);
+  a03=(a11+a03);
+  a16=(a12*a03);
+  a17=(a11*a12);
+  a16=(a16-a17);
+  a14=(a14+a16);
+  a16=1.0000000000000001e-01;
+  a17=arg[0]? arg[0][2] : 0;
+  a18=cos(a17);
+  a19=(a18*a08);
+  a17=sin(a17);
+  a06=(a05*a06);
+  a07=(a04*a07);
+  a06=(a06+a07);
+  a07=(a11*a13);
+  a06=(a06+a07);
+  a07=(a17*a06);
+  a19=(a19-a07);
+  a07=(a18*a12);
+  a20=5.9999999999999998e-01;
+  a21=(a20*a15);
+  a11=(a11+a21);
+  a21=(a17*a11);
+  a07=(a07+a21);
+  a21=arg[1]? arg[1][2] : 0;
+  a22=(a07*a21);
+  a19=(a19-a22);
+  a22=(a16*a19);
+  a23=5.0000000000000000e-01;
+  a11=(a18*a11);
+  a24=(a17*a12);
+  a11=(a11-a24);
+  a24=(a23*a11);
+  a25=(a15+a21);
+  a16=(a16*a25);
+  a24=(a24+a16);
+  a16=(a07*a24);
+  a07=(a23*a07);
+  a26=(a11*a07);
+  a16=(a16-a26);
+  a22=(a22+a16);
+  a16=(a18*a06);
+  a26=(a17*a08);
+  a16=(a16+a26);
+  a11=(a11*a21);
+  a16=(a16+a11);
+  a16=(a23*a16);
+  a24=(a25*a24);
+  a16=(a16-a24);
+  a24=(a17*a16);
+  a23=(a23*a19);
+  a25=(a25*a07);
+  a23=(a23+a25);
+  a25=(a18*a23);
+  a24=(a24+a25);
+  a25=(a20*a24);
+  a25=(a22+a25);
+  a14=(a14+a25);
+  a03=(a15*a03);
+  a06=(a06-a03);
+  a16=(a18*a16);
+  a23=(a17*a23);
+  a16=(a16-a23);
+  a06=(a06+a16);
+  a06=(a04*a06);
+  a15=(a15*a12);
+  a08=(a08+a15);
+  a08=(a08+a24);
+  a08=(a05*a08);
+  a06=(a06+a08);
+  a06=(a09*a06);
+  a06=(a14+a06);
+  a00=(a00+a06);
+  a06=(a09*a01);
+  a08=(a01*a05);
+  a24=(a02*a04);
+  a15=(a08+a24);
+  a12=(a20*a15);
+  a12=(a06+a12);
+  a16=4.0000000000000002e-01;
+  a15=(a15*a18);
+  a05=(a02*a05);
+  a01=(a01*a04);
+  a05=(a05-a01);
+  a01=(a05*a17);
+  a15=(a15+a01);
+  a01=(a16*a15);
+  a12=(a12+a01);
+  a04=casadi_sq(a12);
+  a09=(a09*a02);
+  a20=(a20*a05);
+  a20=(a09+a20);
+  a05=(a05*a18);
+  a24=(a24+a08);
+  a24=(a24*a17);
+  a05=(a05-a24);
+  a16=(a16*a05);
+  a20=(a20+a16);
+  a24=1.3999999999999999e+00;
+  a24=(a20-a24);
+  a17=casadi_sq(a24);
+  a04=(a04+a17);
+  a17=(a12/a04);
+  a08=(a17*a12);
+  a04=(a24/a04);
+  a18=(a04*a20);
+  a08=(a08+a18);
+  a18=arg[19]? arg[19][0] : 0;
+  a02=(-a12);
+  a23=(-a24);
+  a02=atan2(a02,a23);
+  a23=arg[3]? arg[3][0] : 0;
+  a02=(a02-a23);
+  a18=(a18*a02);
+  a02=arg[20]? arg[20][0] : 0;
+  a23=(a08*a10);
+  a06=(a12-a06);
+  a03=(a17*a06);
+  a09=(a20-a09);
+  a25=(a04*a09);
+  a03=(a03+a25);
+  a25=(a03*a13);
+  a23=(a23+a25);
+  a17=(a17*a01);
+  a04=(a04*a16);
+  a17=(a17+a04);
+  a04=(a17*a21);
+  a23=(a23+a04);
+  a04=arg[4]? arg[4][0] : 0;
+  a23=(a23-a04);
+  a02=(a02*a23);
+  a18=(a18+a02);
+  a02=(a08*a18);
+  a23=casadi_sq(a15);
+  a04=casadi_sq(a05);
+  a23=(a23+a04);
+  a04=(a15/a23);
+  a04=(a04*a15);
+  a23=(a05/a23);
+  a23=(a23*a05);
+  a04=(a04+a23);
+  a23=arg[19]? arg[19][1] : 0;
+  a15=atan2(a15,a05);
+  a05=arg[3]? arg[3][1] : 0;
+  a15=(a15-a05);
+  a23=(a23*a15);
+  a15=arg[20]? arg[20][1] : 0;
+  a10=(a04*a10);
+  a13=(a04*a13);
+  a10=(a10+a13);
+  a21=(a04*a21);
+  a10=(a10+a21);
+  a21=arg[4]? arg[4][1] : 0;
+  a10=(a10-a21);
+  a15=(a15*a10);
+  a23=(a23+a15);
+  a23=(a04*a23);
+  a02=(a02+a23);
+  a00=(a00-a02);
+  a02=3.3333333333333335e+00;
+  a15=(a02*a12);
+  a20=(a15*a20);
+  a02=(a02*a24);
+  a12=(a02*a12);
+  a20=(a20-a12);
+  a12=arg[6]? arg[6][0] : 0;
+  a24=arg[21]? arg[21][0] : 0;
+  a10=arg[2]? arg[2][0] : 0;
+  a10=(a12-a10);
+  a24=(a24*a10);
+  a12=(a12+a24);
+  a24=arg[22]? arg[22][0] : 0;
+  a21=arg[8]? arg[8][0] : 0;
+  a24=(a24*a21);
+  a12=(a12+a24);
+  a24=(a20*a12);
+  a00=(a00-a24);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=(a03*a18);
+  a00=(a00+a23);
+  a14=(a14-a00);
+  a09=(a15*a09);
+  a06=(a02*a06);
+  a09=(a09-a06);
+  a06=(a09*a12);
+  a14=(a14-a06);
+  if (res[0]!=0) res[0][1]=a14;
+  a18=(a17*a18);
+  a18=(a18+a23);
+  a22=(a22-a18);
+  a15=(a15*a16);
+  a02=(a02*a01);
+  a15=(a15-a02);
+  a12=(a15*a12);
+  a22=(a22-a12);
+  if (res[0]!=0) res[0][2]=a22;
+  if (res[1]!=0) res[1][0]=a10;
+  a22=arg[9]? arg[9][0] : 0;
+  a22=(a22*a10);
+  a21=(a21+a22);
+  if (res[2]!=0) res[2][0]=a21;
+  a21=2.;
+  a22=0.;
+  a10=(a22<=a08);
+  a10=(2.*a10);
+  a12=1.;
+  a10=(a10-a12);
+  a02=casadi_sq(a04);
+  a01=casadi_sq(a20);
+  a16=(a02+a01);
+  a18=casadi_sq(a08);
+  a16=(a16+a18);
+  a16=sqrt(a16);
+  a10=(a10*a16);
+  a10=(a08+a10);
+  a16=casadi_sq(a10);
+  a16=(a16+a02);
+  a16=(a16+a01);
+  a16=(a21/a16);
+  a18=(a10*a08);
+  a18=(a18+a02);
+  a18=(a18+a01);
+  a18=(a16*a18);
+  a18=(a18*a10);
+  a08=(a08-a18);
+  a08=casadi_fabs(a08);
+  a03=(a10*a03);
+  a03=(a03+a02);
+  a18=(a20*a09);
+  a03=(a03+a18);
+  a03=(a16*a03);
+  a18=(a03*a04);
+  a18=(a04-a18);
+  a22=(a22<=a18);
+  a22=(2.*a22);
+  a22=(a22-a12);
+  a03=(a03*a20);
+  a09=(a09-a03);
+  a03=casadi_sq(a09);
+  a12=casadi_sq(a18);
+  a12=(a03+a12);
+  a12=sqrt(a12);
+  a22=(a22*a12);
+  a22=(a18+a22);
+  a12=casadi_sq(a22);
+  a12=(a12+a03);
+  a21=(a21/a12);
+  a12=(a22*a18);
+  a12=(a12+a03);
+  a12=(a21*a12);
+  a12=(a12*a22);
+  a18=(a18-a12);
+  a18=casadi_fabs(a18);
+  a12=casadi_fmin(a08,a18);
+  a10=(a10*a17);
+  a10=(a10+a02);
+  a02=(a20*a15);
+  a10=(a10+a02);
+  a16=(a16*a10);
+  a20=(a16*a20);
+  a15=(a15-a20);
+  a16=(a16*a04);
+  a04=(a04-a16);
+  a22=(a22*a04);
+  a04=(a09*a15);
+  a22=(a22+a04);
+  a21=(a21*a22);
+  a21=(a21*a09);
+  a15=(a15-a21);
+  a15=casadi_fabs(a15);
+  a12=casadi_fmin(a12,a15);
+  a08=casadi_fmax(a08,a18);
+  a08=casadi_fmax(a08,a15);
+  a12=(a12/a08);
+  if (res[4]!=0) res[4][0]=a12;
+  return 0;
+}
+
+int planar3_circle_kern_rc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f6(arg, res, iw, w, mem);
+}
+
+int planar3_circle_kern_rc_checkout(void) {
+  return 0;
+}
+
+void planar3_circle_kern_rc_release(int mem) {
+  (void)mem;
+}
+
+void planar3_circle_kern_rc_incref(void) {
+}
+
+void planar3_circle_kern_rc_decref(void) {
+}
+
+casadi_int planar3_circle_kern_rc_n_in(void) { return 31;}
+
+casadi_int planar3_circle_kern_rc_n_out(void) { return 5;}
+
+casadi_real planar3_circle_kern_rc_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_rc_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "lam";
+    case 3: return "z1d";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
+    case 6: return "lamd";
+    case 7: return "lamd_dot";
+    case 8: return "x";
+    case 9: return "dt";
+    case 10: return "K1";
+    case 11: return "K2";
+    case 12: return "K3";
+    case 13: return "As1";
+    case 14: return "As2";
+    case 15: return "Ks1";
+    case 16: return "Ks2";
+    case 17: return "phi1";
+    case 18: return "phi2";
+    case 19: return "Kp_rc";
+    case 20: return "Kd_rc";
+    case 21: return "Kf_rc";
+    case 22: return "Ki_rc";
+    case 23: return "Kp_os";
+    case 24: return "Kd_os";
+    case 25: return "Kf_os";
+    case 26: return "Ki_os";
+    case 27: return "Kn_os";
+    case 28: return "M_imp";
+    case 29: return "D_imp";
+    case 30: return "K_imp";
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_rc_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "u";
+    case 1: return "xdot";
+    case 2: return "x_next";
+    case 3: return "sigma";
+    case 4: return "rcond";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_rc_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s2;
+    case 11: return casadi_s2;
+    case 12: return casadi_s1;
+    case 13: return casadi_s4;
+    case 14: return casadi_s1;
+    case 15: return casadi_s2;
+    case 16: return casadi_s1;
+    case 17: return casadi_s2;
+    case 18: return casadi_s1;
+    case 19: return casadi_s2;
+    case 20: return casadi_s2;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s2;
+    case 24: return casadi_s2;
+    case 25: return casadi_s1;
+    case 26: return casadi_s1;
+    case 27: return casadi_s2;
+    case 28: return casadi_s1;
+    case 29: return casadi_s1;
+    case 30: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_rc_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
+    case 3: return casadi_s3;
+    case 4: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar3_circle_kern_rc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 31;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar3_circle_kern_rc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar3_circle_kern_rc_init:(q[3],qdot[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2,Kp_rc[2],Kd_rc[2],Kf_rc,Ki_rc,Kp_os[2],Kd_os[2],Kf_os,Ki_os,Kn_os[2],M_imp,D_imp,K_imp)->(x0) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0;
+  a0=0.;
+  if (res[0]!=0) res[0][0]=a0;
+  return 0;
+}
+
+int planar3_circle_kern_rc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f7(arg, res, iw, w, mem);
+}
+
+int planar3_circle_kern_rc_init_checkout(void) {
+  return 0;
+}
+
+void planar3_circle_kern_rc_init_release(int mem) {
+  (void)mem;
+}
+
+void planar3_circle_kern_rc_init_incref(void) {
+}
+
+void planar3_circle_kern_rc_init_decref(void) {
+}
+
+casadi_int planar3_circle_kern_rc_init_n_in(void) { return 25;}
+
+casadi_int planar3_circle_kern_rc_init_n_out(void) { return 1;}
+
+casadi_real planar3_circle_kern_rc_init_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_rc_init_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "lam";
+    case 3: return "sigma0";
+    case 4: return "K1";
+    case 5: return "K2";
+    case 6: return "K3";
+    case 7: return "As1";
+    case 8: return "As2";
+    case 9: return "Ks1";
+    case 10: return "Ks2";
+    case 11: return "phi1";
+    case 12: return "phi2";
+    case 13: return "Kp_rc";
+    case 14: return "Kd_rc";
+    case 15: return "Kf_rc";
+    case 16: return "Ki_rc";
+    case 17: return "Kp_os";
+    case 18: return "Kd_os";
+    case 19: return "Kf_os";
+    case 20: return "Ki_os";
+    case 21: return "Kn_os";
+    case 22: return "M_imp";
+    case 23: return "D_imp";
+    case 24: return "K_imp";
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_rc_init_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x0";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_rc_init_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s0;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
+    case 6: return casadi_s1;
+    case 7: return casadi_s4;
+    case 8: return casadi_s1;
+    case 9: return casadi_s2;
+    case 10: return casadi_s1;
+    case 11: return casadi_s2;
+    case 12: return casadi_s1;
+    case 13: return casadi_s2;
+    case 14: return casadi_s2;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s2;
+    case 18: return casadi_s2;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s2;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_rc_init_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar3_circle_kern_rc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 25;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar3_circle_kern_rc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar3_circle_kern_osc:(q[3],qdot[3],lam,z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot,x,dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2,Kp_rc[2],Kd_rc[2],Kf_rc,Ki_rc,Kp_os[2],Kd_os[2],Kf_os,Ki_os,Kn_os[2],M_imp,D_imp,K_imp)->(u[3],xdot,x_next,sigma[0],rcond) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49;
+  a00=3.2000000000000006e-01;
+  a01=arg[5]? arg[5][0] : 0;
+  a02=arg[24]? arg[24][0] : 0;
+  a03=8.0000000000000004e-01;
+  a04=arg[0]? arg[0][0] : 0;
+  a05=sin(a04);
+  a06=(a03*a05);
+  a07=5.9999999999999998e-01;
+  a08=arg[0]? arg[0][1] : 0;
+  a09=cos(a08);
+  a10=(a05*a09);
+  a04=cos(a04);
+  a08=sin(a08);
+  a11=(a04*a08);
+  a12=(a10+a11);
+  a13=(a07*a12);
+  a14=(a06+a13);
+  a15=4.0000000000000002e-01;
+  a16=arg[0]? arg[0][2] : 0;
+  a17=cos(a16);
+  a12=(a12*a17);
+  a18=(a04*a09);
+  a19=(a05*a08);
+  a18=(a18-a19);
+  a16=sin(a16);
+  a19=(a18*a16);
+  a12=(a12+a19);
+  a19=(a15*a12);
+  a14=(a14+a19);
+  a20=casadi_sq(a14);
+  a21=(a03*a04);
+  a22=(a07*a18);
+  a23=(a21+a22);
+  a18=(a18*a17);
+  a11=(a11+a10);
+  a11=(a11*a16);
+  a18=(a18-a11);
+  a15=(a15*a18);
+  a23=(a23+a15);
+  a11=1.3999999999999999e+00;
+  a11=(a23-a11);
+  a10=casadi_sq(a11);
+  a20=(a20+a10);
+  a10=(a14/a20);
+  a24=(a10*a14);
+  a25=(a11/a20);
+  a26=(a25*a23);
+  a24=(a24+a26);
+  a26=arg[1]? arg[1][0] : 0;
+  a27=(a24*a26);
+  a28=(a14-a06);
+  a29=(a10*a28);
+  a30=(a23-a21);
+  a31=(a25*a30);
+  a29=(a29+a31);
+  a31=arg[1]? arg[1][1] : 0;
+  a32=(a29*a31);
+  a27=(a27+a32);
+  a32=(a10*a19);
+  a33=(a25*a15);
+  a32=(a32+a33);
+  a33=arg[1]? arg[1][2] : 0;
+  a34=(a32*a33);
+  a27=(a27+a34);
+  a34=arg[4]? arg[4][0] : 0;
+  a27=(a27-a34);
+  a02=(a02*a27);
+  a01=(a01-a02);
+  a02=arg[23]? arg[23][0] : 0;
+  a27=(-a14);
+  a34=(-a11);
+  a27=atan2(a27,a34);
+  a34=arg[3]? arg[3][0] : 0;
+  a27=(a27-a34);
+  a02=(a02*a27);
+  a01=(a01-a02);
+  a06=(a26*a06);
+  a02=(a26+a31);
+  a13=(a02*a13);
+  a27=(a06+a13);
+  a34=(a02+a33);
+  a35=(a34*a19);
+  a27=(a27+a35);
+  a21=(a26*a21);
+  a22=(a02*a22);
+  a36=(a21+a22);
+  a37=(a34*a15);
+  a36=(a36+a37);
+  a38=(a36/a20);
+  a39=(a10/a20);
+  a40=(2.*a14);
+  a40=(a40*a36);
+  a41=(2.*a11);
+  a41=(a41*a27);
+  a40=(a40-a41);
+  a39=(a39*a40);
+  a38=(a38-a39);
+  a38=(a27*a38);
+  a39=(a27/a20);
+  a20=(a25/a20);
+  a20=(a20*a40);
+  a39=(a39+a20);
+  a39=(a36*a39);
+  a38=(a38-a39);
+  a21=(a26*a21);
+  a22=(a02*a22);
+  a21=(a21+a22);
+  a37=(a34*a37);
+  a21=(a21+a37);
+  a10=(a10*a21);
+  a06=(a26*a06);
+  a13=(a02*a13);
+  a06=(a06+a13);
+  a35=(a34*a35);
+  a06=(a06+a35);
+  a25=(a25*a06);
+  a10=(a10-a25);
+  a38=(a38+a10);
+  a01=(a01-a38);
+  a38=2.;
+  a10=0.;
+  a25=(a10<=a24);
+  a25=(2.*a25);
+  a35=1.;
+  a25=(a25-a35);
+  a13=casadi_sq(a12);
+  a37=casadi_sq(a18);
+  a13=(a13+a37);
+  a37=(a12/a13);
+  a22=(a37*a12);
+  a39=(a18/a13);
+  a20=(a39*a18);
+  a22=(a22+a20);
+  a20=casadi_sq(a22);
+  a40=3.3333333333333335e+00;
+  a41=(a40*a14);
+  a23=(a41*a23);
+  a40=(a40*a11);
+  a14=(a40*a14);
+  a23=(a23-a14);
+  a14=casadi_sq(a23);
+  a11=(a20+a14);
+  a42=casadi_sq(a24);
+  a11=(a11+a42);
+  a11=sqrt(a11);
+  a25=(a25*a11);
+  a25=(a24+a25);
+  a11=casadi_sq(a25);
+  a11=(a11+a20);
+  a11=(a11+a14);
+  a11=(a38/a11);
+  a42=(a25*a01);
+  a43=arg[5]? arg[5][1] : 0;
+  a44=arg[24]? arg[24][1] : 0;
+  a45=(a22*a26);
+  a46=(a22*a31);
+  a45=(a45+a46);
+  a46=(a22*a33);
+  a45=(a45+a46);
+  a46=arg[4]? arg[4][1] : 0;
+  a45=(a45-a46);
+  a44=(a44*a45);
+  a43=(a43-a44);
+  a44=arg[23]? arg[23][1] : 0;
+  a45=atan2(a12,a18);
+  a46=arg[3]? arg[3][1] : 0;
+  a45=(a45-a46);
+  a44=(a44*a45);
+  a43=(a43-a44);
+  a44=(a34*a12);
+  a45=(a34*a18);
+  a46=(a45/a13);
+  a47=(a37/a13);
+  a48=(2.*a12);
+  a48=(a48*a45);
+  a49=(2.*a18);
+  a49=(a49*a44);
+  a48=(a48-a49);
+  a47=(a47*a48);
+  a46=(a46-a47);
+  a46=(a44*a46);
+  a44=(a44/a13);
+  a13=(a39/a13);
+  a13=(a13*a48);
+  a44=(a44+a13);
+  a45=(a45*a44);
+  a46=(a46-a45);
+  a45=casadi_sq(a34);
+  a18=(a45*a18);
+  a37=(a37*a18);
+  a45=(a45*a12);
+  a39=(a39*a45);
+  a37=(a37-a39);
+  a46=(a46+a37);
+  a43=(a43-a46);
+  a46=(a22*a43);
+  a42=(a42+a46);
+  a46=1.6666666666666667e+00;
+  a37=(2.*a36);
+  a36=(a36*a37);
+  a37=(-a27);
+  a37=(2.*a37);
+  a27=(a27*a37);
+  a36=(a36-a27);
+  a46=(a46*a36);
+  a21=(a40*a21);
+  a06=(a41*a06);
+  a21=(a21+a06);
+  a46=(a46-a21);
+  a21=(a23*a46);
+  a42=(a42-a21);
+  a42=(a11*a42);
+  a21=(a42*a25);
+  a01=(a01-a21);
+  a21=(a25*a29);
+  a21=(a21+a20);
+  a30=(a41*a30);
+  a28=(a40*a28);
+  a30=(a30-a28);
+  a28=(a23*a30);
+  a21=(a21+a28);
+  a21=(a11*a21);
+  a28=(a21*a25);
+  a29=(a29-a28);
+  a28=(a42*a22);
+  a43=(a43-a28);
+  a28=(a21*a22);
+  a28=(a22-a28);
+  a10=(a10<=a28);
+  a10=(2.*a10);
+  a10=(a10-a35);
+  a21=(a21*a23);
+  a21=(a30-a21);
+  a35=casadi_sq(a21);
+  a06=casadi_sq(a28);
+  a06=(a35+a06);
+  a06=sqrt(a06);
+  a10=(a10*a06);
+  a10=(a28+a10);
+  a06=casadi_sq(a10);
+  a06=(a06+a35);
+  a38=(a38/a06);
+  a06=(a10*a43);
+  a42=(a42*a23);
+  a46=(a46+a42);
+  a42=(a21*a46);
+  a06=(a06-a42);
+  a06=(a38*a06);
+  a42=(a06*a10);
+  a43=(a43-a42);
+  a42=(a25*a32);
+  a42=(a42+a20);
+  a41=(a41*a15);
+  a40=(a40*a19);
+  a41=(a41-a40);
+  a40=(a23*a41);
+  a42=(a42+a40);
+  a42=(a11*a42);
+  a40=(a42*a22);
+  a22=(a22-a40);
+  a40=(a10*a22);
+  a19=(a42*a23);
+  a19=(a41-a19);
+  a15=(a21*a19);
+  a40=(a40+a15);
+  a40=(a38*a40);
+  a15=(a40*a10);
+  a22=(a22-a15);
+  a06=(a06*a21);
+  a46=(a46+a06);
+  a40=(a40*a21);
+  a19=(a19-a40);
+  a46=(a46/a19);
+  a22=(a22*a46);
+  a43=(a43+a22);
+  a22=(a10*a28);
+  a22=(a22+a35);
+  a38=(a38*a22);
+  a38=(a38*a10);
+  a28=(a28-a38);
+  a43=(a43/a28);
+  a29=(a29*a43);
+  a01=(a01-a29);
+  a42=(a42*a25);
+  a32=(a32-a42);
+  a32=(a32*a46);
+  a01=(a01+a32);
+  a32=(a25*a24);
+  a32=(a32+a20);
+  a32=(a32+a14);
+  a11=(a11*a32);
+  a11=(a11*a25);
+  a24=(a24-a11);
+  a01=(a01/a24);
+  a00=(a00*a01);
+  a11=5.8860000000000010e+00;
+  a11=(a11*a04);
+  a00=(a00+a11);
+  a11=1.2000000000000000e-01;
+  a43=(a01+a43);
+  a11=(a11*a43);
+  a25=2.9999999999999999e-01;
+  a32=9.8100000000000005e+00;
+  a04=(a32*a04);
+  a01=(a03*a01);
+  a04=(a04+a01);
+  a01=(a09*a04);
+  a32=(a32*a05);
+  a05=(a08*a32);
+  a01=(a01-a05);
+  a26=(a03*a26);
+  a05=(a08*a26);
+  a14=(a05*a31);
+  a01=(a01-a14);
+  a14=(a25*a01);
+  a11=(a11+a14);
+  a26=(a09*a26);
+  a14=(a25*a02);
+  a14=(a26+a14);
+  a20=(a05*a14);
+  a42=(a26*a05);
+  a20=(a20-a42);
+  a11=(a11+a20);
+  a20=2.6666666666666672e-02;
+  a46=(a43-a46);
+  a20=(a20*a46);
+  a42=1.0000000000000001e-01;
+  a29=(a07*a43);
+  a29=(a01+a29);
+  a38=(a17*a29);
+  a32=(a09*a32);
+  a04=(a08*a04);
+  a32=(a32+a04);
+  a31=(a26*a31);
+  a32=(a32+a31);
+  a31=(a16*a32);
+  a38=(a38-a31);
+  a31=(a17*a05);
+  a04=(a07*a02);
+  a26=(a26+a04);
+  a04=(a16*a26);
+  a31=(a31+a04);
+  a04=(a31*a33);
+  a38=(a38-a04);
+  a04=(a42*a38);
+  a20=(a20+a04);
+  a04=5.0000000000000000e-01;
+  a26=(a17*a26);
+  a10=(a16*a05);
+  a26=(a26-a10);
+  a10=(a04*a26);
+  a22=(a42*a34);
+  a10=(a10+a22);
+  a22=(a31*a10);
+  a31=(a04*a31);
+  a35=(a26*a31);
+  a22=(a22-a35);
+  a20=(a20+a22);
+  a22=(a17*a32);
+  a29=(a16*a29);
+  a22=(a22+a29);
+  a26=(a26*a33);
+  a22=(a22+a26);
+  a22=(a04*a22);
+  a10=(a34*a10);
+  a22=(a22-a10);
+  a10=(a16*a22);
+  a04=(a04*a38);
+  a42=(a42*a46);
+  a04=(a04+a42);
+  a34=(a34*a31);
+  a04=(a04+a34);
+  a34=(a17*a04);
+  a10=(a10+a34);
+  a07=(a07*a10);
+  a07=(a20+a07);
+  a11=(a11+a07);
+  a14=(a02*a14);
+  a32=(a32-a14);
+  a17=(a17*a22);
+  a16=(a16*a04);
+  a17=(a17-a16);
+  a32=(a32+a17);
+  a08=(a08*a32);
+  a25=(a25*a43);
+  a01=(a01+a25);
+  a02=(a02*a05);
+  a01=(a01+a02);
+  a01=(a01+a10);
+  a09=(a09*a01);
+  a08=(a08+a09);
+  a03=(a03*a08);
+  a03=(a11+a03);
+  a00=(a00+a03);
+  a03=arg[6]? arg[6][0] : 0;
+  a08=arg[25]? arg[25][0] : 0;
+  a09=arg[2]? arg[2][0] : 0;
+  a09=(a03-a09);
+  a08=(a08*a09);
+  a03=(a03+a08);
+  a08=arg[26]? arg[26][0] : 0;
+  a01=arg[8]? arg[8][0] : 0;
+  a08=(a08*a01);
+  a03=(a03+a08);
+  a23=(a23*a03);
+  a00=(a00-a23);
+  if (res[0]!=0) res[0][0]=a00;
+  a30=(a30*a03);
+  a11=(a11-a30);
+  if (res[0]!=0) res[0][1]=a11;
+  a41=(a41*a03);
+  a20=(a20-a41);
+  if (res[0]!=0) res[0][2]=a20;
+  if (res[1]!=0) res[1][0]=a09;
+  a20=arg[9]? arg[9][0] : 0;
+  a20=(a20*a09);
+  a01=(a01+a20);
+  if (res[2]!=0) res[2][0]=a01;
+  a24=casadi_fabs(a24);
+  a28=casadi_fabs(a28);
+  a01=casadi_fmin(a24,a28);
+  a19=casadi_fabs(a19);
+  a01=casadi_fmin(a01,a19);
+  a24=casadi_fmax(a24,a28);
+  a24=casadi_fmax(a24,a19);
+  a01=(a01/a24);
+  if (res[4]!=0) res[4][0]=a01;
+  return 0;
+}
+
+int planar3_circle_kern_osc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f8(arg, res, iw, w, mem);
+}
+
+int planar3_circle_kern_osc_checkout(void) {
+  return 0;
+}
+
+void planar3_circle_kern_osc_release(int mem) {
+  (void)mem;
+}
+
+void planar3_circle_kern_osc_incref(void) {
+}
+
+void planar3_circle_kern_osc_decref(void) {
+}
+
+casadi_int planar3_circle_kern_osc_n_in(void) { return 31;}
+
+casadi_int planar3_circle_kern_osc_n_out(void) { return 5;}
+
+casadi_real planar3_circle_kern_osc_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_osc_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "lam";
+    case 3: return "z1d";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
+    case 6: return "lamd";
+    case 7: return "lamd_dot";
+    case 8: return "x";
+    case 9: return "dt";
+    case 10: return "K1";
+    case 11: return "K2";
+    case 12: return "K3";
+    case 13: return "As1";
+    case 14: return "As2";
+    case 15: return "Ks1";
+    case 16: return "Ks2";
+    case 17: return "phi1";
+    case 18: return "phi2";
+    case 19: return "Kp_rc";
+    case 20: return "Kd_rc";
+    case 21: return "Kf_rc";
+    case 22: return "Ki_rc";
+    case 23: return "Kp_os";
+    case 24: return "Kd_os";
+    case 25: return "Kf_os";
+    case 26: return "Ki_os";
+    case 27: return "Kn_os";
+    case 28: return "M_imp";
+    case 29: return "D_imp";
+    case 30: return "K_imp";
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_osc_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "u";
+    case 1: return "xdot";
+    case 2: return "x_next";
+    case 3: return "sigma";
+    case 4: return "rcond";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_osc_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s2;
+    case 11: return casadi_s2;
+    case 12: return casadi_s1;
+    case 13: return casadi_s4;
+    case 14: return casadi_s1;
+    case 15: return casadi_s2;
+    case 16: return casadi_s1;
+    case 17: return casadi_s2;
+    case 18: return casadi_s1;
+    case 19: return casadi_s2;
+    case 20: return casadi_s2;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s2;
+    case 24: return casadi_s2;
+    case 25: return casadi_s1;
+    case 26: return casadi_s1;
+    case 27: return casadi_s2;
+    case 28: return casadi_s1;
+    case 29: return casadi_s1;
+    case 30: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_osc_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
+    case 3: return casadi_s3;
+    case 4: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar3_circle_kern_osc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 31;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar3_circle_kern_osc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar3_circle_kern_osc_init:(q[3],qdot[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2,Kp_rc[2],Kd_rc[2],Kf_rc,Ki_rc,Kp_os[2],Kd_os[2],Kf_os,Ki_os,Kn_os[2],M_imp,D_imp,K_imp)->(x0) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0;
+  a0=0.;
+  if (res[0]!=0) res[0][0]=a0;
+  return 0;
+}
+
+int planar3_circle_kern_osc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f9(arg, res, iw, w, mem);
+}
+
+int planar3_circle_kern_osc_init_checkout(void) {
+  return 0;
+}
+
+void planar3_circle_kern_osc_init_release(int mem) {
+  (void)mem;
+}
+
+void planar3_circle_kern_osc_init_incref(void) {
+}
+
+void planar3_circle_kern_osc_init_decref(void) {
+}
+
+casadi_int planar3_circle_kern_osc_init_n_in(void) { return 25;}
+
+casadi_int planar3_circle_kern_osc_init_n_out(void) { return 1;}
+
+casadi_real planar3_circle_kern_osc_init_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_osc_init_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "lam";
+    case 3: return "sigma0";
+    case 4: return "K1";
+    case 5: return "K2";
+    case 6: return "K3";
+    case 7: return "As1";
+    case 8: return "As2";
+    case 9: return "Ks1";
+    case 10: return "Ks2";
+    case 11: return "phi1";
+    case 12: return "phi2";
+    case 13: return "Kp_rc";
+    case 14: return "Kd_rc";
+    case 15: return "Kf_rc";
+    case 16: return "Ki_rc";
+    case 17: return "Kp_os";
+    case 18: return "Kd_os";
+    case 19: return "Kf_os";
+    case 20: return "Ki_os";
+    case 21: return "Kn_os";
+    case 22: return "M_imp";
+    case 23: return "D_imp";
+    case 24: return "K_imp";
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_osc_init_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x0";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_osc_init_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s0;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
+    case 6: return casadi_s1;
+    case 7: return casadi_s4;
+    case 8: return casadi_s1;
+    case 9: return casadi_s2;
+    case 10: return casadi_s1;
+    case 11: return casadi_s2;
+    case 12: return casadi_s1;
+    case 13: return casadi_s2;
+    case 14: return casadi_s2;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s2;
+    case 18: return casadi_s2;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s2;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_osc_init_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar3_circle_kern_osc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 25;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar3_circle_kern_osc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar3_circle_kern_imp:(q[3],qdot[3],lam,z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot,x[2],dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2,Kp_rc[2],Kd_rc[2],Kf_rc,Ki_rc,Kp_os[2],Kd_os[2],Kf_os,Ki_os,Kn_os[2],M_imp,D_imp,K_imp)->(u[3],xdot[2],x_next[2],sigma[0],rcond) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51;
+  a00=3.2000000000000006e-01;
+  a01=arg[5]? arg[5][0] : 0;
+  a02=arg[10]? arg[10][0] : 0;
+  a03=8.0000000000000004e-01;
+  a04=arg[0]? arg[0][0] : 0;
+  a05=sin(a04);
+  a06=(a03*a05);
+  a07=5.9999999999999998e-01;
+  a08=arg[0]? arg[0][1] : 0;
+  a09=cos(a08);
+  a10=(a05*a09);
+  a04=cos(a04);
+  a08=sin(a08);
+  a11=(a04*a08);
+  a12=(a10+a11);
+  a13=(a07*a12);
+  a14=(a06+a13);
+  a15=4.0000000000000002e-01;
+  a16=arg[0]? arg[0][2] : 0;
+  a17=cos(a16);
+  a12=(a12*a17);
+  a18=(a04*a09);
+  a19=(a05*a08);
+  a18=(a18-a19);
+  a16=sin(a16);
+  a19=(a18*a16);
+  a12=(a12+a19);
+  a19=(a15*a12);
+  a14=(a14+a19);
+  a20=casadi_sq(a14);
+  a21=(a03*a04);
+  a22=(a07*a18);
+  a23=(a21+a22);
+  a18=(a18*a17);
+  a11=(a11+a10);
+  a11=(a11*a16);
+  a18=(a18-a11);
+  a15=(a15*a18);
+  a23=(a23+a15);
+  a11=1.3999999999999999e+00;
+  a11=(a23-a11);
+  a10=casadi_sq(a11);
+  a24=(a20+a10);
+  a25=(a14/a24);
+  a26=(a25*a14);
+  a27=(a11/a24);
+  a28=(a27*a23);
+  a26=(a26+a28);
+  a28=arg[1]? arg[1][0] : 0;
+  a29=(a26*a28);
+  a30=(a14-a06);
+  a31=(a25*a30);
+  a32=(a23-a21);
+  a33=(a27*a32);
+  a31=(a31+a33);
+  a33=arg[1]? arg[1][1] : 0;
+  a34=(a31*a33);
+  a29=(a29+a34);
+  a34=(a25*a19);
+  a35=(a27*a15);
+  a34=(a34+a35);
+  a35=arg[1]? arg[1][2] : 0;
+  a36=(a34*a35);
+  a29=(a29+a36);
+  a36=arg[4]? arg[4][0] : 0;
+  a29=(a29-a36);
+  a02=(a02*a29);
+  a01=(a01-a02);
+  a02=arg[11]? arg[11][0] : 0;
+  a29=(-a14);
+  a36=(-a11);
+  a29=atan2(a29,a36);
+  a36=arg[3]? arg[3][0] : 0;
+  a29=(a29-a36);
+  a02=(a02*a29);
+  a01=(a01-a02);
+  a06=(a28*a06);
+  a02=(a28+a33);
+  a13=(a02*a13);
+  a29=(a06+a13);
+  a36=(a02+a35);
+  a37=(a36*a19);
+  a29=(a29+a37);
+  a21=(a28*a21);
+  a22=(a02*a22);
+  a38=(a21+a22);
+  a39=(a36*a15);
+  a38=(a38+a39);
+  a40=(a38/a24);
+  a41=(a25/a24);
+  a42=(2.*a14);
+  a42=(a42*a38);
+  a43=(2.*a11);
+  a43=(a43*a29);
+  a42=(a42-a43);
+  a41=(a41*a42);
+  a40=(a40-a41);
+  a40=(a29*a40);
+  a41=(a29/a24);
+  a24=(a27/a24);
+  a24=(a24*a42);
+  a41=(a41+a24);
+  a41=(a38*a41);
+  a40=(a40-a41);
+  a21=(a28*a21);
+  a22=(a02*a22);
+  a21=(a21+a22);
+  a39=(a36*a39);
+  a21=(a21+a39);
+  a25=(a25*a21);
+  a06=(a28*a06);
+  a13=(a02*a13);
+  a06=(a06+a13);
+  a37=(a36*a37);
+  a06=(a06+a37);
+  a27=(a27*a06);
+  a25=(a25-a27);
+  a40=(a40+a25);
+  a01=(a01-a40);
+  a40=2.;
+  a25=0.;
+  a27=(a25<=a26);
+  a27=(2.*a27);
+  a37=1.;
+  a27=(a27-a37);
+  a13=casadi_sq(a12);
+  a39=casadi_sq(a18);
+  a13=(a13+a39);
+  a39=(a12/a13);
+  a22=(a39*a12);
+  a41=(a18/a13);
+  a24=(a41*a18);
+  a22=(a22+a24);
+  a24=casadi_sq(a22);
+  a42=3.3333333333333335e+00;
+  a43=(a42*a14);
+  a23=(a43*a23);
+  a42=(a42*a11);
+  a14=(a42*a14);
+  a23=(a23-a14);
+  a14=casadi_sq(a23);
+  a11=(a24+a14);
+  a44=casadi_sq(a26);
+  a11=(a11+a44);
+  a11=sqrt(a11);
+  a27=(a27*a11);
+  a27=(a26+a27);
+  a11=casadi_sq(a27);
+  a11=(a11+a24);
+  a11=(a11+a14);
+  a11=(a40/a11);
+  a44=(a27*a01);
+  a45=arg[5]? arg[5][1] : 0;
+  a46=arg[10]? arg[10][1] : 0;
+  a47=(a22*a28);
+  a48=(a22*a33);
+  a47=(a47+a48);
+  a48=(a22*a35);
+  a47=(a47+a48);
+  a48=arg[4]? arg[4][1] : 0;
+  a47=(a47-a48);
+  a46=(a46*a47);
+  a45=(a45-a46);
+  a46=arg[11]? arg[11][1] : 0;
+  a47=atan2(a12,a18);
+  a48=arg[3]? arg[3][1] : 0;
+  a47=(a47-a48);
+  a46=(a46*a47);
+  a45=(a45-a46);
+  a46=(a36*a12);
+  a47=(a36*a18);
+  a48=(a47/a13);
+  a49=(a39/a13);
+  a50=(2.*a12);
+  a50=(a50*a47);
+  a51=(2.*a18);
+  a51=(a51*a46);
+  a50=(a50-a51);
+  a49=(a49*a50);
+  a48=(a48-a49);
+  a48=(a46*a48);
+  a46=(a46/a13);
+  a13=(a41/a13);
+  a13=(a13*a50);
+  a46=(a46+a13);
+  a47=(a47*a46);
+  a48=(a48-a47);
+  a47=casadi_sq(a36);
+  a18=(a47*a18);
+  a39=(a39*a18);
+  a47=(a47*a12);
+  a41=(a41*a47);
+  a39=(a39-a41);
+  a48=(a48+a39);
+  a45=(a45-a48);
+  a48=(a22*a45);
+  a44=(a44+a48);
+  a48=arg[2]? arg[2][0] : 0;
+  a39=arg[29]? arg[29][0] : 0;
+  a41=arg[8]? arg[8][1] : 0;
+  a47=(a39*a41);
+  a47=(a48-a47);
+  a12=arg[30]? arg[30][0] : 0;
+  a18=arg[8]? arg[8][0] : 0;
+  a46=arg[6]? arg[6][0] : 0;
+  a46=(a46/a12);
+  a46=(a18+a46);
+  a46=(a12*a46);
+  a47=(a47-a46);
+  a46=arg[28]? arg[28][0] : 0;
+  a47=(a47/a46);
+  a39=(a39/a46);
+  a13=(a23*a28);
+  a32=(a43*a32);
+  a30=(a42*a30);
+  a32=(a32-a30);
+  a30=(a32*a33);
+  a13=(a13+a30);
+  a15=(a43*a15);
+  a19=(a42*a19);
+  a15=(a15-a19);
+  a19=(a15*a35);
+  a13=(a13+a19);
+  a13=(a41-a13);
+  a39=(a39*a13);
+  a39=(a47+a39);
+  a12=(a12/a46);
+  a10=(a10+a20);
+  a20=8.9999999999999997e-02;
+  a10=(a10-a20);
+  a10=(a10/a07);
+  a10=(a18-a10);
+  a12=(a12*a10);
+  a39=(a39+a12);
+  a12=1.6666666666666667e+00;
+  a10=(2.*a38);
+  a38=(a38*a10);
+  a10=(-a29);
+  a10=(2.*a10);
+  a29=(a29*a10);
+  a38=(a38-a29);
+  a12=(a12*a38);
+  a42=(a42*a21);
+  a43=(a43*a06);
+  a42=(a42+a43);
+  a12=(a12-a42);
+  a39=(a39-a12);
+  a12=(a23*a39);
+  a44=(a44+a12);
+  a44=(a11*a44);
+  a12=(a44*a27);
+  a01=(a01-a12);
+  a12=(a27*a31);
+  a12=(a12+a24);
+  a42=(a23*a32);
+  a12=(a12+a42);
+  a12=(a11*a12);
+  a42=(a12*a27);
+  a31=(a31-a42);
+  a42=(a44*a22);
+  a45=(a45-a42);
+  a42=(a12*a22);
+  a42=(a22-a42);
+  a25=(a25<=a42);
+  a25=(2.*a25);
+  a25=(a25-a37);
+  a12=(a12*a23);
+  a12=(a32-a12);
+  a37=casadi_sq(a12);
+  a43=casadi_sq(a42);
+  a43=(a37+a43);
+  a43=sqrt(a43);
+  a25=(a25*a43);
+  a25=(a42+a25);
+  a43=casadi_sq(a25);
+  a43=(a43+a37);
+  a40=(a40/a43);
+  a43=(a25*a45);
+  a44=(a44*a23);
+  a39=(a39-a44);
+  a44=(a12*a39);
+  a43=(a43+a44);
+  a43=(a40*a43);
+  a44=(a43*a25);
+  a45=(a45-a44);
+  a44=(a27*a34);
+  a44=(a44+a24);
+  a06=(a23*a15);
+  a44=(a44+a06);
+  a44=(a11*a44);
+  a06=(a44*a22);
+  a22=(a22-a06);
+  a06=(a25*a22);
+  a21=(a44*a23);
+  a21=(a15-a21);
+  a38=(a12*a21);
+  a06=(a06+a38);
+  a06=(a40*a06);
+  a38=(a06*a25);
+  a22=(a22-a38);
+  a43=(a43*a12);
+  a39=(a39-a43);
+  a06=(a06*a12);
+  a21=(a21-a06);
+  a39=(a39/a21);
+  a22=(a22*a39);
+  a45=(a45-a22);
+  a22=(a25*a42);
+  a22=(a22+a37);
+  a40=(a40*a22);
+  a40=(a40*a25);
+  a42=(a42-a40);
+  a45=(a45/a42);
+  a31=(a31*a45);
+  a01=(a01-a31);
+  a44=(a44*a27);
+  a34=(a34-a44);
+  a34=(a34*a39);
+  a01=(a01-a34);
+  a34=(a27*a26);
+  a34=(a34+a24);
+  a34=(a34+a14);
+  a11=(a11*a34);
+  a11=(a11*a27);
+  a26=(a26-a11);
+  a01=(a01/a26);
+  a00=(a00*a01);
+  a11=5.8860000000000010e+00;
+  a11=(a11*a04);
+  a00=(a00+a11);
+  a11=1.2000000000000000e-01;
+  a45=(a01+a45);
+  a11=(a11*a45);
+  a27=2.9999999999999999e-01;
+  a34=9.8100000000000005e+00;
+  a04=(a34*a04);
+  a01=(a03*a01);
+  a04=(a04+a01);
+  a01=(a09*a04);
+  a34=(a34*a05);
+  a05=(a08*a34);
+  a01=(a01-a05);
+  a28=(a03*a28);
+  a05=(a08*a28);
+  a14=(a05*a33);
+  a01=(a01-a14);
+  a14=(a27*a01);
+  a11=(a11+a14);
+  a28=(a09*a28);
+  a14=(a27*a02);
+  a14=(a28+a14);
+  a24=(a05*a14);
+  a44=(a28*a05);
+  a24=(a24-a44);
+  a11=(a11+a24);
+  a24=2.6666666666666672e-02;
+  a39=(a45+a39);
+  a24=(a24*a39);
+  a44=1.0000000000000001e-01;
+  a31=(a07*a45);
+  a31=(a01+a31);
+  a40=(a17*a31);
+  a34=(a09*a34);
+  a04=(a08*a04);
+  a34=(a34+a04);
+  a33=(a28*a33);
+  a34=(a34+a33);
+  a33=(a16*a34);
+  a40=(a40-a33);
+  a33=(a17*a05);
+  a04=(a07*a02);
+  a28=(a28+a04);
+  a04=(a16*a28);
+  a33=(a33+a04);
+  a04=(a33*a35);
+  a40=(a40-a04);
+  a04=(a44*a40);
+  a24=(a24+a04);
+  a04=5.0000000000000000e-01;
+  a28=(a17*a28);
+  a25=(a16*a05);
+  a28=(a28-a25);
+  a25=(a04*a28);
+  a22=(a44*a36);
+  a25=(a25+a22);
+  a22=(a33*a25);
+  a33=(a04*a33);
+  a37=(a28*a33);
+  a22=(a22-a37);
+  a24=(a24+a22);
+  a22=(a17*a34);
+  a31=(a16*a31);
+  a22=(a22+a31);
+  a28=(a28*a35);
+  a22=(a22+a28);
+  a22=(a04*a22);
+  a25=(a36*a25);
+  a22=(a22-a25);
+  a25=(a16*a22);
+  a04=(a04*a40);
+  a44=(a44*a39);
+  a04=(a04+a44);
+  a36=(a36*a33);
+  a04=(a04+a36);
+  a36=(a17*a04);
+  a25=(a25+a36);
+  a07=(a07*a25);
+  a07=(a24+a07);
+  a11=(a11+a07);
+  a14=(a02*a14);
+  a34=(a34-a14);
+  a17=(a17*a22);
+  a16=(a16*a04);
+  a17=(a17-a16);
+  a34=(a34+a17);
+  a08=(a08*a34);
+  a27=(a27*a45);
+  a01=(a01+a27);
+  a02=(a02*a05);
+  a01=(a01+a02);
+  a01=(a01+a25);
+  a09=(a09*a01);
+  a08=(a08+a09);
+  a03=(a03*a08);
+  a03=(a11+a03);
+  a00=(a00+a03);
+  a23=(a23*a48);
+  a00=(a00-a23);
+  if (res[0]!=0) res[0][0]=a00;
+  a32=(a32*a48);
+  a11=(a11-a32);
+  if (res[0]!=0) res[0][1]=a11;
+  a15=(a15*a48);
+  a24=(a24-a15);
+  if (res[0]!=0) res[0][2]=a24;
+  if (res[1]!=0) res[1][0]=a41;
+  if (res[1]!=0) res[1][1]=a47;
+  a24=arg[9]? arg[9][0] : 0;
+  a15=(a24*a41);
+  a18=(a18+a15);
+  if (res[2]!=0) res[2][0]=a18;
+  a24=(a24*a47);
+  a41=(a41+a24);
+  if (res[2]!=0) res[2][1]=a41;
+  a26=casadi_fabs(a26);
+  a42=casadi_fabs(a42);
+  a41=casadi_fmin(a26,a42);
+  a21=casadi_fabs(a21);
+  a41=casadi_fmin(a41,a21);
+  a26=casadi_fmax(a26,a42);
+  a26=casadi_fmax(a26,a21);
+  a41=(a41/a26);
+  if (res[4]!=0) res[4][0]=a41;
+  return 0;
+}
+
+int planar3_circle_kern_imp(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f10(arg, res, iw, w, mem);
+}
+
+int planar3_circle_kern_imp_checkout(void) {
+  return 0;
+}
+
+void planar3_circle_kern_imp_release(int mem) {
+  (void)mem;
+}
+
+void planar3_circle_kern_imp_incref(void) {
+}
+
+void planar3_circle_kern_imp_decref(void) {
+}
+
+casadi_int planar3_circle_kern_imp_n_in(void) { return 31;}
+
+casadi_int planar3_circle_kern_imp_n_out(void) { return 5;}
+
+casadi_real planar3_circle_kern_imp_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_imp_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "lam";
+    case 3: return "z1d";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
+    case 6: return "lamd";
+    case 7: return "lamd_dot";
+    case 8: return "x";
+    case 9: return "dt";
+    case 10: return "K1";
+    case 11: return "K2";
+    case 12: return "K3";
+    case 13: return "As1";
+    case 14: return "As2";
+    case 15: return "Ks1";
+    case 16: return "Ks2";
+    case 17: return "phi1";
+    case 18: return "phi2";
+    case 19: return "Kp_rc";
+    case 20: return "Kd_rc";
+    case 21: return "Kf_rc";
+    case 22: return "Ki_rc";
+    case 23: return "Kp_os";
+    case 24: return "Kd_os";
+    case 25: return "Kf_os";
+    case 26: return "Ki_os";
+    case 27: return "Kn_os";
+    case 28: return "M_imp";
+    case 29: return "D_imp";
+    case 30: return "K_imp";
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_imp_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "u";
+    case 1: return "xdot";
+    case 2: return "x_next";
+    case 3: return "sigma";
+    case 4: return "rcond";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_imp_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s2;
+    case 9: return casadi_s1;
+    case 10: return casadi_s2;
+    case 11: return casadi_s2;
+    case 12: return casadi_s1;
+    case 13: return casadi_s4;
+    case 14: return casadi_s1;
+    case 15: return casadi_s2;
+    case 16: return casadi_s1;
+    case 17: return casadi_s2;
+    case 18: return casadi_s1;
+    case 19: return casadi_s2;
+    case 20: return casadi_s2;
+    case 21: return casadi_s1;
+    case 22: return casadi_s1;
+    case 23: return casadi_s2;
+    case 24: return casadi_s2;
+    case 25: return casadi_s1;
+    case 26: return casadi_s1;
+    case 27: return casadi_s2;
+    case 28: return casadi_s1;
+    case 29: return casadi_s1;
+    case 30: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_imp_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
+    case 3: return casadi_s3;
+    case 4: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar3_circle_kern_imp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 31;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar3_circle_kern_imp_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar3_circle_kern_imp_init:(q[3],qdot[3],lam,sigma0[3],K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2,Kp_rc[2],Kd_rc[2],Kf_rc,Ki_rc,Kp_os[2],Kd_os[2],Kf_os,Ki_os,Kn_os[2],M_imp,D_imp,K_imp)->(x0[2]) */
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13;
+  a00=8.0000000000000004e-01;
+  a01=arg[0]? arg[0][0] : 0;
+  a02=cos(a01);
+  a03=(a00*a02);
+  a04=5.9999999999999998e-01;
+  a05=arg[0]? arg[0][1] : 0;
+  a06=cos(a05);
+  a07=(a02*a06);
+  a01=sin(a01);
+  a05=sin(a05);
+  a08=(a01*a05);
+  a07=(a07-a08);
+  a08=(a04*a07);
+  a08=(a03+a08);
+  a09=4.0000000000000002e-01;
+  a10=arg[0]? arg[0][2] : 0;
+  a11=cos(a10);
+  a12=(a07*a11);
+  a02=(a02*a05);
+  a06=(a01*a06);
+  a05=(a02+a06);
+  a10=sin(a10);
+  a05=(a05*a10);
+  a12=(a12-a05);
+  a12=(a09*a12);
+  a08=(a08+a12);
+  a05=1.3999999999999999e+00;
+  a05=(a08-a05);
+  a13=casadi_sq(a05);
+  a00=(a00*a01);
+  a06=(a06+a02);
+  a02=(a04*a06);
+  a02=(a00+a02);
+  a06=(a06*a11);
+  a07=(a07*a10);
+  a06=(a06+a07);
+  a09=(a09*a06);
+  a02=(a02+a09);
+  a06=casadi_sq(a02);
+  a13=(a13+a06);
+  a06=8.9999999999999997e-02;
+  a13=(a13-a06);
+  a13=(a13/a04);
+  if (res[0]!=0) res[0][0]=a13;
+  a13=3.3333333333333335e+00;
+  a04=(a13*a02);
+  a06=(a04*a08);
+  a13=(a13*a05);
+  a05=(a13*a02);
+  a06=(a06-a05);
+  a05=arg[1]? arg[1][0] : 0;
+  a06=(a06*a05);
+  a08=(a08-a03);
+  a08=(a04*a08);
+  a02=(a02-a00);
+  a02=(a13*a02);
+  a08=(a08-a02);
+  a02=arg[1]? arg[1][1] : 0;
+  a08=(a08*a02);
+  a06=(a06+a08);
+  a04=(a04*a12);
+  a13=(a13*a09);
+  a04=(a04-a13);
+  a13=arg[1]? arg[1][2] : 0;
+  a04=(a04*a13);
+  a06=(a06+a04);
+  if (res[0]!=0) res[0][1]=a06;
+  return 0;
+}
+
+int planar3_circle_kern_imp_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f11(arg, res, iw, w, mem);
+}
+
+int planar3_circle_kern_imp_init_checkout(void) {
+  return 0;
+}
+
+void planar3_circle_kern_imp_init_release(int mem) {
+  (void)mem;
+}
+
+void planar3_circle_kern_imp_init_incref(void) {
+}
+
+void planar3_circle_kern_imp_init_decref(void) {
+}
+
+casadi_int planar3_circle_kern_imp_init_n_in(void) { return 25;}
+
+casadi_int planar3_circle_kern_imp_init_n_out(void) { return 1;}
+
+casadi_real planar3_circle_kern_imp_init_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_imp_init_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "lam";
+    case 3: return "sigma0";
+    case 4: return "K1";
+    case 5: return "K2";
+    case 6: return "K3";
+    case 7: return "As1";
+    case 8: return "As2";
+    case 9: return "Ks1";
+    case 10: return "Ks2";
+    case 11: return "phi1";
+    case 12: return "phi2";
+    case 13: return "Kp_rc";
+    case 14: return "Kd_rc";
+    case 15: return "Kf_rc";
+    case 16: return "Ki_rc";
+    case 17: return "Kp_os";
+    case 18: return "Kd_os";
+    case 19: return "Kf_os";
+    case 20: return "Ki_os";
+    case 21: return "Kn_os";
+    case 22: return "M_imp";
+    case 23: return "D_imp";
+    case 24: return "K_imp";
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_imp_init_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x0";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_imp_init_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s0;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
+    case 6: return casadi_s1;
+    case 7: return casadi_s4;
+    case 8: return casadi_s1;
+    case 9: return casadi_s2;
+    case 10: return casadi_s1;
+    case 11: return casadi_s2;
+    case 12: return casadi_s1;
+    case 13: return casadi_s2;
+    case 14: return casadi_s2;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s2;
+    case 18: return casadi_s2;
+    case 19: return casadi_s1;
+    case 20: return casadi_s1;
+    case 21: return casadi_s2;
+    case 22: return casadi_s1;
+    case 23: return casadi_s1;
+    case 24: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_imp_init_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s2;
+    default: return 0;
+  }
+}
+
+int planar3_circle_kern_imp_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 25;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar3_circle_kern_imp_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
@@ -2430,7 +4706,7 @@ int planar3_circle_kern_vsc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
 }
 
 /* planar3_circle_kern_refs:(t)->(z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=4.0000000000000002e-01;
@@ -2465,7 +4741,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 int planar3_circle_kern_refs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f12(arg, res, iw, w, mem);
 }
 
 int planar3_circle_kern_refs_checkout(void) {
@@ -2552,7 +4828,7 @@ int planar3_circle_kern_refs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 }
 
 /* planar3_circle_kern_coords:(q[3],qdot[3])->(z1[2],z1_dot[2],F) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14;
@@ -2647,7 +4923,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 int planar3_circle_kern_coords(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f13(arg, res, iw, w, mem);
 }
 
 int planar3_circle_kern_coords_checkout(void) {
@@ -2732,7 +5008,7 @@ int planar3_circle_kern_coords_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
 }
 
 /* planar3_circle_kern_plant:(q[3],qdot[3],u[3],mass_scale[3],payload,viscous[3],coulomb[3],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel)->(qddot[3],lam) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3269,7 +5545,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 int planar3_circle_kern_plant(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f14(arg, res, iw, w, mem);
 }
 
 int planar3_circle_kern_plant_checkout(void) {

@@ -92,6 +92,42 @@ void ur5_table_normal_default_params(ur5_table_normal_params* p) {
   p->phi2[0] = 0;
   p->phi2[1] = 0;
   p->phi2[2] = 0;
+  p->Kp_rc[0] = 900;
+  p->Kp_rc[1] = 400;
+  p->Kp_rc[2] = 2;
+  p->Kd_rc[0] = 180;
+  p->Kd_rc[1] = 80;
+  p->Kd_rc[2] = 0.40000000000000002;
+  p->Kf_rc[0] = 0.5;
+  p->Kf_rc[1] = 0.5;
+  p->Kf_rc[2] = 0.5;
+  p->Ki_rc[0] = 20;
+  p->Ki_rc[1] = 20;
+  p->Ki_rc[2] = 20;
+  p->Kp_os[0] = 100;
+  p->Kp_os[1] = 100;
+  p->Kp_os[2] = 100;
+  p->Kd_os[0] = 20;
+  p->Kd_os[1] = 20;
+  p->Kd_os[2] = 20;
+  p->Kf_os[0] = 0.5;
+  p->Kf_os[1] = 0.5;
+  p->Kf_os[2] = 0.5;
+  p->Ki_os[0] = 20;
+  p->Ki_os[1] = 20;
+  p->Ki_os[2] = 20;
+  p->Kn_os[0] = 10;
+  p->Kn_os[1] = 10;
+  p->Kn_os[2] = 10;
+  p->M_imp[0] = 5;
+  p->M_imp[1] = 0.5;
+  p->M_imp[2] = 0.5;
+  p->D_imp[0] = 141;
+  p->D_imp[1] = 14;
+  p->D_imp[2] = 14;
+  p->K_imp[0] = 1000;
+  p->K_imp[1] = 100;
+  p->K_imp[2] = 100;
   p->validated_tag = 0;
   memset(p->validated, 0, sizeof p->validated);
   if (ur5_table_normal_check_params(p) == UR5_TABLE_NORMAL_OK) params_stamp(p);
@@ -109,6 +145,18 @@ int ur5_table_normal_check_params(const ur5_table_normal_params* p) {
   if (!all_finite(p->Ks2, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
   if (!all_finite(p->phi1, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
   if (!all_finite(p->phi2, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->Kp_rc, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->Kd_rc, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->Kf_rc, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->Ki_rc, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->Kp_os, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->Kd_os, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->Kf_os, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->Ki_os, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->Kn_os, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->M_imp, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->D_imp, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->K_imp, 3)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
   for (i = 0; i < 3; ++i) if (p->K1[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   for (i = 0; i < 3; ++i) if (p->K2[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   for (i = 0; i < 3; ++i) if (p->K3[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
@@ -116,6 +164,18 @@ int ur5_table_normal_check_params(const ur5_table_normal_params* p) {
   for (i = 0; i < 3; ++i) if (p->Ks2[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   for (i = 0; i < 3; ++i) if (p->phi1[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   for (i = 0; i < 3; ++i) if (p->phi2[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 3; ++i) if (p->Kp_rc[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 3; ++i) if (p->Kd_rc[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 3; ++i) if (p->Kf_rc[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 3; ++i) if (p->Ki_rc[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 3; ++i) if (p->Kp_os[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 3; ++i) if (p->Kd_os[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 3; ++i) if (p->Kf_os[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 3; ++i) if (p->Ki_os[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 3; ++i) if (p->Kn_os[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 3; ++i) if (p->M_imp[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 3; ++i) if (p->D_imp[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 3; ++i) if (p->K_imp[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   return UR5_TABLE_NORMAL_OK;
 }
 
@@ -253,6 +313,42 @@ static int call_vsc_init(const real** arg, real** res) {
   return ur5_table_normal_kern_vsc_init(arg, res, iw, w, 0) ? UR5_TABLE_NORMAL_ERR_KERNEL : UR5_TABLE_NORMAL_OK;
 }
 
+static int call_rc(const real** arg, real** res) {
+  int iw[ur5_table_normal_kern_rc_SZ_IW + 1];
+  real w[ur5_table_normal_kern_rc_SZ_W + 1];
+  return ur5_table_normal_kern_rc(arg, res, iw, w, 0) ? UR5_TABLE_NORMAL_ERR_KERNEL : UR5_TABLE_NORMAL_OK;
+}
+
+static int call_rc_init(const real** arg, real** res) {
+  int iw[ur5_table_normal_kern_rc_init_SZ_IW + 1];
+  real w[ur5_table_normal_kern_rc_init_SZ_W + 1];
+  return ur5_table_normal_kern_rc_init(arg, res, iw, w, 0) ? UR5_TABLE_NORMAL_ERR_KERNEL : UR5_TABLE_NORMAL_OK;
+}
+
+static int call_osc(const real** arg, real** res) {
+  int iw[ur5_table_normal_kern_osc_SZ_IW + 1];
+  real w[ur5_table_normal_kern_osc_SZ_W + 1];
+  return ur5_table_normal_kern_osc(arg, res, iw, w, 0) ? UR5_TABLE_NORMAL_ERR_KERNEL : UR5_TABLE_NORMAL_OK;
+}
+
+static int call_osc_init(const real** arg, real** res) {
+  int iw[ur5_table_normal_kern_osc_init_SZ_IW + 1];
+  real w[ur5_table_normal_kern_osc_init_SZ_W + 1];
+  return ur5_table_normal_kern_osc_init(arg, res, iw, w, 0) ? UR5_TABLE_NORMAL_ERR_KERNEL : UR5_TABLE_NORMAL_OK;
+}
+
+static int call_imp(const real** arg, real** res) {
+  int iw[ur5_table_normal_kern_imp_SZ_IW + 1];
+  real w[ur5_table_normal_kern_imp_SZ_W + 1];
+  return ur5_table_normal_kern_imp(arg, res, iw, w, 0) ? UR5_TABLE_NORMAL_ERR_KERNEL : UR5_TABLE_NORMAL_OK;
+}
+
+static int call_imp_init(const real** arg, real** res) {
+  int iw[ur5_table_normal_kern_imp_init_SZ_IW + 1];
+  real w[ur5_table_normal_kern_imp_init_SZ_W + 1];
+  return ur5_table_normal_kern_imp_init(arg, res, iw, w, 0) ? UR5_TABLE_NORMAL_ERR_KERNEL : UR5_TABLE_NORMAL_OK;
+}
+
 static int call_refs(const real** arg, real** res) {
   int iw[ur5_table_normal_kern_refs_SZ_IW + 1];
   real w[ur5_table_normal_kern_refs_SZ_W + 1];
@@ -336,6 +432,18 @@ static int law_ctc(const ur5_table_normal_params* p, const real* x, const real* 
   arg[16] = p->Ks2;
   arg[17] = p->phi1;
   arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
   res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
   st = call_ctc(arg, res);
   if (st) return st;
@@ -369,6 +477,18 @@ static int law_ctc_desired(const ur5_table_normal_params* p, const real* x, cons
   arg[16] = p->Ks2;
   arg[17] = p->phi1;
   arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
   res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
   st = call_ctc_desired(arg, res);
   if (st) return st;
@@ -402,8 +522,155 @@ static int law_vsc(const ur5_table_normal_params* p, const real* x, const real* 
   arg[16] = p->Ks2;
   arg[17] = p->phi1;
   arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
   res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
   st = call_vsc(arg, res);
+  if (st) return st;
+  if (!(rcond >= (real)UR5_TABLE_NORMAL_RCOND_MIN)) return UR5_TABLE_NORMAL_ERR_SINGULAR;
+  return UR5_TABLE_NORMAL_OK;
+}
+
+/* Raibert-Craig hybrid control: PD motion, PI force, Jacobian-transpose torques, c(q, q') compensation */
+static int law_rc(const ur5_table_normal_params* p, const real* x, const real* q, const real* qdot,
+                     const real* lam, const ur5_table_normal_ref* ref, real dt, real* u, real* x_next, real* sigma) {
+  const real* arg[ur5_table_normal_kern_rc_SZ_ARG];
+  real* res[ur5_table_normal_kern_rc_SZ_RES];
+  real rcond = 0;
+  int st;
+  arg[0] = q;
+  arg[1] = qdot;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
+  arg[12] = p->K3;
+  arg[13] = p->As1;
+  arg[14] = p->As2;
+  arg[15] = p->Ks1;
+  arg[16] = p->Ks2;
+  arg[17] = p->phi1;
+  arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
+  res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
+  st = call_rc(arg, res);
+  if (st) return st;
+  if (!(rcond >= (real)UR5_TABLE_NORMAL_RCOND_MIN)) return UR5_TABLE_NORMAL_ERR_SINGULAR;
+  return UR5_TABLE_NORMAL_OK;
+}
+
+/* Khatib operational-space hybrid control: decoupled PD motion, PI force, null-space damping */
+static int law_osc(const ur5_table_normal_params* p, const real* x, const real* q, const real* qdot,
+                     const real* lam, const ur5_table_normal_ref* ref, real dt, real* u, real* x_next, real* sigma) {
+  const real* arg[ur5_table_normal_kern_osc_SZ_ARG];
+  real* res[ur5_table_normal_kern_osc_SZ_RES];
+  real rcond = 0;
+  int st;
+  arg[0] = q;
+  arg[1] = qdot;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
+  arg[12] = p->K3;
+  arg[13] = p->As1;
+  arg[14] = p->As2;
+  arg[15] = p->Ks1;
+  arg[16] = p->Ks2;
+  arg[17] = p->phi1;
+  arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
+  res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
+  st = call_osc(arg, res);
+  if (st) return st;
+  if (!(rcond >= (real)UR5_TABLE_NORMAL_RCOND_MIN)) return UR5_TABLE_NORMAL_ERR_SINGULAR;
+  return UR5_TABLE_NORMAL_OK;
+}
+
+/* impedance/admittance control: target mass-damper-spring, force through a set-point offset */
+static int law_imp(const ur5_table_normal_params* p, const real* x, const real* q, const real* qdot,
+                     const real* lam, const ur5_table_normal_ref* ref, real dt, real* u, real* x_next, real* sigma) {
+  const real* arg[ur5_table_normal_kern_imp_SZ_ARG];
+  real* res[ur5_table_normal_kern_imp_SZ_RES];
+  real rcond = 0;
+  int st;
+  arg[0] = q;
+  arg[1] = qdot;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
+  arg[12] = p->K3;
+  arg[13] = p->As1;
+  arg[14] = p->As2;
+  arg[15] = p->Ks1;
+  arg[16] = p->Ks2;
+  arg[17] = p->phi1;
+  arg[18] = p->phi2;
+  arg[19] = p->Kp_rc;
+  arg[20] = p->Kd_rc;
+  arg[21] = p->Kf_rc;
+  arg[22] = p->Ki_rc;
+  arg[23] = p->Kp_os;
+  arg[24] = p->Kd_os;
+  arg[25] = p->Kf_os;
+  arg[26] = p->Ki_os;
+  arg[27] = p->Kn_os;
+  arg[28] = p->M_imp;
+  arg[29] = p->D_imp;
+  arg[30] = p->K_imp;
+  res[0] = u; res[1] = 0; res[2] = x_next; res[3] = sigma; res[4] = &rcond;
+  st = call_imp(arg, res);
   if (st) return st;
   if (!(rcond >= (real)UR5_TABLE_NORMAL_RCOND_MIN)) return UR5_TABLE_NORMAL_ERR_SINGULAR;
   return UR5_TABLE_NORMAL_OK;
@@ -415,6 +682,9 @@ static int law_eval(int law, const ur5_table_normal_params* p, const real* x, co
     case UR5_TABLE_NORMAL_LAW_CTC: return law_ctc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
     case UR5_TABLE_NORMAL_LAW_CTC_DESIRED: return law_ctc_desired(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
     case UR5_TABLE_NORMAL_LAW_VSC: return law_vsc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
+    case UR5_TABLE_NORMAL_LAW_RC: return law_rc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
+    case UR5_TABLE_NORMAL_LAW_OSC: return law_osc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
+    case UR5_TABLE_NORMAL_LAW_IMP: return law_imp(p, x, q, qdot, lam, ref, dt, u, x_next, sigma);
     default: return UR5_TABLE_NORMAL_ERR_LAW;
   }
 }
@@ -424,6 +694,9 @@ static int law_nx(int law) {
     case UR5_TABLE_NORMAL_LAW_CTC: return 0;
     case UR5_TABLE_NORMAL_LAW_CTC_DESIRED: return 0;
     case UR5_TABLE_NORMAL_LAW_VSC: return 9;
+    case UR5_TABLE_NORMAL_LAW_RC: return 3;
+    case UR5_TABLE_NORMAL_LAW_OSC: return 3;
+    case UR5_TABLE_NORMAL_LAW_IMP: return 6;
     default: return -1;
   }
 }
@@ -433,6 +706,9 @@ static int law_uses_lam(int law) {
     case UR5_TABLE_NORMAL_LAW_CTC: return 0;
     case UR5_TABLE_NORMAL_LAW_CTC_DESIRED: return 0;
     case UR5_TABLE_NORMAL_LAW_VSC: return 1;
+    case UR5_TABLE_NORMAL_LAW_RC: return 1;
+    case UR5_TABLE_NORMAL_LAW_OSC: return 1;
+    case UR5_TABLE_NORMAL_LAW_IMP: return 1;
     default: return 0;
   }
 }
@@ -469,7 +745,7 @@ int ur5_table_normal_ctc(const ur5_table_normal_params* p, const real* q, const 
 
 int ur5_table_normal_law_reset(int law, const ur5_table_normal_params* p, ur5_table_normal_state* s, const real* q,
                  const real* qdot, const real* lam, const real* sigma0) {
-  const real* arg[13];
+  const real* arg[25];
   real* res[1];
   real x_[NXMAX], zero[NSIGMA];
   int st = UR5_TABLE_NORMAL_OK, nx, i;
@@ -495,11 +771,26 @@ int ur5_table_normal_law_reset(int law, const ur5_table_normal_params* p, ur5_ta
   arg[10] = p->Ks2;
   arg[11] = p->phi1;
   arg[12] = p->phi2;
+  arg[13] = p->Kp_rc;
+  arg[14] = p->Kd_rc;
+  arg[15] = p->Kf_rc;
+  arg[16] = p->Ki_rc;
+  arg[17] = p->Kp_os;
+  arg[18] = p->Kd_os;
+  arg[19] = p->Kf_os;
+  arg[20] = p->Ki_os;
+  arg[21] = p->Kn_os;
+  arg[22] = p->M_imp;
+  arg[23] = p->D_imp;
+  arg[24] = p->K_imp;
   res[0] = x_;
   switch (law) {
     case UR5_TABLE_NORMAL_LAW_CTC: st = call_ctc_init(arg, res); break;
     case UR5_TABLE_NORMAL_LAW_CTC_DESIRED: st = call_ctc_desired_init(arg, res); break;
     case UR5_TABLE_NORMAL_LAW_VSC: st = call_vsc_init(arg, res); break;
+    case UR5_TABLE_NORMAL_LAW_RC: st = call_rc_init(arg, res); break;
+    case UR5_TABLE_NORMAL_LAW_OSC: st = call_osc_init(arg, res); break;
+    case UR5_TABLE_NORMAL_LAW_IMP: st = call_imp_init(arg, res); break;
     default: return UR5_TABLE_NORMAL_ERR_LAW;
   }
   if (st) return st;

@@ -31,7 +31,7 @@ typedef double ur5_table_normal_real;
 
 /* X-macros over the fields of the parameter structs, for generic C code (serialisation,
  * logging, test harnesses): X(name, number of entries). */
-#define UR5_TABLE_NORMAL_PARAMS_FIELDS(X) X(K1, 3) X(K2, 3) X(K3, 3) X(As1, 9) X(As2, 9) X(Ks1, 3) X(Ks2, 3) X(phi1, 3) X(phi2, 3) 
+#define UR5_TABLE_NORMAL_PARAMS_FIELDS(X) X(K1, 3) X(K2, 3) X(K3, 3) X(As1, 9) X(As2, 9) X(Ks1, 3) X(Ks2, 3) X(phi1, 3) X(phi2, 3) X(Kp_rc, 3) X(Kd_rc, 3) X(Kf_rc, 3) X(Ki_rc, 3) X(Kp_os, 3) X(Kd_os, 3) X(Kf_os, 3) X(Ki_os, 3) X(Kn_os, 3) X(M_imp, 3) X(D_imp, 3) X(K_imp, 3) 
 #define UR5_TABLE_NORMAL_PLANT_REAL_FIELDS(X) X(mass_scale, 6) X(payload, 1) X(viscous, 6) X(coulomb, 6) X(coulomb_vel, 1) X(alpha, 1) X(beta, 1) X(contact_stiffness, 1) X(contact_damping, 1) X(surface_mu, 1) X(surface_viscous, 1) X(surface_slip_vel, 1) X(torque_limit, 6) X(lam_noise, 1) 
 #define UR5_TABLE_NORMAL_PLANT_ULONG_FIELDS(X) X(seed) 
 #define UR5_TABLE_NORMAL_NSTATUS 10   /* status codes are 0 .. UR5_TABLE_NORMAL_NSTATUS - 1 */
@@ -61,12 +61,18 @@ const char* ur5_table_normal_status_string(int status);
 enum {
   UR5_TABLE_NORMAL_LAW_CTC = 0,   /* computed-torque hybrid law (30), (31), (39), measured-velocity force feed-forward (state 0) */
   UR5_TABLE_NORMAL_LAW_CTC_DESIRED = 1,   /* computed-torque hybrid law with the paper's desired-velocity force feed-forward (31) (state 0) */
-  UR5_TABLE_NORMAL_LAW_VSC = 2   /* dynamic-compensator variable-structure law (42)-(54), reaching law (51) (state 9) */
+  UR5_TABLE_NORMAL_LAW_VSC = 2,   /* dynamic-compensator variable-structure law (42)-(54), reaching law (51) (state 9) */
+  UR5_TABLE_NORMAL_LAW_RC = 3,   /* Raibert-Craig hybrid control: PD motion, PI force, Jacobian-transpose torques, c(q, q') compensation (state 3) */
+  UR5_TABLE_NORMAL_LAW_OSC = 4,   /* Khatib operational-space hybrid control: decoupled PD motion, PI force, null-space damping (state 3) */
+  UR5_TABLE_NORMAL_LAW_IMP = 5   /* impedance/admittance control: target mass-damper-spring, force through a set-point offset (state 6) */
 };
-#define UR5_TABLE_NORMAL_NLAWS 3
+#define UR5_TABLE_NORMAL_NLAWS 6
 #define UR5_TABLE_NORMAL_NX_CTC 0
 #define UR5_TABLE_NORMAL_NX_CTC_DESIRED 0
 #define UR5_TABLE_NORMAL_NX_VSC 9
+#define UR5_TABLE_NORMAL_NX_RC 3
+#define UR5_TABLE_NORMAL_NX_OSC 3
+#define UR5_TABLE_NORMAL_NX_IMP 6
 
 /* Run-time gains (defaults from the task file: ur5_table_normal_default_params).
  * The gains are validated once, when they are set, not at every control step:
@@ -89,8 +95,20 @@ typedef struct {
   ur5_table_normal_real Ks2[3];   /* switching gain of the force channels [1/s] */
   ur5_table_normal_real phi1[3];   /* boundary-layer width of the motion channels (0 = pure sgn) [1] */
   ur5_table_normal_real phi2[3];   /* boundary-layer width of the force channels (0 = pure sgn) [1] */
+  ur5_table_normal_real Kp_rc[3];   /* rc: motion stiffness, task force -Kp_rc e - Kd_rc e' through S1^T [N/m or N m/rad] */
+  ur5_table_normal_real Kd_rc[3];   /* rc: motion damping [N s/m or N m s/rad] */
+  ur5_table_normal_real Kf_rc[3];   /* rc: proportional force gain, lamc = lamd + Kf (lamd - lam) + Ki int(lamd - lam) (< 1 on a stiff contact) [1] */
+  ur5_table_normal_real Ki_rc[3];   /* rc: integral force gain [1/s] */
+  ur5_table_normal_real Kp_os[3];   /* osc: motion stiffness, e'' + Kd_os e' + Kp_os e = 0 [1/s^2] */
+  ur5_table_normal_real Kd_os[3];   /* osc: motion damping [1/s] */
+  ur5_table_normal_real Kf_os[3];   /* osc: proportional force gain (< 1 on a stiff contact) [1] */
+  ur5_table_normal_real Ki_os[3];   /* osc: integral force gain [1/s] */
+  ur5_table_normal_real Kn_os[3];   /* osc: null-space damping of the joint-type (self-motion) coordinates [1/s] */
+  ur5_table_normal_real M_imp[3];   /* imp: target mass (> half the contact-direction inertia A^-1) [kg or kg m^2] */
+  ur5_table_normal_real D_imp[3];   /* imp: target damping [N s/m or N m s/rad] */
+  ur5_table_normal_real K_imp[3];   /* imp: target stiffness; set-point offset lamd / K_imp into the surface [N/m or N m/rad] */
   /* not gains: the copy of the gains validated by ur5_table_normal_set_params / _default_params */
-  ur5_table_normal_real validated[39];
+  ur5_table_normal_real validated[75];
   uint64_t validated_tag;
 } ur5_table_normal_params;
 
