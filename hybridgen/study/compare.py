@@ -119,12 +119,12 @@ class Comparison:
                 ax[k].bar(np.arange(len(scenarios)) + (j - (len(laws) - 1) / 2) * width, vals, width,
                           label=law, hatch=("", "//", "..", "xx", "\\\\", "++")[j % 6])
             ax[k].set_yscale("log")
-            ax[k].set_xticks(np.arange(len(scenarios)), scenarios, fontsize=7)
+            ax[k].set_xticks(np.arange(len(scenarios)), scenarios, fontsize=7, rotation=20, ha="right")
             ax[k].set_title(label, fontsize=9)
             ax[k].grid(True, axis="y", alpha=0.3)
         ax[0].legend(fontsize=7)
         fig.suptitle(f"{task}: laws compared")
-        fig.subplots_adjust(left=0.05, right=0.99, bottom=0.12, top=0.85, wspace=0.25)
+        fig.subplots_adjust(left=0.05, right=0.99, bottom=0.22, top=0.85, wspace=0.25)
         fig.savefig(path, dpi=110)
         return path
 
