@@ -636,6 +636,9 @@ def _cmd_compare(args) -> int:
     md = os.path.join(args.out, "compare.md")
     with open(md, "w") as fh:
         fh.write(res.table(markdown=True) + "\n")
+    with open(os.path.join(args.out, "compare_summary.md"), "w") as fh:
+        fh.write("cells: RMS motion error after 1 s (m, rad) / RMS force error after 1 s (N) / RMS torque "
+                 "rate (N m/s); bold: the best of the row\n\n" + res.pivot() + "\n")
     paths = res.plot(args.out)
     print(f"wrote {md} and {len(paths)} figures in {args.out}")
     return 0

@@ -81,6 +81,33 @@ class Comparison:
         out += [fmt.format(*c) for c in lines]
         return "\n".join(out)
 
+    def pivot(self, keys=("rms_motion", "rms_force", "rms_torque_rate")) -> str:
+        """Compact Markdown table: one row per task and scenario, one column per law, cells ``a / b / c``.
+
+        The cells hold ``keys`` (default RMS motion error, RMS force error, RMS torque
+        rate); the best value of the first two keys in a row is in bold.
+        """
+        laws = list(dict.fromkeys(r["law"] for r in self.rows))
+        groups = list(dict.fromkeys((r["task"], r["scenario"]) for r in self.rows))
+        out = ["| task | scenario | " + " | ".join(laws) + " |", "|---|---|" + "---|" * len(laws)]
+        for task, scenario in groups:
+            rows = {r["law"]: r for r in self.rows if r["task"] == task and r["scenario"] == scenario}
+            best = {k: self.best(task, scenario, k) for k in keys[:2]}
+            cells = []
+            for law in laws:
+                r = rows.get(law)
+                if r is None:
+                    cells.append("")
+                    continue
+                parts = []
+                for k in keys:
+                    v = r.get(k)
+                    s = "-" if v is None or not np.isfinite(v) else f"{v:.1e}"
+                    parts.append(f"**{s}**" if best.get(k) == law else s)
+                cells.append(" / ".join(parts) + ("" if r["status"] in ("ok", "0 failed") else f" ({r['status']})"))
+            out.append(f"| {task} | {scenario} | " + " | ".join(cells) + " |")
+        return "\n".join(out)
+
     def best(self, task: str, scenario: str, key: str) -> str:
         """The law with the smallest ``key`` on a task and scenario (among runs that did not fail)."""
         rows = [r for r in self.rows if r["task"] == task and r["scenario"] == scenario
