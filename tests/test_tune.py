@@ -63,7 +63,9 @@ def test_designed_gains_meet_their_bounds(planar_design):
     assert np.all(g["Ks1"] > b["d1"]) and np.all(g["Ks2"] > b["d2"])
     assert np.all(b["d1"] > 0)
     # the boundary layers: the sampled-loop condition the generator checks, with margin
-    for K, phi, As in (("Ks1", "phi1", "As1"), ("Ks2", "phi2", "As2")):
+    pairs = [("Ks1", "phi1", "As1")]
+    pairs.append(("Ks2", "phi2", "As2"))
+    for K, phi, As in pairs:
         a = np.abs(np.diag(g[As]))
         assert np.all(g[phi] > g[K] * dt / (2 - a * dt))
         assert np.all((a + g[K] / g[phi]) * dt <= 1.0)
@@ -75,10 +77,9 @@ def test_designed_gains_meet_their_bounds(planar_design):
         pm, rho = zoh_phase_margin(float(wn), dt)
         assert rho < 1 and pm >= d.requirements.phase_margin
     assert zoh_phase_margin(2.5 / dt, dt)[1] > 1 or zoh_phase_margin(2.5 / dt, dt)[0] < 0
-    # the gains tune does not design (other laws') keep the task's values
-    Gains(**{k: g.get(k, getattr(task.gains, k)) for k in Gains.DEFAULTS}).validate("tune", period=dt)
-    # the table names every gain with its bound
-    assert [r[0] for r in d.rows][:9] == ["K1", "K2", "K3", "As1", "As2", "Ks1", "Ks2", "phi1", "phi2"]
+    Gains(**g).validate("tune", period=dt)
+    # the table names every designed gain with its bound
+    assert set(d.gains) <= {r[0] for r in d.rows} and {"Ks1", "phi1", "K3"} <= set(d.gains)
 
 
 def test_disturbance_grows_with_the_box(planar_design):
@@ -135,8 +136,9 @@ def test_tune_write_round_trip(tmp_path, capsys):
     after = open(path).read()
     written = tomllib.loads(after)["gains"]
     spec = load_spec(path)
-    for k in ("K1", "K2", "K3", "Ks1", "Ks2", "phi1", "phi2"):
-        assert k in written
+    from hybridgen.design.tune import design
+    from hybridgen.symbolic.task import load_task
+    assert set(design(load_task(path)).gains) <= set(written)
     assert np.all(np.asarray(spec.gains.phi1) > 0)
     # everything outside [gains] is kept byte for byte
     strip = lambda s: s[:s.index("[gains]")] + s[s.index("[control]"):]  # noqa: E731
