@@ -16,7 +16,27 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from hybridgen.bench import bench_task, c_law_times, format_table, machine, planar_chain_task  # noqa: E402
+from hybridgen.bench import (bench_task, c_law_times, cost_model, fma_study, format_table, machine,  # noqa: E402
+                             op_costs, planar_chain_task)
+
+#: scalar flops (add/sub/neg, mul, div) of the CTC kernels before issue 14.4 (bench/README.md)
+CTC_FLOPS_BEFORE = {"panda_plane": 2322, "ur5_table": 1636}
+
+
+def flop_table(results, costs):
+    """Operations per kernel by class, and the op-cost model against the measured time."""
+    classes = ["add/sub", "mul", "div", "sqrt", "sin/cos", "atan2", "fabs/fmin/fmax/cmp"]
+    head = f"{'task':18s} {'kernel':12s} {'flops':>6s} " + " ".join(f"{c:>7s}" for c in classes[:6]) + \
+        f" {'cmp':>5s} {'model ns':>9s} {'C ns':>6s} {'C/model':>8s}"
+    lines = [head, "-" * len(head)]
+    for r in results:
+        for k, ops in r["kernel_ops"].items():
+            model = cost_model(ops, costs)
+            c_ns = r["laws"].get(k, {}).get("c_ns")
+            tail = f" {model:9.0f} {c_ns:6.0f} {c_ns / model:8.2f}" if c_ns else f" {model:9.0f}"
+            lines.append(f"{r['task']:18s} {k:12s} {ops['flops']:6d} " + " ".join(f"{ops[c]:7d}" for c in classes[:6])
+                         + f" {ops[classes[6]]:5d}" + tail)
+    return "\n".join(lines)
 from hybridgen.symbolic.task import load_task, task_names  # noqa: E402
 
 
@@ -79,14 +99,35 @@ def main():
         plot_scaling(out["scaling"], os.path.join("bench", "scaling.png"))
         print("  table and figure: bench/scaling.png")
     by = {r["task"]: r for r in results}
+    # operation counts per kernel, and the distance to the machine's limit: each class of
+    # operation at its measured cost on this machine (throughput), summed, against the time
+    costs = op_costs()
+    print("\ncost per operation on this machine (ns, throughput of independent scalar double ops):")
+    print("  " + ", ".join(f"{k} {v:.3f}" for k, v in costs.items()))
+    print("\noperations per kernel (CasADi instructions by class; flops = add/sub/neg + mul + div):")
+    print(flop_table(results, costs))
+    out["op_costs"] = costs
+    # floating-point contraction, side by side
+    print("\nfloating-point contraction (-ffp-contract=fast against off):")
+    out["fma"] = {}
+    for t in ("panda_plane", "ur5_table"):
+        folder = os.path.join(args.build_dir, t)
+        with open(os.path.join(folder, "spec.json")) as fh:
+            spec = json.load(fh)
+        out["fma"][t] = fma_study(folder, spec, rounds=3 if args.quick else 9, calls=5000 if args.quick else 20000,
+                                  log=print)
     checks = []
     p, u = by["panda_plane"], by["ur5_table"]
     pc = p["laws"]["ctc"]
-    checks.append(("panda_plane CTC in C <= 1.0 us", pc["c_ns"] <= 1000, f"{pc['c_ns']:.0f} ns"))
+    checks.append(("panda_plane CTC in C <= 0.40 us", pc["c_ns"] <= 400, f"{pc['c_ns']:.0f} ns"))
     if "numpy_pinocchio_us" in pc:
         ratio = pc["numpy_pinocchio_us"] * 1e3 / pc["c_ns"]
         checks.append(("panda_plane CTC >= 100x faster than numpy+Pinocchio", ratio >= 100, f"{ratio:.0f}x"))
-    checks.append(("ur5_table CTC in C <= 0.5 us", u["laws"]["ctc"]["c_ns"] <= 500, f"{u['laws']['ctc']['c_ns']:.0f} ns"))
+    checks.append(("ur5_table CTC in C <= 0.30 us", u["laws"]["ctc"]["c_ns"] <= 300, f"{u['laws']['ctc']['c_ns']:.0f} ns"))
+    for t, before in CTC_FLOPS_BEFORE.items():
+        fl = by[t]["kernel_ops"]["ctc"]["flops"]
+        checks.append((f"{t} CTC kernel >= 20 % fewer scalar flops than {before}", fl <= 0.8 * before,
+                       f"{fl} flops ({100 * (1 - fl / before):.1f} % fewer)"))
     for r in results:
         q = r["laws"]["vsc"]["c_ns"] / r["laws"]["ctc"]["c_ns"]
         checks.append((f"{r['task']} VSC within 1.3x of CTC", q <= 1.3, f"{q:.2f}x"))
@@ -96,9 +137,6 @@ def main():
     checks.append(("panda_plane C simulation >= 50x Python loop", sr >= 50, f"{sr:.0f}x"))
     gc = p["generate_s"] + p["compile_s"]
     checks.append(("panda_plane generate + compile < 15 s", gc < 15, f"{gc:.1f} s"))
-    print("\ntargets:")
-    for name, ok, val in checks:
-        print(f"  {'PASS' if ok else 'FAIL'}  {name}: {val}")
     # hand-written Pinocchio C++ law against the generated C, same binary (bench/pinocchio_baseline.py)
     print("\nPinocchio C++ baseline (bench/pinocchio/, interleaved in one binary):")
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -107,12 +145,20 @@ def main():
         base = pcpp.run_baseline(quick=args.quick, log=print)
     except pcpp.ToolchainMissing as exc:
         print(f"  skipped: {exc}")
+        checks.append(("panda_plane CTC >= 3.5x faster than the Pinocchio C++ baseline", False, "not run"))
     else:
         print(pcpp.format_table(base))
         for t, r in base.items():
             print(f"  {t}: generated C {r['c_ns']:.0f} ns, Pinocchio C++ {r['pin_ns']:.0f} ns per call: "
                   f"C {r['ratio']:.2f}x faster (max rel diff {r['max_rel_err']:.1e})")
         out["pinocchio_cpp"] = {t: {k: v for k, v in r.items() if k != "output"} for t, r in base.items()}
+        if "panda_plane" in base:
+            r = base["panda_plane"]
+            checks.append(("panda_plane CTC >= 3.5x faster than the Pinocchio C++ baseline (LU, same binary)",
+                           r["ratio"] >= 3.5, f"{r['ratio']:.2f}x ({r['c_ns']:.0f} ns vs {r['pin_ns']:.0f} ns)"))
+    print("\ntargets:")
+    for name, ok, val in checks:
+        print(f"  {'PASS' if ok else 'FAIL'}  {name}: {val}")
     out["checks"] = [{"check": c, "pass": bool(ok), "value": v} for c, ok, v in checks]
     with open(args.json, "w") as fh:
         json.dump(out, fh, indent=1, sort_keys=True)

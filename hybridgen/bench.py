@@ -17,7 +17,8 @@ import time
 
 import numpy as np
 
-__all__ = ["bench_task", "planar_chain_task", "machine", "format_table"]
+__all__ = ["bench_task", "planar_chain_task", "machine", "format_table", "fma_study", "c_law_times", "op_counts",
+           "op_costs", "cost_model", "OP_CLASSES"]
 
 
 def machine() -> str:
@@ -47,21 +48,221 @@ def _median_time(fn, n: int, repeats: int) -> float:
 
 def c_law_times(folder: str, spec: dict, *, repeats: int = 11, calls: int = 20000, cflags=("-O2",)) -> dict:
     """ns per call of each law in a C harness loop (median and min over repeats)."""
-    from hybridgen.codegen.pipeline import _env
-    text = _env().get_template("bench_harness.c.j2").render(repeats=repeats, calls=calls, **spec)
     P = spec["prefix"]
     with tempfile.TemporaryDirectory() as tmp:
-        src = os.path.join(tmp, "harness.c")
-        with open(src, "w") as fh:
-            fh.write(text)
-        exe = os.path.join(tmp, "harness")
-        cc = os.environ.get("CC") or shutil.which("cc") or "gcc"
-        subprocess.run([cc, *cflags, "-std=c99", "-I", folder, src, os.path.join(folder, f"{P}.c"),
-                        os.path.join(folder, f"{P}_kernels.c"), "-lm", "-o", exe], check=True, capture_output=True)
+        exe = _harness_exe(folder, spec, os.path.join(tmp, "harness"), cflags=cflags, repeats=repeats, calls=calls)
         res = json.loads(subprocess.run([exe], check=True, capture_output=True, text=True).stdout)
     if res["status"] != 0:
         raise RuntimeError(f"benchmark harness of {P}: a law returned status {res['status']}")
     return {law["name"]: {"median": res[str(i)][0], "min": res[str(i)][1]} for i, law in enumerate(spec["laws"])}
+
+
+def _harness_exe(folder: str, spec: dict, exe: str, *, cc: str | None = None, cflags=("-O2",), repeats: int = 11,
+                 calls: int = 20000) -> str:
+    """Compile the timing harness (bench_harness.c.j2) of a package into ``exe``."""
+    from hybridgen.codegen.pipeline import _env
+    P = spec["prefix"]
+    src = exe + ".c"
+    with open(src, "w") as fh:
+        fh.write(_env().get_template("bench_harness.c.j2").render(repeats=repeats, calls=calls, **spec))
+    cc = cc or os.environ.get("CC") or shutil.which("cc") or "gcc"
+    subprocess.run([cc, *cflags, "-std=c99", "-I", folder, src, os.path.join(folder, f"{P}.c"),
+                    os.path.join(folder, f"{P}_kernels.c"), "-lm", "-o", exe], check=True, capture_output=True)
+    return exe
+
+
+def _m7_fp_ops(folder: str, prefix: str, contract: str, kernel: str = "ctc") -> dict | None:
+    """Floating-point instructions of kernel ``<p>_kern_<kernel>`` for a Cortex-M7 (fpv5-d16, double)."""
+    cc, objdump = shutil.which("arm-none-eabi-gcc"), shutil.which("arm-none-eabi-objdump")
+    if not cc or not objdump:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        obj = os.path.join(tmp, "k.o")
+        subprocess.run([cc, "-O2", "-mcpu=cortex-m7", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv5-d16", "-std=c99",
+                        f"-ffp-contract={contract}", "-ffunction-sections", "-c",
+                        os.path.join(folder, f"{prefix}_kernels.c"), "-o", obj], check=True, capture_output=True)
+        dis = subprocess.run([objdump, "-d", f"--section=.text.{prefix}_kern_{kernel}", obj], check=True,
+                             capture_output=True, text=True).stdout
+    out = {"fused": 0, "chained": 0, "mul": 0, "add": 0, "div": 0, "sqrt": 0, "other_fp": 0, "instructions": 0}
+    for line in dis.splitlines():
+        parts = line.split("\t")
+        if len(parts) < 3 or not parts[0].strip().endswith(":"):
+            continue
+        op = parts[2].split()[0] if parts[2].split() else ""
+        out["instructions"] += 1
+        if not op.startswith("v"):
+            continue
+        base = op.split(".")[0]
+        if base in ("vfma", "vfms", "vfnma", "vfnms"):
+            out["fused"] += 1
+        elif base in ("vmla", "vmls", "vnmla", "vnmls"):       # multiply-accumulate, rounded twice
+            out["chained"] += 1
+        elif base in ("vmul", "vnmul"):
+            out["mul"] += 1
+        elif base in ("vadd", "vsub"):
+            out["add"] += 1
+        elif base == "vdiv":
+            out["div"] += 1
+        elif base == "vsqrt":
+            out["sqrt"] += 1
+        elif base not in ("vldr", "vstr", "vmov", "vpush", "vpop", "vldmia", "vstmia", "vldmdb", "vstmdb"):
+            out["other_fp"] += 1
+    out["arith"] = out["fused"] + out["chained"] + out["mul"] + out["add"] + out["div"] + out["sqrt"]
+    return out
+
+
+def fma_study(folder: str, spec: dict, *, rounds: int = 7, calls: int = 20000, log=print) -> dict:
+    """Floating-point contraction (``-ffp-contract=fast``) against none, measured side by side.
+
+    * host: ns per call of every law with ``-O2 -march=native`` (the only host flags that
+      give an FMA on x86-64), the two builds run alternately ``rounds`` times (medians);
+    * accuracy: the torques of both builds at the harness's 64 states, max relative
+      difference (to ``max(1, |u|)``); and on an emulated ARMv7 with VFPv4 (qemu-arm),
+      contracted, against the host's uncontracted build -- the tolerance of the qemu test;
+    * Cortex-M7 (fpv5-d16 has VFMA.F64): floating-point instructions of the CTC kernel.
+    """
+    P = spec["prefix"]
+    out = {"task": P}
+    with tempfile.TemporaryDirectory() as tmp:
+        exes = {c: _harness_exe(folder, spec, os.path.join(tmp, f"h_{c}"), cflags=("-O2", "-march=native",
+                                                                                    f"-ffp-contract={c}"),
+                                repeats=5, calls=calls) for c in ("off", "fast")}
+        times = {c: {law["name"]: [] for law in spec["laws"]} for c in exes}
+        for _ in range(rounds):
+            for c, exe in exes.items():
+                res = json.loads(subprocess.run([exe], check=True, capture_output=True, text=True).stdout)
+                for i, law in enumerate(spec["laws"]):
+                    times[c][law["name"]].append(res[str(i)][0])
+        out["host_ns"] = {c: {k: float(np.median(v)) for k, v in t.items()} for c, t in times.items()}
+        # continuous laws only: the VSC's sgn(sigma) at sigma = 0 (its reset state) flips on rounding
+        cont = [i for i, law in enumerate(spec["laws"]) if law["name"].startswith("ctc")]
+
+        def dump(cmd):
+            u = np.array(subprocess.run(cmd + ["dump"], check=True, capture_output=True, text=True).stdout.split(),
+                         dtype=float)
+            return u.reshape(len(spec["laws"]), -1)[cont]
+
+        def rel(a, b):
+            return float(np.max(np.abs(a - b) / np.maximum(1, np.abs(b))))
+        dumps = {c: dump([exe]) for c, exe in exes.items()}
+        out["host_max_rel_diff"] = rel(dumps["fast"], dumps["off"])
+        arm_cc, qemu = shutil.which("arm-linux-gnueabihf-gcc"), shutil.which("qemu-arm")
+        if arm_cc and qemu:
+            base = _harness_exe(folder, spec, os.path.join(tmp, "h_base"), cflags=("-O2",), repeats=1, calls=1)
+            arm = _harness_exe(folder, spec, os.path.join(tmp, "h_arm"), cc=arm_cc,
+                               cflags=("-O2", "-mfpu=vfpv4", "-ffp-contract=fast"), repeats=1, calls=1)
+            out["armv7_vfpv4_fast_vs_host_max_rel_diff"] = rel(dump([qemu, "-L", "/usr/arm-linux-gnueabihf", arm]),
+                                                               dump([base]))
+    m7 = {c: _m7_fp_ops(folder, P, c) for c in ("off", "fast")}
+    if m7["off"]:
+        out["m7_ctc_fp_ops"] = m7
+    ns = out["host_ns"]
+    log(f"  {P}: host -march=native: ctc {ns['off']['ctc']:.0f} ns -> {ns['fast']['ctc']:.0f} ns with contraction "
+        f"({ns['off']['ctc'] / ns['fast']['ctc']:.3f}x), vsc {ns['off']['vsc']:.0f} -> {ns['fast']['vsc']:.0f} ns; "
+        f"max rel diff {out['host_max_rel_diff']:.1e}"
+        + (f", ARMv7 VFPv4 contracted vs host {out['armv7_vfpv4_fast_vs_host_max_rel_diff']:.1e}"
+           if "armv7_vfpv4_fast_vs_host_max_rel_diff" in out else ""))
+    if m7["off"]:
+        a, b = m7["off"], m7["fast"]
+        log(f"  {P}: Cortex-M7 ctc kernel: {a['arith']} FP arithmetic instructions ({a['chained']} chained "
+            f"multiply-accumulate, {a['mul']} mul, {a['add']} add/sub) -> {b['arith']} with contraction "
+            f"({b['fused']} fused, {b['chained']} chained, {b['mul']} mul, {b['add']} add/sub); "
+            f"{a['instructions']} -> {b['instructions']} instructions")
+    return out
+
+
+#: operation classes of a CasADi SX kernel (casadi OP_* names, lower case, without OP_)
+OP_CLASSES = {"add/sub": ("add", "sub", "neg", "twice"), "mul": ("mul", "sq"), "div": ("div", "inv"),
+              "sqrt": ("sqrt",), "sin/cos": ("sin", "cos"), "atan2": ("atan2",),
+              "fabs/fmin/fmax/cmp": ("fabs", "fmin", "fmax", "le", "lt", "eq", "ne", "not", "sign", "if_else_zero")}
+#: the classes counted as scalar flops
+FLOP_CLASSES = ("add/sub", "mul", "div")
+
+
+def op_counts(f) -> dict:
+    """Operations of a CasADi Function by class (:data:`OP_CLASSES`), and ``flops`` (add/sub/neg, mul, div)."""
+    import casadi as ca
+    names = {getattr(ca, n): n[3:].lower() for n in dir(ca) if n.startswith("OP_")}
+    raw = {}
+    for k in range(f.n_instructions()):
+        op = names.get(f.instruction_id(k), "?")
+        raw[op] = raw.get(op, 0) + 1
+    out = {c: sum(raw.get(o, 0) for o in ops) for c, ops in OP_CLASSES.items()}
+    out["flops"] = sum(out[c] for c in FLOP_CLASSES)
+    return out
+
+
+_OPCOST_C = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <math.h>
+#include <stdio.h>
+#include <time.h>
+static double now(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec + 1e-9 * t.tv_nsec; }
+#define N 4000000
+volatile double sink, one = 1.0;
+/* eight independent chains in registers: the throughput of the operation, not its latency */
+#define CHAINS(E) do { double x0 = one, x1 = one + .1, x2 = one + .2, x3 = one + .3, x4 = one + .4, \
+  x5 = one + .5, x6 = one + .6, x7 = one + .7, c = one + 1e-9; int i_; \
+  for (i_ = 0; i_ < n; ++i_) { x0 = E(x0); x1 = E(x1); x2 = E(x2); x3 = E(x3); x4 = E(x4); x5 = E(x5); \
+                               x6 = E(x6); x7 = E(x7); } \
+  sink = x0 + x1 + x2 + x3 + x4 + x5 + x6 + x7; (void)c; } while (0)
+#define ADD(x) ((x) + c)
+#define MUL(x) ((x) * c)
+#define DIV(x) (c / (x))
+#define SQRT(x) sqrt((x) * c)
+#define SINCOS(x) (sin(x) + cos(x))
+#define ATAN2(x) (atan2((x), c) + 0.5)
+int main(void) {
+  const char* names[] = {"add/sub", "mul", "div", "sqrt", "sin/cos", "atan2"};
+  int op, r, n;
+  for (op = 0; op < 6; ++op) {
+    double best = 1e9, t;
+    n = op >= 4 ? N / 40 : N;
+    for (r = 0; r < 5; ++r) {
+      t = now();
+      switch (op) {
+        case 0: CHAINS(ADD); break;
+        case 1: CHAINS(MUL); break;
+        case 2: CHAINS(DIV); break;
+        case 3: CHAINS(SQRT); break;
+        case 4: CHAINS(SINCOS); break;
+        default: CHAINS(ATAN2); break;
+      }
+      t = (now() - t) / ((double)n * 8) * 1e9;
+      if (t < best) best = t;
+    }
+    printf("%s %.4f\n", names[op], best);
+  }
+  return 0;
+}
+"""
+
+
+def op_costs() -> dict:
+    """Measured ns per scalar double operation of each class on this machine (throughput: eight
+    independent chains, scalar code, ``-O2``; ``sqrt`` includes a multiply, ``sin/cos`` is one
+    sin plus one cos plus an add, ``atan2`` includes an add).  Best of 5."""
+    cc = os.environ.get("CC") or shutil.which("cc") or "gcc"
+    with tempfile.TemporaryDirectory() as tmp:
+        src, exe = os.path.join(tmp, "opcost.c"), os.path.join(tmp, "opcost")
+        with open(src, "w") as fh:
+            fh.write(_OPCOST_C)
+        subprocess.run([cc, "-O2", "-std=c99", "-fno-tree-vectorize", src, "-lm", "-o", exe], check=True,
+                       capture_output=True)
+        text = subprocess.run([exe], check=True, capture_output=True, text=True).stdout
+    out = {}
+    for line in text.splitlines():
+        name, v = line.rsplit(" ", 1)
+        out[name] = float(v)
+    # a sin and a cos of one argument: the kernels call them in pairs (glibc's sincos)
+    out["sin/cos"] /= 2
+    out["fabs/fmin/fmax/cmp"] = out["add/sub"]
+    return out
+
+
+def cost_model(counts: dict, costs: dict) -> float:
+    """Time in ns of the operations ``counts`` (:func:`op_counts`) at the costs ``costs`` (:func:`op_costs`)."""
+    return sum(counts.get(c, 0) * costs[c] for c in costs)
 
 
 def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), log=print) -> dict:
@@ -135,8 +336,8 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
     if not res.success:
         raise RuntimeError(res.message)
     plant = pkg.plant_params("nominal")
-    pv = [np.array(getattr(plant, k)[:]) for k in ("mass_scale", "payload", "viscous", "coulomb", "coulomb_vel",
-                                                   "alpha", "beta")]
+    from hybridgen.interface import PLANT_KERNEL_PARAMS
+    pv = [np.array(getattr(plant, k)[:]) for k in PLANT_KERNEL_PARAMS]
     fl, fp, fr = fns["ctc"], fns["plant"], fns["refs"]
     dt = spec["period"]
     n_py_steps = 100 if quick else 500
@@ -158,6 +359,7 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
     out["sim_steps_per_s_c"] = steps / t_c
     out["sim_steps_per_s_python"] = n_py_steps / t_py
     out["kernels"] = {k["short"]: k["instructions"] for k in spec["kernels"]}
+    out["kernel_ops"] = {name: op_counts(f) for name, f in fns.items() if name in laws or name == "ctc_desired"}
     log(f"  simulation: C {out['sim_steps_per_s_c']:.0f} steps/s, Python {out['sim_steps_per_s_python']:.0f} steps/s")
     return out
 

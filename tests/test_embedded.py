@@ -445,6 +445,30 @@ def test_replay_double_on_arm_equals_host(name, builder, folder, work, say):
     assert worst <= 1e-12, errs
 
 
+@pytest.mark.parametrize("name", PACKAGES)
+def test_fp_contract_within_replay_tolerance(name, builder, folder, work, say):
+    """Issue 14.3: fused multiply-add (the generated Makefile's and CMake project's default
+    FP_CONTRACT=fast) on an ARMv7 with VFPv4 (qemu) stays within the 1e-12 of the qemu test."""
+    require("cc", *ARM_LINUX)
+    r = replay_runs(name, builder, folder, work)
+    dbl = folder(name, "double")
+    with open(os.path.join(dbl, "Makefile")) as fh:
+        make = fh.read()
+    assert "FP_CONTRACT ?= fast" in make and "-ffp-contract=$(FP_CONTRACT)" in make
+    with open(os.path.join(dbl, "CMakeLists.txt")) as fh:
+        assert f"-ffp-contract=${{{name.upper()}_FP_CONTRACT}}" in fh.read()
+    exe = builder.program("replay.c", dbl, name, ARM_LINUX_CC, ARM_FLAGS + ["-mfpu=vfpv4", "-ffp-contract=fast"],
+                          f"replay-{name}-arm-fma")
+    objdump = shutil.which("arm-linux-gnueabihf-objdump")
+    if objdump:
+        assert "vfma" in _run([objdump, "-d", exe]).stdout, "no fused multiply-add emitted"
+    fused = run_harness([*QEMU, exe, "rec", os.path.join(work, f"{name}-replay.txt")])
+    errs = tag_errors(fused, r["host_double"])
+    worst = max(errs.values())
+    say(f"{name}: ARMv7 VFPv4 with -ffp-contract=fast (qemu) vs host double without: max rel. error {worst:.3g}")
+    assert worst <= 1e-12, errs
+
+
 # Float bound.  The float package's error has two parts: rounding the inputs to float
 # (measured: the host double build on float-rounded inputs, err_in) and float arithmetic
 # inside the kernels, which is backward stable with the same conditioning, so of the same
