@@ -66,6 +66,22 @@ class BodyInertia:
         n = ca.mtimes(self.Io, w) + ca.cross(self.h, v)
         return n, f
 
+    def bias_force(self, w, aw, acl):
+        """Body force ``I a + v x* (I v)`` from the angular velocity ``w``, angular acceleration ``aw``
+        and classical acceleration ``acl`` of the frame origin (``acl = av + w x v`` for the
+        spatial acceleration ``(aw, av)``)::
+
+            f = m acl + aw x h + w x (w x h)
+            n = Io aw + w x (Io w) + h x acl
+
+        (the terms ``v x (m v)`` of ``v x* (I v)`` cancel, and a Jacobi identity merges the
+        rest): the linear velocity is not needed, and it is about a fifth fewer operations
+        than the two products ``I a``, ``I v`` and the cross products of ``v x*``.
+        """
+        f = self.m * acl + ca.cross(aw, self.h) + ca.cross(w, ca.cross(w, self.h))
+        n = ca.mtimes(self.Io, aw) + ca.cross(w, ca.mtimes(self.Io, w)) + ca.cross(self.h, acl)
+        return n, f
+
     def to_parent(self, R, p) -> "BodyInertia":
         """Express the inertia in the parent frame; ``(R, p)`` is the child placement in the parent."""
         Rh = ca.mtimes(R, self.h)
@@ -178,13 +194,19 @@ class SymbolicModel:
         geometric Jacobian, ``LOCAL_WORLD_ALIGNED``), ``dR`` (list over joints of
         ``dR/dq_k``, None where zero), ``v``, ``w`` (velocity) and ``a``, ``alpha``: the
         classical linear and the angular acceleration of the frame at zero joint
-        acceleration (the drift terms of ``Jdot q'``), by one forward recursion::
+        acceleration (the drift terms of ``Jdot q'``).  With ``J_k`` the linear Jacobian
+        column of joint ``k`` at the frame's origin, ``a_k`` its world axis and ``w_k`` the
+        angular velocity of its body (``w_k = w_{k-1} + a_k qd_k`` for a revolute joint)::
 
-            w_k = w_j + a_k qd_k                 alpha_k = alpha_j + (w_j x a_k) qd_k
-            v_k = v_j + w_j x (p_k - p_j) [+ a_k qd_k]
-            acc_k = acc_j + alpha_j x (p_k - p_j) + w_j x (v_k - v_j) [+ (w_j x a_k) qd_k]
+            v = sum_k J_k qd_k          w = w_K
+            a = sum_k (w_{k-1} + w_k) x (J_k qd_k)        alpha = sum_k w_{k-1} x a_k qd_k
 
-        (``[...]`` for prismatic joints; ``j`` is the parent joint, world frame).
+        (``d/dt (a_k x r_k) qd_k`` with ``r_k' = w_{k-1} x r_k + sum_{j>=k} J_j qd_j``, a
+        Jacobi identity and an exchange of the double sum; prismatic joints have
+        ``w_k = w_{k-1}``).  No velocity or acceleration of the intermediate joint origins is
+        formed: a few cross products per joint.  For the joint that carries the frame, the
+        Jacobian column and ``dR/dq`` are a rotation times constants, so that a frame on
+        that joint's axis (a tool flange) gives exact zeros.
         """
         fid = self.robot.frame_id(frame) if isinstance(frame, str) else int(frame)
         f = self.robot.model.frames[fid]
@@ -196,39 +218,36 @@ class SymbolicModel:
         if f.parentJoint == 0:
             return out
         world = self.joint_placements(q)
-        axes = [ca.mtimes(world[k][0], ca.SX(j.axis)) for k, j in enumerate(self.joints)]
-        w, v, acc, alpha = [None] * n, [None] * n, [None] * n, [None] * n
+        w, v, acc, alpha = zero3, zero3, zero3, zero3
+        K = self._pos[f.parentJoint]
+        Rl = _snap(np.array(f.placement.rotation))
+        pl = _snap(np.array(f.placement.translation))
         for k in self._support(f.parentJoint):
             j = self.joints[k]
-            pk = world[k][1]
-            if j.parent == 0:
-                wj, vj, accj, alj, pj = zero3, zero3, zero3, zero3, zero3
-            else:
-                kp = self._pos[j.parent]
-                wj, vj, accj, alj, pj = w[kp], v[kp], acc[kp], alpha[kp], world[kp][1]
-            r = pk - pj
-            wa = ca.cross(wj, axes[k]) * qdot[k]
+            R, pk = world[k]
+            axis = ca.mtimes(R, ca.SX(j.axis))
             if j.kind == "revolute":
-                w[k] = wj + axes[k] * qdot[k]
-                alpha[k] = alj + wa
-                v[k] = vj + ca.cross(wj, r)
-                acc[k] = accj + ca.cross(alj, r) + ca.cross(wj, v[k] - vj)
+                if k == K:
+                    # the frame is fixed to this joint's body: a x (p_f - p_k) = R (axis x p_local)
+                    # and a^ R_f = R (axis^ R_local), constant factors with their exact zeros
+                    Jk = ca.mtimes(R, ca.SX(_snap(np.cross(j.axis, pl))))
+                    out["dR"][k] = ca.mtimes(R, ca.SX(_snap(np.cross(j.axis, Rl, axisb=0, axisc=0))))
+                else:
+                    Jk = ca.cross(axis, pf - pk)
+                    out["dR"][k] = ca.mtimes(skew(axis), Rf)
+                out["Jang"][:, k] = axis
+                uk = axis * qdot[k]
+                w_next = w + uk
+                alpha = alpha + ca.cross(w, uk)
             else:
-                w[k], alpha[k] = wj, alj
-                v[k] = vj + ca.cross(wj, r) + axes[k] * qdot[k]
-                acc[k] = accj + ca.cross(alj, r) + ca.cross(wj, v[k] - vj) + wa
-        K = self._pos[f.parentJoint]
-        rf = pf - world[K][1]
-        out["w"], out["alpha"] = w[K], alpha[K]
-        out["v"] = v[K] + ca.cross(w[K], rf)
-        out["a"] = acc[K] + ca.cross(alpha[K], rf) + ca.cross(w[K], out["v"] - v[K])
-        for k in self._support(f.parentJoint):
-            if self.joints[k].kind == "revolute":
-                out["Jlin"][:, k] = ca.cross(axes[k], pf - world[k][1])
-                out["Jang"][:, k] = axes[k]
-                out["dR"][k] = ca.mtimes(skew(axes[k]), Rf)
-            else:
-                out["Jlin"][:, k] = axes[k]
+                Jk = axis
+                w_next = w
+            out["Jlin"][:, k] = Jk
+            jq = Jk * qdot[k]
+            v = v + jq
+            acc = acc + ca.cross(w + w_next, jq)
+            w = w_next
+        out["v"], out["w"], out["a"], out["alpha"] = v, w, acc, alpha
         return out
 
     # ------------------------------------------------------------------ dynamics
@@ -251,29 +270,27 @@ class SymbolicModel:
         inertias = inertias or self.inertias
         n = self.nq
         T = self.joint_transforms(q)
+        # forward pass in body coordinates: angular velocity, angular acceleration and the
+        # classical acceleration of each joint-frame origin (no linear velocity is needed:
+        # see BodyInertia.bias_force); gravity as an upward acceleration of the base
         vel, acc, frc = [None] * n, [None] * n, [None] * n
-        a0 = (ca.SX.zeros(3), ca.SX(-self.gravity if gravity else np.zeros(3)))
+        z3 = ca.SX.zeros(3)
+        g0 = ca.SX(-self.gravity if gravity else np.zeros(3))
         for k, j in enumerate(self.joints):
             R, p = T[k]
             if j.parent == 0:
-                wl, vl = ca.SX.zeros(3), ca.SX.zeros(3)
-                awl, avl = a0
+                wl, awl, acll = z3, z3, g0
             else:
-                wl, vl = vel[self._pos[j.parent]]
-                awl, avl = acc[self._pos[j.parent]]
+                kp = self._pos[j.parent]
+                wl, (awl, acll) = vel[kp], acc[kp]
             Sw, Sv = self._subspace(k)
-            # actInv: child = R^T (parent), with translation
-            w = ca.mtimes(R.T, wl) + Sw * v[k]
-            vv = ca.mtimes(R.T, vl - ca.cross(p, wl)) + Sv * v[k]
-            aw = ca.mtimes(R.T, awl) + Sw * a[k] + ca.cross(w, Sw * v[k])
-            av = ca.mtimes(R.T, avl - ca.cross(p, awl)) + Sv * a[k] \
-                + ca.cross(w, Sv * v[k]) + ca.cross(vv, Sw * v[k])
-            vel[k], acc[k] = (w, vv), (aw, av)
-            Y = inertias[k]
-            n1, f1 = Y.times(aw, av)
-            n2, f2 = Y.times(w, vv)
-            # v x* (I v): n = w x n2 + v x f2, f = w x f2
-            frc[k] = [n1 + ca.cross(w, n2) + ca.cross(vv, f2), f1 + ca.cross(w, f2)]
+            wr = ca.mtimes(R.T, wl)
+            w = wr + Sw * v[k]
+            aw = ca.mtimes(R.T, awl) + Sw * a[k] + ca.cross(wr, Sw * v[k])
+            acl = ca.mtimes(R.T, acll + ca.cross(awl, p) + ca.cross(wl, ca.cross(wl, p))) \
+                + Sv * a[k] + 2 * ca.cross(wr, Sv * v[k])
+            vel[k], acc[k] = w, (aw, acl)
+            frc[k] = list(inertias[k].bias_force(w, aw, acl))
         tau = [None] * n
         for k in range(n - 1, -1, -1):
             j = self.joints[k]

@@ -62,12 +62,60 @@ def spd_solve(A, B):
     return ldl_solve(L, d, B)
 
 
+def _constant_rows(S):
+    """``(row, column, value)`` of the rows of ``S`` with one non-zero entry, a constant.
+
+    Joint-type task coordinates give such rows (``d q_j / dq = e_j^T``).
+    """
+    out, used = [], set()
+    for i in range(S.shape[0]):
+        nz = [j for j in range(S.shape[1]) if not S[i, j].is_zero()]
+        if len(nz) == 1 and S[i, nz[0]].is_constant() and nz[0] not in used:
+            out.append((i, nz[0], float(S[i, nz[0]])))
+            used.add(nz[0])
+    return out
+
+
 def qr_solve(S, B, return_rcond=False):
     """``S^-1 B`` by Householder QR (reflector sign chosen to avoid cancellation).
 
     With ``return_rcond``, also returns ``min |R_ii| / max |R_ii|``, a cheap estimate
     of the reciprocal condition number used by the generated code's singularity check.
+
+    A row of ``S`` with a single non-zero entry, a constant ``c`` in column ``j`` (a
+    joint-type task coordinate), fixes ``x_j = b / c`` exactly; it is eliminated first
+    and the QR runs on the remaining ``(n - 1) x (n - 1)`` block.  This is the QR of ``S``
+    with those columns moved last (block triangular, ``|R_jj| = |c|``), so ``rcond`` is
+    then ``min |R_ii| / max |R_ii|`` of that column order: the same singular values.
     """
+    X, lo, hi = _solve(S, B)
+    return (X, lo / hi) if return_rcond else X
+
+
+def _solve(S, B):
+    """``(S^-1 B, min |R_ii|, max |R_ii|)``: constant rows eliminated, then Householder QR."""
+    rows = _constant_rows(S)
+    if not rows or len(rows) == S.shape[0]:
+        return _householder_solve(S, B)
+    n, nb = S.shape[0], B.shape[1]
+    ri, cj = {r for r, _, _ in rows}, {c for _, c, _ in rows}
+    keep_r = [i for i in range(n) if i not in ri]
+    keep_c = [j for j in range(n) if j not in cj]
+    X = [None] * n
+    for r, c, val in rows:
+        X[c] = B[r, :] / val
+    Bk = ca.vertcat(*[B[i, :] - sum((S[i, c] * X[c] for _, c, _ in rows if not S[i, c].is_zero()),
+                                    ca.SX.zeros(1, nb)) for i in keep_r])
+    Xk, lo, hi = _solve(S[keep_r, keep_c], Bk)
+    for k, j in enumerate(keep_c):
+        X[j] = Xk[k, :]
+    for _, _, val in rows:
+        lo, hi = ca.fmin(lo, abs(val)), ca.fmax(hi, abs(val))
+    return ca.vertcat(*X), lo, hi
+
+
+def _householder_solve(S, B):
+    """``(S^-1 B, min |R_ii|, max |R_ii|)`` by Householder QR."""
     n = S.shape[0]
     R = [[S[i, j] for j in range(n)] for i in range(n)]
     Y = [[B[i, c] for c in range(B.shape[1])] for i in range(n)]
@@ -75,11 +123,17 @@ def qr_solve(S, B, return_rcond=False):
         x = [R[i][k] for i in range(k, n)]
         norm = ca.sqrt(sum(xi * xi for xi in x[1:]) + x[0] * x[0])
         sgn = 2 * (x[0] >= 0) - 1
-        v = [x[0] + sgn * norm] + x[1:]
-        vtv = sum(vi * vi for vi in v)
-        beta = 2 / vtv
-        # apply H = I - beta v v^T to columns k.. of R and to Y
-        for j in range(k, n):
+        snorm = sgn * norm
+        v = [x[0] + snorm] + x[1:]
+        # H = I - beta v v^T maps column k to (-sgn norm) e_k: its entries are known, and
+        # v^T v = 2 norm (norm + |x0|) = 2 snorm v0, so beta = 2 / v^T v = 1 / (snorm v0)
+        # (written 2 / (2 y): CasADi turns (1 / y) * x into x / y, a division per column)
+        beta = 2 / (2 * (snorm * v[0]))
+        R[k][k] = -snorm
+        for i in range(k + 1, n):
+            R[i][k] = 0
+        # apply H to columns k+1.. of R and to Y
+        for j in range(k + 1, n):
             w = beta * sum(v[i - k] * R[i][j] for i in range(k, n))
             for i in range(k, n):
                 R[i][j] = R[i][j] - w * v[i - k]
@@ -96,14 +150,12 @@ def qr_solve(S, B, return_rcond=False):
                 xi = xi - R[i][k] * x[k]
             x[i] = xi / R[i][i]
         cols.append(ca.vertcat(*x))
-    X = ca.horzcat(*cols)
-    if not return_rcond:
-        return X
+    X = ca.horzcat(*cols) if cols else ca.SX.zeros(n, 0)
     diag = [ca.fabs(R[i][i]) for i in range(n)]
     lo, hi = diag[0], diag[0]
     for dgi in diag[1:]:
         lo, hi = ca.fmin(lo, dgi), ca.fmax(hi, dgi)
-    return X, lo / hi
+    return X, lo, hi
 
 
 def snap(a: np.ndarray, tol: float = 1e-12) -> np.ndarray:

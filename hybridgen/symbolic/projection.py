@@ -68,20 +68,23 @@ class TaskModel:
             self.S1 = ca.jacobian(self.s1, q)
             self.Jdot_qdot = ca.jtimes(ca.mtimes(self.J, qdot), q, qdot)
             self.S1dot_qdot = ca.jtimes(ca.mtimes(self.S1, qdot), q, qdot)
+            self.Jqdot = ca.mtimes(self.J, qdot)
+            self.z1_dot = ca.mtimes(self.S1, qdot)
         else:
-            self.F, self.J, self.Jdot_qdot, self.s1, self.S1, self.S1dot_qdot = self._chain_rule(task)
+            (self.F, self.J, self.Jdot_qdot, self.Jqdot, self.s1, self.S1, self.S1dot_qdot,
+             self.z1_dot) = self._chain_rule(task)
         self.S = ca.vertcat(self.S1, self.J)
-        self.Jqdot = ca.mtimes(self.J, qdot)
-        self.z1_dot = ca.mtimes(self.S1, qdot)
         self._cache = {}
 
     def _chain_rule(self, task):
-        """``F, J, Jdot q', s1, S1, S1dot q'`` by the chain rule through the frames' kinematics.
+        """``F, J, Jdot q', J q', s1, S1, S1dot q', S1 q'`` by the chain rule through the frames' kinematics.
 
         With ``X = [p_f; vec(R_f); ...; q]`` for the frames used, an expression ``E(X)``
-        has ``dE/dq = E_X dX/dq`` and, at ``q'' = 0``, ``E'' = X'^T E_XX X' + E_X X''``,
-        where ``dX/dq``, ``X'`` and ``X''`` come from the geometric recursion
-        :meth:`hybridgen.dynamics.SymbolicModel.frame_motion`.
+        has ``dE/dq = E_X dX/dq``, ``E' = E_X X'`` and, at ``q'' = 0``,
+        ``E'' = X'^T E_XX X' + E_X X''``, where ``dX/dq``, ``X'`` and ``X''`` come from the
+        geometric recursion :meth:`hybridgen.dynamics.SymbolicModel.frame_motion` (``E'``
+        from the frame velocities costs a few operations; ``(E_X dX/dq) q'`` a row of
+        products per coordinate).
         """
         q, qdot, n = self.q, self.qdot, self.n
         fk = FrameSymbols(task.robot, q, task.frame)
@@ -106,8 +109,8 @@ class TaskModel:
             E_X = ca.jacobian(E, Xs)
             H = ca.jtimes(ca.jtimes(E, Xs, V), Xs, V)
             val, EX, HV = ca.substitute([E, E_X, H], [Xs, V], [Xv, Xd])
-            out += [val, ca.mtimes(EX, dX), HV + ca.mtimes(EX, Xdd)]
-        return out
+            out += [val, ca.mtimes(EX, dX), HV + ca.mtimes(EX, Xdd), ca.mtimes(EX, Xd)]
+        return tuple(out)
 
     # ------------------------------------------------------------------ lazily built pieces
     def _get(self, key, build):
