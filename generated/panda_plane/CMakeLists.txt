@@ -25,8 +25,12 @@ if(M_LIB)
   # by name, so the exported target stays relocatable (static: consumers link -lm too)
   target_link_libraries(panda_plane PRIVATE m)
 endif()
+# Floating-point contraction (fused multiply-add where the target has one, as in the Makefile):
+# fast (default) or off (results independent of the target's FMA).
+set(PANDA_PLANE_FP_CONTRACT "fast" CACHE STRING "floating-point contraction of panda_plane: fast or off")
+set_property(CACHE PANDA_PLANE_FP_CONTRACT PROPERTY STRINGS fast off)
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
-  target_compile_options(panda_plane PRIVATE -Wall -Wextra -pedantic)
+  target_compile_options(panda_plane PRIVATE -Wall -Wextra -pedantic -ffp-contract=${PANDA_PLANE_FP_CONTRACT})
 endif()
 
 # Install rules and package configuration (panda_planeConfig.cmake, panda_planeConfigVersion.cmake).

@@ -25,8 +25,12 @@ if(M_LIB)
   # by name, so the exported target stays relocatable (static: consumers link -lm too)
   target_link_libraries(planar2_wall PRIVATE m)
 endif()
+# Floating-point contraction (fused multiply-add where the target has one, as in the Makefile):
+# fast (default) or off (results independent of the target's FMA).
+set(PLANAR2_WALL_FP_CONTRACT "fast" CACHE STRING "floating-point contraction of planar2_wall: fast or off")
+set_property(CACHE PLANAR2_WALL_FP_CONTRACT PROPERTY STRINGS fast off)
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
-  target_compile_options(planar2_wall PRIVATE -Wall -Wextra -pedantic)
+  target_compile_options(planar2_wall PRIVATE -Wall -Wextra -pedantic -ffp-contract=${PLANAR2_WALL_FP_CONTRACT})
 endif()
 
 # Install rules and package configuration (planar2_wallConfig.cmake, planar2_wallConfigVersion.cmake).

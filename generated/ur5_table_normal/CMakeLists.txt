@@ -25,8 +25,12 @@ if(M_LIB)
   # by name, so the exported target stays relocatable (static: consumers link -lm too)
   target_link_libraries(ur5_table_normal PRIVATE m)
 endif()
+# Floating-point contraction (fused multiply-add where the target has one, as in the Makefile):
+# fast (default) or off (results independent of the target's FMA).
+set(UR5_TABLE_NORMAL_FP_CONTRACT "fast" CACHE STRING "floating-point contraction of ur5_table_normal: fast or off")
+set_property(CACHE UR5_TABLE_NORMAL_FP_CONTRACT PROPERTY STRINGS fast off)
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
-  target_compile_options(ur5_table_normal PRIVATE -Wall -Wextra -pedantic)
+  target_compile_options(ur5_table_normal PRIVATE -Wall -Wextra -pedantic -ffp-contract=${UR5_TABLE_NORMAL_FP_CONTRACT})
 endif()
 
 # Install rules and package configuration (ur5_table_normalConfig.cmake, ur5_table_normalConfigVersion.cmake).

@@ -5,9 +5,16 @@
 #                                         bare metal (AR follows CC: arm-none-eabi-ar)
 #   make shared                           shared library, objects compiled with $(PIC)
 #   make install PREFIX=/usr/local DESTDIR=  static library and headers (install-shared: also the .so)
+#   make FP_CONTRACT=off                  no fused multiply-add (see below)
 CC ?= cc
 CFLAGS ?= -O2
-STD_CFLAGS = -std=c99 -Wall -Wextra -pedantic
+# Floating-point contraction: a*b + c as one fused multiply-add where the target has one
+# (Cortex-M4F/M7, ARMv7 VFPv4, x86-64 with -march=haswell or later; a plain x86-64 build has
+# none, so nothing changes there).  -std=c99 alone turns it off in GCC.  On (fast) by default
+# (bench/README.md: faster, results within 1e-13 of the unfused build); off gives results
+# that do not depend on the target's FMA; empty omits the flag (compilers without it).
+FP_CONTRACT ?= fast
+STD_CFLAGS = -std=c99 -Wall -Wextra -pedantic $(if $(FP_CONTRACT),-ffp-contract=$(FP_CONTRACT))
 PIC = -fPIC
 LDLIBS = -lm
 ifeq ($(origin AR),default)

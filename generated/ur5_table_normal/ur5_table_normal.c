@@ -36,11 +36,18 @@ const char* ur5_table_normal_info(void) {
          "\"nsigma\": 6, \"nx_max\": 9, \"real_size\": " "8" "}";
 }
 
+/* 1 if the n entries of a are finite.  Branch-free on the bits: the exponent field plus one
+ * carries into the sign bit exactly for NaN and Inf (all exponent bits set). */
 static int all_finite(const real* a, int n) {
+  const unsigned char* b = (const unsigned char*)a;
+  uint64_t w, acc = 0;
   int i;
   if (n > 0 && a == 0) return 0;
-  for (i = 0; i < n; ++i) if (!isfinite(a[i])) return 0;
-  return 1;
+  for (i = 0; i < n; ++i) {
+    memcpy(&w, b + (size_t)i * sizeof w, sizeof w);
+    acc |= (w & 0x7FF0000000000000ULL) + 0x0010000000000000ULL;
+  }
+  return !(acc >> 63);
 }
 
 /* The validated copy: set_params copies the gains into p->validated and sets p->validated_tag;
