@@ -111,6 +111,7 @@ class NumericTask:
         return self._traj
 
     def references(self, t: float):
+        """``[z1d, z1d', z1d'', lamd, lamd']`` at time ``t`` as flat arrays."""
         return [np.array(v, dtype=float).reshape(-1) for v in self.refs(t)]
 
 
@@ -328,6 +329,7 @@ class CheckReport:
     limits: "LimitReport | None" = field(repr=False, default=None)
 
     def summary(self) -> str:
+        """The report as text: rank and conditioning of J, A, S along the trajectory, and the verdict."""
         if not len(self.rank_J):
             return f"task {self.task}: FAIL: {self.message}"
         lines = [f"task {self.task}: {len(self.times)} samples over [{self.times[0]:g}, {self.times[-1]:g}] s",

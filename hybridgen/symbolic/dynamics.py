@@ -44,11 +44,13 @@ class BodyInertia:
 
     @classmethod
     def from_com(cls, mass, com, inertia_com):
+        """Spatial inertia of a body from its mass, centre of mass and rotational inertia about the com."""
         c = np.asarray(com, dtype=float)
         Io = np.asarray(inertia_com, dtype=float) + mass * (np.dot(c, c) * np.eye(3) - np.outer(c, c))
         return cls(ca.SX(mass), ca.SX(mass * c), ca.SX(Io))
 
     def scaled(self, s) -> "BodyInertia":
+        """The inertia with mass, first moment and rotational inertia multiplied by ``s`` (may be symbolic)."""
         return BodyInertia(self.m * s, self.h * s, self.Io * s)
 
     def __add__(self, other: "BodyInertia") -> "BodyInertia":

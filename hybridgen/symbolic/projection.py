@@ -120,30 +120,37 @@ class TaskModel:
 
     @property
     def D(self):
+        """Joint-space inertia matrix D(q) (CRBA)."""
         return self._get("D", lambda: self.sym.crba(self.q))
 
     @property
     def c(self):
+        """Bias forces c(q, q') (Coriolis, centrifugal, gravity)."""
         return self._get("c", lambda: self.sym.nle(self.q, self.qdot))
 
     @property
     def DinvJT(self):
+        """D^-1 J^T (LDL^T solves, no inverse formed)."""
         return self._get("DinvJT", lambda: spd_solve(self.D, self.J.T))
 
     @property
     def A(self):
+        """A = J D^-1 J^T, the constraint-space inverse inertia."""
         return self._get("A", lambda: ca.mtimes(self.J, self.DinvJT))
 
     @property
     def Q2(self):
+        """Q2 = D^-1 J^T A^-1 (9), the force-channel operator."""
         return self._get("Q2", lambda: spd_solve(self.A, self.DinvJT.T).T)
 
     @property
     def Ptilde(self):
+        """Ptilde = Q2 J (10)."""
         return self._get("Ptilde", lambda: ca.mtimes(self.Q2, self.J))
 
     @property
     def P(self):
+        """P = I - Ptilde (11), the projection onto admissible motions."""
         return self._get("P", lambda: ca.SX.eye(self.n) - self.Ptilde)
 
     @property
@@ -153,6 +160,7 @@ class TaskModel:
 
     @property
     def Q1inv(self):
+        """The D-weighted left inverse of Q1, ``(Q1^T D Q1)^-1 Q1^T D`` (so ``Q1inv Q1 = I``)."""
         def build():
             DQ1 = ca.mtimes(self.D, self.Q1)
             return spd_solve(ca.mtimes(self.Q1.T, DQ1), DQ1.T)
@@ -160,6 +168,7 @@ class TaskModel:
 
     @property
     def mq(self):
+        """m(q) = S1 Q1 of the decoupled dynamics (28) (the identity for the task coordinates used here)."""
         return self._get("m", lambda: ca.mtimes(self.S1, self.Q1))
 
     # ------------------------------------------------------------------ control building blocks

@@ -237,10 +237,12 @@ class Robot:
     # ------------------------------------------------------------------ queries
     @property
     def joint_names(self) -> list[str]:
+        """Names of the model's joints, in configuration order."""
         return [j.name for j in self.joints]
 
     @property
     def frame_names(self) -> list[str]:
+        """Names of every frame of the model."""
         return [f.name for f in self.model.frames]
 
     def frame_id(self, frame: str) -> int:

@@ -41,6 +41,7 @@ def register(cls):
 
 
 def get_law(name: str) -> type:
+    """The registered law class ``name``; HybridgenError listing the known laws otherwise."""
     if name not in LAWS:
         raise HybridgenError(f"unknown law {name!r}; known laws: {', '.join(LAWS)}")
     return LAWS[name]
@@ -68,6 +69,7 @@ class Law:
 
     @classmethod
     def nx(cls, model) -> int:
+        """Size of the law's state on ``model`` (0 for a stateless law)."""
         return 0
 
     # -- to implement -----------------------------------------------------------------
