@@ -112,11 +112,15 @@ def test_compliant_plant_and_mujoco_agree_on_the_frictionless_closed_loop(pkg):
     from hybridgen.mujoco.plant import simulate_mujoco
     task = load_task("planar2_wall")
     xml = build_mjcf(task, friction=0.0, solref=(0.002, 1.0))
-    mj = simulate_mujoco(pkg, xml, "vsc", 3.0)
+    # pure sgn switching (no boundary layer): its force chattering, K3 K dt per sample, dominates the
+    # force error on both plants, so the comparison is of the plants and not of sampling details
+    gains = pkg.params(Ks1=2.0, Ks2=2.0, phi1=0.0, phi2=0.0)
+    mj = simulate_mujoco(pkg, xml, "vsc", 3.0, params=gains)
     after = mj.t > 1.0
     k = float(np.mean(mj.lam[after, 0]) / np.mean(-mj.gap[after]))      # MuJoCo's effective stiffness
     assert 1e5 < k < 1e9
-    ours = pkg.simulate("vsc", 3.0, plant=dict(contact_stiffness=k, contact_damping=2 * np.sqrt(k)), substeps=8)
+    ours = pkg.simulate("vsc", 3.0, plant=dict(contact_stiffness=k, contact_damping=2 * np.sqrt(k)), substeps=8,
+                        params=gains)
     assert ours.success and mj.success
     for key in ("rms_motion", "rms_force"):
         a, b = ours.metrics[key], mj.metrics[key]

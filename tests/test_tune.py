@@ -77,7 +77,7 @@ def test_designed_gains_meet_their_bounds(planar_design):
         pm, rho = zoh_phase_margin(float(wn), dt)
         assert rho < 1 and pm >= d.requirements.phase_margin
     assert zoh_phase_margin(2.5 / dt, dt)[1] > 1 or zoh_phase_margin(2.5 / dt, dt)[0] < 0
-    Gains(**g).validate("tune", period=dt)
+    Gains(**{k: g.get(k, getattr(task.gains, k)) for k in Gains.DEFAULTS}).validate("tune", period=dt)
     # the table names every designed gain with its bound
     assert set(d.gains) <= {r[0] for r in d.rows} and {"Ks1", "phi1", "K3"} <= set(d.gains)
 

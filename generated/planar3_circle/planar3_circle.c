@@ -60,22 +60,22 @@ static void params_stamp(planar3_circle_params* p) {
 
 void planar3_circle_default_params(planar3_circle_params* p) {
   if (!p) return;
-  p->K1[0] = 20;
-  p->K1[1] = 20;
-  p->K2[0] = 100;
-  p->K2[1] = 100;
+  p->K1[0] = 67.5;
+  p->K1[1] = 67.5;
+  p->K2[0] = 1139;
+  p->K2[1] = 1139;
   p->K3[0] = 50;
   p->As1[0] = -30;
   p->As1[1] = -0;
   p->As1[2] = -0;
   p->As1[3] = -30;
   p->As2[0] = -30;
-  p->Ks1[0] = 2;
-  p->Ks1[1] = 2;
-  p->Ks2[0] = 2;
-  p->phi1[0] = 0;
-  p->phi1[1] = 0;
-  p->phi2[0] = 0;
+  p->Ks1[0] = 103;
+  p->Ks1[1] = 101.3;
+  p->Ks2[0] = 0.46139999999999998;
+  p->phi1[0] = 0.1062;
+  p->phi1[1] = 0.1045;
+  p->phi2[0] = 0.0060010000000000003;
   p->Kp_rc[0] = 20;
   p->Kp_rc[1] = 30;
   p->Kd_rc[0] = 4;
