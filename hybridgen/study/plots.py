@@ -33,6 +33,24 @@ def plot_result(res, path: str, title: str | None = None) -> str:
 
 _STYLES = ("-", "--", ":", "-.")
 
+#: lines longer than twice this are drawn as their min/max envelope over this many bins
+_BINS = 600
+
+
+def _envelope(t, y):
+    """``(t, y)`` reduced to the min and max of each of :data:`_BINS` bins (a chattering band stays a band).
+
+    A 5000-sample line at 110 dpi has several samples per pixel; drawing the envelope looks the
+    same and costs a fraction of the time.
+    """
+    n = len(t)
+    if n <= 2 * _BINS:
+        return t, y
+    edges = np.linspace(0, n, _BINS + 1).astype(int)[:-1]
+    lo, hi = np.minimum.reduceat(y, edges), np.maximum.reduceat(y, edges)
+    mid = t[np.minimum(edges + (n // _BINS) // 2, n - 1)]
+    return np.repeat(mid, 2), np.column_stack([lo, hi]).ravel()
+
 
 def _labels(res, key: str, n: int):
     items = res.meta.get(key) or []
@@ -64,20 +82,20 @@ def plot_comparison(results, path: str, title: str = "") -> str:
         for key, idx in (("lin", lin), ("ang", ang)):
             for i in idx:
                 name, unit = coords[i]
-                ax[key].semilogy(r.t, np.abs(e[:, i]) + 1e-16, ls=ls, color=colors[i % 10], lw=0.9,
+                ax[key].semilogy(*_envelope(r.t, np.abs(e[:, i]) + 1e-16), ls=ls, color=colors[i % 10], lw=0.9,
                                  label=f"{name} [{unit}], {tag}")
         for i, (name, unit) in enumerate(_labels(r, "constraints", r.lam.shape[1])):
-            ax["force"].plot(r.t, r.lam[:, i], ls=ls, color=colors[i % 10], lw=0.9, label=f"lam {name} [{unit}], {tag}")
+            ax["force"].plot(*_envelope(r.t, r.lam[:, i]), ls=ls, color=colors[i % 10], lw=0.9, label=f"lam {name} [{unit}], {tag}")
         joints = r.meta.get("joints") or [str(j) for j in range(r.u.shape[1])]
         for j in range(r.u.shape[1]):
-            ax["torque"].plot(r.t, r.u[:, j], ls=ls, color=colors[j % 10], lw=0.6, label=f"u {joints[j]}, {tag}")
+            ax["torque"].plot(*_envelope(r.t, r.u[:, j]), ls=ls, color=colors[j % 10], lw=0.6, label=f"u {joints[j]}, {tag}")
         if has_sigma and r.sigma.size and np.any(r.sigma):
             for j in range(r.sigma.shape[1]):
-                ax["sigma"].plot(r.t, r.sigma[:, j], ls=ls, color=colors[j % 10], lw=0.6,
+                ax["sigma"].plot(*_envelope(r.t, r.sigma[:, j]), ls=ls, color=colors[j % 10], lw=0.6,
                                  label=f"sigma{j + 1}, {tag}")
-        ax["F"].semilogy(r.t, np.max(np.abs(r.F), axis=1) + 1e-18, ls=ls, color="C0", lw=0.9, label=tag)
+        ax["F"].semilogy(*_envelope(r.t, np.max(np.abs(r.F), axis=1) + 1e-18), ls=ls, color="C0", lw=0.9, label=tag)
     for i, (name, unit) in enumerate(_labels(r0, "constraints", r0.lamd.shape[1])):
-        ax["force"].plot(r0.t, r0.lamd[:, i], "k", ls=(0, (4, 2)), lw=1.2, label=f"lamd {name} [{unit}]")
+        ax["force"].plot(*_envelope(r0.t, r0.lamd[:, i]), "k", ls=(0, (4, 2)), lw=1.2, label=f"lamd {name} [{unit}]")
     ylabels = {"lin": "|z1 - z1d| (m)", "ang": "|z1 - z1d| (rad, 1)", "force": "force (N)",
                "torque": "torque (N m)", "sigma": "sigma (VSC)", "F": "|F(q)|"}
     for key, a in ax.items():
