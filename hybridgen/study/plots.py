@@ -98,7 +98,12 @@ def plot_comparison(results, path: str, title: str = "") -> str:
         ax["force"].plot(*_envelope(r0.t, r0.lamd[:, i]), "k", ls=(0, (4, 2)), lw=1.2, label=f"lamd {name} [{unit}]")
     ylabels = {"lin": "|z1 - z1d| (m)", "ang": "|z1 - z1d| (rad, 1)", "force": "force (N)",
                "torque": "torque (N m)", "sigma": "sigma (VSC)", "F": "|F(q)|"}
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
     for key, a in ax.items():
+        if a.get_yscale() == "log":  # plain-text decade labels: mathtext tick labels cost most of the drawing
+            a.yaxis.set_major_locator(LogLocator(numticks=6))
+            a.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.0e}"))
+            a.yaxis.set_minor_formatter(NullFormatter())
         a.set_ylabel(ylabels[key])
         a.grid(True, alpha=0.3)
         handles, labels = a.get_legend_handles_labels()
