@@ -294,16 +294,8 @@ def _cmd_build(args) -> int:
 
 def _task_path(arg: str) -> str:
     """The task file of a shipped task name or a path (TaskError otherwise)."""
-    from hybridgen.errors import TaskError
-    if os.path.isfile(arg):
-        return arg
-    tasks = os.path.join(os.path.dirname(os.path.abspath(__file__)), "tasks")
-    path = os.path.join(tasks, f"{arg}.toml")
-    if os.path.basename(arg) == arg and os.path.isfile(path):
-        return path
-    names = sorted(f[:-5] for f in os.listdir(tasks) if f.endswith(".toml"))
-    raise TaskError(f"no task file {arg!r}: give a path to a .toml file, a package folder or one of the shipped "
-                    f"tasks ({', '.join(names)})")
+    from hybridgen.spec.task import find_task
+    return find_task(arg)
 
 
 def _task_name(path: str) -> str | None:

@@ -447,29 +447,30 @@ class SimResult:
         forces by their labels (``z1:position x``, ``lam:plane``), with SI units.
         """
         meta = self.meta
-        names = {"n": meta.get("joints"), "nz": [c["label"] for c in meta.get("coordinates", [])],
-                 "m": [c["label"] for c in meta.get("constraints", [])]}
-        units = {"n": meta.get("joint_units"), "nz": [c["unit"] for c in meta.get("coordinates", [])],
-                 "m": [c["unit"] for c in meta.get("constraints", [])]}
-        derived = {"qdot": "/s", "z1_dot": "/s", "z1d_dot": "/s", "u": None}
+        entries = {"n": list(zip(meta.get("joints") or [], meta.get("joint_units") or [])),
+                   "nz": [(c["label"], c["unit"]) for c in meta.get("coordinates", [])],
+                   "m": [(c["label"], c["unit"]) for c in meta.get("constraints", [])]}
+
+        def unit_of(name, unit):
+            # the entry's unit (a joint's, a coordinate's, a constraint force's) as the field uses it
+            if name == "u":
+                return "N" if unit == "m" else "N m"
+            return unit + "/s" if name in ("qdot", "z1_dot", "z1d_dot") else unit
+
         cols = []
         for f in meta.get("log_fields", [{"name": k, "shape": [], "unit": ""} for k in self.arrays]):
             a = self.arrays.get(f["name"])
             if a is None:
                 continue
             a = a.reshape(len(a), -1)
-            dim = f["shape"][0] if f["shape"] else None
+            known = entries.get(f["shape"][0] if f["shape"] else None, [])
             for j in range(a.shape[1]):
-                label = (names.get(dim) or [None] * a.shape[1])[j] if dim in names else None
-                unit = (units.get(dim) or [None] * a.shape[1])[j] if dim in units else None
-                if f["name"] == "u" and unit:
-                    unit = "N" if unit == "m" else "N m"
-                elif f["name"] in ("lam", "lamd", "F") and dim == "m":
-                    unit = unit if f["name"] != "F" else "m"
-                elif unit and derived.get(f["name"]):
-                    unit += derived[f["name"]]
-                col = f["name"] if not f["shape"] else f"{f['name']}:{label if label else j}"
-                cols.append((col, unit or f["unit"], a[:, j]))
+                label, unit = known[j] if j < len(known) else (j, None)
+                if f["name"] == "F" or unit is None:
+                    unit = f["unit"]                      # F: the residual's own unit
+                else:
+                    unit = unit_of(f["name"], unit)
+                cols.append((f["name"] if not f["shape"] else f"{f['name']}:{label}", unit, a[:, j]))
         return cols
 
     def to_csv(self, path: str) -> str:
