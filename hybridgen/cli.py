@@ -404,7 +404,8 @@ def _gain_overrides(pkg, items) -> dict:
     for p in pkg.spec["params"]:
         d = np.asarray(p["default"], dtype=float)
         k = int(round(np.sqrt(d.size)))
-        defaults[p["name"]] = d.reshape(k, k, order="F").tolist() if len(p["shape"]) == 2 else d.tolist()
+        defaults[p["name"]] = (d.reshape(k, k, order="F").tolist() if len(p["shape"]) == 2 else
+                               (float(d[0]) if not p["shape"] else d.tolist()))
     try:
         gains = Gains.from_values(pkg.nz, pkg.nlam, {**defaults, **values}, where="--set")
         gains.validate(where="--set", period=pkg.spec["period"])

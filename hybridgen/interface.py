@@ -31,12 +31,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 __all__ = ["ABI_VERSION", "Field", "GAINS", "MEASURED", "REFERENCE", "LAW_INPUTS", "LAW_OUTPUTS", "INIT_INPUTS",
-           "COORDINATE_OUTPUTS", "PLANT_PARAMS", "LOG_FIELDS", "STATUS", "RCOND_MIN", "SCENARIOS", "RULES",
+           "COORDINATE_OUTPUTS", "PLANT_PARAMS", "LOG_FIELDS", "STATUS", "FLAGS", "WARNING_STATUS", "KERNEL_GAINS",
+           "WRAPPER_KERNELS", "WRAPPER_OFF", "STATE_FIELDS", "NOISE_SEEDS", "flag", "RCOND_MIN", "SCENARIOS", "RULES",
            "UNCERTAINTY_BOX",
            "kernel_name", "size", "names", "gain", "plant_param", "scenario", "status_code"]
 
 #: Version of the generated C API and of ``spec.json``; checked by :func:`hybridgen.runtime.load`.
-ABI_VERSION = 3
+ABI_VERSION = 4
 
 #: Rules a value must satisfy (checked in Python and, except ``hurwitz``, in the generated C).
 RULES = {
@@ -69,7 +70,14 @@ class Field:
         ``real`` (the package's real type) or ``ulong``.
     setting : str or None
         Name of the task setting (:class:`hybridgen.symbolic.task.Settings`) that gives
-        the default for a task, instead of ``default``.
+        the default for a task, instead of ``default``; ``"effort_limits"`` is the robot's
+        URDF effort limits (0 where it gives none).
+    kernel : bool
+        Gains only: True when the gain is an input of the law kernels; False for the gains
+        the C wrapper applies around every law (force filter, contact supervision, torque
+        saturation, friction compensation).
+    maximum : float or None
+        Largest accepted value (checked in Python and in the generated C), None for none.
     """
 
     name: str
@@ -80,6 +88,8 @@ class Field:
     rule: str = "any"
     ctype: str = "real"
     setting: str | None = None
+    kernel: bool = True
+    maximum: float | None = None
 
     @property
     def matrix(self) -> bool:
@@ -118,7 +128,32 @@ GAINS = (
     Field("D_imp", ("m",), "N s/m or N m s/rad", "imp: target damping", 200.0, "positive"),
     Field("K_imp", ("m",), "N/m or N m/rad", "imp: target stiffness; set-point offset lamd / K_imp into the surface",
           1000.0, "positive"),
+    # applied by the C wrapper around every law (docs/real-contact.md), not inputs of the kernels
+    Field("lam_cutoff", ("m",), "Hz", "cut-off of the first-order low-pass filter of the measured force "
+          "(0 = pass-through)", 0.0, "nonnegative", kernel=False),
+    Field("lost_ratio", ("m",), "1", "contact supervision: contact lost when the filtered force of a contact stays "
+          "below lost_ratio * lamd for lost_window (0 = off)", 0.0, "nonnegative", kernel=False),
+    Field("lost_window", (), "s", "contact supervision: how long the force may stay low", 0.01, "nonnegative",
+          kernel=False),
+    Field("lost_residual", ("m",), "m", "contact supervision: contact lost when |F(q)| exceeds this (0 = off)", 0.0,
+          "nonnegative", kernel=False),
+    Field("safe_damping", ("n",), "N m s/rad or N s/m", "joint damping of the safe output after a contact loss, "
+          "u = g(q) - safe_damping q'", 1.0, "nonnegative", kernel=False),
+    Field("u_max", ("n",), "N m or N", "torque limit of the laws: |u| clipped, law state frozen while clipped "
+          "(anti-windup); default: the URDF effort limits (0 = none)", None, "nonnegative", kernel=False,
+          setting="effort_limits"),
+    Field("mu_hat", (), "1", "estimate of the surface friction coefficient compensated by the laws (0 = off)", 0.0,
+          "nonnegative", kernel=False),
+    Field("mu_slip_vel", (), "m/s", "slip velocity below which the friction compensation is regularised", 1e-3,
+          "positive", kernel=False),
 )
+
+#: Values of the wrapper's gains that switch its stages off (no filter, no supervision, no
+#: saturation, no friction compensation): the wrapper is then the identity around the laws.
+WRAPPER_OFF = {"lam_cutoff": 0.0, "lost_ratio": 0.0, "lost_residual": 0.0, "u_max": 0.0, "mu_hat": 0.0}
+
+#: Names of the gains that are inputs of the law kernels.
+KERNEL_GAINS = tuple(f.name for f in GAINS if f.kernel)
 
 # ----------------------------------------------------------------------------- law signature
 #: Measured inputs of a law.
@@ -143,8 +178,18 @@ LAW_STATE = (
     Field("dt", (), "s", "control period"),
 )
 
+#: Fields of the controller state ``<p>_state`` (C struct and ctypes mirror, in this order).
+STATE_FIELDS = (
+    Field("law", (), "", "law id (<P>_LAW_<NAME>)", ctype="int"),
+    Field("x", ("nx_max",), "", "law state (compensators, commanded force)"),
+    Field("lam_f", ("m",), "N", "filtered measured force"),
+    Field("lost_time", (), "s", "how long the force has been below the supervision threshold"),
+    Field("flags", (), "", "flags of the last step (FLAGS; CONTACT_LOST and CONTACT_ARMED are latched)",
+          ctype="int"),
+)
+
 #: Names of the inputs of every law kernel, in order.
-LAW_INPUTS = tuple(f.name for f in MEASURED + REFERENCE + LAW_STATE + GAINS)
+LAW_INPUTS = tuple(f.name for f in MEASURED + REFERENCE + LAW_STATE) + KERNEL_GAINS
 
 #: Outputs of every law kernel, in order.
 LAW_OUTPUTS = (
@@ -153,10 +198,17 @@ LAW_OUTPUTS = (
     Field("x_next", ("nx",), "", "next state, x + dt xdot (forward Euler)"),
     Field("sigma", ("nsigma",), "", "switching functions (VSC), empty otherwise"),
     Field("rcond", (), "1", "reciprocal condition estimate of S = [S1; J]"),
+    Field("F", ("m",), "m", "constraint residual F(q) (contact supervision)"),
 )
 
 #: Names of the inputs of every law's initial-state kernel ``<law>_init``, in order.
-INIT_INPUTS = ("q", "qdot", "lam", "sigma0") + tuple(f.name for f in GAINS)
+INIT_INPUTS = ("q", "qdot", "lam", "sigma0") + KERNEL_GAINS
+
+#: Kernels the C wrapper calls around the laws: name -> (inputs, outputs).
+WRAPPER_KERNELS = {
+    "grav": (("q",), ("g",)),                                   # gravity torques g(q) (safe output)
+    "fric": (("q", "qdot", "lamd", "mu_hat", "mu_slip_vel"), ("tau",)),   # friction compensation
+}
 
 #: Outputs of the task-coordinates kernel.
 COORDINATE_OUTPUTS = (
@@ -188,13 +240,30 @@ PLANT_PARAMS = (
     Field("surface_viscous", (), "N s/m", "viscous friction of the surface at the tool point", 0.0, "nonnegative"),
     Field("surface_slip_vel", (), "m/s", "slip velocity below which Coulomb friction is regularised", 1e-3,
           "positive"),
-    Field("torque_limit", ("n",), "N m", "actuator saturation |u| <= limit applied by the plant (0 = none)", 0.0,
+    Field("torque_limit", ("n",), "N m", "actuator saturation |u| <= limit applied by the plant; default: the "
+          "URDF effort limits (0 = none)", None, "nonnegative", setting="effort_limits"),
+    Field("surface_move", (), "m", "contact-loss scenario: every contact surface moves away from the tool by this "
+          "much along its normal at surface_move_time", 0.0, "nonnegative"),
+    Field("surface_move_time", (), "s", "time at which the surface moves by surface_move", 0.0, "nonnegative"),
+    # force sensor: measured = bias + noise + lowpass(delay(sample(lam)))
+    Field("sensor_cutoff", (), "Hz", "cut-off of the force sensor's first-order low-pass (0 = none)", 0.0,
           "nonnegative"),
+    Field("lam_bias", ("m",), "N", "bias of the measured force", 0.0, "any"),
     Field("lam_noise", (), "N", "standard deviation of Gaussian noise on the measured force", 0.0, "nonnegative"),
+    Field("sensor_average", (), "1", "force sampling: 0 the value at the sample instant, 1 the average over the "
+          "last control period", 0, "nonnegative", "ulong", maximum=1),
+    Field("sensor_delay", (), "1", "delay of the force measurement in control periods", 0, "nonnegative", "ulong",
+          maximum=16),
     Field("seed", (), "1", "seed of the force-measurement noise", 1, "nonnegative", "ulong"),
 )
 
-#: Plant parameters that are inputs of the plant kernel (the rest act in the loop).
+#: Integer plant parameters that seed random draws (unbounded), as opposed to integer settings
+#: with a maximum (the sensor's sampling mode and delay).
+NOISE_SEEDS = tuple(f.name for f in PLANT_PARAMS if f.ctype == "ulong" and f.maximum is None)
+
+#: Plant parameters that are inputs of the plant kernel, after ``q qdot u surface_shift``
+#: (``surface_shift``, m, is set by the loop from ``surface_move`` and ``surface_move_time``);
+#: the other plant parameters act in the simulation loop.
 PLANT_KERNEL_PARAMS = ("mass_scale", "payload", "viscous", "coulomb", "coulomb_vel", "alpha", "beta",
                        "contact_stiffness", "contact_damping", "surface_mu", "surface_viscous", "surface_slip_vel")
 
@@ -219,6 +288,18 @@ LOG_FIELDS = (
     Field("z1d_dot", ("nz",), "m/s or rad/s", "desired task coordinate rates"),
     Field("F", ("m",), "m", "constraint residual"),
     Field("sigma", ("nsigma",), "1", "switching functions"),
+    Field("lam_meas", ("m",), "N", "force given to the controller (sensor model)"),
+    Field("lam_f", ("m",), "N", "the controller's filtered force"),
+)
+
+#: Bits of the per-step flags (``<p>_state.flags``, the log's ``flags``).
+FLAGS = (
+    (1, "SATURATED", "the law's torque was clipped at u_max (law state frozen)"),
+    (2, "CONTACT_LOST", "contact supervision: contact lost, safe output"),
+    (4, "CONTACT_ARMED", "contact supervision: contact established since the last reset"),
+    (8, "PLANT_SATURATED", "the plant clipped a torque at torque_limit"),
+    (16, "POSITION_LIMIT", "a joint is beyond its URDF position limit"),
+    (32, "VELOCITY_LIMIT", "a joint is faster than its URDF velocity limit"),
 )
 
 # ----------------------------------------------------------------------------- status codes
@@ -234,10 +315,22 @@ STATUS = (
     (7, "ERR_KERNEL", "a CasADi kernel failed"),
     (8, "ERR_LAW", "unknown law id"),
     (9, "ERR_SIZE", "steps and substeps must be positive"),
+    (10, "CONTACT_LOST", "contact lost: safe output (gravity compensation and joint damping) until law_reset"),
 )
+
+#: Statuses that are not errors: the outputs are written (the safe output).
+WARNING_STATUS = ("CONTACT_LOST",)
 
 #: Smallest accepted reciprocal condition of ``S = [S1; J]`` (min |R_ii| / max |R_ii| of its QR).
 RCOND_MIN = {"double": 1e-7, "float": 1e-4}
+
+
+def flag(name: str) -> int:
+    """Bit of flag ``name`` (:data:`FLAGS`)."""
+    for value, n, _ in FLAGS:
+        if n == name:
+            return value
+    raise KeyError(name)
 
 
 def status_code(name: str) -> int:
@@ -261,6 +354,13 @@ SCENARIOS = {
                           "coulomb": 0.2, "lam_noise": 0.05},
     # a stiff one-sided contact (1e5 N/m, about critically damped for a few kg) with Coulomb friction 0.3
     "compliant-friction": {"contact_stiffness": 1e5, "contact_damping": 1e3, "surface_mu": 0.3},
+    # the compliant frictional contact read by a real force sensor: sampled over the period,
+    # one period late, 0.2 N bias, 0.3 N noise
+    "force-sensor": {"contact_stiffness": 1e5, "contact_damping": 1e3, "surface_mu": 0.3, "sensor_average": 1,
+                     "sensor_delay": 1, "lam_bias": 0.2, "lam_noise": 0.3},
+    # the surface moves 5 mm away at t = 2 s: the supervision must report the contact lost
+    "contact-loss": {"contact_stiffness": 1e5, "contact_damping": 1e3, "surface_move": 0.005,
+                     "surface_move_time": 2.0},
 }
 
 

@@ -25,7 +25,7 @@ import pytest
 from hybridgen.codegen import generate
 from hybridgen.runtime import load
 from hybridgen.symbolic.task import load_task
-from conftest import ROOT, relerr
+from conftest import ROOT, relerr, bare
 from test_closed_loop import ROUNDOFF, ZOH_MARGIN, convolve_bound, gains, sample_jumps, second_order
 
 BASELINES = ["rc", "osc", "imp"]
@@ -120,7 +120,7 @@ def test_pi_force_loop_removes_the_steady_state_error_on_a_rigid_contact_with_mo
     suffix = {"rc": "rc", "osc": "os"}[law]
     errs = {}
     for Ki in (20.0, 0.0):
-        res = pkg.simulate(law, 4.0, plant=plant, params=pkg.params(**{f"Ki_{suffix}": Ki}))
+        res = pkg.simulate(law, 4.0, plant=plant, params=bare(pkg, **{f"Ki_{suffix}": Ki}))
         assert res.success, res.message
         errs[Ki] = float(np.abs(np.mean((res.lam - res.lamd)[res.t >= 3.0])))
     assert errs[20.0] < 1e-3, errs          # integral action: no steady-state error
@@ -182,7 +182,7 @@ def test_c_simulation_matches_python_integration(name, law):
     dt = pkg.spec["period"]
     steps = int(round(1.0 / dt))
     plant = pkg.plant_params("standard-mismatch", lam_noise=0.0)
-    res = pkg.simulate(law, 1.0, plant=plant, substeps=1)
+    res = pkg.simulate(law, 1.0, plant=plant, substeps=1, params=bare(pkg))
     assert res.success, res.message
     log_q, _, _ = python_simulation(task, fns, pkg, law, steps, dt, plant)
     assert relerr(res.q, log_q) < 1e-9

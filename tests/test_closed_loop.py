@@ -39,6 +39,8 @@ import math
 import os
 
 import numpy as np
+
+from conftest import bare
 import pytest
 
 from hybridgen.runtime.integrate import rk4_zoh
@@ -202,7 +204,7 @@ def test_ctc_motion_error_follows_34_and_force_tracks(task):
 @pytest.mark.parametrize("task", TASKS)
 def test_constraint_residual_over_10s(task, law):
     pkg = package(task)
-    params = None if law == "ctc" else pkg.params(**VSC)
+    params = None if law == "ctc" else bare(pkg, **VSC)
     res = pkg.simulate(law, 10.0, params=params)
     assert res.success and res.steps == 10000, res.message
     assert res.metrics["max_F"] < 1e-8, f"{task}/{law}: max|F| = {res.metrics['max_F']:.3e}"
@@ -221,7 +223,7 @@ def test_vsc_reaching_time(task):
     g = gains(pkg, **VSC)
     dt = float(pkg.spec["period"])
     s0 = 0.2
-    params = pkg.params(**VSC)
+    params = bare(pkg, **VSC)
     res = pkg.simulate("vsc", 0.3, params=params, sigma0=np.full(pkg.nsigma, s0))
     assert res.success, res.message
     np.testing.assert_allclose(res.sigma[0], s0, rtol=1e-9)
@@ -257,7 +259,7 @@ def test_vsc_reaching_time(task):
 def test_vsc_on_surface_motion_follows_49_and_force_error_is_the_zoh_jump(task):
     pkg = package(task)
     g = gains(pkg, **VSC)
-    params = pkg.params(**VSC)
+    params = bare(pkg, **VSC)
     res = pkg.simulate("vsc", pkg.spec["duration"], params=params)
     assert res.success, res.message
     assert np.abs(res.sigma[0]).max() < 1e-12        # default sigma0: on the sliding surface
@@ -325,14 +327,14 @@ def test_vsc_force_error_follows_50_and_is_independent_of_motion(task):
     pkg = package(task)
     dt = float(pkg.spec["period"])
     # the harness is the C loop: with no preload it must reproduce simulate() exactly
-    p0 = pkg.params(**VSC)
+    p0 = bare(pkg, **VSC)
     _, _, _, E0 = run_preloaded(pkg, p0, 0.0, 0.05)
     np.testing.assert_allclose(E0, pkg.simulate("vsc", 0.05, params=p0).e, rtol=0, atol=1e-13)
 
     dlam = 2.0
     rates, motion = {}, {}
     for K3 in (12.5, 50.0):
-        t, lam_m, lamd, e = run_preloaded(pkg, pkg.params(**VSC, K3=K3), dlam, 0.5)
+        t, lam_m, lamd, e = run_preloaded(pkg, bare(pkg, **VSC, K3=K3), dlam, 0.5)
         fm = lam_m - lamd
         # pointwise vs 2 exp(-K3 t): the measurement is one period old, an error of at most
         # dlam (exp(K3 dt) - 1) ~ dlam K3 dt; margin 1.5 for the O(K3 dt) change of the

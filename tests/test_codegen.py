@@ -16,7 +16,7 @@ from hybridgen.runtime.integrate import rk4_zoh
 from hybridgen.symbolic.laws.base import INIT_INPUTS, LAW_INPUTS
 from hybridgen.runtime import load
 from hybridgen.symbolic.task import load_task, task_names
-from conftest import ROOT, relerr
+from conftest import ROOT, relerr, bare
 
 TASKS = task_names()
 GENERATED = os.path.join(ROOT, "generated")
@@ -110,7 +110,7 @@ def test_c_matches_casadi(name, rng):
         assert relerr(F, np.array(c_ca["F"]).ravel()) < 1e-12
         lam = ref["lamd"] + rng.normal(size=m)
         for law in pkg.laws:
-            ctl = pkg.controller(law)
+            ctl = pkg.controller(law, bare(pkg))
             sigma0 = rng.normal(size=nz + m)
             ctl.reset(q, qdot, lam, sigma0)
             x0 = np.array(fns[f"{law}_init"](q=q, qdot=qdot, lam=lam, sigma0=sigma0,
@@ -126,16 +126,18 @@ def test_c_matches_casadi(name, rng):
         plant = pkg.plant_params("standard-mismatch")
         pvals = {k: np.atleast_1d(getattr(plant, k)) for k in PLANT_KERNEL_PARAMS}
         qddot, lam_p = pkg.plant(q, qdot, u, plant)
-        p_ca = fns["plant"](q=q, qdot=qdot, u=u, **pvals)
+        p_ca = fns["plant"](q=q, qdot=qdot, u=u, surface_shift=0.0, **pvals)
         assert relerr(qddot, np.array(p_ca["qddot"]).ravel()) < 1e-12
         assert relerr(lam_p, np.array(p_ca["lam"]).ravel()) < 1e-12
 
 
 def python_simulation(task, fns, pkg, law, steps, dt, plant):
-    """Pure-Python loop of the same CasADi functions with the same ZOH + RK4 scheme as the C loop."""
+    """Pure-Python loop of the same CasADi functions with the same ZOH + RK4 scheme as the C loop
+    (the plant's actuator limits applied, the ideal force sensor)."""
     defaults = gain_defaults(pkg)
     pv = {k: np.array(getattr(plant, k)[:]) for k in PLANT_KERNEL_PARAMS}
-    f_plant = lambda q, qdot, u: [np.array(v).ravel() for v in fns["plant"](q, qdot, u, *pv.values())]
+    f_plant = lambda q, qdot, u: [np.array(v).ravel() for v in fns["plant"](q, qdot, u, 0.0, *pv.values())]
+    lim = np.array(plant.torque_limit[:])
     q, qdot = pkg.q0.copy(), pkg.qdot0.copy()
     ref0 = {k: np.array(v).ravel() for k, v in fns["refs"](t=0.0).items()}
     lam_meas = ref0["lamd"].copy()
@@ -147,6 +149,7 @@ def python_simulation(task, fns, pkg, law, steps, dt, plant):
         args = dict(q=q, qdot=qdot, lam=lam_meas, x=x, dt=dt, **ref, **defaults)
         out = fns[law].call({kk: args[kk] for kk in LAW_INPUTS})
         u = np.array(out["u"]).ravel()
+        u = np.where(lim > 0, np.clip(u, -lim, lim), u)
         x = np.array(out["x_next"]).ravel()
         log_q.append(q.copy())
         q, qdot = rk4_zoh(lambda qq, vv, uu: f_plant(qq, vv, uu)[0], q, qdot, u, dt)
@@ -161,7 +164,7 @@ def test_c_simulation_matches_python_integration(name, law):
     dt = pkg.spec["period"]
     steps = int(round(1.0 / dt))
     plant = pkg.plant_params("standard-mismatch", lam_noise=0.0)
-    res = pkg.simulate(law, 1.0, plant=plant, substeps=1)
+    res = pkg.simulate(law, 1.0, plant=plant, substeps=1, params=bare(pkg))
     assert res.success, res.message
     log_q, q_end, qd_end = python_simulation(task, fns, pkg, law, steps, dt, plant)
     assert res.q.shape == log_q.shape
@@ -179,7 +182,7 @@ def test_ctc_convenience_follows_the_task_feedforward(tmp_path):
     q, qdot = pkg.q0, pkg.qdot0
     u = pkg.ctc(q, qdot, ref)
     for law in ("ctc_desired", "ctc"):
-        c = pkg.controller(law)
+        c = pkg.controller(law, bare(pkg))
         c.reset(q, qdot, ref["lamd"])
         if law == "ctc_desired":
             assert np.array_equal(u, c.step(q, qdot, ref["lamd"], ref, 1e-3))

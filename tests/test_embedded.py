@@ -220,11 +220,14 @@ class Raw:
         self.Params = struct("params", gains + [("validated", R * sum(t._length_ for _, t in gains)),
                                                 ("validated_tag", C.c_uint64)])
         self.Ref = struct("ref", [(f["name"], R * f["size"]) for f in spec["ref_fields"]])
-        self.State = struct("state", [("law", C.c_int), ("x", R * max(spec["nx_max"], 1))])
+        ctype = {"int": C.c_int, "real": R}
+        self.State = struct("state", [(f["name"], ctype[f["ctype"]] * max(f["size"], 1) if f["shape"] else
+                                       ctype[f["ctype"]]) for f in spec["state_fields"]])
         self.Plant = struct("plant", [(p["name"], C.c_ulong if p["ctype"] == "ulong" else R * p["size"])
                                       for p in spec["plant_params"]])
         self.log_fields = [f["name"] for f in spec["log_fields"]]
-        self.Log = struct("log", [(f, C.POINTER(R)) for f in self.log_fields] + [("status", C.POINTER(C.c_int))])
+        self.Log = struct("log", [(f, C.POINTER(R)) for f in self.log_fields] + [("status", C.POINTER(C.c_int)),
+                                                                                 ("flags", C.POINTER(C.c_int))])
         A, I, S = C.POINTER(R), C.c_int, C.POINTER
         protos = {
             "status_string": (C.c_char_p, [I]), "info": (C.c_char_p, []),
@@ -552,7 +555,8 @@ def test_float_closed_loop_tracking_host(name, law, folder, say):
     require("cc")
     d, f = load(folder(name, "double")), load(folder(name, "float"))
     assert f.spec["real"] == "float" and f.dtype == np.float32
-    rd, rf = d.simulate(law, plant="standard-mismatch"), f.simulate(law, plant="standard-mismatch")
+    # precision, not supervision: the CTC's open-loop force can drop below the shipped threshold here
+    rd, rf = (x.simulate(law, plant="standard-mismatch", params=x.params(lost_ratio=0)) for x in (d, f))
     assert rd.success and rf.success, (rd.message, rf.message)
     m = tracking({"z1": rf.z1, "z1d": rf.z1d, "lam": rf.lam, "lamd": rf.lamd},
                  {"z1": rd.z1, "z1d": rd.z1d, "lam": rd.lam, "lamd": rd.lamd})
@@ -685,7 +689,6 @@ def test_nonfinite_inputs_law_step_and_ctc(name, real, folder, say):
     base = Case(pkg)
     count = 0
     for law in pkg.laws:
-        uses_lam = pkg.law_info[law]["uses_lam"]
         s0 = base.state(law)
         st, _, u_nominal = law_step(base, clone(s0))
         assert st == OK
@@ -695,10 +698,8 @@ def test_nonfinite_inputs_law_step_and_ctc(name, real, folder, say):
                 set_bad(c, s, v)
                 st, untouched, u = law_step(c, s)
                 count += 1
-                if label.startswith("lam") and not uses_lam:
-                    # lam is not an input of this law: ignored
-                    assert st == OK and np.array_equal(u, u_nominal), (law, label, v, st)
-                    continue
+                # a lam that is passed is checked for every law: the wrapper's force filter and
+                # contact supervision read it even when the law itself does not
                 assert st == ERR_NONFINITE, (law, label, v, st, pkg.status_string(st))
                 assert untouched, f"{law}: outputs written on error ({label} = {v})"
         for v in BAD:

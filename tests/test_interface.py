@@ -29,11 +29,19 @@ def test_declaration_is_consistent():
     assert set(interface.PLANT_KERNEL_PARAMS) <= set(names(PLANT_PARAMS))
     for name, values in interface.SCENARIOS.items():
         assert set(values) <= set(names(PLANT_PARAMS)), name
-    assert interface.LAW_INPUTS[-len(GAINS):] == names(GAINS)
+    assert interface.LAW_INPUTS[-len(interface.KERNEL_GAINS):] == interface.KERNEL_GAINS
+    assert set(interface.KERNEL_GAINS) < set(names(GAINS))
+    bits = [v for v, _, _ in interface.FLAGS]
+    assert bits == [1 << k for k in range(len(bits))]
+    assert set(interface.WARNING_STATUS) <= {n for _, n, _ in STATUS}
 
 
 def _declared_names():
     return set(names(GAINS)) | set(names(PLANT_PARAMS))
+
+
+WRAPPER_APPLIED = ({f.name for f in GAINS if not f.kernel} |
+                   {f.name for f in PLANT_PARAMS if f.name not in interface.PLANT_KERNEL_PARAMS})
 
 
 def test_no_template_runtime_or_codegen_module_names_a_gain_or_plant_parameter():
@@ -51,8 +59,9 @@ def test_no_template_runtime_or_codegen_module_names_a_gain_or_plant_parameter()
             # as a struct member (p->K1, pp.mass_scale) or a string key ("K1")
             found = sorted(w for w in words if re.search(rf"(->|\.){w}\b|[\"']{w}[\"']", text))
             # the simulation loop applies the loop-only plant parameters (its equations name them)
+            # and the wrapper applies the gains that are not kernel inputs (its equations name them)
             if f == "api.c.j2":
-                found = [w for w in found if w not in ("torque_limit", "lam_noise", "seed")]
+                found = [w for w in found if w not in WRAPPER_APPLIED]
             if found:
                 hits[os.path.relpath(path, ROOT)] = found
     assert not hits, hits

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from hybridgen.interface import KERNEL_GAINS
 from hybridgen.errors import GainError
 from hybridgen.spec.gains import Gains
 from hybridgen.symbolic.laws import LAWS, LAW_INPUTS
@@ -37,7 +38,7 @@ def random_inputs(nt, rng, t, q, qdot):
         "Ks1": rng.uniform(0.5, 3, nz).tolist(), "Ks2": rng.uniform(0.5, 3, m).tolist()})
     args = dict(q=q, qdot=qdot, lam=np.zeros(m), z1d=z1d + 0.01 * rng.normal(size=nz),
                 z1d_dot=z1d_dot + 0.1 * rng.normal(size=nz), z1d_ddot=z1d_ddot, lamd=lamd, lamd_dot=lamd_dot, dt=1e-3)
-    args.update({k: getattr(gains, k) for k in Gains.DEFAULTS})
+    args.update({k: getattr(gains, k) for k in KERNEL_GAINS})
     return args
 
 
@@ -134,7 +135,7 @@ def test_vsc_init_starts_on_surface(name, rng):
     init = fns["vsc_init"]
     for sigma0 in (np.zeros(nz + m), rng.normal(size=nz + m)):
         x0 = np.array(init(q=q, qdot=qdot, lam=a["lam"], sigma0=sigma0,
-                           **{k: a[k] for k in Gains.DEFAULTS})["x0"]).ravel()
+                           **{k: a[k] for k in KERNEL_GAINS})["x0"]).ravel()
         out = call(fns["vsc"], dict(a, x=x0), 0)
         assert relerr(out["sigma"], sigma0) < 1e-12
 

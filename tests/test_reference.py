@@ -16,7 +16,7 @@ from hybridgen.spec.gains import Gains
 from hybridgen.oracle.reference import ReferenceLaws
 from hybridgen.runtime import load
 from hybridgen.spec.task import task_names
-from conftest import ROOT, relerr
+from conftest import ROOT, relerr, bare
 from helpers import admissible_states, numeric_task
 
 TASKS = task_names()
@@ -103,7 +103,7 @@ def test_references_and_coordinates_match_c(name):
 def test_ctc_matches_c(name):
     nt, _, R, pkg, gains = setup(name)
     rng = np.random.default_rng(4)
-    params = pkg.params()
+    params = bare(pkg)
     for t, q, qdot in states(nt, 4):
         ref = pkg.references(t)
         ref["z1d"] = ref["z1d"] + 0.01 * rng.normal(size=nt.task.nz)   # non-zero tracking error
@@ -115,7 +115,7 @@ def test_ctc_matches_c(name):
 def test_ctc_desired_matches_c(name):
     nt, _, R, pkg, gains = setup(name)
     rng = np.random.default_rng(5)
-    ctrl = pkg.controller("ctc_desired", pkg.params())
+    ctrl = pkg.controller("ctc_desired", bare(pkg))
     m = nt.task.m
     ctrl.reset(nt.task.q_guess, np.zeros(nt.task.n), np.zeros(m))
     for t, q, qdot in states(nt, 5):
@@ -137,10 +137,10 @@ def test_vsc_step_matches_c(name, layer):
     rng = np.random.default_rng(6 + layer)
     if layer:
         phi1, phi2 = rng.uniform(0.05, 1.0, nz), rng.uniform(0.05, 1.0, m)
-        params = pkg.params(phi1=phi1, phi2=phi2)
+        params = bare(pkg, phi1=phi1, phi2=phi2)
         gains = gains.replace(phi1=phi1, phi2=phi2)
     else:
-        params = pkg.params()
+        params = bare(pkg)
     ctrl = pkg.controller("vsc", params)
     ctrl.reset(nt.task.q_guess, np.zeros(nt.task.n), np.zeros(m))
     inside = outside = 0
@@ -169,7 +169,7 @@ def test_vsc_init_matches_c(name):
     nt, _, R, pkg, gains = setup(name)
     nz, m = nt.task.nz, nt.task.m
     rng = np.random.default_rng(8)
-    ctrl = pkg.controller("vsc", pkg.params())
+    ctrl = pkg.controller("vsc", bare(pkg))
     for k, (t, q, qdot) in enumerate(states(nt, 8)):
         lam = pkg.references(t)["lamd"] + rng.normal(size=m)
         sigma0 = None if k % 2 else rng.normal(size=nz + m)
@@ -191,7 +191,7 @@ def test_non_default_gains_match_c(name):
               "As2": -np.diag(rng.uniform(5, 40, m)) + 0.5 * rng.normal(size=(m, m)),
               "Ks1": rng.uniform(0.5, 3, nz), "Ks2": rng.uniform(0.5, 3, m),
               "phi1": rng.uniform(0.0, 0.5, nz), "phi2": rng.uniform(0.0, 0.5, m)}
-    params = pkg.params(**values)
+    params = bare(pkg, **values)
     flat = dict(values, As1=values["As1"].reshape(-1, order="F"), As2=values["As2"].reshape(-1, order="F"))
     ctrl = pkg.controller("vsc", params)
     for t, q, qdot in states(nt, 9)[:5]:
@@ -219,7 +219,7 @@ def test_baseline_laws_match_c(name, law):
     nz, m = nt.task.nz, nt.task.m
     rng = np.random.default_rng(13)
     step = getattr(R, f"{law}_step")
-    ctrl = pkg.controller(law, pkg.params())
+    ctrl = pkg.controller(law, bare(pkg))
     for k, (t, q, qdot) in enumerate(states(nt, 13)):
         ref = pkg.references(t)
         ref["z1d"] = ref["z1d"] + 0.01 * rng.normal(size=nz)

@@ -200,6 +200,9 @@ int main(int argc, char** argv) {
     check_model(model, mf);
     GenParams params;
     HG(default_params)(&params);
+    // the law alone, like the Pinocchio version: no torque saturation in the wrapper
+    for (int k = 0; k < N; ++k) params.u_max[k] = 0;
+    if (HG(set_params)(&params) != 0) throw std::runtime_error("set_params refused the gains");
     const Gains<NZ> gains = gains_from_generated(params);
     const auto fid = (pinocchio::FrameIndex)mf.frame_index;
     PinocchioCtc<TaskDef, Solver::LU> law_lu(model, fid, make_task(), gains);

@@ -36,6 +36,8 @@ extern "C" {
 #define casadi_f12 CASADI_PREFIX(f12)
 #define casadi_f13 CASADI_PREFIX(f13)
 #define casadi_f14 CASADI_PREFIX(f14)
+#define casadi_f15 CASADI_PREFIX(f15)
+#define casadi_f16 CASADI_PREFIX(f16)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -103,7 +105,7 @@ static const casadi_int casadi_s1[3] = {1, 1, 1};
 static const casadi_int casadi_s2[3] = {0, 1, 1};
 static const casadi_int casadi_s3[3] = {3, 1, 1};
 
-/* planar2_wall_kern_ctc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[0],x_next[0],sigma[0],rcond) */
+/* planar2_wall_kern_ctc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[0],x_next[0],sigma[0],rcond,F) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -161,27 +163,27 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a14=(a14+a19);
   a14=sqrt(a14);
   a12=(a12*a14);
-  a09=(a09+a12);
-  a14=(a12*a09);
-  a14=(2.*a14);
-  a05=(a05/a14);
-  a14=(a09*a04);
+  a14=(a09+a12);
+  a19=(a12*a14);
+  a19=(2.*a19);
+  a05=(a05/a19);
+  a19=(a14*a04);
   a11=(a10*a11);
   a18=(a18*a13);
   a11=(a11+a18);
   a18=(a16*a11);
-  a14=(a14-a18);
-  a14=(a05*a14);
-  a18=(a14*a09);
+  a19=(a19-a18);
+  a19=(a05*a19);
+  a18=(a19*a14);
   a04=(a04-a18);
-  a18=(a09*a08);
+  a18=(a14*a08);
   a13=(a16*a15);
   a18=(a18+a13);
   a05=(a05*a18);
-  a09=(a05*a09);
-  a08=(a08-a09);
-  a14=(a14*a16);
-  a11=(a11+a14);
+  a14=(a05*a14);
+  a08=(a08-a14);
+  a19=(a19*a16);
+  a11=(a11+a19);
   a05=(a05*a16);
   a05=(a15-a05);
   a11=(a11/a05);
@@ -191,29 +193,29 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a08=(a03*a04);
   a00=(a00-a08);
   a08=5.0000000000000000e-01;
-  a14=9.8100000000000005e+00;
-  a02=(a14*a02);
+  a19=9.8100000000000005e+00;
+  a02=(a19*a02);
   a02=(a02-a04);
-  a09=(a07*a02);
-  a14=(a14*a01);
+  a14=(a07*a02);
+  a19=(a19*a01);
   a10=casadi_sq(a10);
+  a19=(a19-a10);
+  a10=(a06*a19);
   a14=(a14-a10);
-  a10=(a06*a14);
-  a09=(a09-a10);
-  a10=(a08*a09);
+  a10=(a08*a14);
   a04=(a04+a11);
   a03=(a03*a04);
   a10=(a10-a03);
-  a14=(a07*a14);
+  a19=(a07*a19);
   a02=(a06*a02);
-  a14=(a14+a02);
+  a19=(a19+a02);
   a02=(a08*a17);
   a17=(a17*a02);
-  a14=(a14-a17);
-  a06=(a06*a14);
+  a19=(a19-a17);
+  a06=(a06*a19);
   a08=(a08*a04);
-  a09=(a09-a08);
-  a07=(a07*a09);
+  a14=(a14-a08);
+  a07=(a07*a14);
   a06=(a06+a07);
   a06=(a10+a06);
   a00=(a00+a06);
@@ -230,6 +232,10 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a12=casadi_fmax(a12,a05);
   a10=(a10/a12);
   if (res[4]!=0) res[4][0]=a10;
+  a10=1.2000000000000000e+00;
+  a09=(a09-a10);
+  a09=(-a09);
+  if (res[5]!=0) res[5][0]=a09;
   return 0;
 }
 
@@ -253,7 +259,7 @@ void planar2_wall_kern_ctc_decref(void) {
 
 casadi_int planar2_wall_kern_ctc_n_in(void) { return 31;}
 
-casadi_int planar2_wall_kern_ctc_n_out(void) { return 5;}
+casadi_int planar2_wall_kern_ctc_n_out(void) { return 6;}
 
 casadi_real planar2_wall_kern_ctc_default_in(casadi_int i) {
   (void)i;
@@ -308,6 +314,7 @@ const char* planar2_wall_kern_ctc_name_out(casadi_int i) {
     case 2: return "x_next";
     case 3: return "sigma";
     case 4: return "rcond";
+    case 5: return "F";
     default: return 0;
   }
 }
@@ -358,6 +365,7 @@ const casadi_int* planar2_wall_kern_ctc_sparsity_out(casadi_int i) {
     case 2: return casadi_s2;
     case 3: return casadi_s2;
     case 4: return casadi_s1;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
@@ -365,7 +373,7 @@ const casadi_int* planar2_wall_kern_ctc_sparsity_out(casadi_int i) {
 int planar2_wall_kern_ctc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 31;
-  if (sz_res) *sz_res = 5;
+  if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -374,7 +382,7 @@ int planar2_wall_kern_ctc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 int planar2_wall_kern_ctc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
@@ -513,12 +521,12 @@ int planar2_wall_kern_ctc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
   return 0;
 }
 
-/* planar2_wall_kern_ctc_desired:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[0],x_next[0],sigma[0],rcond) */
+/* planar2_wall_kern_ctc_desired:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[0],x_next[0],sigma[0],rcond,F) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24;
+  casadi_real a24, a25;
   a00=4.9050000000000002e+00;
   a01=arg[0]? arg[0][0] : 0;
   a02=cos(a01);
@@ -572,88 +580,88 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a20=(a20+a21);
   a20=sqrt(a20);
   a14=(a14*a20);
-  a09=(a09+a14);
-  a20=(a14*a09);
-  a20=(2.*a20);
-  a05=(a05/a20);
-  a20=(a09*a04);
+  a20=(a09+a14);
+  a21=(a14*a20);
+  a21=(2.*a21);
+  a05=(a05/a21);
+  a21=(a20*a04);
   a11=(a10*a11);
   a19=(a19*a13);
   a11=(a11+a19);
   a19=(a17*a11);
-  a20=(a20-a19);
-  a20=(a05*a20);
-  a19=(a20*a09);
+  a21=(a21-a19);
+  a21=(a05*a21);
+  a19=(a21*a20);
   a04=(a04-a19);
-  a19=(a09*a08);
+  a19=(a20*a08);
   a13=(a17*a16);
   a19=(a19+a13);
   a19=(a05*a19);
-  a13=(a19*a09);
+  a13=(a19*a20);
   a08=(a08-a13);
-  a20=(a20*a17);
-  a20=(a11+a20);
+  a21=(a21*a17);
+  a21=(a11+a21);
   a19=(a19*a17);
   a19=(a16-a19);
-  a20=(a20/a19);
-  a13=(a08*a20);
+  a21=(a21/a19);
+  a13=(a08*a21);
   a04=(a04+a13);
   a04=(a04/a14);
   a13=(a03*a04);
   a00=(a00-a13);
   a13=5.0000000000000000e-01;
-  a21=9.8100000000000005e+00;
-  a22=(a21*a02);
-  a22=(a22-a04);
-  a23=(a07*a22);
-  a21=(a21*a01);
-  a24=casadi_sq(a10);
-  a21=(a21-a24);
-  a24=(a06*a21);
-  a23=(a23-a24);
-  a24=(a13*a23);
-  a04=(a04+a20);
-  a20=(a03*a04);
-  a24=(a24-a20);
-  a21=(a07*a21);
-  a22=(a06*a22);
-  a21=(a21+a22);
-  a22=(a13*a18);
-  a18=(a18*a22);
-  a21=(a21-a18);
-  a21=(a06*a21);
-  a04=(a13*a04);
+  a22=9.8100000000000005e+00;
+  a23=(a22*a02);
   a23=(a23-a04);
-  a23=(a07*a23);
-  a21=(a21+a23);
-  a21=(a24+a21);
-  a00=(a00+a21);
-  a21=arg[6]? arg[6][0] : 0;
-  a23=(a17*a21);
-  a00=(a00-a23);
-  a23=(a09*a15);
-  a05=(a05*a23);
-  a09=(a05*a09);
-  a15=(a15-a09);
+  a24=(a07*a23);
+  a22=(a22*a01);
+  a25=casadi_sq(a10);
+  a22=(a22-a25);
+  a25=(a06*a22);
+  a24=(a24-a25);
+  a25=(a13*a24);
+  a04=(a04+a21);
+  a21=(a03*a04);
+  a25=(a25-a21);
+  a22=(a07*a22);
+  a23=(a06*a23);
+  a22=(a22+a23);
+  a23=(a13*a18);
+  a18=(a18*a23);
+  a22=(a22-a18);
+  a22=(a06*a22);
+  a04=(a13*a04);
+  a24=(a24-a04);
+  a24=(a07*a24);
+  a22=(a22+a24);
+  a22=(a25+a22);
+  a00=(a00+a22);
+  a22=arg[6]? arg[6][0] : 0;
+  a24=(a17*a22);
+  a00=(a00-a24);
+  a24=(a20*a15);
+  a05=(a05*a24);
+  a20=(a05*a20);
+  a15=(a15-a20);
   a05=(a05*a17);
   a05=(a05/a19);
   a08=(a08*a05);
   a15=(a15+a08);
   a15=(a15/a14);
   a08=(a02*a10);
-  a09=(a07*a08);
-  a23=(a06*a12);
-  a23=(a01*a23);
-  a09=(a09-a23);
+  a20=(a07*a08);
+  a24=(a06*a12);
+  a24=(a01*a24);
+  a20=(a20-a24);
   a12=(a07*a12);
   a02=(a02*a12);
   a01=(a01*a10);
   a06=(a06*a01);
   a02=(a02-a06);
-  a06=(a09+a02);
+  a06=(a20+a02);
   a08=(a08+a06);
   a15=(a15*a08);
-  a02=(a02+a09);
+  a02=(a02+a20);
   a05=(a05*a02);
   a15=(a15+a05);
   a11=(a11+a15);
@@ -680,17 +688,21 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a17=(a17*a11);
   a00=(a00+a17);
   if (res[0]!=0) res[0][0]=a00;
-  a21=(a16*a21);
-  a24=(a24-a21);
+  a22=(a16*a22);
+  a25=(a25-a22);
   a16=(a16*a11);
-  a24=(a24+a16);
-  if (res[0]!=0) res[0][1]=a24;
+  a25=(a25+a16);
+  if (res[0]!=0) res[0][1]=a25;
   a14=casadi_fabs(a14);
   a19=casadi_fabs(a19);
-  a24=casadi_fmin(a14,a19);
+  a25=casadi_fmin(a14,a19);
   a14=casadi_fmax(a14,a19);
-  a24=(a24/a14);
-  if (res[4]!=0) res[4][0]=a24;
+  a25=(a25/a14);
+  if (res[4]!=0) res[4][0]=a25;
+  a25=1.2000000000000000e+00;
+  a09=(a09-a25);
+  a09=(-a09);
+  if (res[5]!=0) res[5][0]=a09;
   return 0;
 }
 
@@ -714,7 +726,7 @@ void planar2_wall_kern_ctc_desired_decref(void) {
 
 casadi_int planar2_wall_kern_ctc_desired_n_in(void) { return 31;}
 
-casadi_int planar2_wall_kern_ctc_desired_n_out(void) { return 5;}
+casadi_int planar2_wall_kern_ctc_desired_n_out(void) { return 6;}
 
 casadi_real planar2_wall_kern_ctc_desired_default_in(casadi_int i) {
   (void)i;
@@ -769,6 +781,7 @@ const char* planar2_wall_kern_ctc_desired_name_out(casadi_int i) {
     case 2: return "x_next";
     case 3: return "sigma";
     case 4: return "rcond";
+    case 5: return "F";
     default: return 0;
   }
 }
@@ -819,6 +832,7 @@ const casadi_int* planar2_wall_kern_ctc_desired_sparsity_out(casadi_int i) {
     case 2: return casadi_s2;
     case 3: return casadi_s2;
     case 4: return casadi_s1;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
@@ -826,7 +840,7 @@ const casadi_int* planar2_wall_kern_ctc_desired_sparsity_out(casadi_int i) {
 int planar2_wall_kern_ctc_desired_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 31;
-  if (sz_res) *sz_res = 5;
+  if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -835,7 +849,7 @@ int planar2_wall_kern_ctc_desired_work(casadi_int *sz_arg, casadi_int* sz_res, c
 int planar2_wall_kern_ctc_desired_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
@@ -974,7 +988,7 @@ int planar2_wall_kern_ctc_desired_init_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* planar2_wall_kern_vsc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[3],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[3],x_next[3],sigma[2],rcond) */
+/* planar2_wall_kern_vsc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[3],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[3],x_next[3],sigma[2],rcond,F) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1054,27 +1068,27 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a18=(a18+a25);
   a18=sqrt(a18);
   a11=(a11*a18);
-  a08=(a08+a11);
-  a18=(a11*a08);
-  a18=(2.*a18);
-  a23=(a23/a18);
-  a18=(a08*a04);
+  a18=(a08+a11);
+  a25=(a11*a18);
+  a25=(2.*a25);
+  a23=(a23/a25);
+  a25=(a18*a04);
   a10=(a09*a10);
   a24=(a24*a12);
   a10=(a10+a24);
   a24=(a22*a10);
-  a18=(a18-a24);
-  a18=(a23*a18);
-  a24=(a18*a08);
+  a25=(a25-a24);
+  a25=(a23*a25);
+  a24=(a25*a18);
   a04=(a04-a24);
-  a24=(a08*a07);
+  a24=(a18*a07);
   a12=(a22*a19);
   a24=(a24+a12);
   a23=(a23*a24);
-  a08=(a23*a08);
-  a07=(a07-a08);
-  a18=(a18*a22);
-  a10=(a10+a18);
+  a18=(a23*a18);
+  a07=(a07-a18);
+  a25=(a25*a22);
+  a10=(a10+a25);
   a23=(a23*a22);
   a23=(a19-a23);
   a10=(a10/a23);
@@ -1084,29 +1098,29 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a07=(a03*a04);
   a00=(a00-a07);
   a07=5.0000000000000000e-01;
-  a18=9.8100000000000005e+00;
-  a02=(a18*a02);
+  a25=9.8100000000000005e+00;
+  a02=(a25*a02);
   a02=(a02-a04);
-  a08=(a06*a02);
-  a18=(a18*a01);
+  a18=(a06*a02);
+  a25=(a25*a01);
   a09=casadi_sq(a09);
+  a25=(a25-a09);
+  a09=(a05*a25);
   a18=(a18-a09);
-  a09=(a05*a18);
-  a08=(a08-a09);
-  a09=(a07*a08);
+  a09=(a07*a18);
   a04=(a04+a10);
   a03=(a03*a04);
   a09=(a09-a03);
-  a18=(a06*a18);
+  a25=(a06*a25);
   a02=(a05*a02);
-  a18=(a18+a02);
+  a25=(a25+a02);
   a02=(a07*a13);
   a13=(a13*a02);
-  a18=(a18-a13);
-  a05=(a05*a18);
+  a25=(a25-a13);
+  a05=(a05*a25);
   a07=(a07*a04);
-  a08=(a08-a07);
-  a06=(a06*a08);
+  a18=(a18-a07);
+  a06=(a06*a18);
   a05=(a05+a06);
   a05=(a09+a05);
   a00=(a00+a05);
@@ -1132,7 +1146,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a00=(a06-a00);
   a22=(a22*a00);
   a22=(a09-a22);
-  a08=arg[16]? arg[16][0] : 0;
+  a18=arg[16]? arg[16][0] : 0;
   a07=arg[18]? arg[18][0] : 0;
   a04=(a17<a07);
   a17=(a07<=a17);
@@ -1145,8 +1159,8 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a21=casadi_sign(a00);
   a04=(a04?a21:0);
   a07=(a07+a04);
-  a08=(a08*a07);
-  a22=(a22+a08);
+  a18=(a18*a07);
+  a22=(a22+a18);
   a19=(a19*a22);
   if (res[1]!=0) res[1][2]=a19;
   a22=arg[9]? arg[9][0] : 0;
@@ -1167,6 +1181,10 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a11=casadi_fmax(a11,a23);
   a00=(a00/a11);
   if (res[4]!=0) res[4][0]=a00;
+  a00=1.2000000000000000e+00;
+  a08=(a08-a00);
+  a08=(-a08);
+  if (res[5]!=0) res[5][0]=a08;
   return 0;
 }
 
@@ -1190,7 +1208,7 @@ void planar2_wall_kern_vsc_decref(void) {
 
 casadi_int planar2_wall_kern_vsc_n_in(void) { return 31;}
 
-casadi_int planar2_wall_kern_vsc_n_out(void) { return 5;}
+casadi_int planar2_wall_kern_vsc_n_out(void) { return 6;}
 
 casadi_real planar2_wall_kern_vsc_default_in(casadi_int i) {
   (void)i;
@@ -1245,6 +1263,7 @@ const char* planar2_wall_kern_vsc_name_out(casadi_int i) {
     case 2: return "x_next";
     case 3: return "sigma";
     case 4: return "rcond";
+    case 5: return "F";
     default: return 0;
   }
 }
@@ -1295,6 +1314,7 @@ const casadi_int* planar2_wall_kern_vsc_sparsity_out(casadi_int i) {
     case 2: return casadi_s3;
     case 3: return casadi_s0;
     case 4: return casadi_s1;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
@@ -1302,7 +1322,7 @@ const casadi_int* planar2_wall_kern_vsc_sparsity_out(casadi_int i) {
 int planar2_wall_kern_vsc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 31;
-  if (sz_res) *sz_res = 5;
+  if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -1311,7 +1331,7 @@ int planar2_wall_kern_vsc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 int planar2_wall_kern_vsc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
@@ -1476,7 +1496,7 @@ int planar2_wall_kern_vsc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
   return 0;
 }
 
-/* planar2_wall_kern_rc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x,dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot,x_next,sigma[0],rcond) */
+/* planar2_wall_kern_rc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x,dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot,x_next,sigma[0],rcond,F) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1570,14 +1590,14 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a03=(a03*a10);
   a10=casadi_fabs(a03);
   a07=2.;
-  a08=(a08+a03);
-  a03=(a03*a08);
+  a04=(a08+a03);
+  a03=(a03*a04);
   a03=(2.*a03);
   a07=(a07/a03);
-  a08=(a08*a06);
+  a04=(a04*a06);
   a06=(a01*a02);
-  a08=(a08+a06);
-  a07=(a07*a08);
+  a04=(a04+a06);
+  a07=(a07*a04);
   a07=(a07*a01);
   a02=(a02-a07);
   a02=casadi_fabs(a02);
@@ -1585,6 +1605,10 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a10=casadi_fmax(a10,a02);
   a07=(a07/a10);
   if (res[4]!=0) res[4][0]=a07;
+  a07=1.2000000000000000e+00;
+  a08=(a08-a07);
+  a08=(-a08);
+  if (res[5]!=0) res[5][0]=a08;
   return 0;
 }
 
@@ -1608,7 +1632,7 @@ void planar2_wall_kern_rc_decref(void) {
 
 casadi_int planar2_wall_kern_rc_n_in(void) { return 31;}
 
-casadi_int planar2_wall_kern_rc_n_out(void) { return 5;}
+casadi_int planar2_wall_kern_rc_n_out(void) { return 6;}
 
 casadi_real planar2_wall_kern_rc_default_in(casadi_int i) {
   (void)i;
@@ -1663,6 +1687,7 @@ const char* planar2_wall_kern_rc_name_out(casadi_int i) {
     case 2: return "x_next";
     case 3: return "sigma";
     case 4: return "rcond";
+    case 5: return "F";
     default: return 0;
   }
 }
@@ -1713,6 +1738,7 @@ const casadi_int* planar2_wall_kern_rc_sparsity_out(casadi_int i) {
     case 2: return casadi_s1;
     case 3: return casadi_s2;
     case 4: return casadi_s1;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
@@ -1720,7 +1746,7 @@ const casadi_int* planar2_wall_kern_rc_sparsity_out(casadi_int i) {
 int planar2_wall_kern_rc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 31;
-  if (sz_res) *sz_res = 5;
+  if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -1729,7 +1755,7 @@ int planar2_wall_kern_rc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
 int planar2_wall_kern_rc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
@@ -1871,7 +1897,7 @@ int planar2_wall_kern_rc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
   return 0;
 }
 
-/* planar2_wall_kern_osc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x,dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot,x_next,sigma[0],rcond) */
+/* planar2_wall_kern_osc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x,dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot,x_next,sigma[0],rcond,F) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1929,27 +1955,27 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a14=(a14+a19);
   a14=sqrt(a14);
   a12=(a12*a14);
-  a09=(a09+a12);
-  a14=(a12*a09);
-  a14=(2.*a14);
-  a05=(a05/a14);
-  a14=(a09*a04);
+  a14=(a09+a12);
+  a19=(a12*a14);
+  a19=(2.*a19);
+  a05=(a05/a19);
+  a19=(a14*a04);
   a11=(a10*a11);
   a18=(a18*a13);
   a11=(a11+a18);
   a18=(a16*a11);
-  a14=(a14-a18);
-  a14=(a05*a14);
-  a18=(a14*a09);
+  a19=(a19-a18);
+  a19=(a05*a19);
+  a18=(a19*a14);
   a04=(a04-a18);
-  a18=(a09*a08);
+  a18=(a14*a08);
   a13=(a16*a15);
   a18=(a18+a13);
   a05=(a05*a18);
-  a09=(a05*a09);
-  a08=(a08-a09);
-  a14=(a14*a16);
-  a11=(a11+a14);
+  a14=(a05*a14);
+  a08=(a08-a14);
+  a19=(a19*a16);
+  a11=(a11+a19);
   a05=(a05*a16);
   a05=(a15-a05);
   a11=(a11/a05);
@@ -1959,37 +1985,37 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a08=(a03*a04);
   a00=(a00-a08);
   a08=5.0000000000000000e-01;
-  a14=9.8100000000000005e+00;
-  a02=(a14*a02);
+  a19=9.8100000000000005e+00;
+  a02=(a19*a02);
   a02=(a02-a04);
-  a09=(a07*a02);
-  a14=(a14*a01);
+  a14=(a07*a02);
+  a19=(a19*a01);
   a10=casadi_sq(a10);
+  a19=(a19-a10);
+  a10=(a06*a19);
   a14=(a14-a10);
-  a10=(a06*a14);
-  a09=(a09-a10);
-  a10=(a08*a09);
+  a10=(a08*a14);
   a04=(a04+a11);
   a03=(a03*a04);
   a10=(a10-a03);
-  a14=(a07*a14);
+  a19=(a07*a19);
   a02=(a06*a02);
-  a14=(a14+a02);
+  a19=(a19+a02);
   a02=(a08*a17);
   a17=(a17*a02);
-  a14=(a14-a17);
-  a06=(a06*a14);
+  a19=(a19-a17);
+  a06=(a06*a19);
   a08=(a08*a04);
-  a09=(a09-a08);
-  a07=(a07*a09);
+  a14=(a14-a08);
+  a07=(a07*a14);
   a06=(a06+a07);
   a06=(a10+a06);
   a00=(a00+a06);
   a06=arg[6]? arg[6][0] : 0;
   a07=arg[25]? arg[25][0] : 0;
-  a09=arg[2]? arg[2][0] : 0;
-  a09=(a06-a09);
-  a07=(a07*a09);
+  a14=arg[2]? arg[2][0] : 0;
+  a14=(a06-a14);
+  a07=(a07*a14);
   a06=(a06+a07);
   a07=arg[26]? arg[26][0] : 0;
   a08=arg[8]? arg[8][0] : 0;
@@ -2001,9 +2027,9 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a15=(a15*a06);
   a10=(a10-a15);
   if (res[0]!=0) res[0][1]=a10;
-  if (res[1]!=0) res[1][0]=a09;
+  if (res[1]!=0) res[1][0]=a14;
   a10=arg[9]? arg[9][0] : 0;
-  a10=(a10*a09);
+  a10=(a10*a14);
   a08=(a08+a10);
   if (res[2]!=0) res[2][0]=a08;
   a12=casadi_fabs(a12);
@@ -2012,6 +2038,10 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a12=casadi_fmax(a12,a05);
   a08=(a08/a12);
   if (res[4]!=0) res[4][0]=a08;
+  a08=1.2000000000000000e+00;
+  a09=(a09-a08);
+  a09=(-a09);
+  if (res[5]!=0) res[5][0]=a09;
   return 0;
 }
 
@@ -2035,7 +2065,7 @@ void planar2_wall_kern_osc_decref(void) {
 
 casadi_int planar2_wall_kern_osc_n_in(void) { return 31;}
 
-casadi_int planar2_wall_kern_osc_n_out(void) { return 5;}
+casadi_int planar2_wall_kern_osc_n_out(void) { return 6;}
 
 casadi_real planar2_wall_kern_osc_default_in(casadi_int i) {
   (void)i;
@@ -2090,6 +2120,7 @@ const char* planar2_wall_kern_osc_name_out(casadi_int i) {
     case 2: return "x_next";
     case 3: return "sigma";
     case 4: return "rcond";
+    case 5: return "F";
     default: return 0;
   }
 }
@@ -2140,6 +2171,7 @@ const casadi_int* planar2_wall_kern_osc_sparsity_out(casadi_int i) {
     case 2: return casadi_s1;
     case 3: return casadi_s2;
     case 4: return casadi_s1;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
@@ -2147,7 +2179,7 @@ const casadi_int* planar2_wall_kern_osc_sparsity_out(casadi_int i) {
 int planar2_wall_kern_osc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 31;
-  if (sz_res) *sz_res = 5;
+  if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -2156,7 +2188,7 @@ int planar2_wall_kern_osc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 int planar2_wall_kern_osc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
@@ -2298,7 +2330,7 @@ int planar2_wall_kern_osc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
   return 0;
 }
 
-/* planar2_wall_kern_imp:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[2],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[2],x_next[2],sigma[0],rcond) */
+/* planar2_wall_kern_imp:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[2],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[2],x_next[2],sigma[0],rcond,F) */
 static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -2384,8 +2416,8 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a26=(a26/a28);
   a28=1.2000000000000000e+00;
   a09=(a09-a28);
-  a09=(a27+a09);
-  a26=(a26*a09);
+  a28=(a27+a09);
+  a26=(a26*a28);
   a23=(a23+a26);
   a11=(a10*a11);
   a19=(a19*a13);
@@ -2460,6 +2492,8 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a14=casadi_fmax(a14,a17);
   a24=(a24/a14);
   if (res[4]!=0) res[4][0]=a24;
+  a09=(-a09);
+  if (res[5]!=0) res[5][0]=a09;
   return 0;
 }
 
@@ -2483,7 +2517,7 @@ void planar2_wall_kern_imp_decref(void) {
 
 casadi_int planar2_wall_kern_imp_n_in(void) { return 31;}
 
-casadi_int planar2_wall_kern_imp_n_out(void) { return 5;}
+casadi_int planar2_wall_kern_imp_n_out(void) { return 6;}
 
 casadi_real planar2_wall_kern_imp_default_in(casadi_int i) {
   (void)i;
@@ -2538,6 +2572,7 @@ const char* planar2_wall_kern_imp_name_out(casadi_int i) {
     case 2: return "x_next";
     case 3: return "sigma";
     case 4: return "rcond";
+    case 5: return "F";
     default: return 0;
   }
 }
@@ -2588,6 +2623,7 @@ const casadi_int* planar2_wall_kern_imp_sparsity_out(casadi_int i) {
     case 2: return casadi_s0;
     case 3: return casadi_s2;
     case 4: return casadi_s1;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
@@ -2595,7 +2631,7 @@ const casadi_int* planar2_wall_kern_imp_sparsity_out(casadi_int i) {
 int planar2_wall_kern_imp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 31;
-  if (sz_res) *sz_res = 5;
+  if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -2604,7 +2640,7 @@ int planar2_wall_kern_imp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 int planar2_wall_kern_imp_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
@@ -3000,27 +3036,27 @@ int planar2_wall_kern_coords_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
   return 0;
 }
 
-/* planar2_wall_kern_plant:(q[2],qdot[2],u[2],mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel)->(qddot[2],lam) */
+/* planar2_wall_kern_plant:(q[2],qdot[2],u[2],surface_shift,mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel)->(qddot[2],lam) */
 static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30;
   a00=0.;
-  a01=arg[10]? arg[10][0] : 0;
+  a01=arg[11]? arg[11][0] : 0;
   a02=(a00<a01);
   a03=arg[2]? arg[2][0] : 0;
   a04=5.0000000000000000e-01;
-  a05=arg[3]? arg[3][0] : 0;
+  a05=arg[4]? arg[4][0] : 0;
   a06=(a04*a05);
   a07=9.8100000000000005e+00;
   a08=arg[0]? arg[0][0] : 0;
   a09=cos(a08);
   a10=(a07*a09);
   a06=(a06*a10);
-  a11=arg[3]? arg[3][1] : 0;
+  a11=arg[4]? arg[4][1] : 0;
   a04=(a04*a11);
-  a12=arg[4]? arg[4][0] : 0;
+  a12=arg[5]? arg[5][0] : 0;
   a04=(a04+a12);
   a13=arg[0]? arg[0][1] : 0;
   a14=cos(a13);
@@ -3051,35 +3087,37 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a07=(a17+a07);
   a06=(a06+a07);
   a03=(a03-a06);
-  a06=arg[5]? arg[5][0] : 0;
+  a06=arg[6]? arg[6][0] : 0;
   a06=(a06*a16);
-  a07=arg[6]? arg[6][0] : 0;
-  a15=arg[7]? arg[7][0] : 0;
+  a07=arg[7]? arg[7][0] : 0;
+  a15=arg[8]? arg[8][0] : 0;
   a20=(a16/a15);
   a20=tanh(a20);
   a07=(a07*a20);
   a06=(a06+a07);
   a03=(a03-a06);
-  a06=(a09*a14);
-  a07=(a08*a13);
-  a06=(a06-a07);
-  a07=(a09+a06);
-  a20=1.2000000000000000e+00;
-  a20=(a07-a20);
-  a21=(-a20);
-  a21=(a21<a00);
+  a06=arg[3]? arg[3][0] : 0;
+  a07=(a09*a14);
+  a20=(a08*a13);
+  a07=(a07-a20);
+  a20=(a09+a07);
+  a21=1.2000000000000000e+00;
+  a21=(a20-a21);
+  a06=(a06-a21);
+  a21=(a06<a00);
   a22=(a08*a14);
   a23=(a09*a13);
   a24=(a22+a23);
   a24=(a08+a24);
-  a01=(a01*a20);
-  a25=arg[11]? arg[11][0] : 0;
+  a01=(a01*a06);
+  a25=arg[12]? arg[12][0] : 0;
   a26=(a24*a16);
   a23=(a23+a22);
   a22=(a23*a10);
   a26=(a26+a22);
   a25=(a25*a26);
-  a01=(a01-a25);
+  a01=(a01+a25);
+  a01=(-a01);
   a01=casadi_fmax(a01,a00);
   a00=(a24*a01);
   a00=(a21?a00:0);
@@ -3088,21 +3126,21 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a13=(a13*a08);
   a25=(a25-a13);
   a09=(a09+a25);
-  a25=arg[12]? arg[12][0] : 0;
+  a25=arg[13]? arg[13][0] : 0;
   a13=(a21?a01:0);
   a08=casadi_fabs(a13);
   a08=(a25*a08);
   a22=(a09*a16);
-  a27=(a06*a10);
+  a27=(a07*a10);
   a22=(a22+a27);
   a08=(a08*a22);
   a28=casadi_sq(a22);
-  a29=arg[14]? arg[14][0] : 0;
+  a29=arg[15]? arg[15][0] : 0;
   a29=casadi_sq(a29);
   a28=(a28+a29);
   a28=sqrt(a28);
   a08=(a08/a28);
-  a29=arg[13]? arg[13][0] : 0;
+  a29=arg[14]? arg[14][0] : 0;
   a29=(a29*a22);
   a08=(a08+a29);
   a30=(a09*a08);
@@ -3120,9 +3158,9 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a04=(a04/a05);
   a18=arg[2]? arg[2][1] : 0;
   a18=(a18-a17);
-  a17=arg[5]? arg[5][1] : 0;
+  a17=arg[6]? arg[6][1] : 0;
   a17=(a17*a10);
-  a12=arg[6]? arg[6][1] : 0;
+  a12=arg[7]? arg[7][1] : 0;
   a10=(a10/a15);
   a10=tanh(a10);
   a12=(a12*a10);
@@ -3131,7 +3169,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a01=(a23*a01);
   a21=(a21?a01:0);
   a21=(a18+a21);
-  a08=(a06*a08);
+  a08=(a07*a08);
   a21=(a21-a08);
   a00=(a04*a00);
   a21=(a21-a00);
@@ -3149,43 +3187,43 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a18=(a18/a30);
   a03=(a04*a18);
   a08=(a08-a03);
-  a03=arg[9]? arg[9][0] : 0;
-  a03=casadi_sq(a03);
-  a03=(a03*a20);
-  a07=(a07*a16);
-  a07=(a16*a07);
+  a20=(a20*a16);
+  a20=(a16*a20);
   a16=(a16+a19);
   a16=(a16*a27);
-  a07=(a07+a16);
-  a16=arg[8]? arg[8][0] : 0;
+  a20=(a20+a16);
+  a16=arg[9]? arg[9][0] : 0;
   a16=(2.*a16);
   a16=(a16*a26);
-  a07=(a07+a16);
-  a03=(a03-a07);
-  a07=(a24*a08);
-  a16=(a23*a18);
-  a07=(a07+a16);
-  a07=(a03-a07);
-  a16=(a24/a05);
+  a20=(a20+a16);
+  a16=arg[10]? arg[10][0] : 0;
+  a16=casadi_sq(a16);
+  a16=(a16*a06);
+  a20=(a20+a16);
+  a16=(a24*a08);
+  a06=(a23*a18);
+  a16=(a16+a06);
+  a16=(a20+a16);
+  a06=(a24/a05);
   a26=(a04*a24);
   a26=(a23-a26);
   a26=(a26/a30);
   a27=(a04*a26);
-  a16=(a16-a27);
-  a27=(a24*a16);
+  a06=(a06-a27);
+  a27=(a24*a06);
   a19=(a23*a26);
   a27=(a27+a19);
-  a07=(a07/a27);
-  a07=casadi_fabs(a07);
-  a25=(a25*a07);
+  a16=(a16/a27);
+  a16=casadi_fabs(a16);
+  a25=(a25*a16);
   a25=(a25*a22);
   a25=(a25/a28);
   a25=(a25+a29);
   a09=(a09*a25);
   a05=(a09/a05);
   a09=(a04*a09);
-  a06=(a06*a25);
-  a09=(a09-a06);
+  a07=(a07*a25);
+  a09=(a09-a07);
   a09=(a09/a30);
   a04=(a04*a09);
   a05=(a05+a04);
@@ -3194,21 +3232,22 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a18=(a18+a09);
   a23=(a23*a18);
   a24=(a24+a23);
-  a03=(a03-a24);
-  a03=(a03/a27);
-  a16=(a16*a03);
-  a08=(a08+a16);
+  a20=(a20+a24);
+  a20=(a20/a27);
+  a06=(a06*a20);
+  a08=(a08-a06);
   a08=(a00?a08:0);
   a14=(a14+a08);
   if (res[0]!=0) res[0][0]=a14;
   a21=(a02?a21:0);
-  a26=(a26*a03);
-  a18=(a18+a26);
+  a26=(a26*a20);
+  a18=(a18-a26);
   a18=(a00?a18:0);
   a21=(a21+a18);
   if (res[0]!=0) res[0][1]=a21;
   a02=(a02?a13:0);
-  a00=(a00?a03:0);
+  a20=(-a20);
+  a00=(a00?a20:0);
   a02=(a02+a00);
   if (res[1]!=0) res[1][0]=a02;
   return 0;
@@ -3232,7 +3271,7 @@ void planar2_wall_kern_plant_incref(void) {
 void planar2_wall_kern_plant_decref(void) {
 }
 
-casadi_int planar2_wall_kern_plant_n_in(void) { return 15;}
+casadi_int planar2_wall_kern_plant_n_in(void) { return 16;}
 
 casadi_int planar2_wall_kern_plant_n_out(void) { return 2;}
 
@@ -3249,18 +3288,19 @@ const char* planar2_wall_kern_plant_name_in(casadi_int i) {
     case 0: return "q";
     case 1: return "qdot";
     case 2: return "u";
-    case 3: return "mass_scale";
-    case 4: return "payload";
-    case 5: return "viscous";
-    case 6: return "coulomb";
-    case 7: return "coulomb_vel";
-    case 8: return "alpha";
-    case 9: return "beta";
-    case 10: return "contact_stiffness";
-    case 11: return "contact_damping";
-    case 12: return "surface_mu";
-    case 13: return "surface_viscous";
-    case 14: return "surface_slip_vel";
+    case 3: return "surface_shift";
+    case 4: return "mass_scale";
+    case 5: return "payload";
+    case 6: return "viscous";
+    case 7: return "coulomb";
+    case 8: return "coulomb_vel";
+    case 9: return "alpha";
+    case 10: return "beta";
+    case 11: return "contact_stiffness";
+    case 12: return "contact_damping";
+    case 13: return "surface_mu";
+    case 14: return "surface_viscous";
+    case 15: return "surface_slip_vel";
     default: return 0;
   }
 }
@@ -3280,11 +3320,11 @@ const casadi_int* planar2_wall_kern_plant_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s0;
-    case 3: return casadi_s0;
-    case 4: return casadi_s1;
-    case 5: return casadi_s0;
+    case 3: return casadi_s1;
+    case 4: return casadi_s0;
+    case 5: return casadi_s1;
     case 6: return casadi_s0;
-    case 7: return casadi_s1;
+    case 7: return casadi_s0;
     case 8: return casadi_s1;
     case 9: return casadi_s1;
     case 10: return casadi_s1;
@@ -3292,6 +3332,7 @@ const casadi_int* planar2_wall_kern_plant_sparsity_in(casadi_int i) {
     case 12: return casadi_s1;
     case 13: return casadi_s1;
     case 14: return casadi_s1;
+    case 15: return casadi_s1;
     default: return 0;
   }
 }
@@ -3307,7 +3348,7 @@ const casadi_int* planar2_wall_kern_plant_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_plant_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 15;
+  if (sz_arg) *sz_arg = 16;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -3316,8 +3357,247 @@ int planar2_wall_kern_plant_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 
 int planar2_wall_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 15*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar2_wall_kern_grav:(q[2])->(g[2]) */
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
+  a0=4.9050000000000002e+00;
+  a1=arg[0]? arg[0][0] : 0;
+  a2=cos(a1);
+  a0=(a0*a2);
+  a3=5.0000000000000000e-01;
+  a4=arg[0]? arg[0][1] : 0;
+  a5=cos(a4);
+  a6=9.8100000000000005e+00;
+  a2=(a6*a2);
+  a7=(a5*a2);
+  a4=sin(a4);
+  a1=sin(a1);
+  a6=(a6*a1);
+  a1=(a4*a6);
+  a7=(a7-a1);
+  a3=(a3*a7);
+  a6=(a5*a6);
+  a2=(a4*a2);
+  a6=(a6+a2);
+  a4=(a4*a6);
+  a5=(a5*a7);
+  a4=(a4+a5);
+  a4=(a3+a4);
+  a0=(a0+a4);
+  if (res[0]!=0) res[0][0]=a0;
+  if (res[0]!=0) res[0][1]=a3;
+  return 0;
+}
+
+int planar2_wall_kern_grav(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f15(arg, res, iw, w, mem);
+}
+
+int planar2_wall_kern_grav_checkout(void) {
+  return 0;
+}
+
+void planar2_wall_kern_grav_release(int mem) {
+  (void)mem;
+}
+
+void planar2_wall_kern_grav_incref(void) {
+}
+
+void planar2_wall_kern_grav_decref(void) {
+}
+
+casadi_int planar2_wall_kern_grav_n_in(void) { return 1;}
+
+casadi_int planar2_wall_kern_grav_n_out(void) { return 1;}
+
+casadi_real planar2_wall_kern_grav_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_grav_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_grav_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "g";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_grav_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_grav_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+int planar2_wall_kern_grav_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 1;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar2_wall_kern_grav_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar2_wall_kern_fric:(q[2],qdot[2],lamd,mu_hat,mu_slip_vel)->(tau[2]) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4, a5, a6;
+  a0=arg[0]? arg[0][0] : 0;
+  a1=cos(a0);
+  a2=arg[0]? arg[0][1] : 0;
+  a3=cos(a2);
+  a4=(a3*a1);
+  a2=sin(a2);
+  a0=sin(a0);
+  a5=(a2*a0);
+  a4=(a4-a5);
+  a4=(a1+a4);
+  a5=arg[3]? arg[3][0] : 0;
+  a6=arg[2]? arg[2][0] : 0;
+  a6=casadi_fabs(a6);
+  a5=(a5*a6);
+  a6=arg[1]? arg[1][0] : 0;
+  a6=(a4*a6);
+  a1=(a1*a3);
+  a0=(a0*a2);
+  a1=(a1-a0);
+  a0=arg[1]? arg[1][1] : 0;
+  a0=(a1*a0);
+  a6=(a6+a0);
+  a5=(a5*a6);
+  a6=casadi_sq(a6);
+  a0=arg[4]? arg[4][0] : 0;
+  a0=casadi_sq(a0);
+  a6=(a6+a0);
+  a6=sqrt(a6);
+  a5=(a5/a6);
+  a4=(a4*a5);
+  if (res[0]!=0) res[0][0]=a4;
+  a1=(a1*a5);
+  if (res[0]!=0) res[0][1]=a1;
+  return 0;
+}
+
+int planar2_wall_kern_fric(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f16(arg, res, iw, w, mem);
+}
+
+int planar2_wall_kern_fric_checkout(void) {
+  return 0;
+}
+
+void planar2_wall_kern_fric_release(int mem) {
+  (void)mem;
+}
+
+void planar2_wall_kern_fric_incref(void) {
+}
+
+void planar2_wall_kern_fric_decref(void) {
+}
+
+casadi_int planar2_wall_kern_fric_n_in(void) { return 5;}
+
+casadi_int planar2_wall_kern_fric_n_out(void) { return 1;}
+
+casadi_real planar2_wall_kern_fric_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_fric_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "lamd";
+    case 3: return "mu_hat";
+    case 4: return "mu_slip_vel";
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_fric_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "tau";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_fric_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_fric_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+int planar2_wall_kern_fric_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 5;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar2_wall_kern_fric_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;

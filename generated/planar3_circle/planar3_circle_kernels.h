@@ -32,7 +32,7 @@ const casadi_int* planar3_circle_kern_ctc_sparsity_out(casadi_int i);
 int planar3_circle_kern_ctc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar3_circle_kern_ctc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define planar3_circle_kern_ctc_SZ_ARG 31
-#define planar3_circle_kern_ctc_SZ_RES 5
+#define planar3_circle_kern_ctc_SZ_RES 6
 #define planar3_circle_kern_ctc_SZ_IW 0
 #define planar3_circle_kern_ctc_SZ_W 0
 int planar3_circle_kern_ctc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -68,7 +68,7 @@ const casadi_int* planar3_circle_kern_ctc_desired_sparsity_out(casadi_int i);
 int planar3_circle_kern_ctc_desired_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar3_circle_kern_ctc_desired_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define planar3_circle_kern_ctc_desired_SZ_ARG 31
-#define planar3_circle_kern_ctc_desired_SZ_RES 5
+#define planar3_circle_kern_ctc_desired_SZ_RES 6
 #define planar3_circle_kern_ctc_desired_SZ_IW 0
 #define planar3_circle_kern_ctc_desired_SZ_W 0
 int planar3_circle_kern_ctc_desired_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -104,7 +104,7 @@ const casadi_int* planar3_circle_kern_vsc_sparsity_out(casadi_int i);
 int planar3_circle_kern_vsc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar3_circle_kern_vsc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define planar3_circle_kern_vsc_SZ_ARG 31
-#define planar3_circle_kern_vsc_SZ_RES 5
+#define planar3_circle_kern_vsc_SZ_RES 6
 #define planar3_circle_kern_vsc_SZ_IW 0
 #define planar3_circle_kern_vsc_SZ_W 0
 int planar3_circle_kern_vsc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -140,7 +140,7 @@ const casadi_int* planar3_circle_kern_rc_sparsity_out(casadi_int i);
 int planar3_circle_kern_rc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar3_circle_kern_rc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define planar3_circle_kern_rc_SZ_ARG 31
-#define planar3_circle_kern_rc_SZ_RES 5
+#define planar3_circle_kern_rc_SZ_RES 6
 #define planar3_circle_kern_rc_SZ_IW 0
 #define planar3_circle_kern_rc_SZ_W 0
 int planar3_circle_kern_rc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -176,7 +176,7 @@ const casadi_int* planar3_circle_kern_osc_sparsity_out(casadi_int i);
 int planar3_circle_kern_osc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar3_circle_kern_osc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define planar3_circle_kern_osc_SZ_ARG 31
-#define planar3_circle_kern_osc_SZ_RES 5
+#define planar3_circle_kern_osc_SZ_RES 6
 #define planar3_circle_kern_osc_SZ_IW 0
 #define planar3_circle_kern_osc_SZ_W 0
 int planar3_circle_kern_osc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -212,7 +212,7 @@ const casadi_int* planar3_circle_kern_imp_sparsity_out(casadi_int i);
 int planar3_circle_kern_imp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar3_circle_kern_imp_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define planar3_circle_kern_imp_SZ_ARG 31
-#define planar3_circle_kern_imp_SZ_RES 5
+#define planar3_circle_kern_imp_SZ_RES 6
 #define planar3_circle_kern_imp_SZ_IW 0
 #define planar3_circle_kern_imp_SZ_W 0
 int planar3_circle_kern_imp_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -283,10 +283,46 @@ const casadi_int* planar3_circle_kern_plant_sparsity_in(casadi_int i);
 const casadi_int* planar3_circle_kern_plant_sparsity_out(casadi_int i);
 int planar3_circle_kern_plant_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar3_circle_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define planar3_circle_kern_plant_SZ_ARG 15
+#define planar3_circle_kern_plant_SZ_ARG 16
 #define planar3_circle_kern_plant_SZ_RES 2
 #define planar3_circle_kern_plant_SZ_IW 0
 #define planar3_circle_kern_plant_SZ_W 0
+int planar3_circle_kern_grav(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int planar3_circle_kern_grav_checkout(void);
+void planar3_circle_kern_grav_release(int mem);
+void planar3_circle_kern_grav_incref(void);
+void planar3_circle_kern_grav_decref(void);
+casadi_int planar3_circle_kern_grav_n_in(void);
+casadi_int planar3_circle_kern_grav_n_out(void);
+casadi_real planar3_circle_kern_grav_default_in(casadi_int i);
+const char* planar3_circle_kern_grav_name_in(casadi_int i);
+const char* planar3_circle_kern_grav_name_out(casadi_int i);
+const casadi_int* planar3_circle_kern_grav_sparsity_in(casadi_int i);
+const casadi_int* planar3_circle_kern_grav_sparsity_out(casadi_int i);
+int planar3_circle_kern_grav_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int planar3_circle_kern_grav_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define planar3_circle_kern_grav_SZ_ARG 1
+#define planar3_circle_kern_grav_SZ_RES 1
+#define planar3_circle_kern_grav_SZ_IW 0
+#define planar3_circle_kern_grav_SZ_W 0
+int planar3_circle_kern_fric(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int planar3_circle_kern_fric_checkout(void);
+void planar3_circle_kern_fric_release(int mem);
+void planar3_circle_kern_fric_incref(void);
+void planar3_circle_kern_fric_decref(void);
+casadi_int planar3_circle_kern_fric_n_in(void);
+casadi_int planar3_circle_kern_fric_n_out(void);
+casadi_real planar3_circle_kern_fric_default_in(casadi_int i);
+const char* planar3_circle_kern_fric_name_in(casadi_int i);
+const char* planar3_circle_kern_fric_name_out(casadi_int i);
+const casadi_int* planar3_circle_kern_fric_sparsity_in(casadi_int i);
+const casadi_int* planar3_circle_kern_fric_sparsity_out(casadi_int i);
+int planar3_circle_kern_fric_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int planar3_circle_kern_fric_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define planar3_circle_kern_fric_SZ_ARG 5
+#define planar3_circle_kern_fric_SZ_RES 1
+#define planar3_circle_kern_fric_SZ_IW 0
+#define planar3_circle_kern_fric_SZ_W 0
 void planar3_circle_kernels_casadi_version(int* major, int* minor, int* patch);
 int planar3_circle_kernels_casadi_int_size(void);
 int planar3_circle_kernels_casadi_real_size(void);

@@ -32,7 +32,8 @@ from hybridgen.codegen.templates import template_dir
 from hybridgen.errors import HybridgenError
 from hybridgen.interface import ABI_VERSION, kernel_name
 from hybridgen.symbolic.laws import LAWS
-from hybridgen.symbolic.plant import plant_expressions
+from hybridgen.symbolic.plant import CONTACT_TYPES, plant_expressions
+from hybridgen.symbolic.wrapper import wrapper_expressions
 
 __all__ = ["GenerationContext", "generate", "validate", "build", "load", "build_kernels", "spec_dict",
            "TEMPLATES_DIR"]
@@ -141,6 +142,8 @@ def build_kernels(task, model=None, laws=None) -> tuple[GenerationContext, dict]
     ctx.add("coords", {"q": M.q, "qdot": M.qdot},
             dict(zip(interface.names(interface.COORDINATE_OUTPUTS), (M.s1, M.z1_dot, M.F))))
     ctx.add("plant", *plant_expressions(M))
+    for name, (ins, outs) in interface.WRAPPER_KERNELS.items():
+        ctx.add(name, *wrapper_expressions(M, name))
     return ctx, info
 
 
@@ -166,9 +169,22 @@ def _fields(fields, dims: dict, defaults: dict | None = None) -> list:
             default = [float(v) for v in arr.reshape(-1, order="F")]
         else:
             default = [float(v) for v in np.broadcast_to(np.asarray(d, dtype=float), (n,))]
+        text = {"positive": "> 0", "nonnegative": ">= 0", "hurwitz": "Hurwitz"}.get(f.rule, "")
+        if f.maximum is not None:
+            text = (text + ", " if text else "") + f"<= {f.maximum:g}"
         out.append({"name": f.name, "size": n, "shape": list(f.shape), "unit": f.unit, "doc": f.doc,
-                    "rule": f.rule, "ctype": f.ctype, "default": default})
+                    "rule": f.rule, "ctype": f.ctype, "default": default, "maximum": f.maximum,
+                    "rule_text": text, "kernel": f.kernel})
     return out
+
+
+def _joint_limits(robot) -> list:
+    """Per joint ``{"lower", "upper", "velocity"}`` from the URDF (None where it gives none)."""
+    lo, hi = robot.position_limits()
+    vel = robot.velocity_limits()
+    def num(v):
+        return float(v) if np.isfinite(v) else None
+    return [{"lower": num(a), "upper": num(b), "velocity": num(v)} for a, b, v in zip(lo, hi, vel)]
 
 
 def spec_dict(task, ctx: GenerationContext, laws: dict, real: str) -> dict:
@@ -180,7 +196,7 @@ def spec_dict(task, ctx: GenerationContext, laws: dict, real: str) -> dict:
     dims = {"n": n, "m": m, "nz": nz, "nsigma": nz + m}
     g = task.gains
     params = _fields(interface.GAINS, dims, {k: getattr(g, k) for k in interface.names(interface.GAINS)})
-    plant = _fields(interface.PLANT_PARAMS, dims, {f.name: getattr(task.settings, f.setting)
+    plant = _fields(interface.PLANT_PARAMS, dims, {f.name: task.setting(f.setting)
                                                    for f in interface.PLANT_PARAMS if f.setting})
     kernels = []
     for f in ctx.functions:
@@ -209,6 +225,14 @@ def spec_dict(task, ctx: GenerationContext, laws: dict, real: str) -> dict:
         "constraints": [{"label": part.type if part.m == 1 else f"{part.type}[{i}]", "unit": part.force_unit}
                         for part in task.constraint.parts for i in range(part.m)],
         "q_guess": [float(v) for v in task.q_guess], "z1_offset": [float(v) for v in task.z1_offset],
+        "state_fields": _fields(interface.STATE_FIELDS, {**dims, "nx_max": max(1, max(v["nx"] for v in laws.values()))}),
+        "flags": [{"value": v, "name": nm, "message": msg} for v, nm, msg in interface.FLAGS],
+        "warning_status": list(interface.WARNING_STATUS),
+        "contact_rows": [1 if part.type in CONTACT_TYPES else 0 for part in task.constraint.parts
+                         for _ in range(part.m)],
+        "joint_limits": _joint_limits(task.robot),
+        "wrapper_kernels": {k: {"inputs": list(v[0]), "outputs": list(v[1])}
+                            for k, v in interface.WRAPPER_KERNELS.items()},
         "vsc_start": task.settings.vsc_start, "plant_scenario": task.settings.plant,
         "ctc_feedforward": task.settings.ctc_feedforward,
     }

@@ -149,7 +149,7 @@ def surfaces(task) -> list[dict]:
 
 def build_mjcf(task, *, tool_radius: float = 0.005, friction: float = 0.0, solref=(0.002, 1.0),
                solimp=(0.95, 0.99, 0.001, 0.5, 2.0), timestep: float | None = None, integrator: str = "Euler",
-               margin: float = 0.0, contacts: bool = True, cone: str = "pyramidal", name: str | None = None) -> str:
+               margin: float = 0.0, contacts: bool = True, cone: str = "elliptic", name: str | None = None) -> str:
     """MJCF (XML text) of ``task``'s robot and constraint surfaces.
 
     Parameters
@@ -174,6 +174,10 @@ def build_mjcf(task, *, tool_radius: float = 0.005, friction: float = 0.0, solre
     contacts : bool
         False disables the contact constraints (``<flag contact="disable"/>``), e.g. to compare
         the free dynamics with Pinocchio.
+    cone : {'elliptic', 'pyramidal'}
+        MuJoCo friction cone.  Elliptic (default) gives isotropic Coulomb friction; the
+        pyramidal cone's friction is anisotropic (measured: 0.25-0.28 instead of 0.3 while the
+        tool slides, off the sliding direction), which a friction estimate cannot cancel.
     name : str, optional
         Model name (default: the task's name).
 

@@ -10,7 +10,8 @@
 
 Each control period ``dt``: read ``q, qdot`` from MuJoCo, call the controller's ``step``
 with the measured force, apply ``u`` as joint torques (``qfrc_applied``, no limits) held
-over the period, and advance MuJoCo by ``substeps`` physics steps.
+over the period, and advance MuJoCo by ``substeps`` physics steps.  A contact-lost status
+of the controller does not stop the run: its safe output is applied and the status logged.
 
 The measured force of constraint part k is MuJoCo's contact force on the tool sphere k
 projected on the constraint normal at the tool (towards the free side: positive when the
@@ -67,10 +68,17 @@ def compile_model(mjcf_or_model):
 
 
 def default_substeps(model, dt: float) -> int:
-    """Physics substeps per control period: a step of at most a quarter of the stiffest contact
-    time constant (``solref[0]``) and at most 0.25 ms."""
+    """Physics substeps per control period: a step of at most 1/32 of the stiffest contact
+    time constant (``solref[0]``) and at most 0.25 ms.
+
+    With friction, a tool sliding on a stiff MuJoCo contact micro-bounces (the contact
+    force is zero in most substeps).  Measured by ``bench/real_contact.py`` (table 1b): with a
+    step of tc/4 or tc/8 the 10 ms force error exceeds 2 N on ur5 and panda (and at tc/4 the
+    panda's supervision reports the contact lost); from tc/16 on every target is met; tc/32
+    keeps a margin.
+    """
     tc = [float(x) for x in model.pair_solref[:, 0] if x > 0] if model.npair else []
-    h = min([2.5e-4] + [t / 4 for t in tc])
+    h = min([2.5e-4] + [t / 32 for t in tc])
     return max(1, int(math.ceil(dt / h - 1e-9)))
 
 
@@ -174,9 +182,10 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = "vsc", duration: float | None
 
     n, nz, nl, ns = pkg.nq, pkg.nz, pkg.nlam, pkg.nsigma
     sizes = {f.name: interface.size(f.shape, {"n": n, "m": nl, "nz": nz, "nsigma": ns}) for f in interface.LOG_FIELDS}
-    sizes.update(lam_meas=nl, lam_inst=nl, gap=nl)
+    sizes.update(lam_inst=nl, gap=nl)
     arrays = {k: np.full((steps, s), np.nan) for k, s in sizes.items()}
     status_log = np.zeros(steps, dtype=np.intc)
+    flags_log = np.zeros(steps, dtype=np.intc)
 
     ctrl = pkg.controller(law, pkg.params(**params) if isinstance(params, dict) else params)
     lam_meas = pkg.references(0.0)["lamd"]
@@ -200,6 +209,11 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = "vsc", duration: float | None
             status, message = exc.code, f"stopped at step {k} (t = {t:g} s): {exc}"
             status_log[k] = exc.code
             break
+        if ctrl.status:  # a warning (contact lost): the safe output is applied, the run goes on
+            status_log[k] = ctrl.status
+            if not status:
+                status, message = ctrl.status, f"{pkg.status_string(ctrl.status)} (from step {k}, t = {t:g} s)"
+        flags_log[k] = ctrl.flags
         mujoco.mj_kinematics(m, d)  # geom poses of (q, qdot) at t (mj_step leaves them one substep old)
         gap = [mujoco.mj_geomDistance(m, d, s.geom, s.tool_geom, 10.0, None) for s in surf]
         d.qfrc_applied[:] = 0.0
@@ -211,7 +225,8 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = "vsc", duration: float | None
             acc += inst
         avg = acc / substeps
         row = dict(t=t, q=q, qdot=qdot, u=u, lam=avg, lamd=ref["lamd"], z1=z1, z1d=ref["z1d"], z1_dot=z1_dot,
-                   z1d_dot=ref["z1d_dot"], F=F, sigma=ctrl.sigma, lam_meas=lam_meas, lam_inst=inst, gap=gap)
+                   z1d_dot=ref["z1d_dot"], F=F, sigma=ctrl.sigma, lam_meas=lam_meas, lam_f=ctrl.lam_f, lam_inst=inst,
+                   gap=gap)
         for key, v in row.items():
             arrays[key][k] = v
         if d.warning[bad].number > 0 or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
@@ -227,4 +242,4 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = "vsc", duration: float | None
         k = steps
     out = {key: (v[:k, 0] if key == "t" else v[:k]) for key, v in arrays.items()}
     return SimResult(law=law, task=pkg.prefix, dt=dt, status=int(status), message=message, steps=k, plant="mujoco",
-                     status_log=status_log[:k].copy(), arrays=out)
+                     status_log=status_log[:k].copy(), flags=flags_log[:k].copy(), arrays=out)

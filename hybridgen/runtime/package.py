@@ -125,11 +125,17 @@ class Package:
         self.Params = _struct(f"{P}_params", gains + [("validated", R * sum(t._length_ for _, t in gains)),
                                                       ("validated_tag", C.c_uint64)])
         self.Ref = _struct(f"{P}_ref", [(f["name"], R * max(f["size"], 1)) for f in spec["ref_fields"]])
-        self.State = _struct(f"{P}_state", [("law", C.c_int), ("x", R * max(spec["nx_max"], 1))])
+        ctype = {"int": C.c_int, "real": R}
+        self.State = _struct(f"{P}_state", [(f["name"], ctype[f["ctype"]] * max(f["size"], 1) if f["shape"] else
+                                              ctype[f["ctype"]]) for f in spec["state_fields"]])
         self.Plant = _struct(f"{P}_plant_params", [(p["name"], C.c_ulong if p["ctype"] == "ulong" else R * p["size"])
                                                     for p in spec["plant_params"]])
         self.log_fields = {f["name"]: f for f in spec["log_fields"]}
-        self.Log = _struct(f"{P}_log", [(f, C.POINTER(R)) for f in self.log_fields] + [("status", C.POINTER(C.c_int))])
+        self.Log = _struct(f"{P}_log", [(f, C.POINTER(R)) for f in self.log_fields] +
+                           [("status", C.POINTER(C.c_int)), ("flags", C.POINTER(C.c_int))])
+        #: status codes that are not errors (the outputs are written): name -> value
+        self.warnings = {name: interface.status_code(name) for name in spec["warning_status"]}
+        self.flag_bits = {f["name"]: f["value"] for f in spec["flags"]}
         structs = {"params": self.Params, "ref": self.Ref, "state": self.State, "plant": self.Plant, "log": self.Log}
         kinds = {"i": C.c_int, "R": R, "A": C.c_void_p, "s": C.c_char_p, "I": C.POINTER(C.c_int), None: None}
         self._fn = {}
@@ -302,18 +308,25 @@ class Package:
         sizes = {k: f["size"] for k, f in self.log_fields.items()}
         arrays = {k: np.zeros((steps, s), dtype=self.dtype) for k, s in sizes.items()}
         status = np.zeros(steps, dtype=np.intc)
+        flags = np.zeros(steps, dtype=np.intc)
         log = self.Log(**{k: arrays[k].ctypes.data_as(C.POINTER(self.real)) for k in sizes},
-                       status=status.ctypes.data_as(C.POINTER(C.c_int)))
+                       status=status.ctypes.data_as(C.POINTER(C.c_int)),
+                       flags=flags.ctypes.data_as(C.POINTER(C.c_int)))
         done = C.c_int(0)
         st = self._fn["simulate"](self.law_id(law), C.byref(p), C.byref(pp), self._ptr(q0), self._ptr(qdot0),
                                   self._ptr(s0), dt, substeps, steps, C.byref(log), C.byref(done))
         k = done.value
         out = {key: (v[:k, 0] if key == "t" else v[:k]).astype(float) for key, v in arrays.items()}
-        msg = "ok" if st == 0 else f"{self.prefix}_simulate stopped at step {k} (t = {k * dt:g} s): " \
-                                   f"{self.status_string(st)}"
+        if st == 0:
+            msg = "ok"
+        elif st in self.warnings.values():
+            first = int(np.argmax(status[:k] == st))
+            msg = f"{self.status_string(st)} (from step {first}, t = {first * dt:g} s)"
+        else:
+            msg = f"{self.prefix}_simulate stopped at step {k} (t = {k * dt:g} s): {self.status_string(st)}"
         return SimResult(law=law, task=self.prefix, dt=dt, status=int(st), message=msg, steps=k,
                          plant=plant if isinstance(plant, str) else ("custom" if plant else "nominal"),
-                         status_log=status[:k].copy(), arrays=out, meta=self.result_meta)
+                         status_log=status[:k].copy(), flags=flags[:k].copy(), arrays=out, meta=self.result_meta)
 
 
 class Reference(dict):
@@ -340,6 +353,8 @@ class Controller:
         self.params = params if params is not None else pkg.params()
         self.state = pkg.State()
         self.sigma = np.zeros(pkg.nsigma)
+        #: status of the last step: 0, or a warning status (CONTACT_LOST: ``u`` is the safe output)
+        self.status = 0
         self._reset = False
 
     def reset(self, q, qdot, lam, sigma0=None) -> None:
@@ -357,18 +372,36 @@ class Controller:
         return np.array(self.state.x[:self.pkg.law_info[self.law]["nx"]], dtype=float)
 
     def step(self, q, qdot, lam, ref, dt: float) -> np.ndarray:
-        """One control evaluation; returns ``u`` and advances the state; ``self.sigma`` is updated."""
+        """One control evaluation; returns ``u`` and advances the state; ``self.sigma`` is updated.
+
+        A warning status (contact lost) does not raise: ``u`` is then the safe output and
+        :attr:`status` says so; other non-zero statuses raise RuntimeStatusError.
+        """
         pkg = self.pkg
         if not self._reset:
             raise HybridgenError(f"controller {self.law!r}: call reset(q, qdot, lam) before step()")
         u = np.zeros(pkg.nq, dtype=pkg.dtype)
         sig = np.zeros(pkg.nsigma, dtype=pkg.dtype)
         a = [pkg._arr(q, pkg.nq, "q"), pkg._arr(qdot, pkg.nq, "qdot"), pkg._arr(lam, pkg.nlam, "lam")]
-        pkg._check("law_step", pkg._fn["law_step"](C.byref(self.params), C.byref(self.state),
-                                                   *[pkg._ptr(x) for x in a], C.byref(pkg._ref(ref)), float(dt),
-                                                   pkg._ptr(u), pkg._ptr(sig)))
+        st = pkg._fn["law_step"](C.byref(self.params), C.byref(self.state), *[pkg._ptr(x) for x in a],
+                                 C.byref(pkg._ref(ref)), float(dt), pkg._ptr(u), pkg._ptr(sig))
+        if st not in pkg.warnings.values():
+            pkg._check("law_step", st)
+        else:
+            sig[:] = self.sigma
+        self.status = int(st)
         self.sigma = sig.astype(float)
         return u.astype(float)
+
+    @property
+    def flags(self) -> int:
+        """Flags of the last step (bits of :data:`hybridgen.interface.FLAGS`)."""
+        return int(self.state.flags)
+
+    @property
+    def lam_f(self) -> np.ndarray:
+        """The wrapper's filtered force."""
+        return np.array(self.state.lam_f[:self.pkg.nlam], dtype=float)
 
 
 @dataclass
@@ -391,6 +424,7 @@ class SimResult:
     plant: str
     arrays: dict = field(repr=False, default_factory=dict)
     status_log: np.ndarray = field(repr=False, default=None)
+    flags: np.ndarray = field(repr=False, default=None)
     meta: dict = field(repr=False, default_factory=dict)
 
     def __getattr__(self, name):

@@ -45,29 +45,46 @@ class Gains:
         return Gains(**{k: values.get(k, getattr(self, k)) for k in self.DEFAULTS})
 
     def __repr__(self):
-        return "Gains(" + ", ".join(f"{k}={getattr(self, k).tolist()}" for k in self.DEFAULTS) + ")"
+        return "Gains(" + ", ".join(f"{k}={self.as_dict()[k]}" for k in self.DEFAULTS) + ")"
 
     def __eq__(self, other):
-        return isinstance(other, Gains) and all(np.array_equal(getattr(self, k), getattr(other, k))
-                                                 for k in self.DEFAULTS)
+        return isinstance(other, Gains) and all(
+            (getattr(self, k) is None and getattr(other, k) is None) or
+            (getattr(self, k) is not None and getattr(other, k) is not None and
+             np.array_equal(getattr(self, k), getattr(other, k))) for k in self.DEFAULTS)
 
     @classmethod
     def from_values(cls, nz: int, m: int, values: dict | None = None, where: str = "gains") -> "Gains":
         """Expand scalars / vectors / matrices to full size and validate.
 
         A scalar means ``s * ones`` for vectors and ``s * I`` for matrices; a list is a
-        diagonal for matrices or the vector itself; a list of lists is a matrix.
+        diagonal for matrices or the vector itself; a list of lists is a matrix.  Joint-sized
+        gains have ``n = nz + m`` entries; scalar gains are 0-d arrays.  A gain whose default
+        comes from the robot (``setting``, e.g. ``u_max`` from the URDF effort limits) is
+        None until :meth:`resolve` fills it.
         """
         values = dict(values or {})
         unknown = set(values) - set(cls.DEFAULTS)
         if unknown:
             raise GainError(f"{where}: unknown gain(s) {', '.join(sorted(unknown))}; "
                             f"known: {', '.join(cls.DEFAULTS)}")
-        dims = {"nz": nz, "m": m}
+        dims = {"nz": nz, "m": m, "n": nz + m}
         out = {}
         for f in GAINS:
-            size = dims[f.shape[0]]
             v = values.get(f.name, f.default)
+            if v is None:
+                out[f.name] = None
+                continue
+            if not f.shape:
+                try:
+                    arr = np.asarray(v, dtype=float)
+                except (TypeError, ValueError):
+                    arr = None
+                if arr is None or arr.ndim != 0:
+                    raise GainError(key=f"{where}.{f.name}", message=f"must be a number, got {v!r}")
+                out[f.name] = arr
+                continue
+            size = dims[f.shape[0]]
             try:
                 arr = np.asarray(v, dtype=float)
             except (TypeError, ValueError):
@@ -100,10 +117,16 @@ class Gains:
         """
         for f in GAINS:
             v = getattr(self, f.name)
+            if v is None:
+                continue
             if not np.all(np.isfinite(v)):
                 raise GainError(key=f"{where}.{f.name}", message=f"must be finite, got {v}")
         for f in GAINS:
             v = getattr(self, f.name)
+            if v is None:
+                continue
+            if f.maximum is not None and np.any(v > f.maximum):
+                raise GainError(key=f"{where}.{f.name}", message=f"must be <= {f.maximum:g}, got {v.tolist()}")
             if f.rule == "positive" and np.any(v <= 0):
                 raise GainError(key=f"{where}.{f.name}", message=f"must be positive ({f.doc}), got {v.tolist()}")
             if f.rule == "nonnegative" and np.any(v < 0):
@@ -124,5 +147,10 @@ class Gains:
                             f"(= {K} dt / (2 - |{As}| dt)) or 0 for a pure sgn"))
 
     def as_dict(self) -> dict:
-        """JSON-able dict (lists), in declaration order."""
-        return {k: getattr(self, k).tolist() for k in self.DEFAULTS}
+        """JSON-able dict (lists; None for an unresolved robot default), in declaration order."""
+        return {k: (None if getattr(self, k) is None else getattr(self, k).tolist()) for k in self.DEFAULTS}
+
+    def resolve(self, defaults: dict) -> "Gains":
+        """Copy with the unresolved gains (None) taken from ``defaults`` (name -> full-size array)."""
+        missing = {k: np.asarray(defaults[k], dtype=float) for k in self.DEFAULTS if getattr(self, k) is None}
+        return self.replace(**missing) if missing else self

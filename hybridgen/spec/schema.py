@@ -472,6 +472,8 @@ def _check_gain(v, key, spec: Key, dims):
     size = dims.get(spec.shape.split("x")[0])
     if _is_number(v):
         return float(check_number(v, key))
+    if not spec.shape:
+        raise TaskError(f"must be a number, got {_show(v)} ({_type_name(v)})", key)
     if not isinstance(v, list):
         form = f"a number, {size} numbers" + (f" or a {size}x{size} matrix" if matrix else "")
         raise TaskError(f"must be {form}, got {_show(v)} ({_type_name(v)})", key)

@@ -307,7 +307,7 @@ def _gains(data: dict, nz: int, m: int, period: float) -> Gains:
     values = {}
     keys = {k.name: k for k in schema.SECTIONS["gains"]}
     for k, v in tbl.items():
-        values[k] = check_value(v, f"gains.{k}", keys[k], {"nz": nz, "m": m})
+        values[k] = check_value(v, f"gains.{k}", keys[k], {"nz": nz, "m": m, "n": nz + m})
     values = {k: ([list(r) for r in v] if isinstance(v, tuple) and v and isinstance(v[0], tuple) else
                   (list(v) if isinstance(v, tuple) else v)) for k, v in values.items()}
     try:

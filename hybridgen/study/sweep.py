@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hybridgen.interface import PLANT_PARAMS, UNCERTAINTY_BOX, plant_param
+from hybridgen.interface import NOISE_SEEDS, UNCERTAINTY_BOX, plant_param
 from hybridgen.runtime import load
 
 __all__ = ["SWEEP_RANGES", "sweep", "SweepResult", "chattering_study", "LocalExecutor", "DaskExecutor",
@@ -200,7 +200,7 @@ def sample_plants(n: int, nq: int, seed: int = 0, ranges: dict | None = None) ->
         for name, (lo, hi) in ranges.items():
             f = plant_param(name)
             p[name] = rng.uniform(lo, hi, size=nq).tolist() if f.shape == ("n",) else float(rng.uniform(lo, hi))
-        p.update({f.name: k + 1 for f in PLANT_PARAMS if f.ctype == "ulong"})
+        p.update({name: k + 1 for name in NOISE_SEEDS})
         plants.append(p)
     return plants
 

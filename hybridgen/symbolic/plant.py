@@ -1,7 +1,7 @@
 """The simulation plant's symbolic model: constrained forward dynamics with model mismatch.
 
 Its parameters are declared in :data:`hybridgen.interface.PLANT_PARAMS`; the kernel takes
-``q, qdot, u`` and the :data:`~hybridgen.interface.PLANT_KERNEL_PARAMS`, in that order.
+``q, qdot, u, surface_shift`` and the :data:`~hybridgen.interface.PLANT_KERNEL_PARAMS`, in that order.
 """
 
 from __future__ import annotations
@@ -76,7 +76,9 @@ def plant_expressions(model) -> tuple[dict, dict]:
     ``-k F_i - d F_i'``.  ``d`` is ``contact_damping``.
 
     Link inertias are scaled by ``mass_scale``, a point ``payload`` (kg) sits at the task
-    frame, joint friction is ``tau_f = viscous q' + coulomb tanh(q' / coulomb_vel)`` and
+    frame, contact surfaces are moved away from the tool by ``surface_shift`` (m; the
+    residual of a contact equation, a distance for plane, sphere and cylinder, becomes
+    ``F_i + surface_shift``), joint friction is ``tau_f = viscous q' + coulomb tanh(q' / coulomb_vel)`` and
     ``tau_s`` is the surface friction of :func:`friction_torque` (``surface_mu``,
     ``surface_viscous``, ``surface_slip_vel``); in the rigid model its magnitude uses the
     frictionless multiplier and the constraint force is then solved with it.
@@ -84,7 +86,7 @@ def plant_expressions(model) -> tuple[dict, dict]:
     M = model
     n = M.n
     q, qdot = M.q, M.qdot
-    s = {"u": ca.SX.sym("u", n)}
+    s = {"u": ca.SX.sym("u", n), "surface_shift": ca.SX.sym("surface_shift")}
     for k in PLANT_KERNEL_PARAMS:
         s[k] = ca.SX.sym(k, size(plant_param(k).shape, {"n": n}))
     sym = M.sym
@@ -98,6 +100,7 @@ def plant_expressions(model) -> tuple[dict, dict]:
     L, d = ldl(D)
     b = s["u"] - c - tau_f
     rows = contact_geometry(M)
+    Fc = M.F + ca.vertcat(*[s["surface_shift"] if r[0] else 0 for r in rows])
     with_friction = any(r[0] for r in rows)
 
     def surface(lam):
@@ -107,7 +110,7 @@ def plant_expressions(model) -> tuple[dict, dict]:
     sol = ldl_solve(L, d, ca.horzcat(b, M.J.T))
     Dinv_b, DinvJT = sol[:, 0], sol[:, 1:]
     A = ca.mtimes(M.J, DinvJT)
-    gamma = -M.Jdot_qdot - 2 * s["alpha"] * M.Jqdot - s["beta"] ** 2 * M.F
+    gamma = -M.Jdot_qdot - 2 * s["alpha"] * M.Jqdot - s["beta"] ** 2 * Fc
     lam_r = spd_solve(A, gamma - ca.mtimes(M.J, Dinv_b))
     if with_friction:
         Dinv_bs = Dinv_b + ldl_solve(L, d, surface(lam_r))
@@ -117,14 +120,14 @@ def plant_expressions(model) -> tuple[dict, dict]:
     qddot_r = Dinv_bs + ca.mtimes(DinvJT, lam_r)
     # compliant: Kelvin-Voigt, one-sided on contact surfaces
     k, damp = s["contact_stiffness"], s["contact_damping"]
-    spring = -k * M.F - damp * M.Jqdot
-    lam_c = ca.vertcat(*[ca.if_else(M.F[i] < 0, ca.fmax(spring[i], 0), 0) if rows[i][0] else spring[i]
+    spring = -k * Fc - damp * M.Jqdot
+    lam_c = ca.vertcat(*[ca.if_else(Fc[i] < 0, ca.fmax(spring[i], 0), 0) if rows[i][0] else spring[i]
                          for i in range(M.m)])
     rhs_c = b + ca.mtimes(M.J.T, lam_c) + (surface(lam_c) if with_friction else 0)
     qddot_c = ldl_solve(L, d, rhs_c)
     compliant = k > 0
     qddot = ca.if_else(compliant, qddot_c, qddot_r)
     lam = ca.if_else(compliant, lam_c, lam_r)
-    inputs = {"q": q, "qdot": qdot, "u": s["u"]}
+    inputs = {"q": q, "qdot": qdot, "u": s["u"], "surface_shift": s["surface_shift"]}
     inputs.update({k: s[k] for k in PLANT_KERNEL_PARAMS})
     return inputs, dict(zip(names(PLANT_OUTPUTS), (qddot, lam)))

@@ -20,6 +20,7 @@ import casadi as ca
 import numpy as np
 
 from hybridgen.errors import ConstraintError, ExpressionError, HybridgenError, TaskError
+from hybridgen.interface import GAINS
 from hybridgen.spec.gains import Gains
 from hybridgen.spec.task import TASKS_DIR, Settings, TaskSpec, load_spec, task_names
 from hybridgen.symbolic.constraint import Stack, make_constraint
@@ -102,12 +103,31 @@ class Task:
         zdd = ca.jacobian(zd, t)
         return z, zd, zdd, lam, ca.jacobian(lam, t)
 
+    def setting(self, name: str):
+        """Value of the task setting ``name`` (:attr:`hybridgen.interface.Field.setting`):
+        a :class:`Settings` attribute, or a robot setting of :func:`robot_setting`."""
+        if name in ROBOT_SETTINGS:
+            return robot_setting(self.robot, name)
+        return getattr(self.settings, name)
+
     def with_gains(self, **values) -> "Task":
         """Copy with some gains replaced (validated)."""
         import dataclasses
         merged = {k: v for k, v in self.gains.as_dict().items()}
         merged.update(values)
         return dataclasses.replace(self, gains=Gains.from_values(self.nz, self.m, merged))
+
+
+#: Settings that come from the robot description rather than the task file.
+ROBOT_SETTINGS = ("effort_limits",)
+
+
+def robot_setting(robot, name: str) -> np.ndarray:
+    """Robot setting ``name``: ``effort_limits`` is the URDF effort limits, 0 where none is given."""
+    if name == "effort_limits":
+        lim = np.asarray(robot.effort_limits(), dtype=float)
+        return np.where(np.isfinite(lim), lim, 0.0)
+    raise KeyError(name)
 
 
 # --------------------------------------------------------------------------- loading
@@ -152,8 +172,9 @@ def build_task(spec: TaskSpec) -> Task:
     if spec.q_guess is not None and len(spec.q_guess) != n:
         raise TaskError(f"must have {n} entries (one per joint), got {len(spec.q_guess)}", "initial.q_guess")
     q_guess = np.array(spec.q_guess, dtype=float) if spec.q_guess is not None else np.zeros(n)
+    gains = spec.gains.resolve({f.name: robot_setting(robot, f.setting) for f in GAINS if f.setting})
     task = Task(name=spec.name, robot=robot, frame=frame, constraint=constraint, coordinates=coordinates,
-                z1d=list(spec.z1d), lamd=list(spec.lamd), gains=spec.gains, settings=spec.settings,
+                z1d=list(spec.z1d), lamd=list(spec.lamd), gains=gains, settings=spec.settings,
                 q_guess=q_guess, z1_offset=np.array(spec.z1_offset, dtype=float), description=spec.description,
                 source=spec.source, spec=spec)
     _check_expressions(task)

@@ -128,6 +128,20 @@ static void gen_params(params_t* p) {
   real* a = (real*)p;
   int n = (int)(offsetof(params_t, validated) / sizeof(real));   /* the gains precede the copy */
   F(default_params)(p);
+  /* the wrapper's stages (force filter, contact supervision, saturation, friction compensation)
+   * switched on with valid values, so that their code paths are fuzzed as well */
+  if (chance(0.4)) {
+    int i;
+    for (i = 0; i < NLAM; ++i) {
+      p->lam_cutoff[i] = chance(0.7) ? (real)(unif() * 100) : 0;
+      p->lost_ratio[i] = chance(0.6) ? (real)unif() : 0;
+      p->lost_residual[i] = chance(0.3) ? (real)(unif() * 0.01) : 0;
+    }
+    p->lost_window[0] = (real)(unif() * 0.02);
+    for (i = 0; i < NQ; ++i) p->u_max[i] = chance(0.7) ? (real)(unif() * 50) : 0;
+    p->mu_hat[0] = chance(0.5) ? (real)unif() : 0;
+    (void)F(set_params)(p);
+  }
   if (chance(0.5)) return;
   switch (pick(4)) {
     case 0: fill(a, n, 0, 0); break;
@@ -140,10 +154,13 @@ static void gen_params(params_t* p) {
 
 static void gen_plant(plant_t* pp) {
   real* a = (real*)pp;
-  int n = (int)(offsetof(plant_t, seed) / sizeof(real)); /* the reals precede the seed */
+  int n = (int)(offsetof(plant_t, sensor_average) / sizeof(real)); /* the reals precede the integers */
   F(default_plant)(pp);
   pp->seed = (unsigned long)next();
   if (chance(0.3)) pp->lam_noise[0] = (real)(unif() * 0.5);
+  if (chance(0.3)) { pp->sensor_average = (unsigned long)pick(3); pp->sensor_delay = (unsigned long)pick(20); }
+  if (chance(0.2)) { pp->surface_move[0] = (real)(unif() * 0.01); pp->surface_move_time[0] = (real)(unif() * 0.004); }
+  if (chance(0.2)) { pp->contact_stiffness[0] = (real)(1e3 + unif() * 1e5); pp->contact_damping[0] = (real)(unif() * 1e3); }
   if (chance(0.5)) return;
   if (chance(0.2)) { fill(a, n, 0, 0); return; }
   a[pick(n)] = chance(0.5) ? adversarial() : (real)-(real)unif();
@@ -218,6 +235,10 @@ int main(int argc, char** argv) {
         st = F(ctc)(chance(0.03) ? 0 : &p, chance(0.03) ? 0 : q, chance(0.03) ? 0 : qdot, chance(0.03) ? 0 : &ref,
                     chance(0.03) ? 0 : u);
         if (!record(it, f, st)) break;
+        if (st == K(CONTACT_LOST)) {   /* the residual supervision: the safe output is written */
+          if (!finite_all(u, NQ)) fail(it, f, st, "contact lost: non-finite safe output");
+          break;
+        }
         if (st && !untouched(u, sizeof u)) fail(it, f, st, "u written on error");
         if (!st && !finite_all(u, NQ)) fail(it, f, st, "non-finite u");
         break;
@@ -243,14 +264,26 @@ int main(int argc, char** argv) {
         }
         if (chance(0.1)) s.law = law;
         if (chance(0.1)) s.x[pick(NXMAX)] = adversarial();
+        if (chance(0.05)) s.lam_f[pick(NLAM)] = adversarial();
+        if (chance(0.05)) s.lost_time = adversarial();
+        if (chance(0.2)) s.flags = pick(8);
         memcpy(&s_before, &s, sizeof s);
         st = F(law_step)(chance(0.03) ? 0 : &p, chance(0.03) ? 0 : &s, chance(0.03) ? 0 : q, chance(0.03) ? 0 : qdot,
                          chance(0.03) ? 0 : lam, chance(0.03) ? 0 : &ref, dt, chance(0.03) ? 0 : u,
                          chance(0.2) ? 0 : sig);
         if (!record(it, f, st)) break;
+        if (st == K(CONTACT_LOST)) {
+          /* the one status that writes an output: the safe torque; sigma and the law state are kept */
+          if (!finite_all(u, NQ) || !untouched(sig, sizeof sig) || memcmp(s.x, s_before.x, sizeof s.x))
+            fail(it, f, st, "contact lost: non-finite safe output, or sigma or law state written");
+          if (!(s.flags & K(FLAG_CONTACT_LOST))) fail(it, f, st, "contact lost but not flagged");
+          break;
+        }
         if (st && (!untouched(u, sizeof u) || !untouched(sig, sizeof sig) || memcmp(&s, &s_before, sizeof s)))
           fail(it, f, st, "u, sigma or state written on error");
         if (!st && !finite_all(u, NQ)) fail(it, f, st, "non-finite u");
+        for (i = 0; !st && i < NQ; ++i)
+          if (p.u_max[i] > 0 && fabs(u[i]) > p.u_max[i]) fail(it, f, st, "torque beyond u_max");
         /* slots beyond the law's nx are not part of its state: they must stay as they were */
         for (i = 0; !st && i < NXMAX; ++i)
           if (isfinite(s_before.x[i]) ? !isfinite(s.x[i]) : memcmp(&s.x[i], &s_before.x[i], sizeof(real)))
@@ -286,10 +319,11 @@ int main(int argc, char** argv) {
                          lgp, chance(0.05) ? 0 : &done);
         if (!record(it, f, st)) break;
         if (done != -7 && (done < 0 || done > (steps > 0 ? steps : 0))) fail(it, f, st, "done out of range");
-        if (!st && done != -7 && done != steps) fail(it, f, st, "ok but not all steps done");
+        if ((!st || st == K(CONTACT_LOST)) && done != -7 && done != steps) fail(it, f, st, "ok but not all steps done");
         if (done > 0 && lgp && lg.t)
           for (k = 0; k < done; ++k)
-            if (!isfinite(lt[k]) || (lg.status && lst[k] != 0)) fail(it, f, st, "bad log row");
+            if (!isfinite(lt[k]) || (lg.status && lst[k] != 0 && !(st != K(OK) && lst[k] == K(CONTACT_LOST))))
+              fail(it, f, st, "bad log row");
         break;
       }
       case FN_CHECK: {

@@ -31,9 +31,13 @@ static int F(tstep)(void* v, int k) {
   F(ref) ref;
   F(real) u[K(NQ)], u2[K(NQ)], sigma[K(NSIGMA)], qddot[K(NQ)], lam[K(NLAM)];
   int i, st;
+  memset(sigma, 0, sizeof sigma);
   if ((st = F(references)((F(real))(k * 1e-3), &ref)) != 0) return st;
-  if ((st = F(law_step)(&c->p, &c->s, c->q, c->qdot, c->lam, &ref, dt, u, sigma)) != 0) return st;
-  if ((st = F(ctc)(&c->p, c->q, c->qdot, &ref, u2)) != 0) return st;
+  /* a contact loss (the instances start off the constraint) is a result to compare, not an error */
+  st = F(law_step)(&c->p, &c->s, c->q, c->qdot, c->lam, &ref, dt, u, sigma);
+  if (st && st != K(CONTACT_LOST)) return st;
+  st = F(ctc)(&c->p, c->q, c->qdot, &ref, u2);
+  if (st && st != K(CONTACT_LOST)) return st;
   if ((st = F(plant)(&c->pp, c->q, c->qdot, u, qddot, lam)) != 0) return st;
   for (i = 0; i < K(NQ); ++i) { c->qdot[i] += dt * qddot[i]; c->q[i] += dt * c->qdot[i]; }
   for (i = 0; i < K(NLAM); ++i) c->lam[i] = lam[i];
@@ -64,5 +68,5 @@ static int F(tsim)(uint64_t* digest) {
   lg.q = q; lg.u = u; lg.lam = lam; lg.sigma = sigma;
   st = F(simulate)(K(LAW_VSC), &p, &pp, q0, qdot0, 0, (F(real))1e-3, 2, NSIM, &lg, &done);
   *digest = fnv(fnv(fnv(fnv(FNV0, q, sizeof q), u, sizeof u), lam, sizeof lam), sigma, sizeof sigma);
-  return st ? st : (done == NSIM ? 0 : -1);
+  return st && st != K(CONTACT_LOST) ? st : (done == NSIM ? 0 : -1);
 }

@@ -7,11 +7,16 @@ Each law builds two CasADi Functions with fixed, named signatures:
     ``x``, control period ``dt`` and every run-time gain of
     :data:`hybridgen.interface.GAINS` (matrices column-major), in that order;
     outputs :data:`LAW_OUTPUTS` -- torques ``u``, state derivative ``xdot``, next state
-    ``x_next = x + dt xdot`` (forward Euler), switching functions ``sigma`` and
-    ``rcond`` (reciprocal condition estimate of ``S``, checked by the C wrapper).
+    ``x_next = x + dt xdot`` (forward Euler), switching functions ``sigma``,
+    ``rcond`` (reciprocal condition estimate of ``S``, checked by the C wrapper) and the
+    constraint residual ``F`` (for the wrapper's contact supervision).
 
 ``<law>_init`` (initial law state)
     inputs ``q, qdot, lam, sigma0`` and the gains; output ``x0``.
+
+The gains are those of :data:`hybridgen.interface.KERNEL_GAINS`; the others (force filter,
+contact supervision, torque limits, friction compensation) are applied by the C wrapper
+around every law, the same for all laws.
 
 Stateless laws have ``nx = 0``.  Unused inputs are simply ignored.
 """
@@ -63,7 +68,7 @@ class Law:
             shape = [dims[d] for d in f.shape] + [1] * (2 - len(f.shape))
             return ca.SX.sym(f.name, *shape)
 
-        self.sym = {f.name: sym(f) for f in MEASURED[2:] + REFERENCE + GAINS}
+        self.sym = {f.name: sym(f) for f in MEASURED[2:] + REFERENCE + GAINS if f.kernel}
         self.sym.update(q=M.q, qdot=M.qdot, x=ca.SX.sym("x", dims["nx"]), dt=ca.SX.sym("dt"),
                         sigma0=ca.SX.sym("sigma0", nz + m))
 
@@ -87,7 +92,7 @@ class Law:
         e = self.expressions()
         x, dt = self.sym["x"], self.sym["dt"]
         outs = {"u": e["u"], "xdot": e["xdot"], "x_next": x + dt * e["xdot"],
-                "sigma": e["sigma"], "rcond": e["rcond"]}
+                "sigma": e["sigma"], "rcond": e["rcond"], "F": self.model.F}
         f = ca.Function(f"{prefix}{self.name}", [self.sym[k] for k in LAW_INPUTS],
                         [outs[k] for k in LAW_OUTPUTS], list(LAW_INPUTS), list(LAW_OUTPUTS))
         g = ca.Function(f"{prefix}{self.name}_init", [self.sym[k] for k in INIT_INPUTS],

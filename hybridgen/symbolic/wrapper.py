@@ -1,0 +1,38 @@
+"""Symbolic kernels of the C wrapper's stages around every law (gravity, friction compensation).
+
+The wrapper (``templates/api.c.j2``) applies the gains that are not law-kernel inputs
+(:data:`hybridgen.interface.KERNEL_GAINS`): force filter, contact supervision, torque
+saturation and friction compensation.  Two of them need the model; their kernels are
+declared in :data:`hybridgen.interface.WRAPPER_KERNELS` and built here.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from hybridgen import interface
+from hybridgen.symbolic.plant import contact_geometry, friction_torque
+
+__all__ = ["wrapper_expressions"]
+
+
+def wrapper_expressions(model, name: str) -> tuple[dict, dict]:
+    """Inputs and outputs of the wrapper kernel ``name`` (:data:`hybridgen.interface.WRAPPER_KERNELS`).
+
+    ``grav``: the nominal gravity torques ``g(q)`` of the safe output.  ``fric``: the
+    torque that cancels the surface friction of the plant model (:func:`friction_torque`)
+    with coefficient ``mu_hat`` at the desired normal force ``|lamd|``, regularised below
+    ``mu_slip_vel``: ``-Jp^T (-mu_hat |lamd| v_t / sqrt(|v_t|^2 + v_eps^2))``.
+    """
+    M = model
+    ins, outs = interface.WRAPPER_KERNELS[name]
+    if name == "grav":
+        sym = {"q": M.q}
+        out = [M.sym.gravity_torque(M.q)]
+    elif name == "fric":
+        sym = {"q": M.q, "qdot": M.qdot, "lamd": ca.SX.sym("lamd", M.m), "mu_hat": ca.SX.sym("mu_hat"),
+               "mu_slip_vel": ca.SX.sym("mu_slip_vel")}
+        out = [-friction_torque(contact_geometry(M), sym["lamd"], M.qdot, sym["mu_hat"], 0, sym["mu_slip_vel"])]
+    else:
+        raise KeyError(name)
+    return {k: sym[k] for k in ins}, dict(zip(outs, out))
