@@ -263,3 +263,24 @@ def test_friction_compensation_cuts_the_ctc_motion_error_on_a_frictional_contact
     with_ = pkg.simulate("ctc", 5.0, params=pkg.params(mu_hat=0.3), plant=plant)
     assert without.success and with_.success
     assert with_.metrics["rms_motion"] * 5 <= without.metrics["rms_motion"], (with_.metrics, without.metrics)
+
+
+# ----------------------------------------------------------------------------- MuJoCo, stiff frictional contact
+@pytest.mark.parametrize("name", ["planar2_wall", "ur5_table"])
+def test_vsc_on_a_stiff_frictional_mujoco_contact_meets_the_real_contact_targets(name):
+    """The acceptance of bench/real_contact.py (there on 5 s and panda_plane too), as a regression test."""
+    pytest.importorskip("mujoco")
+    from hybridgen.mujoco.mjcf import build_mjcf
+    from hybridgen.mujoco.plant import simulate_mujoco
+    pkg = load(os.path.join(ROOT, "generated", name))
+    xml = build_mjcf(load_task(name), friction=0.3, solref=(0.002, 1.0))
+    res = simulate_mujoco(pkg, xml, "vsc", 3.0)
+    assert res.status == 0, res.message                     # no divergence, no false contact loss
+    after = res.t >= 1.0
+    err = (res.lam - res.lamd)[after]
+    assert np.max(np.sqrt(np.mean((res.z1 - res.z1d)[after] ** 2, axis=0))) <= 2e-3
+    assert np.all(np.abs(err.mean(axis=0)) < 0.5)
+    k = int(round(0.01 / res.dt))
+    avg = np.array([np.convolve(err[:, i], np.ones(k) / k, mode="valid") for i in range(err.shape[1])]).T
+    assert np.all(np.sqrt(np.mean(avg ** 2, axis=0)) < 2.0)
+    assert np.max(res.gap[after]) < 1e-4                    # no lift-off
