@@ -57,13 +57,34 @@ def _labels(res, key: str, n: int):
     return [(items[i]["label"], items[i]["unit"]) if i < len(items) else (str(i), "") for i in range(n)]
 
 
+def _mark_flags(results, ax) -> None:
+    """Shade the saturated periods on the torque axis and mark the first contact-lost step on every axis."""
+    from hybridgen.interface import flag
+    multi = len(results) > 1
+    for r in results:
+        fl = getattr(r, "flags", None)
+        if fl is None or not len(fl) or len(fl) != len(r.t):
+            continue
+        tag = f", {r.law}" if multi else ""
+        sat = (np.asarray(fl) & flag("SATURATED")) != 0
+        if sat.any():
+            ax["torque"].fill_between(r.t, 0, 1, where=sat, transform=ax["torque"].get_xaxis_transform(),
+                                      color="0.85", zorder=0, label=f"saturated at u_max{tag}")
+        lost = np.flatnonzero(np.asarray(fl) & flag("CONTACT_LOST"))
+        if lost.size:
+            for key, a in ax.items():
+                a.axvline(r.t[lost[0]], color="r", ls=":", lw=1.0,
+                          label=f"contact lost (safe output){tag}" if key == "force" else None)
+
+
 def plot_comparison(results, path: str, title: str = "") -> str:
     """Overlay several :class:`~hybridgen.runtime.SimResult` (e.g. several laws on one plant).
 
     Panels: the motion error of every task coordinate with its unit (translations and
     angles on separate axes), every force component against its desired value, the
-    torques of every joint, the switching functions (when any law has them) and the
-    constraint residual.  Each law has its own line style; every curve is in a legend.
+    torques of every joint (saturated periods shaded), the switching functions (when any law
+    has them) and the constraint residual; a contact loss is a red dotted line.  Each law has
+    its own line style; every curve is in a legend.
     """
     r0 = results[0]
     coords = _labels(r0, "coordinates", r0.z1.shape[1])
@@ -96,6 +117,7 @@ def plot_comparison(results, path: str, title: str = "") -> str:
         ax["F"].semilogy(*_envelope(r.t, np.max(np.abs(r.F), axis=1) + 1e-18), ls=ls, color="C0", lw=0.9, label=tag)
     for i, (name, unit) in enumerate(_labels(r0, "constraints", r0.lamd.shape[1])):
         ax["force"].plot(*_envelope(r0.t, r0.lamd[:, i]), "k", ls=(0, (4, 2)), lw=1.2, label=f"lamd {name} [{unit}]")
+    _mark_flags(results, ax)
     ylabels = {"lin": "|z1 - z1d| (m)", "ang": "|z1 - z1d| (rad, 1)", "force": "force (N)",
                "torque": "torque (N m)", "sigma": "sigma (VSC)", "F": "|F(q)|"}
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
