@@ -343,7 +343,7 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
     n_py_steps = 100 if quick else 500
 
     def accel(qq, vv, u):
-        return np.array(fp(qq, vv, u, *pv)[0]).ravel()
+        return np.array(fp(qq, vv, u, 0.0, *pv)[0]).ravel()  # surface_shift = 0
 
     def python_loop():
         qq, vv = q.copy(), qdot.copy()

@@ -37,18 +37,26 @@ const char* panda_plane_info(void) {
          "\"nsigma\": 7, \"nx_max\": 8, \"real_size\": " "8" "}";
 }
 
-/* 1 if the n entries of a are finite.  Branch-free on the bits: the exponent field plus one
- * carries into the sign bit exactly for NaN and Inf (all exponent bits set). */
-static int all_finite(const real* a, int n) {
+/* Finiteness on the bits, branch-free: the exponent field plus one carries into the sign bit
+ * exactly for NaN and Inf (all exponent bits set).  finite_bits ORs that over n entries (a must
+ * not be NULL), so that the inputs of a call are tested with one branch: FBITS_BAD(x | y | ...). */
+typedef uint64_t fbits;
+#define FBITS_BAD(acc) ((acc) >> 63)
+static fbits finite_bits(const real* a, int n) {
   const unsigned char* b = (const unsigned char*)a;
   uint64_t w, acc = 0;
   int i;
-  if (n > 0 && a == 0) return 0;
   for (i = 0; i < n; ++i) {
     memcpy(&w, b + (size_t)i * sizeof w, sizeof w);
     acc |= (w & 0x7FF0000000000000ULL) + 0x0010000000000000ULL;
   }
-  return !(acc >> 63);
+  return acc;
+}
+
+/* 1 if the n entries of a are finite (0 for a NULL a with n > 0). */
+static int all_finite(const real* a, int n) {
+  if (n > 0 && a == 0) return 0;
+  return !FBITS_BAD(finite_bits(a, n));
 }
 
 /* The validated copy: set_params copies the gains into p->validated and sets p->validated_tag;
@@ -357,12 +365,12 @@ static int check_plant(const panda_plane_plant_params* p) {
   return PANDA_PLANE_OK;
 }
 
+/* The reference struct holds only real arrays, so it is NREF consecutive reals (checked at
+ * compile time): its finiteness is one loop. */
+#define NREF (6 + 6 + 6 + 1 + 1)
+typedef char ref_is_packed[sizeof(panda_plane_ref) == NREF * sizeof(real) ? 1 : -1];
 static int ref_finite(const panda_plane_ref* r) {
-  return all_finite(r->z1d, 6) &&
-         all_finite(r->z1d_dot, 6) &&
-         all_finite(r->z1d_ddot, 6) &&
-         all_finite(r->lamd, 1) &&
-         all_finite(r->lamd_dot, 1);
+  return !FBITS_BAD(finite_bits((const real*)(const void*)r, NREF));
 }
 
 /* ---------------------------------------------------------------- kernel calls */
@@ -911,9 +919,9 @@ int panda_plane_law_step(const panda_plane_params* p, panda_plane_state* s, cons
   nx = law_nx(s->law);
   if (nx < 0) return PANDA_PLANE_ERR_LAW;
   if (law_uses_lam(s->law) && !lam) return PANDA_PLANE_ERR_NULL;
-  if (!all_finite(q, NQ) || !all_finite(qdot, NQ) || !ref_finite(ref) || !all_finite(s->x, nx) ||
-      (lam && !all_finite(lam, NLAM)) || !all_finite(s->lam_f, NLAM) || !isfinite(s->lost_time) ||
-      !isfinite(dt)) return PANDA_PLANE_ERR_NONFINITE;
+  if (FBITS_BAD(finite_bits(q, NQ) | finite_bits(qdot, NQ) | finite_bits((const real*)(const void*)ref, NREF) |
+                finite_bits(s->x, nx) | (lam ? finite_bits(lam, NLAM) : 0) | finite_bits(s->lam_f, NLAM) |
+                finite_bits(&s->lost_time, 1) | finite_bits(&dt, 1))) return PANDA_PLANE_ERR_NONFINITE;
   if (!(dt > 0)) return PANDA_PLANE_ERR_PERIOD;
   st = params_ok(p);
   if (st) return st;
@@ -973,7 +981,7 @@ int panda_plane_law_step(const panda_plane_params* p, panda_plane_state* s, cons
     flags |= PANDA_PLANE_FLAG_SATURATED;
     for (i = 0; i < nx; ++i) x_[i] = s->x[i];
   }
-  if (!all_finite(u_, NQ) || !all_finite(x_, nx) || !all_finite(sig_, NSIGMA) || !all_finite(lf, NLAM))
+  if (FBITS_BAD(finite_bits(u_, NQ) | finite_bits(x_, nx) | finite_bits(sig_, NSIGMA) | finite_bits(lf, NLAM)))
     return PANDA_PLANE_ERR_OUTPUT;
   memcpy(u, u_, sizeof u_);
   for (i = 0; i < nx; ++i) s->x[i] = x_[i];

@@ -106,6 +106,13 @@ def _postprocess(text: str, real: str = "double") -> str:
     ``real = "float"`` the C99 math calls become their ``f`` versions (``sinf``...),
     so that a single-precision FPU never falls back to software double.
     """
+    # CasADi's casadi_fmin/fmax call libm's fmin/fmax, which GCC does not inline without
+    # -ffinite-math-only: a call in the middle of straight-line code, and every live
+    # register spilled around it.  The same C99 semantics inline (the non-NaN operand if one
+    # is NaN; only the sign of an equal zero may differ, which C99 leaves open):
+    # bench/README.md, VSC 5-8 % faster.
+    text = text.replace("return fmin(x, y);", "return (x < y || y != y) ? x : y;")
+    text = text.replace("return fmax(x, y);", "return (x > y || y != y) ? x : y;")
     if real == "float":
         text = _MATH_CALL.sub(lambda m: m.group(1) + "f(", text)
     # state the CasADi minor version only: pyproject pins the minor version, so the
