@@ -217,11 +217,12 @@ class SymbolicModel:
         zero3 = ca.SX.zeros(3)
         out = {"p": pf, "R": Rf, "Jlin": ca.SX.zeros(3, n), "Jang": ca.SX.zeros(3, n), "dR": [None] * n,
                "v": zero3, "w": zero3, "a": zero3, "alpha": zero3}
+        out["K"] = None
         if f.parentJoint == 0:
             return out
         world = self.joint_placements(q)
         w, v, acc, alpha = zero3, zero3, zero3, zero3
-        K = self._pos[f.parentJoint]
+        K = out["K"] = self._pos[f.parentJoint]
         Rl = _snap(np.array(f.placement.rotation))
         pl = _snap(np.array(f.placement.translation))
         for k in self._support(f.parentJoint):

@@ -92,9 +92,25 @@ def qr_solve(S, B, return_rcond=False):
     return (X, lo / hi) if return_rcond else X
 
 
+def _single_columns(S):
+    """``(row, column)`` of the columns of ``S`` with one structural non-zero entry (distinct rows)."""
+    out, used = [], set()
+    for j in range(S.shape[1]):
+        nz = [i for i in range(S.shape[0]) if not S[i, j].is_zero()]
+        if len(nz) == 1 and nz[0] not in used:
+            out.append((nz[0], j))
+            used.add(nz[0])
+    return out
+
+
 def _solve(S, B):
-    """``(S^-1 B, min |R_ii|, max |R_ii|)``: constant rows eliminated, then Householder QR."""
+    """``(S^-1 B, min |R_ii|, max |R_ii|)``: constant rows and single-entry columns eliminated,
+    then Householder QR."""
     rows = _constant_rows(S)
+    if not rows and S.shape[0] > 1:
+        cols = _single_columns(S)
+        if cols and len(cols) < S.shape[0]:
+            return _solve_single_columns(S, B, cols)
     if not rows or len(rows) == S.shape[0]:
         return _householder_solve(S, B)
     n, nb = S.shape[0], B.shape[1]
@@ -114,8 +130,63 @@ def _solve(S, B):
     return ca.vertcat(*X), lo, hi
 
 
+def _solve_single_columns(S, B, cols):
+    """Columns ``j`` of ``S`` with a single non-zero ``S_ij``: ``x_j`` appears in equation ``i``
+    only.  The other equations are solved for the other unknowns first, then
+    ``x_j = (b_i - sum_k S_ik x_k) / S_ij``.  This is the QR of ``S`` with those columns
+    moved first: the reflector of such a column swaps row ``i`` to the top
+    (``|R_jj| = |S_ij|``), and the R factor of the rest is that of ``S`` without row ``i``
+    and column ``j`` (R does not depend on the order of the rows), so ``rcond`` is
+    ``min |R_ii| / max |R_ii|`` of that column order.
+    """
+    n = S.shape[0]
+    ri, cj = {i for i, _ in cols}, {j for _, j in cols}
+    keep_r = [i for i in range(n) if i not in ri]
+    keep_c = [j for j in range(n) if j not in cj]
+    Xk, lo, hi = _solve(S[keep_r, keep_c], B[keep_r, :])
+    X = [None] * n
+    for k, j in enumerate(keep_c):
+        X[j] = Xk[k, :]
+    for i, j in cols:
+        acc = B[i, :]
+        for k in keep_c:
+            if not S[i, k].is_zero():
+                acc = acc - S[i, k] * X[k]
+        X[j] = acc / S[i, j]
+        d = ca.fabs(S[i, j])
+        lo, hi = ca.fmin(lo, d), ca.fmax(hi, d)
+    return ca.vertcat(*X), lo, hi
+
+
 def _householder_solve(S, B):
-    """``(S^-1 B, min |R_ii|, max |R_ii|)`` by Householder QR."""
+    """``(S^-1 B, min |R_ii|, max |R_ii|)`` by Householder QR.
+
+    The columns keep their order: sorting them by sparsity saved about 40 flops on the UR5
+    but made ``min |R_ii| / max |R_ii|`` a much looser estimate of the reciprocal condition
+    (up to 4100x above the true one at random states, against 250x), which weakens the
+    singularity check.  The rows are ordered so that each pivot entry is structurally
+    non-zero (a row permutation leaves ``|R_ii|``, hence ``rcond``, unchanged).
+    """
+    n = S.shape[0]
+    order = list(range(n))
+    # rows: the k-th reflector's pivot row is the first remaining row with a non-zero in the
+    # k-th column (R does not depend on the order of the rows, up to signs)
+    rows, left = [], list(range(n))
+    for j in order:
+        i = next((i for i in left if not S[i, j].is_zero()), left[0])
+        rows.append(i)
+        left.remove(i)
+    if order != list(range(n)) or rows != list(range(n)):
+        X, lo, hi = _householder_solve_ordered(S[rows, order], B[rows, :])
+        Xr = [None] * n
+        for k, j in enumerate(order):
+            Xr[j] = X[k, :]
+        return ca.vertcat(*Xr), lo, hi
+    return _householder_solve_ordered(S, B)
+
+
+def _householder_solve_ordered(S, B):
+    """``(S^-1 B, min |R_ii|, max |R_ii|)`` by Householder QR, columns in the given order."""
     n = S.shape[0]
     R = [[S[i, j] for j in range(n)] for i in range(n)]
     Y = [[B[i, c] for c in range(B.shape[1])] for i in range(n)]

@@ -89,27 +89,49 @@ class TaskModel:
         q, qdot, n = self.q, self.qdot, self.n
         fk = FrameSymbols(task.robot, q, task.frame)
         F_sym, s1_sym = task.F(fk), task.s1(fk)
-        Xs, Xv, dX, Xd, Xdd = [], [], [], [], []
-        for frame in fk.frames:
-            Rs, ps = fk.placement(frame)
-            mo = self.sym.frame_motion(frame, q, qdot)
-            W = skew(mo["w"])
-            dRcols = [ca.vec(d) if d is not None else ca.SX.zeros(9) for d in mo["dR"]]
+        frames = [(fk.placement(fr), self.sym.frame_motion(fr, q, qdot)) for fr in fk.frames]
+        Xs, Xv, Xd = [], [], []
+        for (Rs, ps), mo in frames:
             Xs += [ps, ca.vec(Rs)]
             Xv += [mo["p"], ca.vec(mo["R"])]
-            dX += [mo["Jlin"], ca.horzcat(*dRcols)]
-            Xd += [mo["v"], ca.vec(ca.mtimes(W, mo["R"]))]
-            Xdd += [mo["a"], ca.vec(ca.mtimes(skew(mo["alpha"]) + ca.mtimes(W, W), mo["R"]))]
-        Xs, Xv = ca.vertcat(*Xs, q), ca.vertcat(*Xv, q)
-        dX = ca.vertcat(*dX, ca.SX.eye(n))
-        Xd, Xdd = ca.vertcat(*Xd, qdot), ca.vertcat(*Xdd, ca.SX.zeros(n))
+            Xd += [mo["v"], ca.vec(ca.mtimes(skew(mo["w"]), mo["R"]))]
+        Xs, Xv, Xd = ca.vertcat(*Xs, q), ca.vertcat(*Xv, q), ca.vertcat(*Xd, qdot)
         V = ca.SX.sym("V", Xs.numel())
         out = []
         for E in (F_sym, s1_sym):
             E_X = ca.jacobian(E, Xs)
             H = ca.jtimes(ca.jtimes(E, Xs, V), Xs, V)
             val, EX, HV = ca.substitute([E, E_X, H], [Xs, V], [Xv, Xd])
-            out += [val, ca.mtimes(EX, dX), HV + ca.mtimes(EX, Xdd), ca.mtimes(EX, Xd)]
+            # the rotation block G = dE/dR of each frame enters through a single vector
+            # g = sum_j R_j x G_j: G : (a^ R) = a . g for the derivative about an axis a, so
+            # dE/dq_k = E_p J_k + a_k . g, E' = E_p v + w . g and the drift has alpha . g
+            # (a row of products per joint instead of a 3 x 3 product per joint)
+            dE, Ed, Edd = EX[:, 12 * len(frames):], ca.mtimes(EX[:, 12 * len(frames):], qdot), HV
+            for f, ((Rs, ps), mo) in enumerate(frames):
+                Ep, ER = EX[:, 12 * f:12 * f + 3], EX[:, 12 * f + 3:12 * f + 12]
+                R, w = mo["R"], mo["w"]
+                Rd = ca.mtimes(skew(w), R)
+                rows_J, rows_d, rows_dd = [], [], []
+                for r in range(E.numel()):
+                    G = [ER[r, 3 * c:3 * c + 3].T for c in range(3)]
+                    g = sum((ca.cross(R[:, c], G[c]) for c in range(3)), ca.SX.zeros(3))
+                    g2 = sum((ca.cross(Rd[:, c], G[c]) for c in range(3)), ca.SX.zeros(3))
+                    cols = []
+                    for k in range(n):
+                        d = ca.mtimes(Ep[r, :], mo["Jlin"][:, k])
+                        if mo["dR"][k] is not None:
+                            if k == mo["K"]:
+                                d = d + ca.mtimes(ER[r, :], ca.vec(mo["dR"][k]))
+                            else:
+                                d = d + ca.dot(mo["Jang"][:, k], g)
+                        cols.append(d)
+                    rows_J.append(ca.horzcat(*cols))
+                    rows_d.append(ca.mtimes(Ep[r, :], mo["v"]) + ca.dot(w, g))
+                    rows_dd.append(ca.mtimes(Ep[r, :], mo["a"]) + ca.dot(mo["alpha"], g) + ca.dot(w, g2))
+                dE = dE + ca.vertcat(*rows_J)
+                Ed = Ed + ca.vertcat(*rows_d)
+                Edd = Edd + ca.vertcat(*rows_dd)
+            out += [val, dE, Edd, Ed]
         return tuple(out)
 
     # ------------------------------------------------------------------ lazily built pieces
