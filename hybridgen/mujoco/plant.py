@@ -73,9 +73,9 @@ def default_substeps(model, dt: float) -> int:
 
     With friction, a tool sliding on a stiff MuJoCo contact micro-bounces (the contact
     force is zero in most substeps).  Measured by ``bench/real_contact.py`` (table 1b): with a
-    step of tc/4 or tc/8 the 10 ms force error exceeds 2 N on ur5 and panda (and at tc/4 the
-    panda's supervision reports the contact lost); from tc/16 on every target is met; tc/32
-    keeps a margin.
+    step of tc/4 the 10 ms force error exceeds 2 N on ur5 and panda (and the panda's
+    supervision reports the contact lost), at tc/8 on ur5 (panda at the margin); from tc/16
+    on every target is met; tc/32 keeps a margin.
     """
     tc = [float(x) for x in model.pair_solref[:, 0] if x > 0] if model.npair else []
     h = min([2.5e-4] + [t / 32 for t in tc])
