@@ -45,3 +45,16 @@ def kkt(D, c, J, Jdq, u):
     K = np.block([[D, -J.T], [J, np.zeros((m, m))]])
     sol = np.linalg.solve(K, np.concatenate([u - c, -Jdq]))
     return sol[:n], sol[n:]
+
+
+def wall_slip(q, qdot):
+    """planar2_wall's tool point: Pinocchio's translational Jacobian ``Jp`` (3 x n) and the slip
+    velocity ``v_t = v - n (n . v)`` along its wall (normal ``n = -x``)."""
+    task = load_task("planar2_wall")
+    model = task.robot.model
+    data = model.createData()
+    Jp = pin.computeFrameJacobian(model, data, q, model.getFrameId(task.frame),
+                                  pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+    normal = np.array([-1.0, 0.0, 0.0])
+    v = Jp @ qdot
+    return Jp, v - normal * (normal @ v)

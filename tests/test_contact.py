@@ -11,6 +11,7 @@ import pinocchio as pin
 import pytest
 
 from conftest import ROOT
+from helpers import wall_slip
 from hybridgen.runtime import load
 from hybridgen.symbolic.task import load_task
 
@@ -64,8 +65,6 @@ def test_surface_friction_matches_pinocchio_jacobian_transpose(pkg):
     task = load_task("planar2_wall")
     model = task.robot.model
     data = model.createData()
-    fid = model.getFrameId(task.frame)
-    normal = np.array([-1.0, 0.0, 0.0])
     mu, cv, eps, k = 0.3, 2.0, 1e-3, 5e4
     rng = np.random.default_rng(2)
     checked = 0
@@ -77,9 +76,7 @@ def test_surface_friction_matches_pinocchio_jacobian_transpose(pkg):
         assert np.allclose(lam1, lam)                        # friction does not change the normal force
         D = pin.crba(model, data, q)
         tau = D @ (qdd1 - qdd0)
-        Jp = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
-        v = Jp @ qdot
-        vt = v - normal * (normal @ v)
+        Jp, vt = wall_slip(q, qdot)
         f = -(mu * abs(lam[0]) * vt / np.sqrt(vt @ vt + eps ** 2) + cv * vt)
         assert np.allclose(tau, Jp.T @ f, atol=1e-8 * max(1.0, np.abs(tau).max())), (tau, Jp.T @ f)
         assert qdot @ tau <= 1e-12                           # friction dissipates

@@ -12,7 +12,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, bare
+from helpers import wall_slip
 from hybridgen import interface
 from hybridgen.runtime import load
 from hybridgen.symbolic.task import load_task
@@ -31,17 +32,10 @@ def panda():
     return load(os.path.join(ROOT, "generated", "panda_plane"))
 
 
-def _off(pkg, **gains):
-    """The task's gains with the wrapper's stages off, then ``gains``."""
-    base = dict(lam_cutoff=0, lost_ratio=0, lost_residual=0, mu_hat=0, u_max=0)
-    base.update(gains)
-    return pkg.params(**base)
-
-
 # ----------------------------------------------------------------------------- force filter
 def test_force_filter_is_the_backward_euler_first_order_low_pass(pkg):
     fc, dt = 25.0, 1e-3
-    ctrl = pkg.controller("vsc", _off(pkg, lam_cutoff=fc))
+    ctrl = pkg.controller("vsc", bare(pkg, lam_cutoff=fc))
     ref = pkg.references(0.0)
     ctrl.reset(pkg.q0, pkg.qdot0, [0.0])
     w = 2 * np.pi * fc * dt
@@ -54,7 +48,7 @@ def test_force_filter_is_the_backward_euler_first_order_low_pass(pkg):
 def test_filter_off_passes_the_measurement_through(pkg):
     ref, dt = pkg.references(0.3), 1e-3
     outs = []
-    for p in (_off(pkg), _off(pkg, lam_cutoff=0)):
+    for p in (bare(pkg), bare(pkg, lam_cutoff=0)):
         ctrl = pkg.controller("vsc", p)
         ctrl.reset(pkg.q0, pkg.qdot0, [9.0])
         outs.append([ctrl.step(pkg.q0, pkg.qdot0, [9.0 + k], ref, dt) for k in range(5)])
@@ -65,8 +59,8 @@ def test_filter_off_passes_the_measurement_through(pkg):
 def test_the_law_sees_the_filtered_force(pkg):
     """A filtered step equals the unfiltered law fed the filtered value."""
     ref, dt = pkg.references(0.3), 1e-3
-    filt = pkg.controller("vsc", _off(pkg, lam_cutoff=20))
-    raw = pkg.controller("vsc", _off(pkg))
+    filt = pkg.controller("vsc", bare(pkg, lam_cutoff=20))
+    raw = pkg.controller("vsc", bare(pkg))
     for c in (filt, raw):
         c.reset(pkg.q0, pkg.qdot0, [10.0])
     for k in range(10):
@@ -81,7 +75,7 @@ def test_sensor_delay_bias_and_low_pass_in_the_simulation(pkg):
     """CTC does not read lam, so every run has the same trajectory: the sensor model is then
     checked against the measurement of the ideal sensor."""
     base = dict(contact_stiffness=1e5, contact_damping=1e3)
-    p = _off(pkg)
+    p = bare(pkg)
     ideal = pkg.simulate("ctc", 0.2, params=p, plant=base)
     lamd0 = pkg.references(0.0)["lamd"]
     d = 3
@@ -104,7 +98,7 @@ def test_sensor_delay_bias_and_low_pass_in_the_simulation(pkg):
 def test_sensor_period_average(pkg):
     """With one RK4 step per period, the period average is the force at the period's start."""
     base = dict(contact_stiffness=1e5, contact_damping=1e3, sensor_average=1)
-    res = pkg.simulate("ctc", 0.2, params=_off(pkg), plant=base, substeps=1)
+    res = pkg.simulate("ctc", 0.2, params=bare(pkg), plant=base, substeps=1)
     np.testing.assert_allclose(res.lam_meas[1:], res.lam[:-1], rtol=1e-12, atol=1e-12)
 
 
@@ -185,10 +179,10 @@ def test_no_false_contact_loss_with_the_shipped_supervision(pkg, law, plant):
 # ----------------------------------------------------------------------------- saturation
 def test_saturation_at_half_the_peak_torque_bounds_the_states_and_recovers(pkg):
     # a large initial reaching phase (sigma0 = 2): the peak torque is a transient, 3-6x the steady torques
-    free = pkg.simulate("vsc", 8.0, params=_off(pkg), plant="nominal", sigma0=[2.0, 2.0])
+    free = pkg.simulate("vsc", 8.0, params=bare(pkg), plant="nominal", sigma0=[2.0, 2.0])
     assert free.success
     limit = 0.5 * np.max(np.abs(free.u), axis=0)
-    res = pkg.simulate("vsc", 8.0, params=_off(pkg, u_max=limit), plant="nominal", sigma0=[2.0, 2.0])
+    res = pkg.simulate("vsc", 8.0, params=bare(pkg, u_max=limit), plant="nominal", sigma0=[2.0, 2.0])
     assert res.success, res.message
     assert np.all(np.abs(res.u) <= limit * (1 + 1e-12))
     sat = (res.flags & FLAG["SATURATED"]) != 0
@@ -233,11 +227,6 @@ def test_joint_limit_flags_in_the_log(panda):
 # ----------------------------------------------------------------------------- friction compensation
 def test_friction_compensation_torque_is_jacobian_transpose_of_the_slip_friction(pkg):
     """u(mu_hat) - u(0) = Jp^T mu_hat |lamd| v_t / sqrt(|v_t|^2 + eps^2) with Pinocchio's Jacobian."""
-    task = load_task("planar2_wall")
-    model = task.robot.model
-    data = model.createData()
-    fid = model.getFrameId(task.frame)
-    nhat = np.array([-1.0, 0.0, 0.0])
     rng = np.random.default_rng(3)
     ref = pkg.references(0.4)
     for _ in range(10):
@@ -245,14 +234,10 @@ def test_friction_compensation_torque_is_jacobian_transpose_of_the_slip_friction
         qdot = rng.standard_normal(2)
         u = []
         for mu in (0.0, 0.3):
-            c = pkg.controller("ctc", _off(pkg, mu_hat=mu, mu_slip_vel=1e-3))
+            c = pkg.controller("ctc", bare(pkg, mu_hat=mu, mu_slip_vel=1e-3))
             c.reset(q, qdot, ref["lamd"])
             u.append(c.step(q, qdot, ref["lamd"], ref, 1e-3))
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        Jp = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
-        v = Jp @ qdot
-        vt = v - nhat * (nhat @ v)
+        Jp, vt = wall_slip(q, qdot)
         f = 0.3 * abs(ref["lamd"][0]) * vt / np.sqrt(vt @ vt + 1e-6)
         np.testing.assert_allclose(u[1] - u[0], Jp.T @ f, rtol=1e-9, atol=1e-10)
 

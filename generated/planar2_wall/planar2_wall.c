@@ -1109,13 +1109,14 @@ int planar2_wall_simulate(int law, const planar2_wall_params* p, const planar2_w
     }
     if (!st && !(all_finite(q, NQ) && all_finite(qdot, NQ))) st = PLANAR2_WALL_ERR_OUTPUT;
     if (st) { if (log && log->status) log->status[k] = st; return st; }
-    /* the sample of this period: the force at its end, or its average */
-    st = plant_eval(pp, q, qdot, ua, shift, qddot, lam_end);
-    if (st || !all_finite(lam_end, NLAM) || !all_finite(lam_avg, NLAM)) {
+    /* the sample of this period: its average, or the force at its end (one more plant evaluation) */
+    if (pp->sensor_average) memcpy(lam_end, lam_avg, sizeof lam_end);
+    else st = plant_eval(pp, q, qdot, ua, shift, qddot, lam_end);
+    if (st || !all_finite(lam_end, NLAM)) {
       if (log && log->status) log->status[k] = PLANAR2_WALL_ERR_OUTPUT;
       return PLANAR2_WALL_ERR_OUTPUT;
     }
-    for (i = 0; i < NLAM; ++i) buf[k % SENSOR_BUF][i] = pp->sensor_average ? lam_avg[i] : lam_end[i];
+    for (i = 0; i < NLAM; ++i) buf[k % SENSOR_BUF][i] = lam_end[i];
     if (done) *done = k + 1;
   }
   return lost ? PLANAR2_WALL_CONTACT_LOST : PLANAR2_WALL_OK;

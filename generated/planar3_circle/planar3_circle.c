@@ -1127,13 +1127,14 @@ int planar3_circle_simulate(int law, const planar3_circle_params* p, const plana
     }
     if (!st && !(all_finite(q, NQ) && all_finite(qdot, NQ))) st = PLANAR3_CIRCLE_ERR_OUTPUT;
     if (st) { if (log && log->status) log->status[k] = st; return st; }
-    /* the sample of this period: the force at its end, or its average */
-    st = plant_eval(pp, q, qdot, ua, shift, qddot, lam_end);
-    if (st || !all_finite(lam_end, NLAM) || !all_finite(lam_avg, NLAM)) {
+    /* the sample of this period: its average, or the force at its end (one more plant evaluation) */
+    if (pp->sensor_average) memcpy(lam_end, lam_avg, sizeof lam_end);
+    else st = plant_eval(pp, q, qdot, ua, shift, qddot, lam_end);
+    if (st || !all_finite(lam_end, NLAM)) {
       if (log && log->status) log->status[k] = PLANAR3_CIRCLE_ERR_OUTPUT;
       return PLANAR3_CIRCLE_ERR_OUTPUT;
     }
-    for (i = 0; i < NLAM; ++i) buf[k % SENSOR_BUF][i] = pp->sensor_average ? lam_avg[i] : lam_end[i];
+    for (i = 0; i < NLAM; ++i) buf[k % SENSOR_BUF][i] = lam_end[i];
     if (done) *done = k + 1;
   }
   return lost ? PLANAR3_CIRCLE_CONTACT_LOST : PLANAR3_CIRCLE_OK;

@@ -1207,13 +1207,14 @@ int ur5_table_normal_simulate(int law, const ur5_table_normal_params* p, const u
     }
     if (!st && !(all_finite(q, NQ) && all_finite(qdot, NQ))) st = UR5_TABLE_NORMAL_ERR_OUTPUT;
     if (st) { if (log && log->status) log->status[k] = st; return st; }
-    /* the sample of this period: the force at its end, or its average */
-    st = plant_eval(pp, q, qdot, ua, shift, qddot, lam_end);
-    if (st || !all_finite(lam_end, NLAM) || !all_finite(lam_avg, NLAM)) {
+    /* the sample of this period: its average, or the force at its end (one more plant evaluation) */
+    if (pp->sensor_average) memcpy(lam_end, lam_avg, sizeof lam_end);
+    else st = plant_eval(pp, q, qdot, ua, shift, qddot, lam_end);
+    if (st || !all_finite(lam_end, NLAM)) {
       if (log && log->status) log->status[k] = UR5_TABLE_NORMAL_ERR_OUTPUT;
       return UR5_TABLE_NORMAL_ERR_OUTPUT;
     }
-    for (i = 0; i < NLAM; ++i) buf[k % SENSOR_BUF][i] = pp->sensor_average ? lam_avg[i] : lam_end[i];
+    for (i = 0; i < NLAM; ++i) buf[k % SENSOR_BUF][i] = lam_end[i];
     if (done) *done = k + 1;
   }
   return lost ? UR5_TABLE_NORMAL_CONTACT_LOST : UR5_TABLE_NORMAL_OK;
