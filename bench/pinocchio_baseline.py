@@ -159,7 +159,8 @@ def write_model_file(task: str, folder: str) -> str:
     ex = rmod.EXAMPLE_ROBOTS[key]
     urdf = os.path.join(rmod.example_robots_dir(), ex.urdf)
     robot = rmod.Robot.from_example(key)
-    full = pin.buildModelFromUrdf(urdf)
+    # hybridgen's model: the URDF with its placements snapped (robot.snap_model)
+    full = rmod.snap_model(pin.buildModelFromUrdf(urdf))
     lock = list(ex.lock)
     qref = pin.neutral(full)
     for j in lock:  # hybridgen locks them at 0 (hybridgen/symbolic/robot.py: _reduce)

@@ -39,7 +39,7 @@ typedef double panda_plane_real;
 /* Consistent initial state of the task (on the constraint, with its initial motion error)
  * and the joint names, as initialisers: panda_plane_real q0[PANDA_PLANE_NQ] = PANDA_PLANE_Q0_INIT; */
 #define PANDA_PLANE_Q0_INIT { -0.018516402068019699, -0.065234606386969471, 0, -1.9581421905176215, 4.2097001335187124e-19, 1.892907584130652, 0.76688176132942865 }
-#define PANDA_PLANE_QDOT0_INIT { 0.14809736030168089, -0.0045220942642037621, 0, -0.0052371287431285897, 1.7329682191861465e-17, 0.00071503447892482669, 0.14809736030168089 }
+#define PANDA_PLANE_QDOT0_INIT { 0.14809736030168089, -0.0045220942642037604, 0, -0.0052371287431285888, 1.7331215031925468e-17, 0.00071503447892482701, 0.14809736030168089 }
 #define PANDA_PLANE_JOINT_NAMES_INIT { "panda_joint1", "panda_joint2", "panda_joint3", "panda_joint4", "panda_joint5", "panda_joint6", "panda_joint7" }
 
 /* Status codes. */

@@ -13,7 +13,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-__all__ = ["ldl", "ldl_solve", "spd_solve", "qr_solve", "snap"]
+__all__ = ["ldl", "ldl_solve", "spd_solve", "qr_solve", "snap", "snap_rotation", "tree_sum"]
 
 
 def ldl(A):
@@ -185,41 +185,74 @@ def _householder_solve(S, B):
     return _householder_solve_ordered(S, B)
 
 
+def tree_sum(terms):
+    """Pairwise sum of SX terms (structural zeros dropped): depth ``log2 n`` instead of ``n``.
+
+    GCC may not reassociate floating-point sums (no ``-ffast-math``), so a left-to-right
+    sum is a chain of ``n - 1`` dependent additions; in the serial steps of a factorisation
+    that latency, not the number of operations, sets the time.
+    """
+    terms = [t for t in terms if not (isinstance(t, ca.SX) and t.is_zero())]
+    if not terms:
+        return ca.SX(0)
+    while len(terms) > 1:
+        terms = [terms[i] + terms[i + 1] if i + 1 < len(terms) else terms[i] for i in range(0, len(terms), 2)]
+    return terms[0]
+
+
 def _householder_solve_ordered(S, B):
-    """``(S^-1 B, min |R_ii|, max |R_ii|)`` by Householder QR, columns in the given order."""
+    """``(S^-1 B, min |R_ii|, max |R_ii|)`` by Householder QR, columns in the given order.
+
+    Written for a short critical path (the steps of a QR are serial, and their latency,
+    not their operation count, sets the time; ``bench/README.md``): sums are pairwise
+    (:func:`tree_sum`); the terms that wait for the square root of a step come last in
+    its sums; ``beta`` comes from ``norm^2 + norm |x0|`` (no sign on the path); the back
+    substitution subtracts the unknowns in the order they become known and multiplies by
+    reciprocals of the diagonal formed during the factorisation, not divides.
+    """
     n = S.shape[0]
     R = [[S[i, j] for j in range(n)] for i in range(n)]
     Y = [[B[i, c] for c in range(B.shape[1])] for i in range(n)]
+    inv = [None] * n
     for k in range(n - 1):
         x = [R[i][k] for i in range(k, n)]
-        norm = ca.sqrt(sum(xi * xi for xi in x[1:]) + x[0] * x[0])
+        n2 = tree_sum([xi * xi for xi in x])
+        norm = ca.sqrt(n2)
         sgn = 2 * (x[0] >= 0) - 1
         snorm = sgn * norm
-        v = [x[0] + snorm] + x[1:]
-        # H = I - beta v v^T maps column k to (-sgn norm) e_k: its entries are known, and
-        # v^T v = 2 norm (norm + |x0|) = 2 snorm v0, so beta = 2 / v^T v = 1 / (snorm v0)
-        # (written 2 / (2 y): CasADi turns (1 / y) * x into x / y, a division per column)
-        beta = 2 / (2 * (snorm * v[0]))
+        v0 = x[0] + snorm
+        # H = I - beta v v^T, v = x + snorm e_0, maps column k to (-snorm) e_k: its entries
+        # are known.  v^T v = 2 snorm v0 = 2 n2 + norm (2 |x0|), so beta = 2 / v^T v with
+        # 2 n2 and 2 |x0| formed before the square root (and 2 / y, not 1 / y: CasADi turns
+        # (1 / y) * x into x / y, a division per column)
+        beta = 2 / (2 * n2 + norm * (2 * ca.fabs(x[0])))
         R[k][k] = -snorm
+        inv[k] = -1 / snorm
         for i in range(k + 1, n):
             R[i][k] = 0
-        # apply H to columns k+1.. of R and to Y
+
+        def reflect(col):
+            # w = beta v^T col: the terms of x first (known before the square root), v0 last
+            w = beta * (tree_sum([x[i - k] * col[i] for i in range(k + 1, n)]) + v0 * col[k])
+            return [col[i] if i < k else col[i] - w * (v0 if i == k else x[i - k]) for i in range(n)]
         for j in range(k + 1, n):
-            w = beta * sum(v[i - k] * R[i][j] for i in range(k, n))
+            col = reflect([R[i][j] for i in range(n)])
             for i in range(k, n):
-                R[i][j] = R[i][j] - w * v[i - k]
+                R[i][j] = col[i]
         for c in range(len(Y[0])):
-            w = beta * sum(v[i - k] * Y[i][c] for i in range(k, n))
+            col = reflect([Y[i][c] for i in range(n)])
             for i in range(k, n):
-                Y[i][c] = Y[i][c] - w * v[i - k]
+                Y[i][c] = col[i]
     cols = []
     for c in range(len(Y[0])):
         x = [None] * n
         for i in range(n - 1, -1, -1):
-            xi = Y[i][c]
-            for k in range(i + 1, n):
-                xi = xi - R[i][k] * x[k]
-            x[i] = xi / R[i][i]
+            # the unknowns in the order they were found: the newest, x_{i+1}, last
+            acc = tree_sum([R[i][k] * x[k] for k in range(n - 1, i + 1, -1)])
+            if i + 1 < n:
+                acc = acc + R[i][i + 1] * x[i + 1]
+            # the last diagonal entry ends the factorisation: divide by it (one operation)
+            x[i] = Y[i][c] / R[i][i] if i == n - 1 else (Y[i][c] - acc) * inv[i]
         cols.append(ca.vertcat(*x))
     X = ca.horzcat(*cols) if cols else ca.SX.zeros(n, 0)
     diag = [ca.fabs(R[i][i]) for i in range(n)]
@@ -239,3 +272,22 @@ def snap(a: np.ndarray, tol: float = 1e-12) -> np.ndarray:
     for target in (0.0, 1.0, -1.0):
         a[np.abs(a - target) < tol] = target
     return a
+
+
+def snap_rotation(R: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """A rotation matrix with its entries within ``tol`` of 0 or +-1 made exact, if it stays a rotation.
+
+    URDFs write pi/2 with 6 to 11 digits: the UR5 of example-robot-data has
+    ``1.57079632679``, whose cosine is 4.9e-12, so :func:`snap` at 1e-12 left a tool z axis
+    that depends on the last joint through 4.9e-12 terms: a dense column of ``S``, a denser
+    kinematic chain and 165 more flops in the UR5's CTC (``bench/README.md``).  Entries are
+    snapped at ``tol`` only when the result is orthogonal to rounding (a rotation within
+    ``tol`` of a signed permutation, or of a rotation about one axis): a genuine small
+    tilt, whose sine is above ``tol`` while its cosine is within ``tol`` of 1, keeps its
+    entries (and :func:`snap` applies).  1e-9 rad is a nanometre at a metre.
+    """
+    R = np.asarray(R, dtype=float)
+    out = snap(R, tol)
+    if np.abs(out.T @ out - np.eye(R.shape[0])).max() <= 4e-16 * R.shape[0]:
+        return out
+    return snap(R)

@@ -24,9 +24,9 @@ import numpy as np
 import pinocchio as pin
 
 from hybridgen.errors import FrameError, RobotError, UnsupportedJointError
-from hybridgen.symbolic.linalg import snap as _snap
+from hybridgen.symbolic.linalg import snap as _snap, snap_rotation as _snap_rotation
 
-__all__ = ["Robot", "JointInfo", "EXAMPLE_ROBOTS", "example_robots_dir", "load_robot", "planar_arm"]
+__all__ = ["Robot", "JointInfo", "EXAMPLE_ROBOTS", "example_robots_dir", "load_robot", "planar_arm", "snap_model"]
 
 # Joint kinds hybridgen supports: Pinocchio short name -> (kind, axis or None, continuous)
 _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
@@ -142,7 +142,9 @@ class Robot:
     """
 
     def __init__(self, model: pin.Model, name: str, tool_frame: str = ""):
-        self.model = model
+        # one model for the symbolic and the numeric side: the placements without the
+        # rounding noise of the URDF's rpy (linalg.snap), in the Pinocchio model as well
+        self.model = model = snap_model(model)
         self.name = name
         self.joints: list[JointInfo] = []
         for jid in range(1, model.njoints):
@@ -208,7 +210,7 @@ class Robot:
             raise RobotError(f"URDF file '{path}' does not exist; give an existing path or the short "
                              f"name of a shipped robot ({', '.join(sorted(EXAMPLE_ROBOTS))})")
         try:
-            model = pin.buildModelFromUrdf(path)
+            model = snap_model(pin.buildModelFromUrdf(path))  # before _reduce: as bench/pinocchio_baseline
         except Exception as exc:  # pinocchio raises plain RuntimeError/ValueError
             raise RobotError(f"cannot parse URDF '{path}': {exc}") from exc
         name = name or _identifier(os.path.splitext(os.path.basename(path))[0])
@@ -334,6 +336,35 @@ class Robot:
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, nq={self.nq}, joints={self.joint_names})"
+
+
+def snap_model(model: pin.Model) -> pin.Model:
+    """A copy of ``model`` whose joint and frame placements are snapped.
+
+    Rotations by :func:`~hybridgen.symbolic.linalg.snap_rotation` (entries within 1e-9 of
+    0 or +-1 made exact where the result stays a rotation: URDFs write pi/2 with a few
+    digits, ``1.57079632679`` in the UR5), translations by
+    :func:`~hybridgen.symbolic.linalg.snap` (1e-12).  The exact zeros keep the symbolic
+    expressions small.  :class:`Robot` keeps this model, so Pinocchio, the MuJoCo model
+    and the generated code all compute with the same placements.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+
+    Returns
+    -------
+    pinocchio.Model
+    """
+    model = pin.Model(model)
+    for jid in range(1, model.njoints):
+        M = model.jointPlacements[jid]
+        model.jointPlacements[jid] = pin.SE3(_snap_rotation(M.rotation), _snap(M.translation))
+    for i in range(len(model.frames)):
+        f = model.frames[i]
+        f.placement = pin.SE3(_snap_rotation(f.placement.rotation), _snap(f.placement.translation))
+        model.frames[i] = f
+    return model
 
 
 def _joint_axis(model: pin.Model, jid: int, kind: str) -> np.ndarray:
