@@ -17,7 +17,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from hybridgen.bench import (bench_task, c_law_times, cost_model, fma_study, format_table, machine,  # noqa: E402
-                             op_costs, planar_chain_task)
+                             op_costs, planar_chain_task, schedule_study)
 
 #: scalar flops (add/sub/neg, mul, div) of the CTC kernels before issue 14.4 (bench/README.md)
 CTC_FLOPS_BEFORE = {"panda_plane": 2322, "ur5_table": 1636}
@@ -116,6 +116,15 @@ def main():
             spec = json.load(fh)
         out["fma"][t] = fma_study(folder, spec, rounds=3 if args.quick else 9, calls=5000 if args.quick else 20000,
                                   log=print)
+    # statement scheduling of the kernels, side by side with CasADi's order
+    print("\nstatement scheduling of the kernels (CasADi's order -> scheduled, -O2, same harness):")
+    out["schedule"] = {}
+    for t in ("panda_plane", "ur5_table"):
+        folder = os.path.join(args.build_dir, t)
+        with open(os.path.join(folder, "spec.json")) as fh:
+            spec = json.load(fh)
+        out["schedule"][t] = schedule_study(t, folder, spec, rounds=3 if args.quick else 9,
+                                            calls=5000 if args.quick else 20000, log=print)
     checks = []
     p, u = by["panda_plane"], by["ur5_table"]
     pc = p["laws"]["ctc"]

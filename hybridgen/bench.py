@@ -171,6 +171,41 @@ def fma_study(folder: str, spec: dict, *, rounds: int = 7, calls: int = 20000, l
     return out
 
 
+def schedule_study(task_name: str, folder: str, spec: dict, *, rounds: int = 7, calls: int = 20000,
+                   log=print) -> dict:
+    """The statement scheduling of the kernels (:mod:`hybridgen.codegen.schedule`) against CasADi's order.
+
+    The package in ``folder`` (scheduled, as generated) and a copy whose kernels are
+    written in CasADi's order run the same timing harness at ``-O2``, alternately
+    ``rounds`` times (medians of the per-round medians); their torques at the harness's
+    64 states are compared bitwise.
+    """
+    from hybridgen.codegen.pipeline import build_kernels
+    from hybridgen.symbolic.task import load_task
+    P = spec["prefix"]
+    with tempfile.TemporaryDirectory() as tmp:
+        raw = os.path.join(tmp, "casadi_order")
+        shutil.copytree(folder, raw, ignore=shutil.ignore_patterns("build"))
+        ctx, _ = build_kernels(load_task(task_name))
+        ctx.generate_c(raw, spec["real"], schedule=False)
+        exes = {"casadi": _harness_exe(raw, spec, os.path.join(tmp, "h_casadi"), repeats=5, calls=calls),
+                "scheduled": _harness_exe(folder, spec, os.path.join(tmp, "h_sched"), repeats=5, calls=calls)}
+        times = {c: {law["name"]: [] for law in spec["laws"]} for c in exes}
+        for _ in range(rounds):
+            for c, exe in exes.items():
+                res = json.loads(subprocess.run([exe], check=True, capture_output=True, text=True).stdout)
+                for i, law in enumerate(spec["laws"]):
+                    times[c][law["name"]].append(res[str(i)][0])
+        dumps = {c: subprocess.run([exe, "dump"], check=True, capture_output=True, text=True).stdout
+                 for c, exe in exes.items()}
+    ns = {c: {k: float(np.median(v)) for k, v in t.items()} for c, t in times.items()}
+    out = {"task": P, "ns": ns, "bitwise_equal": dumps["casadi"] == dumps["scheduled"]}
+    log(f"  {P}: " + ", ".join(f"{k} {ns['casadi'][k]:.0f} -> {ns['scheduled'][k]:.0f} ns "
+                               f"({ns['casadi'][k] / ns['scheduled'][k]:.2f}x)" for k in ns["casadi"])
+        + f"; torques bitwise equal: {'yes' if out['bitwise_equal'] else 'NO'}")
+    return out
+
+
 #: operation classes of a CasADi SX kernel (casadi OP_* names, lower case, without OP_)
 OP_CLASSES = {"add/sub": ("add", "sub", "neg", "twice"), "mul": ("mul", "sq"), "div": ("div", "inv"),
               "sqrt": ("sqrt",), "sin/cos": ("sin", "cos"), "atan2": ("atan2",),

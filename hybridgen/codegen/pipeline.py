@@ -29,6 +29,7 @@ import numpy as np
 
 from hybridgen import __version__, interface
 from hybridgen.codegen.templates import template_dir
+from hybridgen.codegen.schedule import schedule_kernels
 from hybridgen.errors import HybridgenError
 from hybridgen.interface import ABI_VERSION, kernel_name
 from hybridgen.symbolic.laws import LAWS
@@ -72,8 +73,12 @@ class GenerationContext:
         outs = f.call(ins)
         return self.add(name, dict(zip(f.name_in(), ins)), dict(zip(f.name_out(), outs)))
 
-    def generate_c(self, folder: str, real: str = "double") -> str:
-        """Write ``<prefix>_kernels.c`` and ``.h`` into ``folder``; returns the C file name."""
+    def generate_c(self, folder: str, real: str = "double", schedule: bool = True) -> str:
+        """Write ``<prefix>_kernels.c`` and ``.h`` into ``folder``; returns the C file name.
+
+        With ``schedule`` (the default), the statements of each kernel are reordered by
+        :func:`hybridgen.codegen.schedule.schedule_kernels` (same operations, same results).
+        """
         fname = f"{self.prefix}_kernels.c"
         cg = ca.CodeGenerator(fname, {"with_header": True, "casadi_int": "int", "casadi_real": real,
                                          "with_export": False})
@@ -85,7 +90,7 @@ class GenerationContext:
             with open(path) as fh:
                 text = fh.read()
             with open(path, "w") as fh:
-                fh.write(_postprocess(text, real))
+                fh.write(_postprocess(text, real, schedule=schedule and ext == ".c"))
         return fname
 
 
@@ -98,14 +103,19 @@ _MATH = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "
 _MATH_CALL = re.compile(r"\b(" + "|".join(_MATH) + r")\(")
 
 
-def _postprocess(text: str, real: str = "double") -> str:
+def _postprocess(text: str, real: str = "double", schedule: bool = False) -> str:
     """Make CasADi's output warning-free under ``-Wall -Wextra -pedantic``, and single precision for float.
+
+    With ``schedule``, the kernel bodies are first put in the order of
+    :func:`hybridgen.codegen.schedule.schedule_kernels`.
 
     Adds ``(void)param;`` for every parameter of every function definition (CasADi
     leaves ``iw``, ``w`` and ``mem`` unused) and drops trailing whitespace.  For
     ``real = "float"`` the C99 math calls become their ``f`` versions (``sinf``...),
     so that a single-precision FPU never falls back to software double.
     """
+    if schedule:
+        text = schedule_kernels(text)
     # CasADi's casadi_fmin/fmax call libm's fmin/fmax, which GCC does not inline without
     # -ffinite-math-only: a call in the middle of straight-line code, and every live
     # register spilled around it.  The same C99 semantics inline (the non-NaN operand if one
