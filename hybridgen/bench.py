@@ -2,12 +2,14 @@
 
 Every figure of a report is measured in the same run, side by side.  ``hybridgen
 bench`` runs the quick version; ``python bench/run.py`` the full one (more repeats,
-the scaling study on planar chains).  Times are medians of repeats.
+the scaling study on planar chains).  C times are the best of a few runs of the median
+of repeats (:func:`c_law_times`); the other times are medians of repeats.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import shutil
@@ -17,8 +19,8 @@ import time
 
 import numpy as np
 
-__all__ = ["bench_task", "planar_chain_task", "machine", "format_table", "fma_study", "c_law_times", "op_counts",
-           "op_costs", "cost_model", "OP_CLASSES"]
+__all__ = ["bench_task", "planar_chain_task", "machine", "format_table", "fma_study", "schedule_study",
+           "c_law_times", "op_counts", "op_costs", "cost_model", "OP_CLASSES"]
 
 
 def machine() -> str:
@@ -46,15 +48,29 @@ def _median_time(fn, n: int, repeats: int) -> float:
     return float(np.median(out))
 
 
-def c_law_times(folder: str, spec: dict, *, repeats: int = 11, calls: int = 20000, cflags=("-O2",)) -> dict:
-    """ns per call of each law in a C harness loop (median and min over repeats)."""
+def c_law_times(folder: str, spec: dict, *, repeats: int = 11, calls: int = 20000, cflags=("-O2",),
+                runs: int = 3) -> dict:
+    """ns per call of each law in a C harness loop.
+
+    The harness runs ``runs`` times; each run times ``repeats`` blocks of ``calls`` calls
+    of every law, interleaved.  ``median`` is the best run's median block, ``min`` the
+    fastest block.  (On this shared machine, bursts of load slow a process by up to 1.7x
+    for seconds at a time, longer than one run; they only add time, so the best of a few
+    runs measures the code.)
+    """
     P = spec["prefix"]
+    out = {}
     with tempfile.TemporaryDirectory() as tmp:
         exe = _harness_exe(folder, spec, os.path.join(tmp, "harness"), cflags=cflags, repeats=repeats, calls=calls)
-        res = json.loads(subprocess.run([exe], check=True, capture_output=True, text=True).stdout)
-    if res["status"] != 0:
-        raise RuntimeError(f"benchmark harness of {P}: a law returned status {res['status']}")
-    return {law["name"]: {"median": res[str(i)][0], "min": res[str(i)][1]} for i, law in enumerate(spec["laws"])}
+        for _ in range(max(1, runs)):
+            res = json.loads(subprocess.run([exe], check=True, capture_output=True, text=True).stdout)
+            if res["status"] != 0:
+                raise RuntimeError(f"benchmark harness of {P}: a law returned status {res['status']}")
+            for i, law in enumerate(spec["laws"]):
+                o = out.setdefault(law["name"], {"median": math.inf, "min": math.inf})
+                o["median"] = min(o["median"], res[str(i)][0])
+                o["min"] = min(o["min"], res[str(i)][1])
+    return out
 
 
 def _harness_exe(folder: str, spec: dict, exe: str, *, cc: str | None = None, cflags=("-O2",), repeats: int = 11,
@@ -177,8 +193,10 @@ def schedule_study(task_name: str, folder: str, spec: dict, *, rounds: int = 7, 
 
     The package in ``folder`` (scheduled, as generated) and a copy whose kernels are
     written in CasADi's order run the same timing harness at ``-O2``, alternately
-    ``rounds`` times (medians of the per-round medians); their torques at the harness's
-    64 states are compared bitwise.
+    ``rounds`` times; each figure is the best round's median.  (Bursts of load on this
+    shared machine slow one process by up to 1.7x for several seconds; they only add time,
+    so the best of alternating rounds compares the code, not the bursts.)  Their torques
+    at the harness's 64 states are compared bitwise.
     """
     from hybridgen.codegen.pipeline import build_kernels
     from hybridgen.symbolic.task import load_task
@@ -198,7 +216,7 @@ def schedule_study(task_name: str, folder: str, spec: dict, *, rounds: int = 7, 
                     times[c][law["name"]].append(res[str(i)][0])
         dumps = {c: subprocess.run([exe, "dump"], check=True, capture_output=True, text=True).stdout
                  for c, exe in exes.items()}
-    ns = {c: {k: float(np.median(v)) for k, v in t.items()} for c, t in times.items()}
+    ns = {c: {k: float(np.min(v)) for k, v in t.items()} for c, t in times.items()}
     out = {"task": P, "ns": ns, "bitwise_equal": dumps["casadi"] == dumps["scheduled"]}
     log(f"  {P}: " + ", ".join(f"{k} {ns['casadi'][k]:.0f} -> {ns['scheduled'][k]:.0f} ns "
                                f"({ns['casadi'][k] / ns['scheduled'][k]:.2f}x)" for k in ns["casadi"])
