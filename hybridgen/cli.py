@@ -99,6 +99,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("task", help=_TASK_HELP)
     g.add_argument("--out", help="output folder (default generated/<task>); written atomically")
     g.add_argument("--real", choices=("double", "float"), default="double", help="floating-point type of the C code")
+    g.add_argument("--kernel-order", choices=("scheduled", "casadi"), default="scheduled",
+                   help="statement order of the kernels: scheduled (critical path first, faster on out-of-order "
+                        "cores) or casadi (CasADi's order: about 10 %% smaller code and 10-20 %% less stack on "
+                        "Cortex-M); same results either way")
     g.set_defaults(func=_cmd_generate)
     b = sub.add_parser("build", help="compile a generated package (shared library for the runtime)")
     b.add_argument("package", help="folder of a generated package")
@@ -281,7 +285,8 @@ def _cmd_generate(args) -> int:
     task = load_task(path)
     out = args.out or os.path.join("generated", task.name)
     _output_dir(out, "--out")
-    generate(task, out, real=args.real, progress=_progress, source_hash=source_hash(path, args.real))
+    generate(task, out, real=args.real, progress=_progress, source_hash=source_hash(path, args.real),
+             schedule=args.kernel_order == "scheduled")
     print(out)
     return 0
 

@@ -123,3 +123,19 @@ def test_the_longest_chain_goes_first():
     lines = [line for line in out.split("\n") if "=" in line and "casadi_real" not in line]
     assert lines[1] == "  a0001=(a0000/a0000);"               # the division chain before the product
     assert np.argmax([("res[0][1]" in line) for line in lines]) > np.argmax([("res[0][0]" in line) for line in lines])
+
+
+def test_generate_can_keep_casadis_order(tmp_path):
+    """`hybridgen generate --kernel-order casadi`: CasADi's statement order, recorded in spec.json."""
+    import json
+    import sys
+    root = os.path.join(os.path.dirname(__file__), "..")
+    for order in ("casadi", "scheduled"):
+        out = tmp_path / order
+        subprocess.run([sys.executable, os.path.join(root, "cli.py"), "generate", "planar2_wall", "--out", str(out),
+                        "--kernel-order", order], check=True, capture_output=True, cwd=str(tmp_path))
+        assert json.loads((out / "spec.json").read_text())["kernel_order"] == order
+    a = (tmp_path / "casadi" / "planar2_wall_kernels.c").read_text()
+    b = (tmp_path / "scheduled" / "planar2_wall_kernels.c").read_text()
+    assert a != b and b == open(os.path.join(root, "generated", "planar2_wall", "planar2_wall_kernels.c")).read()
+    assert not re.search(r"\ba0000\b", a) and re.search(r"\ba0000\b", b)

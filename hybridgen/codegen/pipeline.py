@@ -272,7 +272,7 @@ def validate(task, numeric=None) -> None:
 
 
 def generate(task, out_dir: str, *, real: str = "double", check: bool = True, progress=None,
-             source_hash: str | None = None) -> str:
+             source_hash: str | None = None, schedule: bool = True) -> str:
     """Generate the C package of ``task`` into ``out_dir`` (created); returns ``out_dir``.
 
     Parameters
@@ -286,6 +286,11 @@ def generate(task, out_dir: str, *, real: str = "double", check: bool = True, pr
     source_hash : str, optional
         :func:`hybridgen.codegen.reuse.source_hash` of the task file the task was loaded
         from, recorded in ``spec.json`` so that an up-to-date package is reused.
+    schedule : bool
+        Put the kernels' statements in the order of
+        :func:`hybridgen.codegen.schedule.schedule_kernels` (the default), or keep CasADi's
+        (smaller code and stack on a microcontroller, slower on an out-of-order core:
+        ``bench/README.md``).  Recorded as ``kernel_order`` in ``spec.json``.
 
     The symbolic model is built once and shared by the check, the kernels and the
     initial state.  The package is written atomically (see :func:`_atomic_folder`).
@@ -306,9 +311,10 @@ def generate(task, out_dir: str, *, real: str = "double", check: bool = True, pr
     spec = spec_dict(task, ctx, laws, real)
     spec["q0"], spec["qdot0"] = [float(v) for v in q0], [float(v) for v in qdot0]
     spec["source_hash"] = source_hash
+    spec["kernel_order"] = "scheduled" if schedule else "casadi"
     say(f"{task.name}: generating C ({len(ctx.functions)} kernels)")
     with _atomic_folder(out_dir) as tmp:
-        ctx.generate_c(tmp, real)
+        ctx.generate_c(tmp, real, schedule=schedule)
         env = _env()
         P = task.name
         for template, target in (("api.h.j2", f"{P}.h"), ("api.c.j2", f"{P}.c"), ("Makefile.j2", "Makefile"),
