@@ -107,24 +107,20 @@ def main():
     print("\noperations per kernel (CasADi instructions by class; flops = add/sub/neg + mul + div):")
     print(flop_table(results, costs))
     out["op_costs"] = costs
+    studied = {}
+    for t in ("panda_plane", "ur5_table"):
+        folder = os.path.join(args.build_dir, t)
+        with open(os.path.join(folder, "spec.json")) as fh:
+            studied[t] = (folder, json.load(fh))
+    rounds, calls = (3, 5000) if args.quick else (9, 20000)
     # floating-point contraction, side by side
     print("\nfloating-point contraction (-ffp-contract=fast against off):")
-    out["fma"] = {}
-    for t in ("panda_plane", "ur5_table"):
-        folder = os.path.join(args.build_dir, t)
-        with open(os.path.join(folder, "spec.json")) as fh:
-            spec = json.load(fh)
-        out["fma"][t] = fma_study(folder, spec, rounds=3 if args.quick else 9, calls=5000 if args.quick else 20000,
-                                  log=print)
+    out["fma"] = {t: fma_study(folder, spec, rounds=rounds, calls=calls, log=print)
+                  for t, (folder, spec) in studied.items()}
     # statement scheduling of the kernels, side by side with CasADi's order
     print("\nstatement scheduling of the kernels (CasADi's order -> scheduled, -O2, same harness):")
-    out["schedule"] = {}
-    for t in ("panda_plane", "ur5_table"):
-        folder = os.path.join(args.build_dir, t)
-        with open(os.path.join(folder, "spec.json")) as fh:
-            spec = json.load(fh)
-        out["schedule"][t] = schedule_study(t, folder, spec, rounds=3 if args.quick else 9,
-                                            calls=5000 if args.quick else 20000, log=print)
+    out["schedule"] = {t: schedule_study(t, folder, spec, rounds=rounds, calls=calls, log=print)
+                       for t, (folder, spec) in studied.items()}
     checks = []
     p, u = by["panda_plane"], by["ur5_table"]
     pc = p["laws"]["ctc"]

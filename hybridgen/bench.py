@@ -127,6 +127,20 @@ def _m7_fp_ops(folder: str, prefix: str, contract: str, kernel: str = "ctc") -> 
     return out
 
 
+def _alternate(exes: dict, spec: dict, rounds: int) -> dict:
+    """Run the harness executables ``exes`` (name -> path) alternately ``rounds`` times.
+
+    Returns ``{name: {law: [median ns of each round]}}``.
+    """
+    times = {c: {law["name"]: [] for law in spec["laws"]} for c in exes}
+    for _ in range(rounds):
+        for c, exe in exes.items():
+            res = json.loads(subprocess.run([exe], check=True, capture_output=True, text=True).stdout)
+            for i, law in enumerate(spec["laws"]):
+                times[c][law["name"]].append(res[str(i)][0])
+    return times
+
+
 def fma_study(folder: str, spec: dict, *, rounds: int = 7, calls: int = 20000, log=print) -> dict:
     """Floating-point contraction (``-ffp-contract=fast``) against none, measured side by side.
 
@@ -143,12 +157,7 @@ def fma_study(folder: str, spec: dict, *, rounds: int = 7, calls: int = 20000, l
         exes = {c: _harness_exe(folder, spec, os.path.join(tmp, f"h_{c}"), cflags=("-O2", "-march=native",
                                                                                     f"-ffp-contract={c}"),
                                 repeats=5, calls=calls) for c in ("off", "fast")}
-        times = {c: {law["name"]: [] for law in spec["laws"]} for c in exes}
-        for _ in range(rounds):
-            for c, exe in exes.items():
-                res = json.loads(subprocess.run([exe], check=True, capture_output=True, text=True).stdout)
-                for i, law in enumerate(spec["laws"]):
-                    times[c][law["name"]].append(res[str(i)][0])
+        times = _alternate(exes, spec, rounds)
         out["host_ns"] = {c: {k: float(np.median(v)) for k, v in t.items()} for c, t in times.items()}
         # continuous laws only: the VSC's sgn(sigma) at sigma = 0 (its reset state) flips on rounding
         cont = [i for i, law in enumerate(spec["laws"]) if law["name"].startswith("ctc")]
@@ -208,12 +217,7 @@ def schedule_study(task_name: str, folder: str, spec: dict, *, rounds: int = 7, 
         ctx.generate_c(raw, spec["real"], schedule=False)
         exes = {"casadi": _harness_exe(raw, spec, os.path.join(tmp, "h_casadi"), repeats=5, calls=calls),
                 "scheduled": _harness_exe(folder, spec, os.path.join(tmp, "h_sched"), repeats=5, calls=calls)}
-        times = {c: {law["name"]: [] for law in spec["laws"]} for c in exes}
-        for _ in range(rounds):
-            for c, exe in exes.items():
-                res = json.loads(subprocess.run([exe], check=True, capture_output=True, text=True).stdout)
-                for i, law in enumerate(spec["laws"]):
-                    times[c][law["name"]].append(res[str(i)][0])
+        times = _alternate(exes, spec, rounds)
         dumps = {c: subprocess.run([exe, "dump"], check=True, capture_output=True, text=True).stdout
                  for c, exe in exes.items()}
     ns = {c: {k: float(np.min(v)) for k, v in t.items()} for c, t in times.items()}
