@@ -134,15 +134,15 @@ def _order(stmts, width: int) -> list[int]:
     return order
 
 
-def _emit(stmts, order: list[int], real_decl: str = "casadi_real") -> list[str]:
+def _emit(stmts, order: list[int]) -> list[str]:
     names = {}
     for i in order:
         if stmts[i][0] != "store":
             names[i] = f"a{len(names):04d}"
     out = []
-    decl = sorted(names.values())
+    decl = list(names.values())
     for k in range(0, len(decl), 12):
-        out.append(f"  {real_decl} " + ", ".join(decl[k:k + 12]) + ";")
+        out.append("  casadi_real " + ", ".join(decl[k:k + 12]) + ";")
 
     def text(s):
         return re.sub(r"@(\d+)@", lambda m: names[int(m.group(1))], s)
