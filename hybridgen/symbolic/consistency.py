@@ -28,6 +28,7 @@ import casadi as ca
 import numpy as np
 
 from hybridgen.errors import ConstraintError, ConvergenceError, HybridgenError, SingularityError, TaskError
+from hybridgen.symbolic import exact
 
 __all__ = ["NumericTask", "project", "initial_state", "check_task", "check_references", "check_limits",
            "start_configuration", "ik", "CheckReport", "LimitReport", "LimitError", "REFERENCE_SAMPLES",
@@ -131,11 +132,11 @@ def project(nt: NumericTask, target_z1, q_guess, *, tol: float = 1e-12, max_iter
 
     def resid(qq):
         r = np.array(nt.s(qq)).reshape(-1) - target
-        return r, float(np.linalg.norm(r))
+        return r, exact.norm(r)
 
     r, nr = resid(q)
     for _ in range(max_iter):
-        if nr < tol * max(1.0, float(np.linalg.norm(target))):
+        if nr < tol * max(1.0, exact.norm(target)):
             return q
         S = np.array(nt.S(q))
         if not np.all(np.isfinite(S)) or np.linalg.cond(S) > 1e14:
@@ -149,7 +150,7 @@ def project(nt: NumericTask, target_z1, q_guess, *, tol: float = 1e-12, max_iter
             raise SingularityError(f"task {task.name!r}: S = [S1; J] is singular at q = "
                                    f"{np.round(q, 4).tolist()} during the Newton projection; "
                                    f"choose another initial.q_guess or other coordinates s1")
-        dq = np.linalg.solve(S, r)
+        dq = exact.solve(S, r)
         step = 1.0
         while step > 1e-4:
             qn = q - step * dq
@@ -160,7 +161,7 @@ def project(nt: NumericTask, target_z1, q_guess, *, tol: float = 1e-12, max_iter
         else:
             break
         q, r, nr = qn, rn, nrn
-    if nr < tol * max(1.0, float(np.linalg.norm(target))) * 1e3:
+    if nr < tol * max(1.0, exact.norm(target)) * 1e3:
         return q
     raise ConvergenceError(f"task {task.name!r}: Newton projection onto s(q) = [z1; 0] did not converge "
                            f"(residual {nr:.3e} after {max_iter} iterations, from q_guess = "
@@ -184,7 +185,7 @@ def initial_state(nt: NumericTask, *, offset=None, q_guess=None, t0: float = 0.0
     else:
         guess = q_guess
     q0 = project(nt, z1d + off, guess)
-    qdot0 = np.array(nt.Q1(q0)) @ z1d_dot  # m = S1 Q1 = I for this choice of Q1
+    qdot0 = exact.matmul(np.array(nt.Q1(q0)), z1d_dot)  # m = S1 Q1 = I for this choice of Q1
     return q0, qdot0
 
 
@@ -232,14 +233,14 @@ def ik(nt: NumericTask, target_z1, *, prefer=None, margin: float = LIMIT_MARGIN,
     goal = mid if prefer is None else np.clip(np.asarray(prefer, dtype=float).reshape(-1), lo, hi)
     rng = np.random.default_rng(seed)
     starts = [goal, mid] + [np.clip(robot.random_q(rng), lo, hi) for _ in range(seeds)]
-    tol_abs = tol * max(1.0, float(np.linalg.norm(target)))
+    tol_abs = tol * max(1.0, exact.norm(target))
     found, best_res = [], np.inf
     for q in starts:
         q = np.array(q, dtype=float)
         mu = 1e-2
         for _ in range(max_iter):
             r = np.array(nt.s(q)).reshape(-1) - target
-            nr = float(np.linalg.norm(r))
+            nr = exact.norm(r)
             if not np.isfinite(nr):
                 break
             if nr < tol_abs:
@@ -248,9 +249,9 @@ def ik(nt: NumericTask, target_z1, *, prefer=None, margin: float = LIMIT_MARGIN,
             if not np.all(np.isfinite(S)):
                 break
             while mu < 1e8:
-                dq = S.T @ np.linalg.solve(S @ S.T + mu * np.eye(S.shape[0]), r)
+                dq = exact.gram_solve(S, r, mu)
                 qn = np.clip(q - dq, lo, hi)
-                rn = float(np.linalg.norm(np.array(nt.s(qn)).reshape(-1) - target))
+                rn = exact.norm(np.array(nt.s(qn)).reshape(-1) - target)
                 if rn < nr:
                     q, mu = qn, max(mu / 5.0, 1e-12)
                     break

@@ -22,6 +22,7 @@ import casadi as ca
 import numpy as np
 
 from hybridgen.errors import ConstraintError
+from hybridgen.symbolic import exact
 
 __all__ = ["FrameKinematics", "FrameSymbols", "Constraint", "Plane", "Sphere", "Cylinder", "Line", "Point",
            "AxisAlignment", "Expression", "Stack", "CONSTRAINTS", "make_constraint", "orthonormal_complement"]
@@ -95,7 +96,7 @@ def _vec3(value, what: str) -> np.ndarray:
 
 def _unit(value, what: str) -> np.ndarray:
     v = _vec3(value, what)
-    nrm = np.linalg.norm(v)
+    nrm = exact.norm(v)
     if nrm < 1e-12:
         raise ConstraintError(f"{what} must be a non-zero vector, got {value!r}")
     return v / nrm
@@ -113,10 +114,10 @@ def _positive(value, what: str) -> float:
 
 def orthonormal_complement(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors ``e1, e2`` with ``(e1, e2, d)`` a right-handed orthonormal basis."""
-    d = d / np.linalg.norm(d)
+    d = exact.unit(d)
     helper = np.eye(3)[int(np.argmin(np.abs(d)))]
     e1 = np.cross(helper, d)
-    e1 /= np.linalg.norm(e1)
+    e1 = exact.unit(e1)
     return e1, np.cross(d, e1)
 
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from hybridgen.symbolic.constraint import FrameKinematics, _unit, _vec3, make_from_registry
 from hybridgen.errors import ConstraintError
+from hybridgen.symbolic import exact
 
 __all__ = ["Coordinate", "Position", "Orientation", "SphereAngle", "CylinderCoordinate", "JointCoordinate",
            "ExpressionCoordinate", "COORDINATES", "make_coordinate"]
@@ -158,10 +159,10 @@ class CylinderCoordinate(Coordinate):
             ref = np.array([1.0, 0.0, 0.0]) if abs(self.a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
         else:
             ref = _unit(self.reference, "cylinder reference direction")
-        e1 = ref - np.dot(ref, self.a) * self.a
-        if np.linalg.norm(e1) < 1e-9:
+        e1 = ref - exact.dot(ref, self.a) * self.a
+        if exact.norm(e1) < 1e-9:
             raise ConstraintError("cylinder reference direction must not be parallel to the axis")
-        e1 /= np.linalg.norm(e1)
+        e1 = exact.unit(e1)
         self.basis = (e1, np.cross(self.a, e1))
         if self.which not in ("angle", "height"):
             raise ConstraintError(f"cylinder coordinate must be 'angle' or 'height', got {self.which!r}")

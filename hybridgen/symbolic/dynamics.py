@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from hybridgen.symbolic import exact
 from hybridgen.symbolic.linalg import snap as _snap
 
 __all__ = ["SymbolicModel", "BodyInertia", "skew"]
@@ -46,7 +47,7 @@ class BodyInertia:
     def from_com(cls, mass, com, inertia_com):
         """Spatial inertia of a body from its mass, centre of mass and rotational inertia about the com."""
         c = np.asarray(com, dtype=float)
-        Io = np.asarray(inertia_com, dtype=float) + mass * (np.dot(c, c) * np.eye(3) - np.outer(c, c))
+        Io = np.asarray(inertia_com, dtype=float) + mass * (exact.dot(c, c) * np.eye(3) - np.outer(c, c))
         return cls(ca.SX(mass), ca.SX(mass * c), ca.SX(Io))
 
     def scaled(self, s) -> "BodyInertia":
@@ -60,7 +61,7 @@ class BodyInertia:
     def point_mass(cls, mass, p):
         """A point mass ``mass`` at position ``p`` (numeric 3-vector) of the frame."""
         p = np.asarray(p, dtype=float)
-        return cls(mass, mass * ca.SX(p), mass * ca.SX(np.dot(p, p) * np.eye(3) - np.outer(p, p)))
+        return cls(mass, mass * ca.SX(p), mass * ca.SX(exact.dot(p, p) * np.eye(3) - np.outer(p, p)))
 
     def times(self, w, v):
         """Force ``I * (w, v)``: ``f = m v - h x w``, ``n = Io w + h x v``."""

@@ -13,6 +13,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from hybridgen.symbolic import exact
+
 __all__ = ["ldl", "ldl_solve", "spd_solve", "qr_solve", "snap", "snap_rotation", "tree_sum"]
 
 
@@ -288,6 +290,6 @@ def snap_rotation(R: np.ndarray, tol: float = 1e-9) -> np.ndarray:
     """
     R = np.asarray(R, dtype=float)
     out = snap(R, tol)
-    if np.abs(out.T @ out - np.eye(R.shape[0])).max() <= 4e-16 * R.shape[0]:
+    if np.abs(exact.matmul(out.T, out) - np.eye(R.shape[0])).max() <= 4e-16 * R.shape[0]:
         return out
     return snap(R)

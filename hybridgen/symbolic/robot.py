@@ -24,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from hybridgen.errors import FrameError, RobotError, UnsupportedJointError
+from hybridgen.symbolic import exact
 from hybridgen.symbolic.linalg import snap as _snap, snap_rotation as _snap_rotation
 
 __all__ = ["Robot", "JointInfo", "EXAMPLE_ROBOTS", "example_robots_dir", "load_robot", "planar_arm", "snap_model"]
@@ -158,7 +159,7 @@ class Robot:
             kind, axis, continuous = _SUPPORTED[short]
             if axis is None:
                 axis = _joint_axis(model, jid, kind)
-                norm = float(np.linalg.norm(axis)) if np.all(np.isfinite(axis)) else math.nan
+                norm = exact.norm(axis) if np.all(np.isfinite(axis)) else math.nan
                 if not math.isfinite(norm) or norm < 1e-9:
                     raise RobotError(f"robot '{name}': joint '{model.names[jid]}' has the axis "
                                      f"{np.asarray(axis).tolist()}, which cannot be normalised; give a finite, "
