@@ -72,6 +72,29 @@ _PKG_HELP = _TASK_HELP + ", or the folder of a generated package (run as it is)"
 _BUILD_HELP = "folder where packages are generated and reused while up to date (default out/packages)"
 
 
+def _interface():
+    from hybridgen import interface
+    return interface
+
+
+def _law_name(text: str) -> str:
+    names = [d.name for d in _interface().LAWS]
+    if text not in names:
+        raise argparse.ArgumentTypeError(f"unknown law {text!r}; known laws: {', '.join(names)}")
+    return text
+
+
+def _law_list(text: str) -> tuple:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError("give at least one law, e.g. --laws vsc,ctc")
+    for t in items:
+        _law_name(t)
+    if len(set(items)) != len(items):
+        raise argparse.ArgumentTypeError(f"a law is named twice in {text!r}")
+    return tuple(items)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``hybridgen`` argument parser (every option has help; errors are one line)."""
     from hybridgen import __version__
@@ -99,6 +122,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("task", help=_TASK_HELP)
     g.add_argument("--out", help="output folder (default generated/<task>); written atomically")
     g.add_argument("--real", choices=("double", "float"), default="double", help="floating-point type of the C code")
+    g.add_argument("--laws", type=_law_list, default=None, metavar="LAW,LAW",
+                   help="generate only these laws (they keep their C law ids; default every law: "
+                        + ", ".join(d.name for d in _interface().LAWS) + ")")
     g.add_argument("--kernel-order", choices=("scheduled", "casadi"), default="scheduled",
                    help="statement order of the kernels: scheduled (critical path first, faster on out-of-order "
                         "cores) or casadi (CasADi's order: about 10 %% smaller code and 10-20 %% less stack on "
@@ -110,7 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=_cmd_build)
     s = sub.add_parser("simulate", help="closed-loop simulation in C; writes .npz and .png")
     s.add_argument("task", help=_PKG_HELP)
-    s.add_argument("--law", default="ctc", help="law name (ctc, ctc_desired, vsc; default ctc)")
+    s.add_argument("--law", default=_interface().DEFAULT_LAW, type=_law_name, metavar="LAW",
+                   help="the law: " + "; ".join(f"{d.name}: {d.description}" for d in _interface().LAWS)
+                        + f" (default {_interface().DEFAULT_LAW})")
     s.add_argument("--plant", default=None, help=f"plant: a scenario of the project's plant ({plants}; default "
                    "the task's) or 'mujoco' (MuJoCo with compliant frictional contact; needs the mujoco extra "
                    "and a task, not a package folder)")
@@ -285,8 +313,9 @@ def _cmd_generate(args) -> int:
     task = load_task(path)
     out = args.out or os.path.join("generated", task.name)
     _output_dir(out, "--out")
-    generate(task, out, real=args.real, progress=_progress, source_hash=source_hash(path, args.real),
-             schedule=args.kernel_order == "scheduled")
+    options = {"laws": args.laws, "kernel_order": args.kernel_order}
+    generate(task, out, real=args.real, progress=_progress, source_hash=source_hash(path, args.real, options),
+             schedule=args.kernel_order == "scheduled", laws=args.laws)
     print(out)
     return 0
 
@@ -420,7 +449,9 @@ def _gain_overrides(pkg, items) -> dict:
 
 
 def _sigma0(pkg, law):
-    if law == "vsc" and pkg.spec["vsc_start"] == "off":
+    """The initial distance to the sliding surface of a sliding law whose start option is 'off'."""
+    decl = _interface().law(law)
+    if decl.sliding and any(pkg.spec.get(o.name) == "off" for o in decl.options):
         return [0.5] * pkg.nsigma
     return None
 
@@ -443,7 +474,7 @@ def _cmd_demo(args) -> int:
     os.makedirs(args.out, exist_ok=True)
     results = []
     for plant in ("nominal", "standard-mismatch"):
-        for law in ("ctc", "vsc"):
+        for law in (d.name for d in _interface().LAWS if d.paper):
             _progress(f"{pkg.prefix}: simulating {law} on the {plant} plant ({pkg.spec['duration']:g} s)")
             r = pkg.simulate(law, plant=plant)
             r.save(os.path.join(args.out, f"{pkg.prefix}_{law}_{plant}.npz"))
@@ -452,7 +483,8 @@ def _cmd_demo(args) -> int:
     for plant in ("nominal", "standard-mismatch"):
         png = os.path.join(args.out, f"{pkg.prefix}_{plant}.png")
         plot_comparison([r for r in results if r.plant == plant], png,
-                        title=f"{pkg.prefix}: CTC vs VSC, {plant} plant")
+                        title=f"{pkg.prefix}: {' vs '.join(d.name.upper() for d in _interface().LAWS if d.paper)}, "
+                              f"{plant} plant")
         print(f"wrote {png}")
     bad = [r for r in results if not r.success]
     if bad:
@@ -484,8 +516,10 @@ def _cmd_sweep(args) -> int:
     _output_dir(args.build_dir, "--build-dir")
     _check_executor(args)
     pkg = _package_for(args.task, args.build_dir)
-    _check_run(pkg, "vsc" if "vsc" in pkg.laws else pkg.laws[0], args.duration)
-    _progress(f"{pkg.prefix}: {args.n} random plants x 2 laws on {os.cpu_count()} cores")
+    design = _interface().DESIGN_LAW
+    _check_run(pkg, design if design in pkg.laws else pkg.laws[0], args.duration)
+    _progress(f"{pkg.prefix}: {args.n} random plants x {sum(d.paper for d in _interface().LAWS)} laws on "
+              f"{os.cpu_count()} cores")
     executor = _executor(args)
     try:
         res = sweep(pkg.folder, args.n, duration=args.duration, seed=args.seed, executor=executor)
@@ -583,10 +617,11 @@ def _cmd_chattering(args) -> int:
     from hybridgen.study.sweep import chattering_study, chattering_table
     _check_plant(args.plant)
     _output_dir(args.build_dir, "--build-dir")
-    pkg = _package_for(args.task, args.build_dir, law="vsc")
-    _check_run(pkg, "vsc", args.duration)
+    design = _interface().DESIGN_LAW
+    pkg = _package_for(args.task, args.build_dir, law=design)
+    _check_run(pkg, design, args.duration)
     rows = chattering_study(pkg.folder, plant=args.plant, duration=args.duration)
-    print(f"{pkg.prefix}: VSC on the {args.plant} plant, {args.duration:g} s")
+    print(f"{pkg.prefix}: {design.upper()} on the {args.plant} plant, {args.duration:g} s")
     print(chattering_table(rows))
     return 0
 

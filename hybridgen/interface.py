@@ -3,9 +3,11 @@
 Everything that crosses the boundary between the generator, the generated C, the
 ctypes runtime, the CLI and the docs is declared here once, as data:
 
+* :data:`LAWS` -- the control laws, one :class:`LawDecl` each (name, state layout, the
+  gains it reads, its task-file options), in C law-id order;
 * :data:`GAINS` -- run-time gains of the laws (names, shapes, rules, defaults);
-* :data:`MEASURED`, :data:`REFERENCE`, :data:`LAW_INPUTS`, :data:`LAW_OUTPUTS`,
-  :data:`INIT_INPUTS` -- the signature of every law kernel;
+* :data:`MEASURED`, :data:`REFERENCE`, :data:`LAW_COMMON_INPUTS`, :data:`LAW_OUTPUTS`,
+  :data:`INIT_COMMON_INPUTS` -- the signature of the law kernels (then each law's gains);
 * :data:`COORDINATE_OUTPUTS` -- the task-coordinates kernel;
 * :data:`PLANT_PARAMS` -- parameters of the simulation plant (names, units, ranges, defaults);
 * :data:`LOG_FIELDS` -- the closed-loop simulation log (names, shapes, units);
@@ -30,7 +32,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["ABI_VERSION", "Field", "GAINS", "MEASURED", "REFERENCE", "LAW_INPUTS", "LAW_OUTPUTS", "INIT_INPUTS",
+__all__ = ["ABI_VERSION", "Field", "Option", "LawDecl", "LAWS", "DEFAULT_LAW", "DESIGN_LAW", "CTC_FUNCTION_LAWS", "law", "law_id", "Dims",
+           "GAINS", "MEASURED", "REFERENCE", "LAW_COMMON_INPUTS", "LAW_OUTPUTS", "INIT_COMMON_INPUTS",
            "COORDINATE_OUTPUTS", "PLANT_PARAMS", "LOG_FIELDS", "STATUS", "FLAGS", "WARNING_STATUS", "KERNEL_GAINS",
            "WRAPPER_KERNELS", "WRAPPER_OFF", "STATE_FIELDS", "NOISE_SEEDS", "flag", "RCOND_MIN", "SCENARIOS", "RULES",
            "UNCERTAINTY_BOX",
@@ -155,6 +158,137 @@ WRAPPER_OFF = {"lam_cutoff": 0.0, "lost_ratio": 0.0, "lost_residual": 0.0, "u_ma
 #: Names of the gains that are inputs of the law kernels.
 KERNEL_GAINS = tuple(f.name for f in GAINS if f.kernel)
 
+
+# ----------------------------------------------------------------------------- laws
+@dataclass(frozen=True)
+class Option:
+    """A task-file setting that belongs to one law (its key, section, choices and default).
+
+    Attributes
+    ----------
+    name : str
+        Key in the task file and attribute of :class:`hybridgen.spec.task.Settings`.
+    section : str
+        Task-file table (``control`` or ``simulation``).
+    doc : str
+    choices : tuple of str
+    default : str
+    """
+
+    name: str
+    section: str
+    doc: str
+    choices: tuple
+    default: str
+
+
+@dataclass(frozen=True)
+class LawDecl:
+    """One control law of the generated package, declared once.
+
+    The symbolic module of the law (:mod:`hybridgen.symbolic.laws`), its C kernels and
+    wrapper, the runtime, the CLI, the schema, the studies and the tests all derive from
+    this declaration.  The C law id is the position in :data:`LAWS`.
+
+    Attributes
+    ----------
+    name : str
+        Short name: C enum ``<P>_LAW_<NAME>``, kernel ``<p>_kern_<name>``, ``--law`` choice.
+    description : str
+        One line (C comment, ``--law`` help, tables).
+    gains : tuple of str
+        The :data:`GAINS` (kernel gains) the law reads: its kernel's gain inputs, in this order.
+    state : tuple of Field
+        Layout of the law state ``x`` (shapes in ``nz``, ``m``); empty for a stateless law.
+    options : tuple of Option
+        Task-file settings of the law.
+    paper : bool
+        One of the paper's laws (the default set of the demo and of the Monte-Carlo sweeps).
+    sliding : bool
+        A sliding-mode law: it outputs switching functions ``sigma`` (``nsigma``), and
+        ``sigma0`` of :data:`INIT_INPUTS` sets its initial distance to the sliding surface.
+    """
+
+    name: str
+    description: str
+    gains: tuple
+    state: tuple = ()
+    options: tuple = ()
+    paper: bool = False
+    sliding: bool = False
+
+    def nx(self, dims) -> int:
+        """Size of the law state for the dimensions ``dims`` (a :class:`Dims` or a dict)."""
+        return sum(size(f.shape, dims) for f in self.state)
+
+    @property
+    def inputs(self) -> tuple:
+        """Names of the inputs of the law kernel ``<p>_kern_<name>``, in order."""
+        return LAW_COMMON_INPUTS + self.gains
+
+    @property
+    def init_inputs(self) -> tuple:
+        """Names of the inputs of the initial-state kernel ``<p>_kern_<name>_init``, in order."""
+        return INIT_COMMON_INPUTS + self.gains
+
+
+#: Every law, in C law-id order.  A new law: one entry here, one module in
+#: ``hybridgen/symbolic/laws/``, one function in ``hybridgen/oracle/`` and its tests.
+LAWS = (
+    LawDecl("ctc", "computed-torque hybrid law (30), (31), (39), measured-velocity force feed-forward",
+            gains=("K1", "K2"), paper=True,
+            options=(Option("ctc_feedforward", "control", "force feed-forward of the CTC law: measured or desired "
+                            "joint velocity", ("measured", "desired"), "measured"),)),
+    LawDecl("ctc_desired", "computed-torque hybrid law with the paper's desired-velocity force feed-forward (31)",
+            gains=("K1", "K2")),
+    LawDecl("vsc", "dynamic-compensator variable-structure law (42)-(54), reaching law (51)",
+            gains=("K1", "K2", "K3", "As1", "As2", "Ks1", "Ks2", "phi1", "phi2"), paper=True, sliding=True,
+            state=(Field("y1", ("nz",), "m/s or rad/s", "motion compensator"),
+                   Field("y2", ("m",), "1", "force compensator"),
+                   Field("lamc", ("m",), "N", "commanded force")),
+            options=(Option("vsc_start", "simulation", "initial VSC state: on the sliding surface, or zero "
+                            "compensator ('off')", ("surface", "off"), "surface"),)),
+    LawDecl("rc", "Raibert-Craig hybrid control: PD motion, PI force, Jacobian-transpose torques, c(q, q') "
+            "compensation", gains=("Kp_rc", "Kd_rc", "Kf_rc", "Ki_rc"),
+            state=(Field("xi", ("m",), "N s", "integral of the force error"),)),
+    LawDecl("osc", "Khatib operational-space hybrid control: decoupled PD motion, PI force, null-space damping",
+            gains=("Kp_os", "Kd_os", "Kf_os", "Ki_os", "Kn_os"),
+            state=(Field("xi", ("m",), "N s", "integral of the force error"),)),
+    LawDecl("imp", "impedance/admittance control: target mass-damper-spring, force through a set-point offset",
+            gains=("K1", "K2", "M_imp", "D_imp", "K_imp"),
+            state=(Field("x_c", ("m",), "m", "compliant set-point"), Field("v_c", ("m",), "m/s", "its rate"))),
+)
+
+#: The law of commands and functions that take one when none is named (``--law``, ``simulate``).
+DEFAULT_LAW = "ctc"
+
+#: ``<p>_ctc``, the computed-torque function of the C API: the law it runs for each value of the
+#: task file's ``control.ctc_feedforward`` (ERR_LAW when the package was generated without it).
+CTC_FUNCTION_LAWS = {"measured": "ctc", "desired": "ctc_desired"}
+
+#: The law ``hybridgen tune`` designs and validates, and the studies of one robust law run
+#: (chattering, Monte-Carlo validation, the MuJoCo plant's default).
+DESIGN_LAW = "vsc"
+
+
+def law(name: str) -> LawDecl:
+    """The :class:`LawDecl` of law ``name``.
+
+    Raises
+    ------
+    KeyError
+        For an unknown law name (the message lists the known ones).
+    """
+    for d in LAWS:
+        if d.name == name:
+            return d
+    raise KeyError(f"unknown law {name!r}; known laws: {', '.join(d.name for d in LAWS)}")
+
+
+def law_id(name: str) -> int:
+    """C law id (``<P>_LAW_<NAME>``) of law ``name``: its position in :data:`LAWS`."""
+    return LAWS.index(law(name))
+
 # ----------------------------------------------------------------------------- law signature
 #: Measured inputs of a law.
 MEASURED = (
@@ -188,8 +322,8 @@ STATE_FIELDS = (
           ctype="int"),
 )
 
-#: Names of the inputs of every law kernel, in order.
-LAW_INPUTS = tuple(f.name for f in MEASURED + REFERENCE + LAW_STATE) + KERNEL_GAINS
+#: Names of the inputs every law kernel starts with (then the law's own gains, :attr:`LawDecl.inputs`).
+LAW_COMMON_INPUTS = tuple(f.name for f in MEASURED + REFERENCE + LAW_STATE)
 
 #: Outputs of every law kernel, in order.
 LAW_OUTPUTS = (
@@ -201,8 +335,8 @@ LAW_OUTPUTS = (
     Field("F", ("m",), "m", "constraint residual F(q) (contact supervision)"),
 )
 
-#: Names of the inputs of every law's initial-state kernel ``<law>_init``, in order.
-INIT_INPUTS = ("q", "qdot", "lam", "sigma0") + KERNEL_GAINS
+#: Names of the inputs every initial-state kernel ``<law>_init`` starts with (then the law's gains).
+INIT_COMMON_INPUTS = ("q", "qdot", "lam", "sigma0")
 
 #: Kernels the C wrapper calls around the laws: name -> (inputs, outputs).
 WRAPPER_KERNELS = {
@@ -385,8 +519,56 @@ def scenario(name: str, robot: str = "") -> dict:
 
 
 # ----------------------------------------------------------------------------- helpers
-def size(shape: tuple, dims: dict) -> int:
-    """Number of entries of ``shape`` with the dimensions ``dims`` (``{"n": 6, "m": 1, ...}``)."""
+@dataclass(frozen=True)
+class Dims:
+    """The dimensions of one task, by the names the shapes of :class:`Field` use.
+
+    Attributes
+    ----------
+    n : int
+        Joints.
+    m : int
+        Constraint equations.
+    nx : int
+        State size of one law (0 when no law is meant).
+    nx_max : int
+        Largest state size of the package's laws.
+
+    ``nz = n - m`` (motion coordinates) and ``nsigma = nz + m`` (switching functions) are
+    derived; ``dims["nz"]`` and :func:`size` read every name.
+    """
+
+    n: int
+    m: int
+    nx: int = 0
+    nx_max: int = 0
+
+    @property
+    def nz(self) -> int:
+        """Motion coordinates ``n - m``."""
+        return self.n - self.m
+
+    @property
+    def nsigma(self) -> int:
+        """Switching functions ``nz + m``."""
+        return self.n
+
+    def __getitem__(self, name: str) -> int:
+        if name not in ("n", "m", "nz", "nsigma", "nx", "nx_max"):
+            raise KeyError(f"unknown dimension {name!r}")
+        return getattr(self, name)
+
+    def size(self, shape: tuple) -> int:
+        """Number of entries of ``shape``."""
+        return size(shape, self)
+
+    def with_law(self, decl: "LawDecl") -> "Dims":
+        """These dimensions with ``nx`` of law ``decl``."""
+        return Dims(self.n, self.m, decl.nx(self), self.nx_max)
+
+
+def size(shape: tuple, dims) -> int:
+    """Number of entries of ``shape`` with the dimensions ``dims`` (a :class:`Dims` or ``{"n": 6, ...}``)."""
     out = 1
     for d in shape:
         out *= dims[d]

@@ -13,7 +13,8 @@ from hybridgen import cli
 from hybridgen.interface import PLANT_KERNEL_PARAMS
 from hybridgen.codegen import build_kernels, generate
 from hybridgen.runtime.integrate import rk4_zoh
-from hybridgen.symbolic.laws.base import INIT_INPUTS, LAW_INPUTS
+from hybridgen.symbolic.laws import LAWS
+from hybridgen.symbolic.projection import TaskModel
 from hybridgen.runtime import load
 from hybridgen.symbolic.task import load_task, task_names
 from conftest import ROOT, relerr, bare
@@ -83,10 +84,17 @@ def gain_defaults(pkg):
 
 
 def kernels(name):
+    """The task, its CasADi functions and its loaded package.  The laws are the functions as
+    written (one graph each), not the generated kernels that read the shared model: the C
+    is held to the laws themselves."""
     if name not in _kernels:
         task = load_task(name)
-        ctx, info = build_kernels(task)
-        _kernels[name] = (task, {f.name()[len(name) + 6:]: f for f in ctx.functions}, load(os.path.join(GENERATED, name)))
+        M = TaskModel(task)
+        ctx, info = build_kernels(task, M)
+        fns = {f.name()[len(name) + 6:]: f for f in ctx.functions}
+        for law, cls in LAWS.items():
+            fns.update(cls(M).functions())
+        _kernels[name] = (task, fns, load(os.path.join(GENERATED, name)))
     return _kernels[name]
 
 
@@ -113,12 +121,13 @@ def test_c_matches_casadi(name, rng):
             ctl = pkg.controller(law, bare(pkg))
             sigma0 = rng.normal(size=nz + m)
             ctl.reset(q, qdot, lam, sigma0)
-            x0 = np.array(fns[f"{law}_init"](q=q, qdot=qdot, lam=lam, sigma0=sigma0,
-                                             **{k: defaults[k] for k in INIT_INPUTS[4:]})["x0"]).ravel()
+            init = fns[f"{law}_init"]
+            x0 = np.array(init(q=q, qdot=qdot, lam=lam, sigma0=sigma0,
+                               **{k: defaults[k] for k in init.name_in()[4:]})["x0"]).ravel()
             assert relerr(ctl.x, x0) < 1e-12
             u = ctl.step(q, qdot, lam, ref, 1e-3)
             args = dict(q=q, qdot=qdot, lam=lam, x=x0, dt=1e-3, **ref, **defaults)
-            out = fns[law].call({k: args[k] for k in LAW_INPUTS})
+            out = fns[law].call({k: args[k] for k in fns[law].name_in()})
             assert relerr(u, np.array(out["u"]).ravel()) < 1e-12, law
             assert relerr(ctl.x, np.array(out["x_next"]).ravel()) < 1e-12, law
             if ctl.sigma.size and out["sigma"].numel():
@@ -141,13 +150,14 @@ def python_simulation(task, fns, pkg, law, steps, dt, plant):
     q, qdot = pkg.q0.copy(), pkg.qdot0.copy()
     ref0 = {k: np.array(v).ravel() for k, v in fns["refs"](t=0.0).items()}
     lam_meas = ref0["lamd"].copy()
-    x = np.array(fns[f"{law}_init"](q=q, qdot=qdot, lam=lam_meas, sigma0=np.zeros(task.nz + task.m),
-                                    **{k: defaults[k] for k in INIT_INPUTS[4:]})["x0"]).ravel()
+    init = fns[f"{law}_init"]
+    x = np.array(init(q=q, qdot=qdot, lam=lam_meas, sigma0=np.zeros(task.nz + task.m),
+                      **{k: defaults[k] for k in init.name_in()[4:]})["x0"]).ravel()
     log_q = []
     for k in range(steps):
         ref = {kk: np.array(v).ravel() for kk, v in fns["refs"](t=k * dt).items()}
         args = dict(q=q, qdot=qdot, lam=lam_meas, x=x, dt=dt, **ref, **defaults)
-        out = fns[law].call({kk: args[kk] for kk in LAW_INPUTS})
+        out = fns[law].call({kk: args[kk] for kk in fns[law].name_in()})
         u = np.array(out["u"]).ravel()
         u = np.where(lim > 0, np.clip(u, -lim, lim), u)
         x = np.array(out["x_next"]).ravel()

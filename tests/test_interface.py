@@ -29,8 +29,17 @@ def test_declaration_is_consistent():
     assert set(interface.PLANT_KERNEL_PARAMS) <= set(names(PLANT_PARAMS))
     for name, values in interface.SCENARIOS.items():
         assert set(values) <= set(names(PLANT_PARAMS)), name
-    assert interface.LAW_INPUTS[-len(interface.KERNEL_GAINS):] == interface.KERNEL_GAINS
     assert set(interface.KERNEL_GAINS) < set(names(GAINS))
+    # every law reads declared kernel gains, and every kernel gain is read by some law
+    assert len({d.name for d in interface.LAWS}) == len(interface.LAWS)
+    for d in interface.LAWS:
+        assert d.name.isidentifier() and set(d.gains) <= set(interface.KERNEL_GAINS), d.name
+        assert d.inputs[:len(interface.LAW_COMMON_INPUTS)] == interface.LAW_COMMON_INPUTS
+        assert len(set(d.gains)) == len(d.gains) and interface.law_id(d.name) == interface.LAWS.index(d)
+    assert set(interface.KERNEL_GAINS) == {g for d in interface.LAWS for g in d.gains}
+    assert interface.DEFAULT_LAW in {d.name for d in interface.LAWS}
+    assert interface.DESIGN_LAW in {d.name for d in interface.LAWS}
+    assert set(interface.CTC_FUNCTION_LAWS.values()) <= {d.name for d in interface.LAWS}
     bits = [v for v, _, _ in interface.FLAGS]
     assert bits == [1 << k for k in range(len(bits))]
     assert set(interface.WARNING_STATUS) <= {n for _, n, _ in STATUS}

@@ -6,7 +6,7 @@ import pytest
 from hybridgen.interface import KERNEL_GAINS
 from hybridgen.errors import GainError
 from hybridgen.spec.gains import Gains
-from hybridgen.symbolic.laws import LAWS, LAW_INPUTS
+from hybridgen.symbolic.laws import LAWS
 from hybridgen.symbolic.task import task_names
 from conftest import relerr
 from helpers import admissible_states, kkt, numeric_task, pin_dynamics
@@ -54,7 +54,7 @@ def closed_loop(nt, ops, q, qdot, u):
 def call(f, args, nx):
     a = dict(args)
     a.setdefault("x", np.zeros(nx))
-    return {k: np.array(v).ravel() for k, v in f.call({k: a[k] for k in LAW_INPUTS}).items()}
+    return {k: np.array(v).ravel() for k, v in f.call({k: a[k] for k in f.name_in()}).items()}
 
 
 @pytest.mark.parametrize("name", TASKS)
@@ -135,7 +135,7 @@ def test_vsc_init_starts_on_surface(name, rng):
     init = fns["vsc_init"]
     for sigma0 in (np.zeros(nz + m), rng.normal(size=nz + m)):
         x0 = np.array(init(q=q, qdot=qdot, lam=a["lam"], sigma0=sigma0,
-                           **{k: a[k] for k in KERNEL_GAINS})["x0"]).ravel()
+                           **{k: a[k] for k in init.name_in()[4:]})["x0"]).ravel()
         out = call(fns["vsc"], dict(a, x=x0), 0)
         assert relerr(out["sigma"], sigma0) < 1e-12
 

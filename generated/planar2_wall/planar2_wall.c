@@ -264,6 +264,12 @@ static int ref_finite(const planar2_wall_ref* r) {
 }
 
 /* ---------------------------------------------------------------- kernel calls */
+static int call_model(const real** arg, real** res) {
+  int iw[planar2_wall_kern_model_SZ_IW + 1];
+  real w[planar2_wall_kern_model_SZ_W + 1];
+  return planar2_wall_kern_model(arg, res, iw, w, 0) ? PLANAR2_WALL_ERR_KERNEL : PLANAR2_WALL_OK;
+}
+
 static int call_ctc(const real** arg, real** res) {
   int iw[planar2_wall_kern_ctc_SZ_IW + 1];
   real w[planar2_wall_kern_ctc_SZ_W + 1];
@@ -405,45 +411,38 @@ int planar2_wall_coordinates(const real* q, const real* qdot, real* z1, real* z1
 }
 
 /* ---------------------------------------------------------------- laws */
+/* The shared model: what every law of the package computes from (q, qdot) alone, once per step. */
+#define NMODEL 15
+static int model_eval(const real* q, const real* qdot, real* model) {
+  const real* arg[planar2_wall_kern_model_SZ_ARG];
+  real* res[planar2_wall_kern_model_SZ_RES];
+  arg[0] = q;
+  arg[1] = qdot;
+  res[0] = model;
+  return call_model(arg, res);
+}
+
 /* computed-torque hybrid law (30), (31), (39), measured-velocity force feed-forward */
 static int law_ctc(const planar2_wall_params* p, const real* x, const real* q, const real* qdot,
-                     const real* lam, const planar2_wall_ref* ref, real dt, real* u, real* x_next, real* sigma,
-                     real* F) {
-  const real* arg[planar2_wall_kern_ctc_SZ_ARG];
-  real* res[planar2_wall_kern_ctc_SZ_RES];
+                     const real* model, const real* lam, const planar2_wall_ref* ref, real dt, real* u,
+                     real* x_next, real* sigma, real* F) {
+  const real* arg[planar2_wall_kern_ctc_SZ_ARG > planar2_wall_kern_ctc_SZ_ARG ? planar2_wall_kern_ctc_SZ_ARG : planar2_wall_kern_ctc_SZ_ARG];
+  real* res[planar2_wall_kern_ctc_SZ_RES > planar2_wall_kern_ctc_SZ_RES ? planar2_wall_kern_ctc_SZ_RES : planar2_wall_kern_ctc_SZ_RES];
   real rcond = 0;
   int st;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = lam;
-  arg[3] = ref->z1d;
-  arg[4] = ref->z1d_dot;
-  arg[5] = ref->z1d_ddot;
-  arg[6] = ref->lamd;
-  arg[7] = ref->lamd_dot;
-  arg[8] = x;
-  arg[9] = &dt;
-  arg[10] = p->K1;
-  arg[11] = p->K2;
-  arg[12] = p->K3;
-  arg[13] = p->As1;
-  arg[14] = p->As2;
-  arg[15] = p->Ks1;
-  arg[16] = p->Ks2;
-  arg[17] = p->phi1;
-  arg[18] = p->phi2;
-  arg[19] = p->Kp_rc;
-  arg[20] = p->Kd_rc;
-  arg[21] = p->Kf_rc;
-  arg[22] = p->Ki_rc;
-  arg[23] = p->Kp_os;
-  arg[24] = p->Kd_os;
-  arg[25] = p->Kf_os;
-  arg[26] = p->Ki_os;
-  arg[27] = p->Kn_os;
-  arg[28] = p->M_imp;
-  arg[29] = p->D_imp;
-  arg[30] = p->K_imp;
+  arg[2] = model;
+  arg[3] = lam;
+  arg[4] = ref->z1d;
+  arg[5] = ref->z1d_dot;
+  arg[6] = ref->z1d_ddot;
+  arg[7] = ref->lamd;
+  arg[8] = ref->lamd_dot;
+  arg[9] = x;
+  arg[10] = &dt;
+  arg[11] = p->K1;
+  arg[12] = p->K2;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -458,43 +457,49 @@ static int law_ctc(const planar2_wall_params* p, const real* x, const real* q, c
 
 /* computed-torque hybrid law with the paper's desired-velocity force feed-forward (31) */
 static int law_ctc_desired(const planar2_wall_params* p, const real* x, const real* q, const real* qdot,
-                     const real* lam, const planar2_wall_ref* ref, real dt, real* u, real* x_next, real* sigma,
-                     real* F) {
-  const real* arg[planar2_wall_kern_ctc_desired_SZ_ARG];
-  real* res[planar2_wall_kern_ctc_desired_SZ_RES];
+                     const real* model, const real* lam, const planar2_wall_ref* ref, real dt, real* u,
+                     real* x_next, real* sigma, real* F) {
+  const real* arg[planar2_wall_kern_ctc_desired_SZ_ARG > planar2_wall_kern_ctc_SZ_ARG ? planar2_wall_kern_ctc_desired_SZ_ARG : planar2_wall_kern_ctc_SZ_ARG];
+  real* res[planar2_wall_kern_ctc_desired_SZ_RES > planar2_wall_kern_ctc_SZ_RES ? planar2_wall_kern_ctc_desired_SZ_RES : planar2_wall_kern_ctc_SZ_RES];
   real rcond = 0;
+  real base[4];
   int st;
+  /* the outputs of law ctc first: this law's graph holds all of them */
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = lam;
-  arg[3] = ref->z1d;
-  arg[4] = ref->z1d_dot;
-  arg[5] = ref->z1d_ddot;
-  arg[6] = ref->lamd;
-  arg[7] = ref->lamd_dot;
-  arg[8] = x;
-  arg[9] = &dt;
-  arg[10] = p->K1;
-  arg[11] = p->K2;
-  arg[12] = p->K3;
-  arg[13] = p->As1;
-  arg[14] = p->As2;
-  arg[15] = p->Ks1;
-  arg[16] = p->Ks2;
-  arg[17] = p->phi1;
-  arg[18] = p->phi2;
-  arg[19] = p->Kp_rc;
-  arg[20] = p->Kd_rc;
-  arg[21] = p->Kf_rc;
-  arg[22] = p->Ki_rc;
-  arg[23] = p->Kp_os;
-  arg[24] = p->Kd_os;
-  arg[25] = p->Kf_os;
-  arg[26] = p->Ki_os;
-  arg[27] = p->Kn_os;
-  arg[28] = p->M_imp;
-  arg[29] = p->D_imp;
-  arg[30] = p->K_imp;
+  arg[2] = model;
+  arg[3] = lam;
+  arg[4] = ref->z1d;
+  arg[5] = ref->z1d_dot;
+  arg[6] = ref->z1d_ddot;
+  arg[7] = ref->lamd;
+  arg[8] = ref->lamd_dot;
+  arg[9] = x;
+  arg[10] = &dt;
+  arg[11] = p->K1;
+  arg[12] = p->K2;
+  res[0] = base + 0;
+  res[1] = base + 2;
+  res[2] = base + 2;
+  res[3] = base + 2;
+  res[4] = base + 2;
+  res[5] = base + 3;
+  st = call_ctc(arg, res);
+  if (st) return st;
+  arg[0] = q;
+  arg[1] = qdot;
+  arg[2] = model;
+  arg[3] = base;
+  arg[4] = lam;
+  arg[5] = ref->z1d;
+  arg[6] = ref->z1d_dot;
+  arg[7] = ref->z1d_ddot;
+  arg[8] = ref->lamd;
+  arg[9] = ref->lamd_dot;
+  arg[10] = x;
+  arg[11] = &dt;
+  arg[12] = p->K1;
+  arg[13] = p->K2;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -509,43 +514,32 @@ static int law_ctc_desired(const planar2_wall_params* p, const real* x, const re
 
 /* dynamic-compensator variable-structure law (42)-(54), reaching law (51) */
 static int law_vsc(const planar2_wall_params* p, const real* x, const real* q, const real* qdot,
-                     const real* lam, const planar2_wall_ref* ref, real dt, real* u, real* x_next, real* sigma,
-                     real* F) {
-  const real* arg[planar2_wall_kern_vsc_SZ_ARG];
-  real* res[planar2_wall_kern_vsc_SZ_RES];
+                     const real* model, const real* lam, const planar2_wall_ref* ref, real dt, real* u,
+                     real* x_next, real* sigma, real* F) {
+  const real* arg[planar2_wall_kern_vsc_SZ_ARG > planar2_wall_kern_vsc_SZ_ARG ? planar2_wall_kern_vsc_SZ_ARG : planar2_wall_kern_vsc_SZ_ARG];
+  real* res[planar2_wall_kern_vsc_SZ_RES > planar2_wall_kern_vsc_SZ_RES ? planar2_wall_kern_vsc_SZ_RES : planar2_wall_kern_vsc_SZ_RES];
   real rcond = 0;
   int st;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = lam;
-  arg[3] = ref->z1d;
-  arg[4] = ref->z1d_dot;
-  arg[5] = ref->z1d_ddot;
-  arg[6] = ref->lamd;
-  arg[7] = ref->lamd_dot;
-  arg[8] = x;
-  arg[9] = &dt;
-  arg[10] = p->K1;
-  arg[11] = p->K2;
-  arg[12] = p->K3;
-  arg[13] = p->As1;
-  arg[14] = p->As2;
-  arg[15] = p->Ks1;
-  arg[16] = p->Ks2;
-  arg[17] = p->phi1;
-  arg[18] = p->phi2;
-  arg[19] = p->Kp_rc;
-  arg[20] = p->Kd_rc;
-  arg[21] = p->Kf_rc;
-  arg[22] = p->Ki_rc;
-  arg[23] = p->Kp_os;
-  arg[24] = p->Kd_os;
-  arg[25] = p->Kf_os;
-  arg[26] = p->Ki_os;
-  arg[27] = p->Kn_os;
-  arg[28] = p->M_imp;
-  arg[29] = p->D_imp;
-  arg[30] = p->K_imp;
+  arg[2] = model;
+  arg[3] = lam;
+  arg[4] = ref->z1d;
+  arg[5] = ref->z1d_dot;
+  arg[6] = ref->z1d_ddot;
+  arg[7] = ref->lamd;
+  arg[8] = ref->lamd_dot;
+  arg[9] = x;
+  arg[10] = &dt;
+  arg[11] = p->K1;
+  arg[12] = p->K2;
+  arg[13] = p->K3;
+  arg[14] = p->As1;
+  arg[15] = p->As2;
+  arg[16] = p->Ks1;
+  arg[17] = p->Ks2;
+  arg[18] = p->phi1;
+  arg[19] = p->phi2;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -560,43 +554,27 @@ static int law_vsc(const planar2_wall_params* p, const real* x, const real* q, c
 
 /* Raibert-Craig hybrid control: PD motion, PI force, Jacobian-transpose torques, c(q, q') compensation */
 static int law_rc(const planar2_wall_params* p, const real* x, const real* q, const real* qdot,
-                     const real* lam, const planar2_wall_ref* ref, real dt, real* u, real* x_next, real* sigma,
-                     real* F) {
-  const real* arg[planar2_wall_kern_rc_SZ_ARG];
-  real* res[planar2_wall_kern_rc_SZ_RES];
+                     const real* model, const real* lam, const planar2_wall_ref* ref, real dt, real* u,
+                     real* x_next, real* sigma, real* F) {
+  const real* arg[planar2_wall_kern_rc_SZ_ARG > planar2_wall_kern_rc_SZ_ARG ? planar2_wall_kern_rc_SZ_ARG : planar2_wall_kern_rc_SZ_ARG];
+  real* res[planar2_wall_kern_rc_SZ_RES > planar2_wall_kern_rc_SZ_RES ? planar2_wall_kern_rc_SZ_RES : planar2_wall_kern_rc_SZ_RES];
   real rcond = 0;
   int st;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = lam;
-  arg[3] = ref->z1d;
-  arg[4] = ref->z1d_dot;
-  arg[5] = ref->z1d_ddot;
-  arg[6] = ref->lamd;
-  arg[7] = ref->lamd_dot;
-  arg[8] = x;
-  arg[9] = &dt;
-  arg[10] = p->K1;
-  arg[11] = p->K2;
-  arg[12] = p->K3;
-  arg[13] = p->As1;
-  arg[14] = p->As2;
-  arg[15] = p->Ks1;
-  arg[16] = p->Ks2;
-  arg[17] = p->phi1;
-  arg[18] = p->phi2;
-  arg[19] = p->Kp_rc;
-  arg[20] = p->Kd_rc;
-  arg[21] = p->Kf_rc;
-  arg[22] = p->Ki_rc;
-  arg[23] = p->Kp_os;
-  arg[24] = p->Kd_os;
-  arg[25] = p->Kf_os;
-  arg[26] = p->Ki_os;
-  arg[27] = p->Kn_os;
-  arg[28] = p->M_imp;
-  arg[29] = p->D_imp;
-  arg[30] = p->K_imp;
+  arg[2] = model;
+  arg[3] = lam;
+  arg[4] = ref->z1d;
+  arg[5] = ref->z1d_dot;
+  arg[6] = ref->z1d_ddot;
+  arg[7] = ref->lamd;
+  arg[8] = ref->lamd_dot;
+  arg[9] = x;
+  arg[10] = &dt;
+  arg[11] = p->Kp_rc;
+  arg[12] = p->Kd_rc;
+  arg[13] = p->Kf_rc;
+  arg[14] = p->Ki_rc;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -611,43 +589,28 @@ static int law_rc(const planar2_wall_params* p, const real* x, const real* q, co
 
 /* Khatib operational-space hybrid control: decoupled PD motion, PI force, null-space damping */
 static int law_osc(const planar2_wall_params* p, const real* x, const real* q, const real* qdot,
-                     const real* lam, const planar2_wall_ref* ref, real dt, real* u, real* x_next, real* sigma,
-                     real* F) {
-  const real* arg[planar2_wall_kern_osc_SZ_ARG];
-  real* res[planar2_wall_kern_osc_SZ_RES];
+                     const real* model, const real* lam, const planar2_wall_ref* ref, real dt, real* u,
+                     real* x_next, real* sigma, real* F) {
+  const real* arg[planar2_wall_kern_osc_SZ_ARG > planar2_wall_kern_osc_SZ_ARG ? planar2_wall_kern_osc_SZ_ARG : planar2_wall_kern_osc_SZ_ARG];
+  real* res[planar2_wall_kern_osc_SZ_RES > planar2_wall_kern_osc_SZ_RES ? planar2_wall_kern_osc_SZ_RES : planar2_wall_kern_osc_SZ_RES];
   real rcond = 0;
   int st;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = lam;
-  arg[3] = ref->z1d;
-  arg[4] = ref->z1d_dot;
-  arg[5] = ref->z1d_ddot;
-  arg[6] = ref->lamd;
-  arg[7] = ref->lamd_dot;
-  arg[8] = x;
-  arg[9] = &dt;
-  arg[10] = p->K1;
-  arg[11] = p->K2;
-  arg[12] = p->K3;
-  arg[13] = p->As1;
-  arg[14] = p->As2;
-  arg[15] = p->Ks1;
-  arg[16] = p->Ks2;
-  arg[17] = p->phi1;
-  arg[18] = p->phi2;
-  arg[19] = p->Kp_rc;
-  arg[20] = p->Kd_rc;
-  arg[21] = p->Kf_rc;
-  arg[22] = p->Ki_rc;
-  arg[23] = p->Kp_os;
-  arg[24] = p->Kd_os;
-  arg[25] = p->Kf_os;
-  arg[26] = p->Ki_os;
-  arg[27] = p->Kn_os;
-  arg[28] = p->M_imp;
-  arg[29] = p->D_imp;
-  arg[30] = p->K_imp;
+  arg[2] = model;
+  arg[3] = lam;
+  arg[4] = ref->z1d;
+  arg[5] = ref->z1d_dot;
+  arg[6] = ref->z1d_ddot;
+  arg[7] = ref->lamd;
+  arg[8] = ref->lamd_dot;
+  arg[9] = x;
+  arg[10] = &dt;
+  arg[11] = p->Kp_os;
+  arg[12] = p->Kd_os;
+  arg[13] = p->Kf_os;
+  arg[14] = p->Ki_os;
+  arg[15] = p->Kn_os;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -662,43 +625,28 @@ static int law_osc(const planar2_wall_params* p, const real* x, const real* q, c
 
 /* impedance/admittance control: target mass-damper-spring, force through a set-point offset */
 static int law_imp(const planar2_wall_params* p, const real* x, const real* q, const real* qdot,
-                     const real* lam, const planar2_wall_ref* ref, real dt, real* u, real* x_next, real* sigma,
-                     real* F) {
-  const real* arg[planar2_wall_kern_imp_SZ_ARG];
-  real* res[planar2_wall_kern_imp_SZ_RES];
+                     const real* model, const real* lam, const planar2_wall_ref* ref, real dt, real* u,
+                     real* x_next, real* sigma, real* F) {
+  const real* arg[planar2_wall_kern_imp_SZ_ARG > planar2_wall_kern_imp_SZ_ARG ? planar2_wall_kern_imp_SZ_ARG : planar2_wall_kern_imp_SZ_ARG];
+  real* res[planar2_wall_kern_imp_SZ_RES > planar2_wall_kern_imp_SZ_RES ? planar2_wall_kern_imp_SZ_RES : planar2_wall_kern_imp_SZ_RES];
   real rcond = 0;
   int st;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = lam;
-  arg[3] = ref->z1d;
-  arg[4] = ref->z1d_dot;
-  arg[5] = ref->z1d_ddot;
-  arg[6] = ref->lamd;
-  arg[7] = ref->lamd_dot;
-  arg[8] = x;
-  arg[9] = &dt;
-  arg[10] = p->K1;
-  arg[11] = p->K2;
-  arg[12] = p->K3;
-  arg[13] = p->As1;
-  arg[14] = p->As2;
-  arg[15] = p->Ks1;
-  arg[16] = p->Ks2;
-  arg[17] = p->phi1;
-  arg[18] = p->phi2;
-  arg[19] = p->Kp_rc;
-  arg[20] = p->Kd_rc;
-  arg[21] = p->Kf_rc;
-  arg[22] = p->Ki_rc;
-  arg[23] = p->Kp_os;
-  arg[24] = p->Kd_os;
-  arg[25] = p->Kf_os;
-  arg[26] = p->Ki_os;
-  arg[27] = p->Kn_os;
-  arg[28] = p->M_imp;
-  arg[29] = p->D_imp;
-  arg[30] = p->K_imp;
+  arg[2] = model;
+  arg[3] = lam;
+  arg[4] = ref->z1d;
+  arg[5] = ref->z1d_dot;
+  arg[6] = ref->z1d_ddot;
+  arg[7] = ref->lamd;
+  arg[8] = ref->lamd_dot;
+  arg[9] = x;
+  arg[10] = &dt;
+  arg[11] = p->K1;
+  arg[12] = p->K2;
+  arg[13] = p->M_imp;
+  arg[14] = p->D_imp;
+  arg[15] = p->K_imp;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -712,15 +660,15 @@ static int law_imp(const planar2_wall_params* p, const real* x, const real* q, c
 }
 
 static int law_eval(int law, const planar2_wall_params* p, const real* x, const real* q, const real* qdot,
-                    const real* lam, const planar2_wall_ref* ref, real dt, real* u, real* x_next, real* sigma,
-                    real* F) {
+                    const real* model, const real* lam, const planar2_wall_ref* ref, real dt, real* u,
+                    real* x_next, real* sigma, real* F) {
   switch (law) {
-    case PLANAR2_WALL_LAW_CTC: return law_ctc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma, F);
-    case PLANAR2_WALL_LAW_CTC_DESIRED: return law_ctc_desired(p, x, q, qdot, lam, ref, dt, u, x_next, sigma, F);
-    case PLANAR2_WALL_LAW_VSC: return law_vsc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma, F);
-    case PLANAR2_WALL_LAW_RC: return law_rc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma, F);
-    case PLANAR2_WALL_LAW_OSC: return law_osc(p, x, q, qdot, lam, ref, dt, u, x_next, sigma, F);
-    case PLANAR2_WALL_LAW_IMP: return law_imp(p, x, q, qdot, lam, ref, dt, u, x_next, sigma, F);
+    case PLANAR2_WALL_LAW_CTC: return law_ctc(p, x, q, qdot, model, lam, ref, dt, u, x_next, sigma, F);
+    case PLANAR2_WALL_LAW_CTC_DESIRED: return law_ctc_desired(p, x, q, qdot, model, lam, ref, dt, u, x_next, sigma, F);
+    case PLANAR2_WALL_LAW_VSC: return law_vsc(p, x, q, qdot, model, lam, ref, dt, u, x_next, sigma, F);
+    case PLANAR2_WALL_LAW_RC: return law_rc(p, x, q, qdot, model, lam, ref, dt, u, x_next, sigma, F);
+    case PLANAR2_WALL_LAW_OSC: return law_osc(p, x, q, qdot, model, lam, ref, dt, u, x_next, sigma, F);
+    case PLANAR2_WALL_LAW_IMP: return law_imp(p, x, q, qdot, model, lam, ref, dt, u, x_next, sigma, F);
     default: return PLANAR2_WALL_ERR_LAW;
   }
 }
@@ -765,12 +713,13 @@ static int clip(real* u, const real* lim) {
 }
 
 /* The safe output after a contact loss: u = g(q) - safe_damping q', clipped at u_max. */
-static int safe_output(const planar2_wall_params* p, const real* q, const real* qdot, real* u) {
+static int safe_output(const planar2_wall_params* p, const real* q, const real* qdot, const real* model, real* u) {
   const real* arg[planar2_wall_kern_grav_SZ_ARG];
   real* res[planar2_wall_kern_grav_SZ_RES];
   real g[NQ];
   int st, i;
   arg[0] = q;
+  arg[1] = model;
   res[0] = g;
   st = call_grav(arg, res);
   if (st) return st;
@@ -783,16 +732,17 @@ static int safe_output(const planar2_wall_params* p, const real* q, const real* 
 
 /* u += the torque cancelling the surface friction mu_hat |lamd| (kernel fric). */
 static int friction_compensation(const planar2_wall_params* p, const real* q, const real* qdot,
-                                 const planar2_wall_ref* ref, real* u) {
+                                 const real* model, const planar2_wall_ref* ref, real* u) {
   const real* arg[planar2_wall_kern_fric_SZ_ARG];
   real* res[planar2_wall_kern_fric_SZ_RES];
   real tau[NQ];
   int st, i;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = ref->lamd;
-  arg[3] = p->mu_hat;
-  arg[4] = p->mu_slip_vel;
+  arg[2] = model;
+  arg[3] = ref->lamd;
+  arg[4] = p->mu_hat;
+  arg[5] = p->mu_slip_vel;
   res[0] = tau;
   st = call_fric(arg, res);
   if (st) return st;
@@ -802,7 +752,7 @@ static int friction_compensation(const planar2_wall_params* p, const real* q, co
 
 int planar2_wall_law_step(const planar2_wall_params* p, planar2_wall_state* s, const real* q, const real* qdot,
                 const real* lam, const planar2_wall_ref* ref, real dt, real* u, real* sigma) {
-  real u_[NQ], x_[NXMAX], sig_[NSIGMA + 1], lf[NLAM], F_[NLAM];
+  real u_[NQ], x_[NXMAX], sig_[NSIGMA + 1], lf[NLAM], F_[NLAM], model[NMODEL];
   real lost_time;
   int st, nx, i, flags, lost = 0, supervised = 0, high = 1, low = 0;
   if (!p || !s || !q || !qdot || !ref || !u) return PLANAR2_WALL_ERR_NULL;
@@ -815,9 +765,11 @@ int planar2_wall_law_step(const planar2_wall_params* p, planar2_wall_state* s, c
   if (!(dt > 0)) return PLANAR2_WALL_ERR_PERIOD;
   st = params_ok(p);
   if (st) return st;
+  st = model_eval(q, qdot, model);
+  if (st) return st;
   flags = s->flags & (PLANAR2_WALL_FLAG_CONTACT_LOST | PLANAR2_WALL_FLAG_CONTACT_ARMED);
   if (flags & PLANAR2_WALL_FLAG_CONTACT_LOST) {
-    st = safe_output(p, q, qdot, u_);
+    st = safe_output(p, q, qdot, model, u_);
     if (st) return st;
     memcpy(u, u_, sizeof u_);
     return PLANAR2_WALL_CONTACT_LOST;
@@ -828,11 +780,11 @@ int planar2_wall_law_step(const planar2_wall_params* p, planar2_wall_state* s, c
     lf[i] = !lam ? s->lam_f[i] : (p->lam_cutoff[i] > 0 ? s->lam_f[i] + w / (1 + w) * (lam[i] - s->lam_f[i]) : lam[i]);
   }
   for (i = 0; i < NSIGMA + 1; ++i) sig_[i] = 0;
-  st = law_eval(s->law, p, s->x, q, qdot, lam ? lf : 0, ref, dt, u_, x_, sig_, F_);
+  st = law_eval(s->law, p, s->x, q, qdot, model, lam ? lf : 0, ref, dt, u_, x_, sig_, F_);
   if (st) return st;
   /* 2. friction compensation */
   if (p->mu_hat[0] > 0) {
-    st = friction_compensation(p, q, qdot, ref, u_);
+    st = friction_compensation(p, q, qdot, model, ref, u_);
     if (st) return st;
   }
   /* 3. contact supervision */
@@ -858,7 +810,7 @@ int planar2_wall_law_step(const planar2_wall_params* p, planar2_wall_state* s, c
   for (i = 0; i < NLAM; ++i)
     if (p->lost_residual[i] > 0 && !(fabs(F_[i]) <= p->lost_residual[i])) lost = 1;
   if (lost) {
-    st = safe_output(p, q, qdot, u_);
+    st = safe_output(p, q, qdot, model, u_);
     if (st) return st;
     memcpy(u, u_, sizeof u_);
     for (i = 0; i < NLAM; ++i) s->lam_f[i] = lf[i];
@@ -885,15 +837,15 @@ int planar2_wall_law_step(const planar2_wall_params* p, planar2_wall_state* s, c
 int planar2_wall_ctc(const planar2_wall_params* p, const real* q, const real* qdot, const planar2_wall_ref* ref, real* u) {
   planar2_wall_state s;
   memset(&s, 0, sizeof s);
-  s.law = PLANAR2_WALL_LAW_CTC;  /* task file: control.ctc_feedforward */
+  s.law = 0;  /* law ctc (task file: control.ctc_feedforward = measured) */
   return planar2_wall_law_step(p, &s, q, qdot, 0, ref, 1, u, 0);
 }
 
 int planar2_wall_law_reset(int law, const planar2_wall_params* p, planar2_wall_state* s, const real* q,
                  const real* qdot, const real* lam, const real* sigma0) {
-  const real* arg[25];
+  const real* arg[14];
   real* res[1];
-  real x_[NXMAX], zero[NSIGMA];
+  real x_[NXMAX], zero[NSIGMA], model[NMODEL];
   int st = PLANAR2_WALL_OK, nx, i;
   if (!p || !s || !q || !qdot) return PLANAR2_WALL_ERR_NULL;
   nx = law_nx(law);
@@ -904,39 +856,85 @@ int planar2_wall_law_reset(int law, const planar2_wall_params* p, planar2_wall_s
   st = params_ok(p);
   if (st) return st;
   for (i = 0; i < NSIGMA; ++i) zero[i] = 0;
-  arg[0] = q;
-  arg[1] = qdot;
-  arg[2] = lam;
-  arg[3] = sigma0 ? sigma0 : zero;
-  arg[4] = p->K1;
-  arg[5] = p->K2;
-  arg[6] = p->K3;
-  arg[7] = p->As1;
-  arg[8] = p->As2;
-  arg[9] = p->Ks1;
-  arg[10] = p->Ks2;
-  arg[11] = p->phi1;
-  arg[12] = p->phi2;
-  arg[13] = p->Kp_rc;
-  arg[14] = p->Kd_rc;
-  arg[15] = p->Kf_rc;
-  arg[16] = p->Ki_rc;
-  arg[17] = p->Kp_os;
-  arg[18] = p->Kd_os;
-  arg[19] = p->Kf_os;
-  arg[20] = p->Ki_os;
-  arg[21] = p->Kn_os;
-  arg[22] = p->M_imp;
-  arg[23] = p->D_imp;
-  arg[24] = p->K_imp;
+  st = model_eval(q, qdot, model);
+  if (st) return st;
   res[0] = x_;
   switch (law) {
-    case PLANAR2_WALL_LAW_CTC: st = call_ctc_init(arg, res); break;
-    case PLANAR2_WALL_LAW_CTC_DESIRED: st = call_ctc_desired_init(arg, res); break;
-    case PLANAR2_WALL_LAW_VSC: st = call_vsc_init(arg, res); break;
-    case PLANAR2_WALL_LAW_RC: st = call_rc_init(arg, res); break;
-    case PLANAR2_WALL_LAW_OSC: st = call_osc_init(arg, res); break;
-    case PLANAR2_WALL_LAW_IMP: st = call_imp_init(arg, res); break;
+    case PLANAR2_WALL_LAW_CTC:
+      arg[0] = q;
+      arg[1] = qdot;
+      arg[2] = model;
+      arg[3] = lam;
+      arg[4] = sigma0 ? sigma0 : zero;
+      arg[5] = p->K1;
+      arg[6] = p->K2;
+      st = call_ctc_init(arg, res);
+      break;
+    case PLANAR2_WALL_LAW_CTC_DESIRED:
+      arg[0] = q;
+      arg[1] = qdot;
+      arg[2] = model;
+      arg[3] = lam;
+      arg[4] = sigma0 ? sigma0 : zero;
+      arg[5] = p->K1;
+      arg[6] = p->K2;
+      st = call_ctc_desired_init(arg, res);
+      break;
+    case PLANAR2_WALL_LAW_VSC:
+      arg[0] = q;
+      arg[1] = qdot;
+      arg[2] = model;
+      arg[3] = lam;
+      arg[4] = sigma0 ? sigma0 : zero;
+      arg[5] = p->K1;
+      arg[6] = p->K2;
+      arg[7] = p->K3;
+      arg[8] = p->As1;
+      arg[9] = p->As2;
+      arg[10] = p->Ks1;
+      arg[11] = p->Ks2;
+      arg[12] = p->phi1;
+      arg[13] = p->phi2;
+      st = call_vsc_init(arg, res);
+      break;
+    case PLANAR2_WALL_LAW_RC:
+      arg[0] = q;
+      arg[1] = qdot;
+      arg[2] = model;
+      arg[3] = lam;
+      arg[4] = sigma0 ? sigma0 : zero;
+      arg[5] = p->Kp_rc;
+      arg[6] = p->Kd_rc;
+      arg[7] = p->Kf_rc;
+      arg[8] = p->Ki_rc;
+      st = call_rc_init(arg, res);
+      break;
+    case PLANAR2_WALL_LAW_OSC:
+      arg[0] = q;
+      arg[1] = qdot;
+      arg[2] = model;
+      arg[3] = lam;
+      arg[4] = sigma0 ? sigma0 : zero;
+      arg[5] = p->Kp_os;
+      arg[6] = p->Kd_os;
+      arg[7] = p->Kf_os;
+      arg[8] = p->Ki_os;
+      arg[9] = p->Kn_os;
+      st = call_osc_init(arg, res);
+      break;
+    case PLANAR2_WALL_LAW_IMP:
+      arg[0] = q;
+      arg[1] = qdot;
+      arg[2] = model;
+      arg[3] = lam;
+      arg[4] = sigma0 ? sigma0 : zero;
+      arg[5] = p->K1;
+      arg[6] = p->K2;
+      arg[7] = p->M_imp;
+      arg[8] = p->D_imp;
+      arg[9] = p->K_imp;
+      st = call_imp_init(arg, res);
+      break;
     default: return PLANAR2_WALL_ERR_LAW;
   }
   if (st) return st;

@@ -38,6 +38,7 @@ extern "C" {
 #define casadi_f14 CASADI_PREFIX(f14)
 #define casadi_f15 CASADI_PREFIX(f15)
 #define casadi_f16 CASADI_PREFIX(f16)
+#define casadi_f17 CASADI_PREFIX(f17)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -53,6 +54,8 @@ extern "C" {
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
+#define casadi_s4 CASADI_PREFIX(s4)
+#define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_sign CASADI_PREFIX(sign)
 #define casadi_sq CASADI_PREFIX(sq)
 
@@ -101,12 +104,177 @@ int planar2_wall_kernels_casadi_int_size(void) { return (int) sizeof(casadi_int)
 int planar2_wall_kernels_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {2, 1, 1};
-static const casadi_int casadi_s1[3] = {1, 1, 1};
-static const casadi_int casadi_s2[3] = {0, 1, 1};
-static const casadi_int casadi_s3[3] = {3, 1, 1};
+static const casadi_int casadi_s1[3] = {15, 1, 1};
+static const casadi_int casadi_s2[3] = {1, 1, 1};
+static const casadi_int casadi_s3[3] = {0, 1, 1};
+static const casadi_int casadi_s4[3] = {4, 1, 1};
+static const casadi_int casadi_s5[3] = {3, 1, 1};
 
-/* planar2_wall_kern_ctc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[0],x_next[0],sigma[0],rcond,F) */
+/* planar2_wall_kern_model:(q[2],qdot[2])->(model[15]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
+  casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
+  casadi_real a0024, a0025, a0026, a0027, a0028, a0029, a0030, a0031, a0032, a0033, a0034, a0035;
+  casadi_real a0036, a0037, a0038, a0039, a0040, a0041, a0042, a0043, a0044, a0045, a0046, a0047;
+  casadi_real a0048, a0049, a0050, a0051, a0052, a0053, a0054, a0055;
+  a0000=arg[0]? arg[0][0] : 0;
+  a0001=arg[0]? arg[0][1] : 0;
+  a0002=0.;
+  a0003=1.;
+  a0004=2.;
+  a0005=arg[1]? arg[1][0] : 0;
+  a0006=arg[1]? arg[1][1] : 0;
+  a0007=9.8100000000000005e+00;
+  a0008=5.0000000000000000e-01;
+  a0009=cos(a0000);
+  a0010=cos(a0001);
+  a0011=sin(a0000);
+  a0012=sin(a0001);
+  a0013=casadi_sq(a0005);
+  a0014=(a0005+a0006);
+  a0015=(a0008*a0014);
+  a0016=(a0014*a0015);
+  res[0][13]=a0016;
+  a0017=(a0009*a0010);
+  res[0][0]=a0009;
+  a0018=(a0011*a0012);
+  a0019=(a0011*a0010);
+  a0020=(a0009*a0012);
+  a0021=(a0007*a0011);
+  res[0][1]=a0010;
+  res[0][2]=a0011;
+  res[0][3]=a0012;
+  a0022=(a0017-a0018);
+  a0023=(a0019+a0020);
+  a0024=(a0020+a0019);
+  a0025=(a0021-a0013);
+  a0026=(a0009+a0022);
+  res[0][4]=a0022;
+  a0027=(a0011+a0023);
+  res[0][6]=a0024;
+  a0028=(a0012*a0025);
+  a0029=(a0010*a0025);
+  a0030=casadi_sq(a0026);
+  a0031=casadi_fabs(a0026);
+  a0032=casadi_sq(a0027);
+  a0033=(2.*a0031);
+  a0034=(a0002<=a0026);
+  a0035=(a0027*a0024);
+  res[0][5]=a0027;
+  res[0][11]=a0028;
+  res[0][12]=a0029;
+  a0036=(a0030+a0032);
+  a0037=(2.*a0034);
+  a0038=sqrt(a0036);
+  a0039=(2.*a0036);
+  a0040=(a0037-a0003);
+  a0041=(a0038*a0033);
+  a0042=(a0040*a0038);
+  a0043=(a0039+a0041);
+  a0044=(a0026+a0042);
+  a0045=casadi_fabs(a0042);
+  res[0][8]=a0042;
+  a0046=(a0004/a0043);
+  a0047=(a0044*a0022);
+  a0048=(a0035+a0047);
+  a0049=(a0046*a0048);
+  res[0][7]=a0046;
+  a0050=(a0049*a0027);
+  res[0][9]=a0049;
+  a0051=(a0024-a0050);
+  a0052=casadi_fabs(a0051);
+  res[0][10]=a0051;
+  a0053=casadi_fmin(a0045,a0052);
+  a0054=casadi_fmax(a0045,a0052);
+  a0055=(a0053/a0054);
+  res[0][14]=a0055;
+  return 0;
+}
+
+int planar2_wall_kern_model(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f0(arg, res, iw, w, mem);
+}
+
+int planar2_wall_kern_model_checkout(void) {
+  return 0;
+}
+
+void planar2_wall_kern_model_release(int mem) {
+  (void)mem;
+}
+
+void planar2_wall_kern_model_incref(void) {
+}
+
+void planar2_wall_kern_model_decref(void) {
+}
+
+casadi_int planar2_wall_kern_model_n_in(void) { return 2;}
+
+casadi_int planar2_wall_kern_model_n_out(void) { return 1;}
+
+casadi_real planar2_wall_kern_model_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_model_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_model_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "model";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_model_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_model_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar2_wall_kern_model_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar2_wall_kern_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar2_wall_kern_ctc:(q[2],qdot[2],model[15],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2)->(u[2],xdot[0],x_next[0],sigma[0],rcond,F) */
+static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
   casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
@@ -115,146 +283,108 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a0048, a0049, a0050, a0051, a0052, a0053, a0054, a0055, a0056, a0057, a0058, a0059;
   casadi_real a0060, a0061, a0062, a0063, a0064, a0065, a0066, a0067, a0068, a0069, a0070, a0071;
   casadi_real a0072, a0073, a0074, a0075, a0076, a0077, a0078, a0079, a0080, a0081, a0082, a0083;
-  casadi_real a0084, a0085, a0086, a0087, a0088, a0089, a0090, a0091, a0092, a0093, a0094, a0095;
-  casadi_real a0096, a0097, a0098, a0099, a0100, a0101, a0102, a0103, a0104, a0105, a0106, a0107;
-  casadi_real a0108, a0109, a0110, a0111, a0112, a0113, a0114, a0115, a0116, a0117, a0118, a0119;
-  casadi_real a0120, a0121, a0122, a0123, a0124, a0125, a0126;
-  a0000=arg[0]? arg[0][0] : 0;
-  a0001=arg[0]? arg[0][1] : 0;
+  casadi_real a0084, a0085, a0086, a0087, a0088, a0089, a0090, a0091;
+  a0000=arg[2][0];
+  a0001=arg[2][4];
   a0002=arg[1]? arg[1][0] : 0;
   a0003=arg[1]? arg[1][1] : 0;
-  a0004=arg[4]? arg[4][0] : 0;
-  a0005=arg[10]? arg[10][0] : 0;
-  a0006=arg[3]? arg[3][0] : 0;
-  a0007=0.;
-  a0008=arg[11]? arg[11][0] : 0;
-  a0009=arg[5]? arg[5][0] : 0;
-  a0010=cos(a0000);
-  a0011=cos(a0001);
-  a0012=sin(a0000);
-  a0013=sin(a0001);
-  a0014=(a0002+a0003);
-  a0015=1.;
-  a0016=2.;
-  a0017=-1.;
-  a0018=9.8100000000000005e+00;
-  a0019=casadi_sq(a0002);
-  a0020=(a0002+a0014);
-  a0021=5.0000000000000000e-01;
-  a0022=(a0021*a0014);
-  a0023=3.3333333333333331e-01;
-  a0024=4.9050000000000002e+00;
-  a0025=arg[6]? arg[6][0] : 0;
-  a0026=1.2000000000000000e+00;
-  a0027=(a0014*a0022);
-  a0028=(a0010*a0011);
-  a0029=(a0018*a0010);
-  a0030=(a0012*a0013);
-  a0031=(a0012*a0011);
-  a0032=(a0010*a0013);
-  a0033=(a0018*a0012);
-  a0034=(a0024*a0010);
-  a0035=(a0028-a0030);
-  a0036=(a0031+a0032);
-  a0037=(a0032+a0031);
-  a0038=(a0033-a0019);
-  a0039=(a0010+a0035);
-  a0040=(a0035*a0003);
-  a0041=(a0012+a0036);
-  a0042=(a0037*a0003);
-  a0043=(a0013*a0038);
-  a0044=(a0011*a0038);
-  a0045=casadi_sq(a0039);
-  a0046=(a0039*a0002);
-  a0047=casadi_sq(a0041);
-  a0048=casadi_fabs(a0039);
-  a0049=(2.*a0048);
-  a0050=(a0007<=a0039);
-  a0051=(a0041*a0002);
-  a0052=(a0041-a0006);
-  a0053=(a0046+a0040);
-  a0054=(a0020*a0042);
-  a0055=(a0045+a0047);
-  a0056=(2.*a0050);
-  a0057=(a0008*a0052);
-  a0058=(a0002*a0046);
-  a0059=(a0053-a0004);
-  a0060=(a0002*a0051);
-  a0061=sqrt(a0055);
-  a0062=(2.*a0055);
-  a0063=(a0056-a0015);
-  a0064=(a0020*a0040);
-  a0065=(a0005*a0059);
-  a0066=(a0041*a0037);
-  a0067=(a0060+a0054);
-  a0068=(a0041*a0025);
-  a0069=(a0037*a0025);
-  a0070=(a0039-a0026);
-  a0071=(a0058+a0064);
-  a0072=(a0009-a0065);
-  a0073=(-a0070);
-  a0074=(a0041*a0071);
-  a0075=(a0072-a0057);
-  if (res[5]!=0) res[5][0]=a0073;
-  a0076=(a0075+a0067);
-  a0077=(a0061*a0049);
-  a0078=(a0063*a0061);
-  a0079=(a0062+a0077);
-  a0080=(a0039+a0078);
-  a0081=(a0017/a0078);
-  a0082=casadi_fabs(a0078);
-  a0083=(a0016/a0079);
-  a0084=(a0080*a0076);
-  a0085=(a0080*a0035);
-  a0086=(a0084-a0074);
-  a0087=(a0066+a0085);
-  a0088=(a0083*a0086);
-  a0089=(a0083*a0087);
-  a0090=(a0088*a0041);
-  a0091=(a0089*a0041);
-  a0092=(a0089*a0080);
-  a0093=(a0088*a0080);
-  a0094=(a0071+a0090);
-  a0095=(a0037-a0091);
-  a0096=(a0035-a0092);
-  a0097=(a0076-a0093);
-  a0098=(a0094/a0095);
-  a0099=casadi_fabs(a0095);
-  a0100=casadi_fmin(a0082,a0099);
-  a0101=casadi_fmax(a0082,a0099);
-  a0102=(a0100/a0101);
-  a0103=(a0096*a0098);
-  a0104=(a0097+a0103);
-  if (res[4]!=0) res[4][0]=a0102;
-  a0105=(a0104*a0081);
-  a0106=(a0029+a0105);
-  a0107=(a0105-a0098);
-  a0108=(a0023*a0105);
-  a0109=(a0011*a0106);
-  a0110=(a0013*a0106);
-  a0111=(a0021*a0107);
-  a0112=(a0023*a0107);
-  a0113=(a0108+a0034);
-  a0114=(a0109-a0043);
-  a0115=(a0044+a0110);
-  a0116=(a0115-a0027);
-  a0117=(a0114+a0111);
-  a0118=(a0021*a0114);
-  a0119=(a0013*a0116);
-  a0120=(a0011*a0117);
-  a0121=(a0112+a0118);
-  a0122=(a0119+a0120);
-  a0123=(a0121-a0069);
-  a0124=(a0121+a0122);
-  if (res[0]!=0) res[0][1]=a0123;
-  a0125=(a0113+a0124);
-  a0126=(a0125-a0068);
-  if (res[0]!=0) res[0][0]=a0126;
+  a0004=arg[5]? arg[5][0] : 0;
+  a0005=arg[2][5];
+  a0006=arg[2][6];
+  a0007=arg[11]? arg[11][0] : 0;
+  a0008=arg[4]? arg[4][0] : 0;
+  a0009=arg[12]? arg[12][0] : 0;
+  a0010=(a0000+a0001);
+  a0011=arg[6]? arg[6][0] : 0;
+  a0012=(a0001*a0003);
+  a0013=(a0002+a0003);
+  a0014=(a0005*a0002);
+  a0015=arg[2][8];
+  a0016=(a0010*a0002);
+  a0017=(a0006*a0003);
+  a0018=(a0005-a0008);
+  a0019=(a0002+a0013);
+  a0020=arg[2][7];
+  a0021=arg[2][10];
+  a0022=(a0002*a0014);
+  a0023=arg[2][9];
+  a0024=(a0016+a0012);
+  a0025=(a0009*a0018);
+  a0026=(a0019*a0017);
+  a0027=(a0002*a0016);
+  a0028=(a0019*a0012);
+  a0029=(a0010+a0015);
+  a0030=(a0024-a0004);
+  a0031=-1.;
+  a0032=(a0031/a0015);
+  a0033=9.8100000000000005e+00;
+  a0034=(a0022+a0026);
+  a0035=(a0023*a0029);
+  a0036=(a0007*a0030);
+  a0037=(a0027+a0028);
+  a0038=(a0033*a0000);
+  a0039=arg[2][1];
+  a0040=arg[2][3];
+  a0041=arg[2][11];
+  a0042=(a0005*a0037);
+  a0043=(a0001-a0035);
+  a0044=(a0011-a0036);
+  a0045=arg[2][12];
+  a0046=arg[2][13];
+  a0047=5.0000000000000000e-01;
+  a0048=3.3333333333333331e-01;
+  a0049=4.9050000000000002e+00;
+  a0050=(a0044-a0025);
+  a0051=(a0049*a0000);
+  a0052=arg[7]? arg[7][0] : 0;
+  a0053=1.2000000000000000e+00;
+  a0054=(a0010-a0053);
+  a0055=arg[2][14];
+  a0056=(a0050+a0034);
+  a0057=(-a0054);
+  a0058=(a0029*a0056);
+  a0059=(a0005*a0052);
+  a0060=(a0006*a0052);
+  if (res[4]!=0) res[4][0]=a0055;
+  if (res[5]!=0) res[5][0]=a0057;
+  a0061=(a0058-a0042);
+  a0062=(a0020*a0061);
+  a0063=(a0062*a0005);
+  a0064=(a0062*a0029);
+  a0065=(a0037+a0063);
+  a0066=(a0056-a0064);
+  a0067=(a0065/a0021);
+  a0068=(a0043*a0067);
+  a0069=(a0066+a0068);
+  a0070=(a0069*a0032);
+  a0071=(a0038+a0070);
+  a0072=(a0070-a0067);
+  a0073=(a0048*a0070);
+  a0074=(a0039*a0071);
+  a0075=(a0040*a0071);
+  a0076=(a0047*a0072);
+  a0077=(a0048*a0072);
+  a0078=(a0073+a0051);
+  a0079=(a0074-a0041);
+  a0080=(a0045+a0075);
+  a0081=(a0080-a0046);
+  a0082=(a0079+a0076);
+  a0083=(a0047*a0079);
+  a0084=(a0040*a0081);
+  a0085=(a0039*a0082);
+  a0086=(a0077+a0083);
+  a0087=(a0084+a0085);
+  a0088=(a0086-a0060);
+  a0089=(a0086+a0087);
+  if (res[0]!=0) res[0][1]=a0088;
+  a0090=(a0078+a0089);
+  a0091=(a0090-a0059);
+  if (res[0]!=0) res[0][0]=a0091;
   return 0;
 }
 
 int planar2_wall_kern_ctc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f0(arg, res, iw, w, mem);
+  return casadi_f1(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_ctc_checkout(void) {
@@ -271,7 +401,7 @@ void planar2_wall_kern_ctc_incref(void) {
 void planar2_wall_kern_ctc_decref(void) {
 }
 
-casadi_int planar2_wall_kern_ctc_n_in(void) { return 31;}
+casadi_int planar2_wall_kern_ctc_n_in(void) { return 13;}
 
 casadi_int planar2_wall_kern_ctc_n_out(void) { return 6;}
 
@@ -287,35 +417,17 @@ const char* planar2_wall_kern_ctc_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "lam";
-    case 3: return "z1d";
-    case 4: return "z1d_dot";
-    case 5: return "z1d_ddot";
-    case 6: return "lamd";
-    case 7: return "lamd_dot";
-    case 8: return "x";
-    case 9: return "dt";
-    case 10: return "K1";
-    case 11: return "K2";
-    case 12: return "K3";
-    case 13: return "As1";
-    case 14: return "As2";
-    case 15: return "Ks1";
-    case 16: return "Ks2";
-    case 17: return "phi1";
-    case 18: return "phi2";
-    case 19: return "Kp_rc";
-    case 20: return "Kd_rc";
-    case 21: return "Kf_rc";
-    case 22: return "Ki_rc";
-    case 23: return "Kp_os";
-    case 24: return "Kd_os";
-    case 25: return "Kf_os";
-    case 26: return "Ki_os";
-    case 27: return "Kn_os";
-    case 28: return "M_imp";
-    case 29: return "D_imp";
-    case 30: return "K_imp";
+    case 2: return "model";
+    case 3: return "lam";
+    case 4: return "z1d";
+    case 5: return "z1d_dot";
+    case 6: return "z1d_ddot";
+    case 7: return "lamd";
+    case 8: return "lamd_dot";
+    case 9: return "x";
+    case 10: return "dt";
+    case 11: return "K1";
+    case 12: return "K2";
     default: return 0;
   }
 }
@@ -339,34 +451,16 @@ const casadi_int* planar2_wall_kern_ctc_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s1;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
-    case 6: return casadi_s1;
-    case 7: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
+    case 6: return casadi_s2;
+    case 7: return casadi_s2;
     case 8: return casadi_s2;
-    case 9: return casadi_s1;
-    case 10: return casadi_s1;
-    case 11: return casadi_s1;
-    case 12: return casadi_s1;
-    case 13: return casadi_s1;
-    case 14: return casadi_s1;
-    case 15: return casadi_s1;
-    case 16: return casadi_s1;
-    case 17: return casadi_s1;
-    case 18: return casadi_s1;
-    case 19: return casadi_s1;
-    case 20: return casadi_s1;
-    case 21: return casadi_s1;
-    case 22: return casadi_s1;
-    case 23: return casadi_s1;
-    case 24: return casadi_s1;
-    case 25: return casadi_s1;
-    case 26: return casadi_s1;
-    case 27: return casadi_s1;
-    case 28: return casadi_s1;
-    case 29: return casadi_s1;
-    case 30: return casadi_s1;
+    case 9: return casadi_s3;
+    case 10: return casadi_s2;
+    case 11: return casadi_s2;
+    case 12: return casadi_s2;
     default: return 0;
   }
 }
@@ -375,18 +469,18 @@ const casadi_int* planar2_wall_kern_ctc_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s2;
-    case 2: return casadi_s2;
-    case 3: return casadi_s2;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
+    case 1: return casadi_s3;
+    case 2: return casadi_s3;
+    case 3: return casadi_s3;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_ctc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 31;
+  if (sz_arg) *sz_arg = 13;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -395,21 +489,21 @@ int planar2_wall_kern_ctc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 
 int planar2_wall_kern_ctc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_ctc_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(x0[0]) */
-static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_ctc_init:(q[2],qdot[2],model[15],lam,sigma0[2],K1,K2)->(x0[0]) */
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
 }
 
 int planar2_wall_kern_ctc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f1(arg, res, iw, w, mem);
+  return casadi_f2(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_ctc_init_checkout(void) {
@@ -426,7 +520,7 @@ void planar2_wall_kern_ctc_init_incref(void) {
 void planar2_wall_kern_ctc_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_ctc_init_n_in(void) { return 25;}
+casadi_int planar2_wall_kern_ctc_init_n_in(void) { return 7;}
 
 casadi_int planar2_wall_kern_ctc_init_n_out(void) { return 1;}
 
@@ -442,29 +536,11 @@ const char* planar2_wall_kern_ctc_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "lam";
-    case 3: return "sigma0";
-    case 4: return "K1";
-    case 5: return "K2";
-    case 6: return "K3";
-    case 7: return "As1";
-    case 8: return "As2";
-    case 9: return "Ks1";
-    case 10: return "Ks2";
-    case 11: return "phi1";
-    case 12: return "phi2";
-    case 13: return "Kp_rc";
-    case 14: return "Kd_rc";
-    case 15: return "Kf_rc";
-    case 16: return "Ki_rc";
-    case 17: return "Kp_os";
-    case 18: return "Kd_os";
-    case 19: return "Kf_os";
-    case 20: return "Ki_os";
-    case 21: return "Kn_os";
-    case 22: return "M_imp";
-    case 23: return "D_imp";
-    case 24: return "K_imp";
+    case 2: return "model";
+    case 3: return "lam";
+    case 4: return "sigma0";
+    case 5: return "K1";
+    case 6: return "K2";
     default: return 0;
   }
 }
@@ -483,28 +559,10 @@ const casadi_int* planar2_wall_kern_ctc_init_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s0;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
-    case 6: return casadi_s1;
-    case 7: return casadi_s1;
-    case 8: return casadi_s1;
-    case 9: return casadi_s1;
-    case 10: return casadi_s1;
-    case 11: return casadi_s1;
-    case 12: return casadi_s1;
-    case 13: return casadi_s1;
-    case 14: return casadi_s1;
-    case 15: return casadi_s1;
-    case 16: return casadi_s1;
-    case 17: return casadi_s1;
-    case 18: return casadi_s1;
-    case 19: return casadi_s1;
-    case 20: return casadi_s1;
-    case 21: return casadi_s1;
-    case 22: return casadi_s1;
-    case 23: return casadi_s1;
-    case 24: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s0;
+    case 5: return casadi_s2;
+    case 6: return casadi_s2;
     default: return 0;
   }
 }
@@ -512,14 +570,14 @@ const casadi_int* planar2_wall_kern_ctc_init_sparsity_in(casadi_int i) {
 const casadi_int* planar2_wall_kern_ctc_init_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
+    case 0: return casadi_s3;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_ctc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 25;
+  if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -528,15 +586,15 @@ int planar2_wall_kern_ctc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casa
 
 int planar2_wall_kern_ctc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_ctc_desired:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[0],x_next[0],sigma[0],rcond,F) */
-static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_ctc_desired:(q[2],qdot[2],model[15],base[4],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2)->(u[2],xdot[0],x_next[0],sigma[0],rcond,F) */
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
   casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
@@ -544,200 +602,98 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a0036, a0037, a0038, a0039, a0040, a0041, a0042, a0043, a0044, a0045, a0046, a0047;
   casadi_real a0048, a0049, a0050, a0051, a0052, a0053, a0054, a0055, a0056, a0057, a0058, a0059;
   casadi_real a0060, a0061, a0062, a0063, a0064, a0065, a0066, a0067, a0068, a0069, a0070, a0071;
-  casadi_real a0072, a0073, a0074, a0075, a0076, a0077, a0078, a0079, a0080, a0081, a0082, a0083;
-  casadi_real a0084, a0085, a0086, a0087, a0088, a0089, a0090, a0091, a0092, a0093, a0094, a0095;
-  casadi_real a0096, a0097, a0098, a0099, a0100, a0101, a0102, a0103, a0104, a0105, a0106, a0107;
-  casadi_real a0108, a0109, a0110, a0111, a0112, a0113, a0114, a0115, a0116, a0117, a0118, a0119;
-  casadi_real a0120, a0121, a0122, a0123, a0124, a0125, a0126, a0127, a0128, a0129, a0130, a0131;
-  casadi_real a0132, a0133, a0134, a0135, a0136, a0137, a0138, a0139, a0140, a0141, a0142, a0143;
-  casadi_real a0144, a0145, a0146, a0147, a0148, a0149, a0150, a0151, a0152, a0153, a0154, a0155;
-  casadi_real a0156, a0157, a0158, a0159, a0160, a0161, a0162, a0163, a0164, a0165, a0166, a0167;
-  casadi_real a0168, a0169, a0170, a0171, a0172, a0173, a0174, a0175;
-  a0000=arg[0]? arg[0][0] : 0;
-  a0001=arg[0]? arg[0][1] : 0;
-  a0002=arg[1]? arg[1][0] : 0;
-  a0003=arg[1]? arg[1][1] : 0;
-  a0004=arg[4]? arg[4][0] : 0;
-  a0005=arg[10]? arg[10][0] : 0;
-  a0006=arg[3]? arg[3][0] : 0;
-  a0007=0.;
-  a0008=arg[11]? arg[11][0] : 0;
-  a0009=5.0000000000000000e-01;
-  a0010=cos(a0000);
-  a0011=cos(a0001);
-  a0012=sin(a0000);
-  a0013=sin(a0001);
-  a0014=(a0002+a0003);
-  a0015=arg[5]? arg[5][0] : 0;
-  a0016=3.3333333333333331e-01;
-  a0017=1.;
-  a0018=2.;
-  a0019=-1.;
-  a0020=(a0002+a0014);
-  a0021=9.8100000000000005e+00;
-  a0022=casadi_sq(a0002);
-  a0023=(a0009*a0014);
-  a0024=4.9050000000000002e+00;
-  a0025=arg[6]? arg[6][0] : 0;
-  a0026=1.2000000000000000e+00;
-  a0027=(a0014*a0023);
-  a0028=(a0010*a0011);
-  a0029=(a0009*a0011);
-  a0030=(a0012*a0013);
-  a0031=(a0012*a0011);
-  a0032=(a0010*a0013);
-  a0033=(a0010*a0002);
-  a0034=(a0013*a0003);
-  a0035=(a0011*a0003);
-  a0036=(a0016+a0029);
-  a0037=(a0012*a0002);
-  a0038=(a0028-a0030);
-  a0039=(a0021*a0010);
-  a0040=(a0031+a0032);
-  a0041=(a0032+a0031);
-  a0042=(a0036+a0029);
-  a0043=(a0011*a0033);
-  a0044=(a0010+a0038);
-  a0045=(a0038*a0003);
-  a0046=(a0012+a0040);
-  a0047=(a0041*a0003);
-  a0048=(a0042-a0019);
-  a0049=(a0012*a0034);
-  a0050=casadi_sq(a0044);
-  a0051=(a0044*a0002);
-  a0052=casadi_sq(a0046);
-  a0053=casadi_fabs(a0044);
-  a0054=(2.*a0053);
-  a0055=(a0007<=a0044);
-  a0056=(a0046*a0002);
-  a0057=(a0046-a0006);
-  a0058=(a0051+a0045);
-  a0059=(a0020*a0047);
-  a0060=(a0050+a0052);
-  a0061=(2.*a0055);
-  a0062=(a0008*a0057);
-  a0063=(a0002*a0051);
-  a0064=(a0058-a0004);
-  a0065=(a0002*a0056);
-  a0066=sqrt(a0060);
-  a0067=(2.*a0060);
-  a0068=(a0061-a0017);
-  a0069=(a0020*a0045);
-  a0070=(a0005*a0064);
-  a0071=(a0016+a0048);
-  a0072=(a0065+a0059);
-  a0073=(a0046*a0041);
-  a0074=(a0010*a0035);
-  a0075=(a0013*a0037);
-  a0076=(a0063+a0069);
-  a0077=(a0036/a0071);
-  a0078=(a0015-a0070);
-  a0079=(a0046/a0071);
-  a0080=(a0043-a0049);
-  a0081=(a0021*a0012);
-  a0082=(a0046*a0076);
-  a0083=(a0074-a0075);
-  a0084=(a0078-a0062);
-  a0085=(a0024*a0010);
-  a0086=(a0046*a0025);
-  a0087=(a0041*a0025);
-  a0088=(a0080+a0083);
-  a0089=(a0083+a0080);
-  a0090=(a0084+a0072);
-  a0091=(a0081-a0022);
-  a0092=(a0044-a0026);
-  a0093=(a0033+a0088);
-  a0094=(a0013*a0091);
-  a0095=(a0011*a0091);
-  a0096=(-a0092);
-  a0097=(a0066*a0054);
-  a0098=(a0068*a0066);
-  a0099=casadi_sq(a0077);
-  a0100=(a0077*a0046);
-  if (res[5]!=0) res[5][0]=a0096;
-  a0101=(a0067+a0097);
-  a0102=(a0044+a0098);
-  a0103=(a0099*a0071);
-  a0104=(a0041-a0100);
-  a0105=(a0019/a0098);
-  a0106=casadi_fabs(a0098);
-  a0107=(a0018/a0101);
-  a0108=(a0102*a0090);
-  a0109=(a0102*a0038);
-  a0110=(a0102*a0004);
-  a0111=(a0016-a0103);
-  a0112=(a0108-a0082);
-  a0113=(a0073+a0109);
-  a0114=(a0104/a0111);
-  a0115=(a0107*a0112);
-  a0116=(a0107*a0113);
-  a0117=(a0107*a0110);
-  a0118=(a0115*a0046);
-  a0119=(a0116*a0046);
-  a0120=(a0117*a0046);
-  a0121=(a0116*a0102);
-  a0122=(a0115*a0102);
-  a0123=(a0117*a0102);
-  a0124=(a0077*a0114);
-  a0125=(a0041*a0114);
-  a0126=(a0076+a0118);
-  a0127=(a0041-a0119);
-  a0128=(a0038-a0121);
-  a0129=(a0090-a0122);
-  a0130=(a0004-a0123);
-  a0131=(a0126/a0127);
-  a0132=(a0120/a0127);
-  a0133=(a0079-a0124);
-  a0134=casadi_fabs(a0127);
-  a0135=casadi_fmin(a0106,a0134);
-  a0136=casadi_fmax(a0106,a0134);
-  a0137=(a0046*a0133);
-  a0138=(a0135/a0136);
-  a0139=(a0137+a0125);
-  a0140=(a0128*a0131);
-  a0141=(a0128*a0132);
-  a0142=(a0132*a0089);
-  a0143=(a0129+a0140);
-  a0144=(a0130+a0141);
-  if (res[4]!=0) res[4][0]=a0138;
-  a0145=(a0143*a0105);
-  a0146=(a0144*a0105);
-  a0147=(a0039+a0145);
-  a0148=(a0146*a0093);
-  a0149=(a0145-a0131);
-  a0150=(a0016*a0145);
-  a0151=(a0011*a0147);
-  a0152=(a0013*a0147);
-  a0153=(a0148-a0142);
-  a0154=(a0009*a0149);
-  a0155=(a0016*a0149);
-  a0156=(a0150+a0085);
-  a0157=(a0151-a0094);
-  a0158=(a0095+a0152);
-  a0159=(a0076-a0153);
-  a0160=(a0158-a0027);
-  a0161=(a0157+a0154);
-  a0162=(a0159/a0139);
-  a0163=(a0009*a0157);
-  a0164=(a0013*a0160);
-  a0165=(a0011*a0161);
-  a0166=(a0155+a0163);
-  a0167=(a0164+a0165);
-  a0168=(a0166-a0087);
-  a0169=(a0166+a0167);
-  a0170=(a0156+a0169);
-  a0171=(a0046*a0162);
-  a0172=(a0041*a0162);
-  a0173=(a0170-a0086);
-  a0174=(a0173+a0171);
-  a0175=(a0168+a0172);
-  if (res[0]!=0) res[0][0]=a0174;
-  if (res[0]!=0) res[0][1]=a0175;
+  casadi_real a0072, a0073, a0074, a0075, a0076, a0077, a0078, a0079, a0080, a0081;
+  a0000=arg[2][1];
+  a0001=5.0000000000000000e-01;
+  a0002=3.3333333333333331e-01;
+  a0003=-1.;
+  a0004=arg[2][0];
+  a0005=arg[2][4];
+  a0006=arg[2][8];
+  a0007=arg[6]? arg[6][0] : 0;
+  a0008=arg[2][7];
+  a0009=arg[2][5];
+  a0010=(a0001*a0000);
+  a0011=arg[2][10];
+  a0012=arg[2][6];
+  a0013=arg[2][9];
+  a0014=(a0004+a0005);
+  a0015=arg[1]? arg[1][0] : 0;
+  a0016=arg[1]? arg[1][1] : 0;
+  a0017=arg[2][2];
+  a0018=(a0002+a0010);
+  a0019=arg[2][3];
+  a0020=(a0014+a0006);
+  a0021=(a0003/a0006);
+  a0022=arg[3]? arg[3][0] : 0;
+  a0023=arg[3]? arg[3][1] : 0;
+  a0024=(a0018+a0010);
+  a0025=(a0004*a0015);
+  a0026=(a0020*a0007);
+  a0027=(a0013*a0020);
+  a0028=(a0019*a0016);
+  a0029=(a0000*a0016);
+  a0030=(a0024-a0003);
+  a0031=(a0017*a0015);
+  a0032=(a0000*a0025);
+  a0033=(a0015+a0016);
+  a0034=(a0008*a0026);
+  a0035=(a0005-a0027);
+  a0036=(a0002+a0030);
+  a0037=(a0017*a0028);
+  a0038=(a0004*a0029);
+  a0039=(a0019*a0031);
+  a0040=(a0014*a0015);
+  a0041=(a0005*a0016);
+  a0042=(a0018/a0036);
+  a0043=(a0034*a0009);
+  a0044=(a0034*a0020);
+  a0045=(a0009/a0036);
+  a0046=(a0032-a0037);
+  a0047=(a0038-a0039);
+  a0048=(a0015+a0033);
+  a0049=(a0015*a0040);
+  a0050=(a0043/a0011);
+  a0051=arg[2][14];
+  a0052=(a0007-a0044);
+  a0053=(a0046+a0047);
+  a0054=(a0047+a0046);
+  a0055=(a0048*a0041);
+  a0056=arg[3]? arg[3][3] : 0;
+  a0057=(a0025+a0053);
+  a0058=(a0049+a0055);
+  if (res[4]!=0) res[4][0]=a0051;
+  if (res[5]!=0) res[5][0]=a0056;
+  a0059=casadi_sq(a0042);
+  a0060=(a0042*a0009);
+  a0061=(a0059*a0036);
+  a0062=(a0012-a0060);
+  a0063=(a0035*a0050);
+  a0064=(a0050*a0054);
+  a0065=(a0002-a0061);
+  a0066=(a0052+a0063);
+  a0067=(a0062/a0065);
+  a0068=(a0066*a0021);
+  a0069=(a0068*a0057);
+  a0070=(a0069-a0064);
+  a0071=(a0058-a0070);
+  a0072=(a0042*a0067);
+  a0073=(a0012*a0067);
+  a0074=(a0045-a0072);
+  a0075=(a0009*a0074);
+  a0076=(a0075+a0073);
+  a0077=(a0071/a0076);
+  a0078=(a0009*a0077);
+  a0079=(a0012*a0077);
+  a0080=(a0022+a0078);
+  a0081=(a0023+a0079);
+  if (res[0]!=0) res[0][0]=a0080;
+  if (res[0]!=0) res[0][1]=a0081;
   return 0;
 }
 
 int planar2_wall_kern_ctc_desired(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f2(arg, res, iw, w, mem);
+  return casadi_f3(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_ctc_desired_checkout(void) {
@@ -754,7 +710,7 @@ void planar2_wall_kern_ctc_desired_incref(void) {
 void planar2_wall_kern_ctc_desired_decref(void) {
 }
 
-casadi_int planar2_wall_kern_ctc_desired_n_in(void) { return 31;}
+casadi_int planar2_wall_kern_ctc_desired_n_in(void) { return 14;}
 
 casadi_int planar2_wall_kern_ctc_desired_n_out(void) { return 6;}
 
@@ -770,35 +726,18 @@ const char* planar2_wall_kern_ctc_desired_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "lam";
-    case 3: return "z1d";
-    case 4: return "z1d_dot";
-    case 5: return "z1d_ddot";
-    case 6: return "lamd";
-    case 7: return "lamd_dot";
-    case 8: return "x";
-    case 9: return "dt";
-    case 10: return "K1";
-    case 11: return "K2";
-    case 12: return "K3";
-    case 13: return "As1";
-    case 14: return "As2";
-    case 15: return "Ks1";
-    case 16: return "Ks2";
-    case 17: return "phi1";
-    case 18: return "phi2";
-    case 19: return "Kp_rc";
-    case 20: return "Kd_rc";
-    case 21: return "Kf_rc";
-    case 22: return "Ki_rc";
-    case 23: return "Kp_os";
-    case 24: return "Kd_os";
-    case 25: return "Kf_os";
-    case 26: return "Ki_os";
-    case 27: return "Kn_os";
-    case 28: return "M_imp";
-    case 29: return "D_imp";
-    case 30: return "K_imp";
+    case 2: return "model";
+    case 3: return "base";
+    case 4: return "lam";
+    case 5: return "z1d";
+    case 6: return "z1d_dot";
+    case 7: return "z1d_ddot";
+    case 8: return "lamd";
+    case 9: return "lamd_dot";
+    case 10: return "x";
+    case 11: return "dt";
+    case 12: return "K1";
+    case 13: return "K2";
     default: return 0;
   }
 }
@@ -822,34 +761,17 @@ const casadi_int* planar2_wall_kern_ctc_desired_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s1;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
-    case 6: return casadi_s1;
-    case 7: return casadi_s1;
+    case 3: return casadi_s4;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
+    case 6: return casadi_s2;
+    case 7: return casadi_s2;
     case 8: return casadi_s2;
-    case 9: return casadi_s1;
-    case 10: return casadi_s1;
-    case 11: return casadi_s1;
-    case 12: return casadi_s1;
-    case 13: return casadi_s1;
-    case 14: return casadi_s1;
-    case 15: return casadi_s1;
-    case 16: return casadi_s1;
-    case 17: return casadi_s1;
-    case 18: return casadi_s1;
-    case 19: return casadi_s1;
-    case 20: return casadi_s1;
-    case 21: return casadi_s1;
-    case 22: return casadi_s1;
-    case 23: return casadi_s1;
-    case 24: return casadi_s1;
-    case 25: return casadi_s1;
-    case 26: return casadi_s1;
-    case 27: return casadi_s1;
-    case 28: return casadi_s1;
-    case 29: return casadi_s1;
-    case 30: return casadi_s1;
+    case 9: return casadi_s2;
+    case 10: return casadi_s3;
+    case 11: return casadi_s2;
+    case 12: return casadi_s2;
+    case 13: return casadi_s2;
     default: return 0;
   }
 }
@@ -858,18 +780,18 @@ const casadi_int* planar2_wall_kern_ctc_desired_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s2;
-    case 2: return casadi_s2;
-    case 3: return casadi_s2;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
+    case 1: return casadi_s3;
+    case 2: return casadi_s3;
+    case 3: return casadi_s3;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_ctc_desired_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 31;
+  if (sz_arg) *sz_arg = 14;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -878,21 +800,21 @@ int planar2_wall_kern_ctc_desired_work(casadi_int *sz_arg, casadi_int* sz_res, c
 
 int planar2_wall_kern_ctc_desired_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 14*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_ctc_desired_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(x0[0]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_ctc_desired_init:(q[2],qdot[2],model[15],lam,sigma0[2],K1,K2)->(x0[0]) */
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
 }
 
 int planar2_wall_kern_ctc_desired_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f3(arg, res, iw, w, mem);
+  return casadi_f4(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_ctc_desired_init_checkout(void) {
@@ -909,7 +831,7 @@ void planar2_wall_kern_ctc_desired_init_incref(void) {
 void planar2_wall_kern_ctc_desired_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_ctc_desired_init_n_in(void) { return 25;}
+casadi_int planar2_wall_kern_ctc_desired_init_n_in(void) { return 7;}
 
 casadi_int planar2_wall_kern_ctc_desired_init_n_out(void) { return 1;}
 
@@ -925,29 +847,11 @@ const char* planar2_wall_kern_ctc_desired_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "lam";
-    case 3: return "sigma0";
-    case 4: return "K1";
-    case 5: return "K2";
-    case 6: return "K3";
-    case 7: return "As1";
-    case 8: return "As2";
-    case 9: return "Ks1";
-    case 10: return "Ks2";
-    case 11: return "phi1";
-    case 12: return "phi2";
-    case 13: return "Kp_rc";
-    case 14: return "Kd_rc";
-    case 15: return "Kf_rc";
-    case 16: return "Ki_rc";
-    case 17: return "Kp_os";
-    case 18: return "Kd_os";
-    case 19: return "Kf_os";
-    case 20: return "Ki_os";
-    case 21: return "Kn_os";
-    case 22: return "M_imp";
-    case 23: return "D_imp";
-    case 24: return "K_imp";
+    case 2: return "model";
+    case 3: return "lam";
+    case 4: return "sigma0";
+    case 5: return "K1";
+    case 6: return "K2";
     default: return 0;
   }
 }
@@ -966,28 +870,10 @@ const casadi_int* planar2_wall_kern_ctc_desired_init_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s0;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
-    case 6: return casadi_s1;
-    case 7: return casadi_s1;
-    case 8: return casadi_s1;
-    case 9: return casadi_s1;
-    case 10: return casadi_s1;
-    case 11: return casadi_s1;
-    case 12: return casadi_s1;
-    case 13: return casadi_s1;
-    case 14: return casadi_s1;
-    case 15: return casadi_s1;
-    case 16: return casadi_s1;
-    case 17: return casadi_s1;
-    case 18: return casadi_s1;
-    case 19: return casadi_s1;
-    case 20: return casadi_s1;
-    case 21: return casadi_s1;
-    case 22: return casadi_s1;
-    case 23: return casadi_s1;
-    case 24: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s0;
+    case 5: return casadi_s2;
+    case 6: return casadi_s2;
     default: return 0;
   }
 }
@@ -995,14 +881,14 @@ const casadi_int* planar2_wall_kern_ctc_desired_init_sparsity_in(casadi_int i) {
 const casadi_int* planar2_wall_kern_ctc_desired_init_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
+    case 0: return casadi_s3;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_ctc_desired_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 25;
+  if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1011,15 +897,15 @@ int planar2_wall_kern_ctc_desired_init_work(casadi_int *sz_arg, casadi_int* sz_r
 
 int planar2_wall_kern_ctc_desired_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_vsc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[3],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[3],x_next[3],sigma[2],rcond,F) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_vsc:(q[2],qdot[2],model[15],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[3],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(u[2],xdot[3],x_next[3],sigma[2],rcond,F) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
   casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
@@ -1033,210 +919,174 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a0108, a0109, a0110, a0111, a0112, a0113, a0114, a0115, a0116, a0117, a0118, a0119;
   casadi_real a0120, a0121, a0122, a0123, a0124, a0125, a0126, a0127, a0128, a0129, a0130, a0131;
   casadi_real a0132, a0133, a0134, a0135, a0136, a0137, a0138, a0139, a0140, a0141, a0142, a0143;
-  casadi_real a0144, a0145, a0146, a0147, a0148, a0149, a0150, a0151, a0152, a0153, a0154, a0155;
-  casadi_real a0156, a0157, a0158, a0159, a0160, a0161, a0162, a0163, a0164, a0165, a0166, a0167;
-  casadi_real a0168, a0169, a0170, a0171, a0172, a0173, a0174, a0175, a0176, a0177, a0178, a0179;
-  casadi_real a0180, a0181, a0182;
-  a0000=arg[0]? arg[0][0] : 0;
-  a0001=arg[0]? arg[0][1] : 0;
+  casadi_real a0144, a0145, a0146, a0147, a0148, a0149;
+  a0000=arg[2][0];
+  a0001=arg[2][4];
   a0002=arg[1]? arg[1][0] : 0;
   a0003=arg[1]? arg[1][1] : 0;
-  a0004=arg[8]? arg[8][0] : 0;
-  a0005=arg[17]? arg[17][0] : 0;
+  a0004=arg[9]? arg[9][0] : 0;
+  a0005=arg[18]? arg[18][0] : 0;
   a0006=0.;
   a0007=-1.;
-  a0008=arg[3]? arg[3][0] : 0;
+  a0008=arg[2][5];
   a0009=arg[4]? arg[4][0] : 0;
-  a0010=cos(a0000);
-  a0011=cos(a0001);
-  a0012=sin(a0000);
-  a0013=sin(a0001);
+  a0010=(a0000+a0001);
+  a0011=arg[5]? arg[5][0] : 0;
+  a0012=(a0001*a0003);
+  a0013=1.;
   a0014=(a0005<=a0006);
   a0015=(a0006<a0005);
-  a0016=1.;
-  a0017=arg[11]? arg[11][0] : 0;
-  a0018=arg[10]? arg[10][0] : 0;
-  a0019=arg[13]? arg[13][0] : 0;
+  a0016=(a0010*a0002);
+  a0017=arg[12]? arg[12][0] : 0;
+  a0018=arg[11]? arg[11][0] : 0;
+  a0019=(a0008-a0009);
   a0020=(a0005+a0014);
   a0021=(!a0015);
-  a0022=arg[15]? arg[15][0] : 0;
-  a0023=(a0002+a0003);
-  a0024=arg[5]? arg[5][0] : 0;
-  a0025=arg[12]? arg[12][0] : 0;
-  a0026=arg[2]? arg[2][0] : 0;
-  a0027=2.;
-  a0028=(a0002+a0023);
-  a0029=arg[8]? arg[8][1] : 0;
-  a0030=arg[18]? arg[18][0] : 0;
-  a0031=arg[7]? arg[7][0] : 0;
-  a0032=9.8100000000000005e+00;
-  a0033=casadi_sq(a0002);
-  a0034=arg[6]? arg[6][0] : 0;
-  a0035=5.0000000000000000e-01;
-  a0036=(a0026/a0025);
-  a0037=(a0035*a0023);
-  a0038=arg[14]? arg[14][0] : 0;
-  a0039=arg[16]? arg[16][0] : 0;
-  a0040=(a0030<=a0006);
-  a0041=(a0031/a0025);
-  a0042=(a0006<a0030);
-  a0043=3.3333333333333331e-01;
-  a0044=(a0023*a0037);
-  a0045=(a0026-a0034);
-  a0046=(a0030+a0040);
-  a0047=4.9050000000000002e+00;
-  a0048=(!a0042);
-  a0049=arg[8]? arg[8][2] : 0;
-  a0050=arg[9]? arg[9][0] : 0;
-  a0051=1.2000000000000000e+00;
-  a0052=(a0029-a0036);
-  a0053=(a0041-a0045);
-  a0054=casadi_sign(a0052);
-  a0055=(a0052/a0046);
-  a0056=(a0038*a0052);
-  if (res[3]!=0) res[3][1]=a0052;
-  a0057=(a0050*a0053);
-  if (res[1]!=0) res[1][1]=a0053;
-  a0058=(a0053-a0056);
-  a0059=(a0029+a0057);
-  if (res[2]!=0) res[2][1]=a0059;
-  a0060=(a0010*a0011);
-  a0061=(a0032*a0010);
-  a0062=(a0012*a0013);
-  a0063=(a0012*a0011);
-  a0064=(a0010*a0013);
-  a0065=(a0032*a0012);
-  a0066=(a0047*a0010);
-  a0067=casadi_fmax(a0055,a0007);
-  a0068=(a0060-a0062);
-  a0069=(a0063+a0064);
-  a0070=(a0064+a0063);
-  a0071=(a0065-a0033);
-  a0072=casadi_fmin(a0067,a0016);
-  a0073=(a0010+a0068);
-  a0074=(a0068*a0003);
-  a0075=(a0012+a0069);
-  a0076=(a0070*a0003);
-  a0077=(a0013*a0071);
-  a0078=(a0011*a0071);
-  a0079=(a0073*a0002);
-  a0080=casadi_sq(a0073);
-  a0081=casadi_sq(a0075);
-  a0082=(a0075-a0008);
-  a0083=casadi_fabs(a0073);
-  a0084=(a0006<=a0073);
-  a0085=(2.*a0083);
-  a0086=(a0075*a0002);
-  a0087=(a0079+a0074);
-  a0088=(a0017*a0082);
-  a0089=(a0080+a0081);
-  a0090=(2.*a0084);
-  a0091=(a0028*a0076);
-  a0092=(a0002*a0079);
-  a0093=(a0087+a0004);
-  a0094=(a0087-a0009);
-  a0095=sqrt(a0089);
-  a0096=(2.*a0089);
-  a0097=(a0002*a0086);
-  a0098=(a0090-a0016);
-  a0099=casadi_sign(a0093);
-  a0100=(a0093/a0020);
-  a0101=(a0018*a0094);
-  a0102=(a0019*a0093);
-  a0103=(a0028*a0074);
-  a0104=(a0075*a0070);
-  a0105=(a0097+a0091);
-  a0106=(a0042?a0072:0);
-  a0107=(a0075*a0049);
-  a0108=(a0070*a0049);
-  a0109=(a0088+a0101);
-  a0110=(a0073-a0051);
-  a0111=(a0092+a0103);
-  if (res[3]!=0) res[3][0]=a0093;
-  a0112=(a0109-a0024);
-  a0113=(-a0110);
-  a0114=(a0075*a0111);
-  a0115=(a0048?a0054:0);
-  a0116=(a0050*a0112);
-  if (res[1]!=0) res[1][0]=a0112;
-  a0117=(a0106+a0115);
-  if (res[5]!=0) res[5][0]=a0113;
-  a0118=casadi_fmax(a0100,a0007);
-  a0119=(a0039*a0117);
-  a0120=(a0004+a0116);
-  a0121=(a0095*a0085);
-  a0122=(a0098*a0095);
-  a0123=casadi_fmin(a0118,a0016);
-  if (res[2]!=0) res[2][0]=a0120;
-  a0124=(a0058+a0119);
-  a0125=(a0015?a0123:0);
-  a0126=(a0096+a0121);
-  a0127=(a0073+a0122);
-  a0128=(a0007/a0122);
-  a0129=casadi_fabs(a0122);
-  a0130=(a0025*a0124);
-  a0131=(a0027/a0126);
-  a0132=(a0127*a0068);
-  a0133=(a0050*a0130);
-  if (res[1]!=0) res[1][2]=a0130;
-  a0134=(a0104+a0132);
-  a0135=(a0049+a0133);
-  if (res[2]!=0) res[2][2]=a0135;
-  a0136=(a0131*a0134);
-  a0137=(a0021?a0099:0);
-  a0138=(a0136*a0075);
-  a0139=(a0136*a0127);
-  a0140=(a0125+a0137);
-  a0141=(a0070-a0138);
-  a0142=(a0068-a0139);
-  a0143=(a0022*a0140);
-  a0144=casadi_fabs(a0141);
-  a0145=casadi_fmin(a0129,a0144);
-  a0146=casadi_fmax(a0129,a0144);
-  a0147=(a0102-a0143);
-  a0148=(a0145/a0146);
-  a0149=(a0147-a0112);
-  a0150=(a0149+a0105);
-  a0151=(a0127*a0150);
-  a0152=(a0151-a0114);
-  a0153=(a0131*a0152);
-  if (res[4]!=0) res[4][0]=a0148;
-  a0154=(a0153*a0075);
-  a0155=(a0153*a0127);
-  a0156=(a0111+a0154);
-  a0157=(a0150-a0155);
-  a0158=(a0156/a0141);
-  a0159=(a0142*a0158);
-  a0160=(a0157+a0159);
-  a0161=(a0160*a0128);
-  a0162=(a0061+a0161);
-  a0163=(a0161-a0158);
-  a0164=(a0043*a0161);
-  a0165=(a0011*a0162);
-  a0166=(a0013*a0162);
-  a0167=(a0035*a0163);
-  a0168=(a0043*a0163);
-  a0169=(a0164+a0066);
-  a0170=(a0165-a0077);
-  a0171=(a0078+a0166);
-  a0172=(a0171-a0044);
-  a0173=(a0170+a0167);
-  a0174=(a0035*a0170);
-  a0175=(a0013*a0172);
-  a0176=(a0011*a0173);
-  a0177=(a0168+a0174);
-  a0178=(a0175+a0176);
-  a0179=(a0177-a0108);
-  a0180=(a0177+a0178);
-  if (res[0]!=0) res[0][1]=a0179;
-  a0181=(a0169+a0180);
-  a0182=(a0181-a0107);
-  if (res[0]!=0) res[0][0]=a0182;
+  a0022=arg[2][6];
+  a0023=arg[14]? arg[14][0] : 0;
+  a0024=(a0016+a0012);
+  a0025=arg[16]? arg[16][0] : 0;
+  a0026=(a0017*a0019);
+  a0027=(a0002+a0003);
+  a0028=arg[6]? arg[6][0] : 0;
+  a0029=(a0008*a0002);
+  a0030=(a0024+a0004);
+  a0031=(a0024-a0011);
+  a0032=(a0022*a0003);
+  a0033=arg[13]? arg[13][0] : 0;
+  a0034=arg[3]? arg[3][0] : 0;
+  a0035=(a0002+a0027);
+  a0036=casadi_sign(a0030);
+  a0037=(a0030/a0020);
+  a0038=(a0018*a0031);
+  a0039=(a0023*a0030);
+  a0040=(a0002*a0029);
+  a0041=(a0035*a0032);
+  a0042=arg[2][8];
+  a0043=(a0002*a0016);
+  a0044=(a0034/a0033);
+  a0045=(a0035*a0012);
+  a0046=(a0026+a0038);
+  a0047=arg[9]? arg[9][1] : 0;
+  a0048=(a0040+a0041);
+  a0049=arg[2][7];
+  a0050=arg[2][10];
+  a0051=arg[19]? arg[19][0] : 0;
+  a0052=(a0046-a0028);
+  a0053=(a0010+a0042);
+  a0054=(a0043+a0045);
+  a0055=arg[2][9];
+  a0056=(a0007/a0042);
+  a0057=arg[8]? arg[8][0] : 0;
+  a0058=9.8100000000000005e+00;
+  a0059=arg[2][1];
+  a0060=(a0008*a0054);
+  a0061=(a0051<=a0006);
+  a0062=(a0058*a0000);
+  a0063=arg[2][3];
+  a0064=casadi_fmax(a0037,a0007);
+  a0065=(a0055*a0053);
+  a0066=(a0051+a0061);
+  a0067=(a0057/a0033);
+  a0068=(a0006<a0051);
+  a0069=arg[7]? arg[7][0] : 0;
+  a0070=casadi_fmin(a0064,a0013);
+  a0071=arg[2][11];
+  a0072=(a0047-a0044);
+  a0073=(a0001-a0065);
+  a0074=arg[2][12];
+  a0075=(!a0068);
+  a0076=(a0015?a0070:0);
+  a0077=arg[15]? arg[15][0] : 0;
+  a0078=casadi_sign(a0072);
+  a0079=(a0072/a0066);
+  a0080=arg[2][13];
+  a0081=5.0000000000000000e-01;
+  a0082=(a0034-a0069);
+  a0083=arg[17]? arg[17][0] : 0;
+  a0084=3.3333333333333331e-01;
+  a0085=4.9050000000000002e+00;
+  a0086=(a0077*a0072);
+  a0087=(a0085*a0000);
+  a0088=arg[9]? arg[9][2] : 0;
+  a0089=arg[10]? arg[10][0] : 0;
+  a0090=1.2000000000000000e+00;
+  a0091=arg[2][14];
+  a0092=(a0010-a0090);
+  a0093=(a0067-a0082);
+  a0094=(a0008*a0088);
+  a0095=(a0022*a0088);
+  a0096=(a0093-a0086);
+  a0097=(a0089*a0052);
+  a0098=(a0089*a0093);
+  a0099=(-a0092);
+  if (res[1]!=0) res[1][0]=a0052;
+  if (res[1]!=0) res[1][1]=a0093;
+  a0100=casadi_fmax(a0079,a0007);
+  if (res[3]!=0) res[3][0]=a0030;
+  a0101=(a0004+a0097);
+  if (res[3]!=0) res[3][1]=a0072;
+  a0102=(a0047+a0098);
+  if (res[4]!=0) res[4][0]=a0091;
+  a0103=casadi_fmin(a0100,a0013);
+  if (res[5]!=0) res[5][0]=a0099;
+  if (res[2]!=0) res[2][0]=a0101;
+  a0104=(a0021?a0036:0);
+  if (res[2]!=0) res[2][1]=a0102;
+  a0105=(a0068?a0103:0);
+  a0106=(a0076+a0104);
+  a0107=(a0025*a0106);
+  a0108=(a0039-a0107);
+  a0109=(a0108-a0052);
+  a0110=(a0109+a0048);
+  a0111=(a0053*a0110);
+  a0112=(a0075?a0078:0);
+  a0113=(a0111-a0060);
+  a0114=(a0105+a0112);
+  a0115=(a0049*a0113);
+  a0116=(a0083*a0114);
+  a0117=(a0115*a0008);
+  a0118=(a0115*a0053);
+  a0119=(a0096+a0116);
+  a0120=(a0054+a0117);
+  a0121=(a0110-a0118);
+  a0122=(a0033*a0119);
+  a0123=(a0120/a0050);
+  a0124=(a0089*a0122);
+  if (res[1]!=0) res[1][2]=a0122;
+  a0125=(a0088+a0124);
+  if (res[2]!=0) res[2][2]=a0125;
+  a0126=(a0073*a0123);
+  a0127=(a0121+a0126);
+  a0128=(a0127*a0056);
+  a0129=(a0062+a0128);
+  a0130=(a0128-a0123);
+  a0131=(a0084*a0128);
+  a0132=(a0059*a0129);
+  a0133=(a0063*a0129);
+  a0134=(a0081*a0130);
+  a0135=(a0084*a0130);
+  a0136=(a0131+a0087);
+  a0137=(a0132-a0071);
+  a0138=(a0074+a0133);
+  a0139=(a0138-a0080);
+  a0140=(a0137+a0134);
+  a0141=(a0081*a0137);
+  a0142=(a0063*a0139);
+  a0143=(a0059*a0140);
+  a0144=(a0135+a0141);
+  a0145=(a0142+a0143);
+  a0146=(a0144-a0095);
+  a0147=(a0144+a0145);
+  if (res[0]!=0) res[0][1]=a0146;
+  a0148=(a0136+a0147);
+  a0149=(a0148-a0094);
+  if (res[0]!=0) res[0][0]=a0149;
   return 0;
 }
 
 int planar2_wall_kern_vsc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f4(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_vsc_checkout(void) {
@@ -1253,7 +1103,7 @@ void planar2_wall_kern_vsc_incref(void) {
 void planar2_wall_kern_vsc_decref(void) {
 }
 
-casadi_int planar2_wall_kern_vsc_n_in(void) { return 31;}
+casadi_int planar2_wall_kern_vsc_n_in(void) { return 20;}
 
 casadi_int planar2_wall_kern_vsc_n_out(void) { return 6;}
 
@@ -1269,35 +1119,24 @@ const char* planar2_wall_kern_vsc_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "lam";
-    case 3: return "z1d";
-    case 4: return "z1d_dot";
-    case 5: return "z1d_ddot";
-    case 6: return "lamd";
-    case 7: return "lamd_dot";
-    case 8: return "x";
-    case 9: return "dt";
-    case 10: return "K1";
-    case 11: return "K2";
-    case 12: return "K3";
-    case 13: return "As1";
-    case 14: return "As2";
-    case 15: return "Ks1";
-    case 16: return "Ks2";
-    case 17: return "phi1";
-    case 18: return "phi2";
-    case 19: return "Kp_rc";
-    case 20: return "Kd_rc";
-    case 21: return "Kf_rc";
-    case 22: return "Ki_rc";
-    case 23: return "Kp_os";
-    case 24: return "Kd_os";
-    case 25: return "Kf_os";
-    case 26: return "Ki_os";
-    case 27: return "Kn_os";
-    case 28: return "M_imp";
-    case 29: return "D_imp";
-    case 30: return "K_imp";
+    case 2: return "model";
+    case 3: return "lam";
+    case 4: return "z1d";
+    case 5: return "z1d_dot";
+    case 6: return "z1d_ddot";
+    case 7: return "lamd";
+    case 8: return "lamd_dot";
+    case 9: return "x";
+    case 10: return "dt";
+    case 11: return "K1";
+    case 12: return "K2";
+    case 13: return "K3";
+    case 14: return "As1";
+    case 15: return "As2";
+    case 16: return "Ks1";
+    case 17: return "Ks2";
+    case 18: return "phi1";
+    case 19: return "phi2";
     default: return 0;
   }
 }
@@ -1321,34 +1160,23 @@ const casadi_int* planar2_wall_kern_vsc_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s1;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
-    case 6: return casadi_s1;
-    case 7: return casadi_s1;
-    case 8: return casadi_s3;
-    case 9: return casadi_s1;
-    case 10: return casadi_s1;
-    case 11: return casadi_s1;
-    case 12: return casadi_s1;
-    case 13: return casadi_s1;
-    case 14: return casadi_s1;
-    case 15: return casadi_s1;
-    case 16: return casadi_s1;
-    case 17: return casadi_s1;
-    case 18: return casadi_s1;
-    case 19: return casadi_s1;
-    case 20: return casadi_s1;
-    case 21: return casadi_s1;
-    case 22: return casadi_s1;
-    case 23: return casadi_s1;
-    case 24: return casadi_s1;
-    case 25: return casadi_s1;
-    case 26: return casadi_s1;
-    case 27: return casadi_s1;
-    case 28: return casadi_s1;
-    case 29: return casadi_s1;
-    case 30: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
+    case 6: return casadi_s2;
+    case 7: return casadi_s2;
+    case 8: return casadi_s2;
+    case 9: return casadi_s5;
+    case 10: return casadi_s2;
+    case 11: return casadi_s2;
+    case 12: return casadi_s2;
+    case 13: return casadi_s2;
+    case 14: return casadi_s2;
+    case 15: return casadi_s2;
+    case 16: return casadi_s2;
+    case 17: return casadi_s2;
+    case 18: return casadi_s2;
+    case 19: return casadi_s2;
     default: return 0;
   }
 }
@@ -1357,18 +1185,18 @@ const casadi_int* planar2_wall_kern_vsc_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s3;
-    case 2: return casadi_s3;
+    case 1: return casadi_s5;
+    case 2: return casadi_s5;
     case 3: return casadi_s0;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_vsc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 31;
+  if (sz_arg) *sz_arg = 20;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1377,48 +1205,41 @@ int planar2_wall_kern_vsc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 
 int planar2_wall_kern_vsc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 20*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_vsc_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(x0[3]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_vsc_init:(q[2],qdot[2],model[15],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(x0[3]) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
-  casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021;
-  a0000=arg[0]? arg[0][0] : 0;
-  a0001=arg[0]? arg[0][1] : 0;
-  a0002=arg[2]? arg[2][0] : 0;
-  a0003=arg[6]? arg[6][0] : 0;
+  casadi_real a0012, a0013, a0014;
+  a0000=arg[3]? arg[3][0] : 0;
+  a0001=arg[7]? arg[7][0] : 0;
+  a0002=arg[2][0];
+  a0003=arg[2][4];
   a0004=arg[1]? arg[1][0] : 0;
   a0005=arg[1]? arg[1][1] : 0;
-  a0006=arg[3]? arg[3][0] : 0;
-  a0007=arg[3]? arg[3][1] : 0;
-  a0008=cos(a0000);
-  a0009=cos(a0001);
-  a0010=sin(a0000);
-  a0011=sin(a0001);
-  a0012=(a0002/a0003);
-  if (res[0]!=0) res[0][2]=a0002;
-  a0013=(a0012+a0007);
-  if (res[0]!=0) res[0][1]=a0013;
-  a0014=(a0008*a0009);
-  a0015=(a0010*a0011);
-  a0016=(a0014-a0015);
-  a0017=(a0008+a0016);
-  a0018=(a0016*a0005);
-  a0019=(a0017*a0004);
-  a0020=(a0019+a0018);
-  a0021=(a0006-a0020);
-  if (res[0]!=0) res[0][0]=a0021;
+  a0006=arg[4]? arg[4][0] : 0;
+  a0007=arg[4]? arg[4][1] : 0;
+  a0008=(a0000/a0001);
+  a0009=(a0002+a0003);
+  a0010=(a0003*a0005);
+  if (res[0]!=0) res[0][2]=a0000;
+  a0011=(a0009*a0004);
+  a0012=(a0011+a0010);
+  a0013=(a0006-a0012);
+  a0014=(a0008+a0007);
+  if (res[0]!=0) res[0][0]=a0013;
+  if (res[0]!=0) res[0][1]=a0014;
   return 0;
 }
 
 int planar2_wall_kern_vsc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f6(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_vsc_init_checkout(void) {
@@ -1435,7 +1256,7 @@ void planar2_wall_kern_vsc_init_incref(void) {
 void planar2_wall_kern_vsc_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_vsc_init_n_in(void) { return 25;}
+casadi_int planar2_wall_kern_vsc_init_n_in(void) { return 14;}
 
 casadi_int planar2_wall_kern_vsc_init_n_out(void) { return 1;}
 
@@ -1451,29 +1272,18 @@ const char* planar2_wall_kern_vsc_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "lam";
-    case 3: return "sigma0";
-    case 4: return "K1";
-    case 5: return "K2";
-    case 6: return "K3";
-    case 7: return "As1";
-    case 8: return "As2";
-    case 9: return "Ks1";
-    case 10: return "Ks2";
-    case 11: return "phi1";
-    case 12: return "phi2";
-    case 13: return "Kp_rc";
-    case 14: return "Kd_rc";
-    case 15: return "Kf_rc";
-    case 16: return "Ki_rc";
-    case 17: return "Kp_os";
-    case 18: return "Kd_os";
-    case 19: return "Kf_os";
-    case 20: return "Ki_os";
-    case 21: return "Kn_os";
-    case 22: return "M_imp";
-    case 23: return "D_imp";
-    case 24: return "K_imp";
+    case 2: return "model";
+    case 3: return "lam";
+    case 4: return "sigma0";
+    case 5: return "K1";
+    case 6: return "K2";
+    case 7: return "K3";
+    case 8: return "As1";
+    case 9: return "As2";
+    case 10: return "Ks1";
+    case 11: return "Ks2";
+    case 12: return "phi1";
+    case 13: return "phi2";
     default: return 0;
   }
 }
@@ -1492,28 +1302,17 @@ const casadi_int* planar2_wall_kern_vsc_init_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s0;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
-    case 6: return casadi_s1;
-    case 7: return casadi_s1;
-    case 8: return casadi_s1;
-    case 9: return casadi_s1;
-    case 10: return casadi_s1;
-    case 11: return casadi_s1;
-    case 12: return casadi_s1;
-    case 13: return casadi_s1;
-    case 14: return casadi_s1;
-    case 15: return casadi_s1;
-    case 16: return casadi_s1;
-    case 17: return casadi_s1;
-    case 18: return casadi_s1;
-    case 19: return casadi_s1;
-    case 20: return casadi_s1;
-    case 21: return casadi_s1;
-    case 22: return casadi_s1;
-    case 23: return casadi_s1;
-    case 24: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s0;
+    case 5: return casadi_s2;
+    case 6: return casadi_s2;
+    case 7: return casadi_s2;
+    case 8: return casadi_s2;
+    case 9: return casadi_s2;
+    case 10: return casadi_s2;
+    case 11: return casadi_s2;
+    case 12: return casadi_s2;
+    case 13: return casadi_s2;
     default: return 0;
   }
 }
@@ -1521,14 +1320,14 @@ const casadi_int* planar2_wall_kern_vsc_init_sparsity_in(casadi_int i) {
 const casadi_int* planar2_wall_kern_vsc_init_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s3;
+    case 0: return casadi_s5;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_vsc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 25;
+  if (sz_arg) *sz_arg = 14;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1537,142 +1336,98 @@ int planar2_wall_kern_vsc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casa
 
 int planar2_wall_kern_vsc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 14*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_rc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x,dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot,x_next,sigma[0],rcond,F) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_rc:(q[2],qdot[2],model[15],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x,dt,Kp_rc,Kd_rc,Kf_rc,Ki_rc)->(u[2],xdot,x_next,sigma[0],rcond,F) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
   casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
   casadi_real a0024, a0025, a0026, a0027, a0028, a0029, a0030, a0031, a0032, a0033, a0034, a0035;
   casadi_real a0036, a0037, a0038, a0039, a0040, a0041, a0042, a0043, a0044, a0045, a0046, a0047;
   casadi_real a0048, a0049, a0050, a0051, a0052, a0053, a0054, a0055, a0056, a0057, a0058, a0059;
-  casadi_real a0060, a0061, a0062, a0063, a0064, a0065, a0066, a0067, a0068, a0069, a0070, a0071;
-  casadi_real a0072, a0073, a0074, a0075, a0076, a0077, a0078, a0079, a0080, a0081, a0082, a0083;
-  casadi_real a0084, a0085, a0086, a0087, a0088, a0089, a0090, a0091, a0092, a0093, a0094, a0095;
-  casadi_real a0096, a0097, a0098, a0099, a0100, a0101, a0102, a0103, a0104, a0105;
-  a0000=arg[0]? arg[0][0] : 0;
-  a0001=arg[0]? arg[0][1] : 0;
-  a0002=0.;
-  a0003=1.;
-  a0004=2.;
-  a0005=arg[1]? arg[1][0] : 0;
-  a0006=arg[1]? arg[1][1] : 0;
-  a0007=9.8100000000000005e+00;
-  a0008=5.0000000000000000e-01;
-  a0009=arg[3]? arg[3][0] : 0;
-  a0010=cos(a0000);
-  a0011=cos(a0001);
-  a0012=sin(a0001);
-  a0013=sin(a0000);
-  a0014=casadi_sq(a0005);
-  a0015=arg[4]? arg[4][0] : 0;
-  a0016=(a0005+a0006);
-  a0017=arg[6]? arg[6][0] : 0;
-  a0018=arg[2]? arg[2][0] : 0;
-  a0019=arg[19]? arg[19][0] : 0;
-  a0020=arg[20]? arg[20][0] : 0;
-  a0021=arg[21]? arg[21][0] : 0;
-  a0022=(a0008*a0016);
-  a0023=arg[22]? arg[22][0] : 0;
-  a0024=arg[8]? arg[8][0] : 0;
-  a0025=4.9050000000000002e+00;
-  a0026=arg[9]? arg[9][0] : 0;
-  a0027=1.2000000000000000e+00;
-  a0028=(a0017-a0018);
-  a0029=(a0016*a0022);
-  a0030=(a0021*a0028);
-  a0031=(a0023*a0024);
-  a0032=(a0026*a0028);
-  if (res[1]!=0) res[1][0]=a0028;
-  a0033=(a0017+a0030);
-  a0034=(a0024+a0032);
-  a0035=(a0033+a0031);
-  if (res[2]!=0) res[2][0]=a0034;
-  a0036=(a0010*a0011);
-  a0037=(a0007*a0010);
-  a0038=(a0013*a0012);
-  a0039=(a0013*a0011);
-  a0040=(a0010*a0012);
-  a0041=(a0007*a0013);
-  a0042=(a0025*a0010);
-  a0043=(a0012*a0037);
-  a0044=(a0011*a0037);
-  a0045=(a0036-a0038);
-  a0046=(a0039+a0040);
-  a0047=(a0040+a0039);
-  a0048=(a0041-a0014);
-  a0049=(a0010+a0045);
-  a0050=(a0045*a0006);
-  a0051=(a0013+a0046);
-  a0052=(a0047*a0035);
-  a0053=(a0011*a0048);
-  a0054=(a0012*a0048);
-  a0055=casadi_sq(a0049);
-  a0056=casadi_fabs(a0049);
-  a0057=casadi_sq(a0051);
-  a0058=(2.*a0056);
-  a0059=(a0002<=a0049);
-  a0060=(a0051*a0047);
-  a0061=(a0049*a0005);
-  a0062=(a0053+a0043);
-  a0063=(a0044-a0054);
-  a0064=(a0051-a0009);
-  a0065=(a0055+a0057);
-  a0066=(2.*a0059);
-  a0067=(a0062-a0029);
-  a0068=(a0051*a0035);
-  a0069=(a0061+a0050);
-  a0070=(a0011*a0063);
-  a0071=sqrt(a0065);
-  a0072=(2.*a0065);
-  a0073=(a0066-a0003);
-  a0074=(a0012*a0067);
-  a0075=(a0069-a0015);
-  a0076=(a0019*a0064);
-  a0077=(a0008*a0063);
-  a0078=(a0049-a0027);
-  a0079=(a0020*a0075);
-  a0080=(a0074+a0070);
-  a0081=(-a0078);
-  a0082=(a0077+a0080);
-  a0083=(a0076+a0079);
-  if (res[5]!=0) res[5][0]=a0081;
-  a0084=(a0042+a0082);
-  a0085=(a0049*a0083);
-  a0086=(a0045*a0083);
-  a0087=(a0084-a0085);
-  a0088=(a0077-a0086);
-  a0089=(a0071*a0058);
-  a0090=(a0073*a0071);
-  a0091=(a0087-a0068);
-  a0092=(a0088-a0052);
-  a0093=(a0072+a0089);
-  a0094=(a0049+a0090);
-  a0095=casadi_fabs(a0090);
-  if (res[0]!=0) res[0][0]=a0091;
-  if (res[0]!=0) res[0][1]=a0092;
-  a0096=(a0004/a0093);
-  a0097=(a0094*a0045);
-  a0098=(a0060+a0097);
-  a0099=(a0096*a0098);
-  a0100=(a0099*a0051);
-  a0101=(a0047-a0100);
-  a0102=casadi_fabs(a0101);
-  a0103=casadi_fmin(a0095,a0102);
-  a0104=casadi_fmax(a0095,a0102);
-  a0105=(a0103/a0104);
-  if (res[4]!=0) res[4][0]=a0105;
+  casadi_real a0060, a0061, a0062, a0063, a0064;
+  a0000=arg[2][0];
+  a0001=arg[2][4];
+  a0002=arg[2][3];
+  a0003=9.8100000000000005e+00;
+  a0004=arg[1]? arg[1][0] : 0;
+  a0005=arg[1]? arg[1][1] : 0;
+  a0006=arg[2][1];
+  a0007=arg[2][12];
+  a0008=arg[2][11];
+  a0009=arg[2][13];
+  a0010=(a0003*a0000);
+  a0011=(a0000+a0001);
+  a0012=arg[2][5];
+  a0013=arg[4]? arg[4][0] : 0;
+  a0014=(a0001*a0005);
+  a0015=arg[5]? arg[5][0] : 0;
+  a0016=(a0011*a0004);
+  a0017=arg[7]? arg[7][0] : 0;
+  a0018=(a0002*a0010);
+  a0019=(a0006*a0010);
+  a0020=arg[3]? arg[3][0] : 0;
+  a0021=arg[11]? arg[11][0] : 0;
+  a0022=arg[12]? arg[12][0] : 0;
+  a0023=arg[13]? arg[13][0] : 0;
+  a0024=(a0016+a0014);
+  a0025=(a0012-a0013);
+  a0026=(a0007+a0018);
+  a0027=(a0019-a0008);
+  a0028=arg[14]? arg[14][0] : 0;
+  a0029=arg[9]? arg[9][0] : 0;
+  a0030=(a0024-a0015);
+  a0031=(a0017-a0020);
+  a0032=(a0026-a0009);
+  a0033=(a0006*a0027);
+  a0034=(a0021*a0025);
+  a0035=5.0000000000000000e-01;
+  a0036=(a0022*a0030);
+  a0037=(a0023*a0031);
+  a0038=(a0002*a0032);
+  a0039=(a0035*a0027);
+  a0040=(a0028*a0029);
+  a0041=4.9050000000000002e+00;
+  a0042=(a0041*a0000);
+  a0043=arg[2][6];
+  a0044=(a0034+a0036);
+  a0045=(a0017+a0037);
+  a0046=(a0038+a0033);
+  a0047=arg[10]? arg[10][0] : 0;
+  a0048=1.2000000000000000e+00;
+  a0049=arg[2][14];
+  a0050=(a0011*a0044);
+  a0051=(a0045+a0040);
+  a0052=(a0039+a0046);
+  a0053=(a0001*a0044);
+  a0054=(a0011-a0048);
+  a0055=(a0012*a0051);
+  a0056=(a0043*a0051);
+  a0057=(a0042+a0052);
+  a0058=(a0047*a0031);
+  a0059=(a0039-a0053);
+  a0060=(-a0054);
+  if (res[1]!=0) res[1][0]=a0031;
+  if (res[4]!=0) res[4][0]=a0049;
+  a0061=(a0057-a0050);
+  a0062=(a0059-a0056);
+  a0063=(a0029+a0058);
+  if (res[5]!=0) res[5][0]=a0060;
+  a0064=(a0061-a0055);
+  if (res[0]!=0) res[0][1]=a0062;
+  if (res[2]!=0) res[2][0]=a0063;
+  if (res[0]!=0) res[0][0]=a0064;
   return 0;
 }
 
 int planar2_wall_kern_rc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f7(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_rc_checkout(void) {
@@ -1689,7 +1444,7 @@ void planar2_wall_kern_rc_incref(void) {
 void planar2_wall_kern_rc_decref(void) {
 }
 
-casadi_int planar2_wall_kern_rc_n_in(void) { return 31;}
+casadi_int planar2_wall_kern_rc_n_in(void) { return 15;}
 
 casadi_int planar2_wall_kern_rc_n_out(void) { return 6;}
 
@@ -1705,35 +1460,19 @@ const char* planar2_wall_kern_rc_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "lam";
-    case 3: return "z1d";
-    case 4: return "z1d_dot";
-    case 5: return "z1d_ddot";
-    case 6: return "lamd";
-    case 7: return "lamd_dot";
-    case 8: return "x";
-    case 9: return "dt";
-    case 10: return "K1";
-    case 11: return "K2";
-    case 12: return "K3";
-    case 13: return "As1";
-    case 14: return "As2";
-    case 15: return "Ks1";
-    case 16: return "Ks2";
-    case 17: return "phi1";
-    case 18: return "phi2";
-    case 19: return "Kp_rc";
-    case 20: return "Kd_rc";
-    case 21: return "Kf_rc";
-    case 22: return "Ki_rc";
-    case 23: return "Kp_os";
-    case 24: return "Kd_os";
-    case 25: return "Kf_os";
-    case 26: return "Ki_os";
-    case 27: return "Kn_os";
-    case 28: return "M_imp";
-    case 29: return "D_imp";
-    case 30: return "K_imp";
+    case 2: return "model";
+    case 3: return "lam";
+    case 4: return "z1d";
+    case 5: return "z1d_dot";
+    case 6: return "z1d_ddot";
+    case 7: return "lamd";
+    case 8: return "lamd_dot";
+    case 9: return "x";
+    case 10: return "dt";
+    case 11: return "Kp_rc";
+    case 12: return "Kd_rc";
+    case 13: return "Kf_rc";
+    case 14: return "Ki_rc";
     default: return 0;
   }
 }
@@ -1757,34 +1496,18 @@ const casadi_int* planar2_wall_kern_rc_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s1;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
-    case 6: return casadi_s1;
-    case 7: return casadi_s1;
-    case 8: return casadi_s1;
-    case 9: return casadi_s1;
-    case 10: return casadi_s1;
-    case 11: return casadi_s1;
-    case 12: return casadi_s1;
-    case 13: return casadi_s1;
-    case 14: return casadi_s1;
-    case 15: return casadi_s1;
-    case 16: return casadi_s1;
-    case 17: return casadi_s1;
-    case 18: return casadi_s1;
-    case 19: return casadi_s1;
-    case 20: return casadi_s1;
-    case 21: return casadi_s1;
-    case 22: return casadi_s1;
-    case 23: return casadi_s1;
-    case 24: return casadi_s1;
-    case 25: return casadi_s1;
-    case 26: return casadi_s1;
-    case 27: return casadi_s1;
-    case 28: return casadi_s1;
-    case 29: return casadi_s1;
-    case 30: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
+    case 6: return casadi_s2;
+    case 7: return casadi_s2;
+    case 8: return casadi_s2;
+    case 9: return casadi_s2;
+    case 10: return casadi_s2;
+    case 11: return casadi_s2;
+    case 12: return casadi_s2;
+    case 13: return casadi_s2;
+    case 14: return casadi_s2;
     default: return 0;
   }
 }
@@ -1793,18 +1516,18 @@ const casadi_int* planar2_wall_kern_rc_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s1;
-    case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
+    case 3: return casadi_s3;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_rc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 31;
+  if (sz_arg) *sz_arg = 15;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1813,15 +1536,15 @@ int planar2_wall_kern_rc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
 
 int planar2_wall_kern_rc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 15*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_rc_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(x0) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_rc_init:(q[2],qdot[2],model[15],lam,sigma0[2],Kp_rc,Kd_rc,Kf_rc,Ki_rc)->(x0) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000;
   a0000=0.;
@@ -1830,7 +1553,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 int planar2_wall_kern_rc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f8(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_rc_init_checkout(void) {
@@ -1847,7 +1570,7 @@ void planar2_wall_kern_rc_init_incref(void) {
 void planar2_wall_kern_rc_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_rc_init_n_in(void) { return 25;}
+casadi_int planar2_wall_kern_rc_init_n_in(void) { return 9;}
 
 casadi_int planar2_wall_kern_rc_init_n_out(void) { return 1;}
 
@@ -1863,29 +1586,13 @@ const char* planar2_wall_kern_rc_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "lam";
-    case 3: return "sigma0";
-    case 4: return "K1";
-    case 5: return "K2";
-    case 6: return "K3";
-    case 7: return "As1";
-    case 8: return "As2";
-    case 9: return "Ks1";
-    case 10: return "Ks2";
-    case 11: return "phi1";
-    case 12: return "phi2";
-    case 13: return "Kp_rc";
-    case 14: return "Kd_rc";
-    case 15: return "Kf_rc";
-    case 16: return "Ki_rc";
-    case 17: return "Kp_os";
-    case 18: return "Kd_os";
-    case 19: return "Kf_os";
-    case 20: return "Ki_os";
-    case 21: return "Kn_os";
-    case 22: return "M_imp";
-    case 23: return "D_imp";
-    case 24: return "K_imp";
+    case 2: return "model";
+    case 3: return "lam";
+    case 4: return "sigma0";
+    case 5: return "Kp_rc";
+    case 6: return "Kd_rc";
+    case 7: return "Kf_rc";
+    case 8: return "Ki_rc";
     default: return 0;
   }
 }
@@ -1904,28 +1611,12 @@ const casadi_int* planar2_wall_kern_rc_init_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s0;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
-    case 6: return casadi_s1;
-    case 7: return casadi_s1;
-    case 8: return casadi_s1;
-    case 9: return casadi_s1;
-    case 10: return casadi_s1;
-    case 11: return casadi_s1;
-    case 12: return casadi_s1;
-    case 13: return casadi_s1;
-    case 14: return casadi_s1;
-    case 15: return casadi_s1;
-    case 16: return casadi_s1;
-    case 17: return casadi_s1;
-    case 18: return casadi_s1;
-    case 19: return casadi_s1;
-    case 20: return casadi_s1;
-    case 21: return casadi_s1;
-    case 22: return casadi_s1;
-    case 23: return casadi_s1;
-    case 24: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s0;
+    case 5: return casadi_s2;
+    case 6: return casadi_s2;
+    case 7: return casadi_s2;
+    case 8: return casadi_s2;
     default: return 0;
   }
 }
@@ -1933,14 +1624,14 @@ const casadi_int* planar2_wall_kern_rc_init_sparsity_in(casadi_int i) {
 const casadi_int* planar2_wall_kern_rc_init_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s1;
+    case 0: return casadi_s2;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_rc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 25;
+  if (sz_arg) *sz_arg = 9;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1949,15 +1640,15 @@ int planar2_wall_kern_rc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casad
 
 int planar2_wall_kern_rc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_osc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x,dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot,x_next,sigma[0],rcond,F) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_osc:(q[2],qdot[2],model[15],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x,dt,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os)->(u[2],xdot,x_next,sigma[0],rcond,F) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
   casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
@@ -1967,160 +1658,122 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a0060, a0061, a0062, a0063, a0064, a0065, a0066, a0067, a0068, a0069, a0070, a0071;
   casadi_real a0072, a0073, a0074, a0075, a0076, a0077, a0078, a0079, a0080, a0081, a0082, a0083;
   casadi_real a0084, a0085, a0086, a0087, a0088, a0089, a0090, a0091, a0092, a0093, a0094, a0095;
-  casadi_real a0096, a0097, a0098, a0099, a0100, a0101, a0102, a0103, a0104, a0105, a0106, a0107;
-  casadi_real a0108, a0109, a0110, a0111, a0112, a0113, a0114, a0115, a0116, a0117, a0118, a0119;
-  casadi_real a0120, a0121, a0122, a0123, a0124, a0125, a0126, a0127, a0128, a0129, a0130, a0131;
-  casadi_real a0132, a0133, a0134, a0135, a0136, a0137, a0138;
-  a0000=arg[0]? arg[0][0] : 0;
-  a0001=arg[0]? arg[0][1] : 0;
+  casadi_real a0096, a0097, a0098, a0099, a0100, a0101, a0102, a0103;
+  a0000=arg[2][0];
+  a0001=arg[2][4];
   a0002=arg[1]? arg[1][0] : 0;
   a0003=arg[1]? arg[1][1] : 0;
-  a0004=arg[4]? arg[4][0] : 0;
-  a0005=arg[24]? arg[24][0] : 0;
-  a0006=arg[3]? arg[3][0] : 0;
-  a0007=0.;
-  a0008=arg[23]? arg[23][0] : 0;
-  a0009=arg[5]? arg[5][0] : 0;
-  a0010=cos(a0000);
-  a0011=cos(a0001);
-  a0012=sin(a0000);
-  a0013=sin(a0001);
-  a0014=(a0002+a0003);
-  a0015=1.;
-  a0016=2.;
-  a0017=-1.;
-  a0018=9.8100000000000005e+00;
-  a0019=casadi_sq(a0002);
-  a0020=(a0002+a0014);
-  a0021=5.0000000000000000e-01;
-  a0022=(a0021*a0014);
-  a0023=arg[6]? arg[6][0] : 0;
-  a0024=arg[2]? arg[2][0] : 0;
-  a0025=arg[25]? arg[25][0] : 0;
-  a0026=arg[26]? arg[26][0] : 0;
-  a0027=arg[8]? arg[8][0] : 0;
-  a0028=3.3333333333333331e-01;
-  a0029=4.9050000000000002e+00;
-  a0030=(a0014*a0022);
-  a0031=arg[9]? arg[9][0] : 0;
-  a0032=1.2000000000000000e+00;
-  a0033=(a0023-a0024);
-  a0034=(a0026*a0027);
-  a0035=(a0025*a0033);
-  a0036=(a0031*a0033);
-  if (res[1]!=0) res[1][0]=a0033;
-  a0037=(a0023+a0035);
-  a0038=(a0027+a0036);
-  a0039=(a0037+a0034);
-  if (res[2]!=0) res[2][0]=a0038;
-  a0040=(a0010*a0011);
-  a0041=(a0018*a0010);
-  a0042=(a0012*a0013);
-  a0043=(a0012*a0011);
-  a0044=(a0010*a0013);
-  a0045=(a0018*a0012);
-  a0046=(a0029*a0010);
-  a0047=(a0040-a0042);
-  a0048=(a0043+a0044);
-  a0049=(a0044+a0043);
-  a0050=(a0045-a0019);
-  a0051=(a0010+a0047);
-  a0052=(a0047*a0003);
-  a0053=(a0012+a0048);
-  a0054=(a0049*a0003);
-  a0055=(a0013*a0050);
-  a0056=(a0011*a0050);
-  a0057=casadi_sq(a0051);
-  a0058=(a0051*a0002);
-  a0059=casadi_sq(a0053);
-  a0060=casadi_fabs(a0051);
-  a0061=(2.*a0060);
-  a0062=(a0007<=a0051);
-  a0063=(a0053*a0002);
-  a0064=(a0053-a0006);
-  a0065=(a0058+a0052);
-  a0066=(a0020*a0054);
-  a0067=(a0057+a0059);
-  a0068=(2.*a0062);
-  a0069=(a0008*a0064);
-  a0070=(a0002*a0058);
-  a0071=(a0065-a0004);
-  a0072=(a0002*a0063);
-  a0073=sqrt(a0067);
-  a0074=(2.*a0067);
-  a0075=(a0068-a0015);
-  a0076=(a0020*a0052);
-  a0077=(a0005*a0071);
-  a0078=(a0053*a0049);
-  a0079=(a0072+a0066);
-  a0080=(a0053*a0039);
-  a0081=(a0049*a0039);
-  a0082=(a0051-a0032);
-  a0083=(a0070+a0076);
-  a0084=(a0009-a0077);
-  a0085=(-a0082);
-  a0086=(a0053*a0083);
-  a0087=(a0084-a0069);
-  if (res[5]!=0) res[5][0]=a0085;
-  a0088=(a0087+a0079);
-  a0089=(a0073*a0061);
-  a0090=(a0075*a0073);
-  a0091=(a0074+a0089);
-  a0092=(a0051+a0090);
-  a0093=(a0017/a0090);
-  a0094=casadi_fabs(a0090);
-  a0095=(a0016/a0091);
-  a0096=(a0092*a0088);
-  a0097=(a0092*a0047);
-  a0098=(a0096-a0086);
-  a0099=(a0078+a0097);
-  a0100=(a0095*a0098);
-  a0101=(a0095*a0099);
-  a0102=(a0100*a0053);
-  a0103=(a0101*a0053);
-  a0104=(a0101*a0092);
-  a0105=(a0100*a0092);
-  a0106=(a0083+a0102);
-  a0107=(a0049-a0103);
-  a0108=(a0047-a0104);
-  a0109=(a0088-a0105);
-  a0110=(a0106/a0107);
-  a0111=casadi_fabs(a0107);
-  a0112=casadi_fmin(a0094,a0111);
-  a0113=casadi_fmax(a0094,a0111);
-  a0114=(a0112/a0113);
-  a0115=(a0108*a0110);
-  a0116=(a0109+a0115);
-  if (res[4]!=0) res[4][0]=a0114;
-  a0117=(a0116*a0093);
-  a0118=(a0041+a0117);
-  a0119=(a0117-a0110);
-  a0120=(a0028*a0117);
-  a0121=(a0011*a0118);
-  a0122=(a0013*a0118);
-  a0123=(a0021*a0119);
-  a0124=(a0028*a0119);
-  a0125=(a0120+a0046);
-  a0126=(a0121-a0055);
-  a0127=(a0056+a0122);
-  a0128=(a0127-a0030);
-  a0129=(a0126+a0123);
-  a0130=(a0021*a0126);
-  a0131=(a0013*a0128);
-  a0132=(a0011*a0129);
-  a0133=(a0124+a0130);
-  a0134=(a0131+a0132);
-  a0135=(a0133-a0081);
-  a0136=(a0133+a0134);
-  if (res[0]!=0) res[0][1]=a0135;
-  a0137=(a0125+a0136);
-  a0138=(a0137-a0080);
-  if (res[0]!=0) res[0][0]=a0138;
+  a0004=arg[5]? arg[5][0] : 0;
+  a0005=arg[2][5];
+  a0006=arg[2][6];
+  a0007=arg[12]? arg[12][0] : 0;
+  a0008=arg[4]? arg[4][0] : 0;
+  a0009=arg[11]? arg[11][0] : 0;
+  a0010=(a0000+a0001);
+  a0011=arg[6]? arg[6][0] : 0;
+  a0012=(a0001*a0003);
+  a0013=(a0002+a0003);
+  a0014=(a0005*a0002);
+  a0015=arg[2][8];
+  a0016=(a0010*a0002);
+  a0017=(a0006*a0003);
+  a0018=(a0005-a0008);
+  a0019=(a0002+a0013);
+  a0020=arg[2][7];
+  a0021=arg[2][10];
+  a0022=(a0002*a0014);
+  a0023=arg[2][9];
+  a0024=(a0016+a0012);
+  a0025=(a0009*a0018);
+  a0026=(a0019*a0017);
+  a0027=(a0002*a0016);
+  a0028=(a0019*a0012);
+  a0029=(a0010+a0015);
+  a0030=(a0024-a0004);
+  a0031=-1.;
+  a0032=(a0031/a0015);
+  a0033=9.8100000000000005e+00;
+  a0034=(a0022+a0026);
+  a0035=(a0023*a0029);
+  a0036=(a0007*a0030);
+  a0037=(a0027+a0028);
+  a0038=(a0033*a0000);
+  a0039=arg[2][1];
+  a0040=arg[2][3];
+  a0041=arg[2][11];
+  a0042=(a0005*a0037);
+  a0043=(a0001-a0035);
+  a0044=(a0011-a0036);
+  a0045=arg[2][12];
+  a0046=arg[7]? arg[7][0] : 0;
+  a0047=arg[3]? arg[3][0] : 0;
+  a0048=arg[2][13];
+  a0049=5.0000000000000000e-01;
+  a0050=(a0044-a0025);
+  a0051=arg[13]? arg[13][0] : 0;
+  a0052=arg[14]? arg[14][0] : 0;
+  a0053=arg[9]? arg[9][0] : 0;
+  a0054=3.3333333333333331e-01;
+  a0055=4.9050000000000002e+00;
+  a0056=(a0050+a0034);
+  a0057=(a0046-a0047);
+  a0058=(a0055*a0000);
+  a0059=arg[10]? arg[10][0] : 0;
+  a0060=1.2000000000000000e+00;
+  a0061=arg[2][14];
+  a0062=(a0029*a0056);
+  a0063=(a0051*a0057);
+  a0064=(a0052*a0053);
+  a0065=(a0010-a0060);
+  a0066=(a0059*a0057);
+  a0067=(a0062-a0042);
+  a0068=(a0046+a0063);
+  a0069=(-a0065);
+  if (res[1]!=0) res[1][0]=a0057;
+  if (res[4]!=0) res[4][0]=a0061;
+  a0070=(a0020*a0067);
+  a0071=(a0068+a0064);
+  a0072=(a0053+a0066);
+  if (res[5]!=0) res[5][0]=a0069;
+  a0073=(a0005*a0071);
+  a0074=(a0006*a0071);
+  a0075=(a0070*a0005);
+  a0076=(a0070*a0029);
+  if (res[2]!=0) res[2][0]=a0072;
+  a0077=(a0037+a0075);
+  a0078=(a0056-a0076);
+  a0079=(a0077/a0021);
+  a0080=(a0043*a0079);
+  a0081=(a0078+a0080);
+  a0082=(a0081*a0032);
+  a0083=(a0038+a0082);
+  a0084=(a0082-a0079);
+  a0085=(a0054*a0082);
+  a0086=(a0039*a0083);
+  a0087=(a0040*a0083);
+  a0088=(a0049*a0084);
+  a0089=(a0054*a0084);
+  a0090=(a0085+a0058);
+  a0091=(a0086-a0041);
+  a0092=(a0045+a0087);
+  a0093=(a0092-a0048);
+  a0094=(a0091+a0088);
+  a0095=(a0049*a0091);
+  a0096=(a0040*a0093);
+  a0097=(a0039*a0094);
+  a0098=(a0089+a0095);
+  a0099=(a0096+a0097);
+  a0100=(a0098-a0074);
+  a0101=(a0098+a0099);
+  if (res[0]!=0) res[0][1]=a0100;
+  a0102=(a0090+a0101);
+  a0103=(a0102-a0073);
+  if (res[0]!=0) res[0][0]=a0103;
   return 0;
 }
 
 int planar2_wall_kern_osc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f9(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_osc_checkout(void) {
@@ -2137,7 +1790,7 @@ void planar2_wall_kern_osc_incref(void) {
 void planar2_wall_kern_osc_decref(void) {
 }
 
-casadi_int planar2_wall_kern_osc_n_in(void) { return 31;}
+casadi_int planar2_wall_kern_osc_n_in(void) { return 16;}
 
 casadi_int planar2_wall_kern_osc_n_out(void) { return 6;}
 
@@ -2153,35 +1806,20 @@ const char* planar2_wall_kern_osc_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "lam";
-    case 3: return "z1d";
-    case 4: return "z1d_dot";
-    case 5: return "z1d_ddot";
-    case 6: return "lamd";
-    case 7: return "lamd_dot";
-    case 8: return "x";
-    case 9: return "dt";
-    case 10: return "K1";
-    case 11: return "K2";
-    case 12: return "K3";
-    case 13: return "As1";
-    case 14: return "As2";
-    case 15: return "Ks1";
-    case 16: return "Ks2";
-    case 17: return "phi1";
-    case 18: return "phi2";
-    case 19: return "Kp_rc";
-    case 20: return "Kd_rc";
-    case 21: return "Kf_rc";
-    case 22: return "Ki_rc";
-    case 23: return "Kp_os";
-    case 24: return "Kd_os";
-    case 25: return "Kf_os";
-    case 26: return "Ki_os";
-    case 27: return "Kn_os";
-    case 28: return "M_imp";
-    case 29: return "D_imp";
-    case 30: return "K_imp";
+    case 2: return "model";
+    case 3: return "lam";
+    case 4: return "z1d";
+    case 5: return "z1d_dot";
+    case 6: return "z1d_ddot";
+    case 7: return "lamd";
+    case 8: return "lamd_dot";
+    case 9: return "x";
+    case 10: return "dt";
+    case 11: return "Kp_os";
+    case 12: return "Kd_os";
+    case 13: return "Kf_os";
+    case 14: return "Ki_os";
+    case 15: return "Kn_os";
     default: return 0;
   }
 }
@@ -2205,34 +1843,19 @@ const casadi_int* planar2_wall_kern_osc_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s1;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
-    case 6: return casadi_s1;
-    case 7: return casadi_s1;
-    case 8: return casadi_s1;
-    case 9: return casadi_s1;
-    case 10: return casadi_s1;
-    case 11: return casadi_s1;
-    case 12: return casadi_s1;
-    case 13: return casadi_s1;
-    case 14: return casadi_s1;
-    case 15: return casadi_s1;
-    case 16: return casadi_s1;
-    case 17: return casadi_s1;
-    case 18: return casadi_s1;
-    case 19: return casadi_s1;
-    case 20: return casadi_s1;
-    case 21: return casadi_s1;
-    case 22: return casadi_s1;
-    case 23: return casadi_s1;
-    case 24: return casadi_s1;
-    case 25: return casadi_s1;
-    case 26: return casadi_s1;
-    case 27: return casadi_s1;
-    case 28: return casadi_s1;
-    case 29: return casadi_s1;
-    case 30: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
+    case 6: return casadi_s2;
+    case 7: return casadi_s2;
+    case 8: return casadi_s2;
+    case 9: return casadi_s2;
+    case 10: return casadi_s2;
+    case 11: return casadi_s2;
+    case 12: return casadi_s2;
+    case 13: return casadi_s2;
+    case 14: return casadi_s2;
+    case 15: return casadi_s2;
     default: return 0;
   }
 }
@@ -2241,18 +1864,18 @@ const casadi_int* planar2_wall_kern_osc_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s1;
-    case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
+    case 3: return casadi_s3;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_osc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 31;
+  if (sz_arg) *sz_arg = 16;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -2261,15 +1884,15 @@ int planar2_wall_kern_osc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 
 int planar2_wall_kern_osc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_osc_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(x0) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_osc_init:(q[2],qdot[2],model[15],lam,sigma0[2],Kp_os,Kd_os,Kf_os,Ki_os,Kn_os)->(x0) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000;
   a0000=0.;
@@ -2278,7 +1901,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 int planar2_wall_kern_osc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f9(arg, res, iw, w, mem);
+  return casadi_f10(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_osc_init_checkout(void) {
@@ -2295,7 +1918,7 @@ void planar2_wall_kern_osc_init_incref(void) {
 void planar2_wall_kern_osc_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_osc_init_n_in(void) { return 25;}
+casadi_int planar2_wall_kern_osc_init_n_in(void) { return 10;}
 
 casadi_int planar2_wall_kern_osc_init_n_out(void) { return 1;}
 
@@ -2311,29 +1934,14 @@ const char* planar2_wall_kern_osc_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "lam";
-    case 3: return "sigma0";
-    case 4: return "K1";
-    case 5: return "K2";
-    case 6: return "K3";
-    case 7: return "As1";
-    case 8: return "As2";
-    case 9: return "Ks1";
-    case 10: return "Ks2";
-    case 11: return "phi1";
-    case 12: return "phi2";
-    case 13: return "Kp_rc";
-    case 14: return "Kd_rc";
-    case 15: return "Kf_rc";
-    case 16: return "Ki_rc";
-    case 17: return "Kp_os";
-    case 18: return "Kd_os";
-    case 19: return "Kf_os";
-    case 20: return "Ki_os";
-    case 21: return "Kn_os";
-    case 22: return "M_imp";
-    case 23: return "D_imp";
-    case 24: return "K_imp";
+    case 2: return "model";
+    case 3: return "lam";
+    case 4: return "sigma0";
+    case 5: return "Kp_os";
+    case 6: return "Kd_os";
+    case 7: return "Kf_os";
+    case 8: return "Ki_os";
+    case 9: return "Kn_os";
     default: return 0;
   }
 }
@@ -2352,28 +1960,13 @@ const casadi_int* planar2_wall_kern_osc_init_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s0;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
-    case 6: return casadi_s1;
-    case 7: return casadi_s1;
-    case 8: return casadi_s1;
-    case 9: return casadi_s1;
-    case 10: return casadi_s1;
-    case 11: return casadi_s1;
-    case 12: return casadi_s1;
-    case 13: return casadi_s1;
-    case 14: return casadi_s1;
-    case 15: return casadi_s1;
-    case 16: return casadi_s1;
-    case 17: return casadi_s1;
-    case 18: return casadi_s1;
-    case 19: return casadi_s1;
-    case 20: return casadi_s1;
-    case 21: return casadi_s1;
-    case 22: return casadi_s1;
-    case 23: return casadi_s1;
-    case 24: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s0;
+    case 5: return casadi_s2;
+    case 6: return casadi_s2;
+    case 7: return casadi_s2;
+    case 8: return casadi_s2;
+    case 9: return casadi_s2;
     default: return 0;
   }
 }
@@ -2381,14 +1974,14 @@ const casadi_int* planar2_wall_kern_osc_init_sparsity_in(casadi_int i) {
 const casadi_int* planar2_wall_kern_osc_init_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s1;
+    case 0: return casadi_s2;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_osc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 25;
+  if (sz_arg) *sz_arg = 10;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -2397,15 +1990,15 @@ int planar2_wall_kern_osc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casa
 
 int planar2_wall_kern_osc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_imp:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[2],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[2],x_next[2],sigma[0],rcond,F) */
-static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_imp:(q[2],qdot[2],model[15],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[2],dt,K1,K2,M_imp,D_imp,K_imp)->(u[2],xdot[2],x_next[2],sigma[0],rcond,F) */
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
   casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
@@ -2417,177 +2010,139 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   casadi_real a0084, a0085, a0086, a0087, a0088, a0089, a0090, a0091, a0092, a0093, a0094, a0095;
   casadi_real a0096, a0097, a0098, a0099, a0100, a0101, a0102, a0103, a0104, a0105, a0106, a0107;
   casadi_real a0108, a0109, a0110, a0111, a0112, a0113, a0114, a0115, a0116, a0117, a0118, a0119;
-  casadi_real a0120, a0121, a0122, a0123, a0124, a0125, a0126, a0127, a0128, a0129, a0130, a0131;
-  casadi_real a0132, a0133, a0134, a0135, a0136, a0137, a0138, a0139, a0140, a0141, a0142, a0143;
-  casadi_real a0144, a0145, a0146, a0147, a0148, a0149, a0150, a0151, a0152, a0153, a0154;
-  a0000=arg[0]? arg[0][0] : 0;
-  a0001=arg[0]? arg[0][1] : 0;
-  a0002=arg[30]? arg[30][0] : 0;
-  a0003=arg[6]? arg[6][0] : 0;
-  a0004=arg[29]? arg[29][0] : 0;
-  a0005=arg[8]? arg[8][1] : 0;
-  a0006=arg[8]? arg[8][0] : 0;
-  a0007=arg[2]? arg[2][0] : 0;
-  a0008=arg[28]? arg[28][0] : 0;
+  a0000=arg[15]? arg[15][0] : 0;
+  a0001=arg[7]? arg[7][0] : 0;
+  a0002=arg[14]? arg[14][0] : 0;
+  a0003=arg[9]? arg[9][1] : 0;
+  a0004=arg[9]? arg[9][0] : 0;
+  a0005=arg[3]? arg[3][0] : 0;
+  a0006=arg[13]? arg[13][0] : 0;
+  a0007=arg[2][0];
+  a0008=arg[2][4];
   a0009=arg[1]? arg[1][0] : 0;
-  a0010=cos(a0000);
-  a0011=cos(a0001);
-  a0012=sin(a0000);
-  a0013=sin(a0001);
-  a0014=(a0003/a0002);
-  a0015=(a0004*a0005);
-  a0016=arg[1]? arg[1][1] : 0;
-  a0017=arg[4]? arg[4][0] : 0;
-  a0018=(a0004/a0008);
-  a0019=(a0002/a0008);
-  a0020=arg[10]? arg[10][0] : 0;
-  a0021=arg[3]? arg[3][0] : 0;
-  a0022=(a0007-a0015);
-  a0023=0.;
-  a0024=1.2000000000000000e+00;
-  a0025=arg[11]? arg[11][0] : 0;
-  a0026=(a0009+a0016);
-  a0027=arg[5]? arg[5][0] : 0;
-  a0028=1.;
-  a0029=2.;
-  a0030=-1.;
-  a0031=9.8100000000000005e+00;
-  a0032=(a0009+a0026);
-  a0033=casadi_sq(a0009);
-  a0034=5.0000000000000000e-01;
-  a0035=3.3333333333333331e-01;
-  a0036=(a0034*a0026);
-  a0037=4.9050000000000002e+00;
-  a0038=arg[9]? arg[9][0] : 0;
-  a0039=(a0006+a0014);
-  a0040=(a0026*a0036);
-  a0041=(a0002*a0039);
-  a0042=(a0038*a0005);
-  if (res[1]!=0) res[1][0]=a0005;
-  a0043=(a0022-a0041);
-  a0044=(a0006+a0042);
-  a0045=(a0043/a0008);
-  if (res[2]!=0) res[2][0]=a0044;
-  a0046=(a0010*a0011);
-  a0047=(a0031*a0010);
-  a0048=(a0012*a0013);
-  a0049=(a0012*a0011);
-  a0050=(a0010*a0013);
-  a0051=(a0031*a0012);
-  a0052=(a0037*a0010);
-  a0053=(a0038*a0045);
-  if (res[1]!=0) res[1][1]=a0045;
-  a0054=(a0046-a0048);
-  a0055=(a0049+a0050);
-  a0056=(a0050+a0049);
-  a0057=(a0051-a0033);
-  a0058=(a0005+a0053);
-  a0059=(a0010+a0054);
-  a0060=(a0054*a0016);
-  a0061=(a0012+a0055);
-  a0062=(a0056*a0016);
-  a0063=(a0013*a0057);
-  a0064=(a0011*a0057);
-  a0065=casadi_sq(a0059);
-  a0066=(a0059*a0009);
-  a0067=casadi_sq(a0061);
-  a0068=(a0061*a0009);
-  a0069=casadi_fabs(a0059);
-  a0070=(a0023<=a0059);
-  a0071=(2.*a0069);
-  a0072=(a0059-a0024);
-  a0073=(a0066+a0060);
-  a0074=(a0061-a0021);
-  a0075=(a0065+a0067);
-  a0076=(a0068+a0062);
-  a0077=(2.*a0070);
-  a0078=(a0006+a0072);
-  a0079=(a0073-a0017);
-  a0080=(a0025*a0074);
-  a0081=sqrt(a0075);
-  a0082=(a0005-a0076);
-  a0083=(2.*a0075);
-  a0084=(a0009*a0068);
-  a0085=(a0020*a0079);
-  a0086=(a0032*a0062);
-  a0087=(a0018*a0082);
-  a0088=(a0019*a0078);
-  a0089=(a0009*a0066);
-  a0090=(a0032*a0060);
-  a0091=(a0077-a0028);
-  a0092=(a0061*a0056);
-  a0093=(a0027-a0085);
-  a0094=(a0084+a0086);
-  a0095=(a0045+a0087);
-  a0096=(a0061*a0007);
-  a0097=(a0089+a0090);
-  a0098=(a0056*a0007);
-  a0099=(a0093-a0080);
-  a0100=(-a0072);
-  a0101=(a0095+a0088);
-  if (res[2]!=0) res[2][1]=a0058;
-  a0102=(a0099+a0094);
-  if (res[5]!=0) res[5][0]=a0100;
-  a0103=(a0101-a0097);
-  a0104=(a0061*a0103);
-  a0105=(a0081*a0071);
-  a0106=(a0091*a0081);
-  a0107=(a0083+a0105);
-  a0108=(a0059+a0106);
-  a0109=(a0030/a0106);
-  a0110=casadi_fabs(a0106);
-  a0111=(a0029/a0107);
-  a0112=(a0108*a0102);
-  a0113=(a0108*a0054);
-  a0114=(a0104+a0112);
-  a0115=(a0092+a0113);
-  a0116=(a0111*a0114);
-  a0117=(a0111*a0115);
-  a0118=(a0116*a0061);
-  a0119=(a0117*a0061);
-  a0120=(a0117*a0108);
-  a0121=(a0116*a0108);
-  a0122=(a0103-a0118);
-  a0123=(a0056-a0119);
-  a0124=(a0054-a0120);
-  a0125=(a0102-a0121);
-  a0126=(a0122/a0123);
-  a0127=casadi_fabs(a0123);
-  a0128=casadi_fmin(a0110,a0127);
-  a0129=casadi_fmax(a0110,a0127);
-  a0130=(a0128/a0129);
-  a0131=(a0124*a0126);
-  a0132=(a0125-a0131);
-  if (res[4]!=0) res[4][0]=a0130;
-  a0133=(a0132*a0109);
-  a0134=(a0047+a0133);
-  a0135=(a0133+a0126);
-  a0136=(a0035*a0133);
-  a0137=(a0011*a0134);
-  a0138=(a0013*a0134);
-  a0139=(a0034*a0135);
-  a0140=(a0035*a0135);
-  a0141=(a0136+a0052);
-  a0142=(a0137-a0063);
-  a0143=(a0064+a0138);
-  a0144=(a0143-a0040);
-  a0145=(a0142+a0139);
-  a0146=(a0034*a0142);
-  a0147=(a0013*a0144);
-  a0148=(a0011*a0145);
-  a0149=(a0140+a0146);
-  a0150=(a0147+a0148);
-  a0151=(a0149-a0098);
-  a0152=(a0149+a0150);
-  if (res[0]!=0) res[0][1]=a0151;
-  a0153=(a0141+a0152);
-  a0154=(a0153-a0096);
-  if (res[0]!=0) res[0][0]=a0154;
+  a0010=(a0001/a0000);
+  a0011=arg[1]? arg[1][1] : 0;
+  a0012=(a0002*a0003);
+  a0013=arg[2][5];
+  a0014=arg[2][6];
+  a0015=arg[5]? arg[5][0] : 0;
+  a0016=(a0002/a0006);
+  a0017=(a0000/a0006);
+  a0018=(a0007+a0008);
+  a0019=arg[11]? arg[11][0] : 0;
+  a0020=(a0005-a0012);
+  a0021=(a0008*a0011);
+  a0022=(a0013*a0009);
+  a0023=arg[4]? arg[4][0] : 0;
+  a0024=(a0018*a0009);
+  a0025=(a0014*a0011);
+  a0026=(a0009+a0011);
+  a0027=1.2000000000000000e+00;
+  a0028=(a0018-a0027);
+  a0029=arg[12]? arg[12][0] : 0;
+  a0030=arg[6]? arg[6][0] : 0;
+  a0031=(a0009*a0022);
+  a0032=(a0024+a0021);
+  a0033=(a0022+a0025);
+  a0034=(a0013-a0023);
+  a0035=(a0009+a0026);
+  a0036=(a0004+a0028);
+  a0037=(a0009*a0024);
+  a0038=(a0004+a0010);
+  a0039=(a0032-a0015);
+  a0040=(a0003-a0033);
+  a0041=(a0029*a0034);
+  a0042=(a0035*a0025);
+  a0043=(a0035*a0021);
+  a0044=(a0000*a0038);
+  a0045=(a0019*a0039);
+  a0046=(a0016*a0040);
+  a0047=(a0017*a0036);
+  a0048=arg[2][8];
+  a0049=arg[2][7];
+  a0050=(a0031+a0042);
+  a0051=(a0037+a0043);
+  a0052=(a0020-a0044);
+  a0053=(a0030-a0045);
+  a0054=arg[2][10];
+  a0055=arg[2][9];
+  a0056=-1.;
+  a0057=9.8100000000000005e+00;
+  a0058=(a0052/a0006);
+  a0059=(a0053-a0041);
+  a0060=(a0018+a0048);
+  a0061=(a0056/a0048);
+  a0062=(a0057*a0007);
+  a0063=arg[2][1];
+  a0064=(a0059+a0050);
+  a0065=arg[2][3];
+  a0066=(a0055*a0060);
+  a0067=arg[2][11];
+  a0068=arg[2][12];
+  a0069=arg[2][13];
+  a0070=(a0060*a0064);
+  a0071=5.0000000000000000e-01;
+  a0072=3.3333333333333331e-01;
+  a0073=4.9050000000000002e+00;
+  a0074=(a0008-a0066);
+  a0075=(a0073*a0007);
+  a0076=arg[10]? arg[10][0] : 0;
+  a0077=(a0013*a0005);
+  a0078=(a0014*a0005);
+  a0079=arg[2][14];
+  a0080=(-a0028);
+  a0081=(a0058+a0046);
+  a0082=(a0076*a0003);
+  a0083=(a0076*a0058);
+  if (res[1]!=0) res[1][0]=a0003;
+  if (res[1]!=0) res[1][1]=a0058;
+  if (res[4]!=0) res[4][0]=a0079;
+  a0084=(a0081+a0047);
+  if (res[5]!=0) res[5][0]=a0080;
+  a0085=(a0004+a0082);
+  a0086=(a0003+a0083);
+  a0087=(a0084-a0051);
+  if (res[2]!=0) res[2][0]=a0085;
+  if (res[2]!=0) res[2][1]=a0086;
+  a0088=(a0013*a0087);
+  a0089=(a0088+a0070);
+  a0090=(a0049*a0089);
+  a0091=(a0090*a0013);
+  a0092=(a0090*a0060);
+  a0093=(a0087-a0091);
+  a0094=(a0064-a0092);
+  a0095=(a0093/a0054);
+  a0096=(a0074*a0095);
+  a0097=(a0094-a0096);
+  a0098=(a0097*a0061);
+  a0099=(a0062+a0098);
+  a0100=(a0098+a0095);
+  a0101=(a0072*a0098);
+  a0102=(a0063*a0099);
+  a0103=(a0065*a0099);
+  a0104=(a0071*a0100);
+  a0105=(a0072*a0100);
+  a0106=(a0101+a0075);
+  a0107=(a0102-a0067);
+  a0108=(a0068+a0103);
+  a0109=(a0108-a0069);
+  a0110=(a0107+a0104);
+  a0111=(a0071*a0107);
+  a0112=(a0065*a0109);
+  a0113=(a0063*a0110);
+  a0114=(a0105+a0111);
+  a0115=(a0112+a0113);
+  a0116=(a0114-a0078);
+  a0117=(a0114+a0115);
+  if (res[0]!=0) res[0][1]=a0116;
+  a0118=(a0106+a0117);
+  a0119=(a0118-a0077);
+  if (res[0]!=0) res[0][0]=a0119;
   return 0;
 }
 
 int planar2_wall_kern_imp(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f10(arg, res, iw, w, mem);
+  return casadi_f11(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_imp_checkout(void) {
@@ -2604,7 +2159,7 @@ void planar2_wall_kern_imp_incref(void) {
 void planar2_wall_kern_imp_decref(void) {
 }
 
-casadi_int planar2_wall_kern_imp_n_in(void) { return 31;}
+casadi_int planar2_wall_kern_imp_n_in(void) { return 16;}
 
 casadi_int planar2_wall_kern_imp_n_out(void) { return 6;}
 
@@ -2620,35 +2175,20 @@ const char* planar2_wall_kern_imp_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "lam";
-    case 3: return "z1d";
-    case 4: return "z1d_dot";
-    case 5: return "z1d_ddot";
-    case 6: return "lamd";
-    case 7: return "lamd_dot";
-    case 8: return "x";
-    case 9: return "dt";
-    case 10: return "K1";
-    case 11: return "K2";
-    case 12: return "K3";
-    case 13: return "As1";
-    case 14: return "As2";
-    case 15: return "Ks1";
-    case 16: return "Ks2";
-    case 17: return "phi1";
-    case 18: return "phi2";
-    case 19: return "Kp_rc";
-    case 20: return "Kd_rc";
-    case 21: return "Kf_rc";
-    case 22: return "Ki_rc";
-    case 23: return "Kp_os";
-    case 24: return "Kd_os";
-    case 25: return "Kf_os";
-    case 26: return "Ki_os";
-    case 27: return "Kn_os";
-    case 28: return "M_imp";
-    case 29: return "D_imp";
-    case 30: return "K_imp";
+    case 2: return "model";
+    case 3: return "lam";
+    case 4: return "z1d";
+    case 5: return "z1d_dot";
+    case 6: return "z1d_ddot";
+    case 7: return "lamd";
+    case 8: return "lamd_dot";
+    case 9: return "x";
+    case 10: return "dt";
+    case 11: return "K1";
+    case 12: return "K2";
+    case 13: return "M_imp";
+    case 14: return "D_imp";
+    case 15: return "K_imp";
     default: return 0;
   }
 }
@@ -2672,34 +2212,19 @@ const casadi_int* planar2_wall_kern_imp_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s1;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
-    case 6: return casadi_s1;
-    case 7: return casadi_s1;
-    case 8: return casadi_s0;
-    case 9: return casadi_s1;
-    case 10: return casadi_s1;
-    case 11: return casadi_s1;
-    case 12: return casadi_s1;
-    case 13: return casadi_s1;
-    case 14: return casadi_s1;
-    case 15: return casadi_s1;
-    case 16: return casadi_s1;
-    case 17: return casadi_s1;
-    case 18: return casadi_s1;
-    case 19: return casadi_s1;
-    case 20: return casadi_s1;
-    case 21: return casadi_s1;
-    case 22: return casadi_s1;
-    case 23: return casadi_s1;
-    case 24: return casadi_s1;
-    case 25: return casadi_s1;
-    case 26: return casadi_s1;
-    case 27: return casadi_s1;
-    case 28: return casadi_s1;
-    case 29: return casadi_s1;
-    case 30: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
+    case 6: return casadi_s2;
+    case 7: return casadi_s2;
+    case 8: return casadi_s2;
+    case 9: return casadi_s0;
+    case 10: return casadi_s2;
+    case 11: return casadi_s2;
+    case 12: return casadi_s2;
+    case 13: return casadi_s2;
+    case 14: return casadi_s2;
+    case 15: return casadi_s2;
     default: return 0;
   }
 }
@@ -2710,16 +2235,16 @@ const casadi_int* planar2_wall_kern_imp_sparsity_out(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s0;
-    case 3: return casadi_s2;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
+    case 3: return casadi_s3;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_imp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 31;
+  if (sz_arg) *sz_arg = 16;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -2728,48 +2253,38 @@ int planar2_wall_kern_imp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 
 int planar2_wall_kern_imp_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 31*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_imp_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(x0[2]) */
-static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_imp_init:(q[2],qdot[2],model[15],lam,sigma0[2],K1,K2,M_imp,D_imp,K_imp)->(x0[2]) */
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
-  casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022;
-  a0000=arg[0]? arg[0][0] : 0;
-  a0001=arg[0]? arg[0][1] : 0;
-  a0002=arg[1]? arg[1][0] : 0;
-  a0003=arg[1]? arg[1][1] : 0;
-  a0004=1.2000000000000000e+00;
-  a0005=cos(a0000);
-  a0006=cos(a0001);
-  a0007=sin(a0000);
-  a0008=sin(a0001);
-  a0009=(a0005*a0006);
-  a0010=(a0007*a0006);
-  a0011=(a0005*a0008);
-  a0012=(a0007*a0008);
-  a0013=(a0010+a0011);
-  a0014=(a0011+a0010);
-  a0015=(a0009-a0012);
-  a0016=(a0007+a0013);
-  a0017=(a0014*a0003);
-  a0018=(a0005+a0015);
-  a0019=(a0016*a0002);
-  a0020=(a0018-a0004);
-  a0021=(-a0020);
-  a0022=(a0019+a0017);
-  if (res[0]!=0) res[0][0]=a0021;
-  if (res[0]!=0) res[0][1]=a0022;
+  casadi_real a0012;
+  a0000=arg[2][0];
+  a0001=arg[2][4];
+  a0002=arg[2][5];
+  a0003=arg[1]? arg[1][0] : 0;
+  a0004=arg[2][6];
+  a0005=arg[1]? arg[1][1] : 0;
+  a0006=1.2000000000000000e+00;
+  a0007=(a0000+a0001);
+  a0008=(a0002*a0003);
+  a0009=(a0004*a0005);
+  a0010=(a0007-a0006);
+  a0011=(-a0010);
+  a0012=(a0008+a0009);
+  if (res[0]!=0) res[0][0]=a0011;
+  if (res[0]!=0) res[0][1]=a0012;
   return 0;
 }
 
 int planar2_wall_kern_imp_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f11(arg, res, iw, w, mem);
+  return casadi_f12(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_imp_init_checkout(void) {
@@ -2786,7 +2301,7 @@ void planar2_wall_kern_imp_init_incref(void) {
 void planar2_wall_kern_imp_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_imp_init_n_in(void) { return 25;}
+casadi_int planar2_wall_kern_imp_init_n_in(void) { return 10;}
 
 casadi_int planar2_wall_kern_imp_init_n_out(void) { return 1;}
 
@@ -2802,29 +2317,14 @@ const char* planar2_wall_kern_imp_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "lam";
-    case 3: return "sigma0";
-    case 4: return "K1";
-    case 5: return "K2";
-    case 6: return "K3";
-    case 7: return "As1";
-    case 8: return "As2";
-    case 9: return "Ks1";
-    case 10: return "Ks2";
-    case 11: return "phi1";
-    case 12: return "phi2";
-    case 13: return "Kp_rc";
-    case 14: return "Kd_rc";
-    case 15: return "Kf_rc";
-    case 16: return "Ki_rc";
-    case 17: return "Kp_os";
-    case 18: return "Kd_os";
-    case 19: return "Kf_os";
-    case 20: return "Ki_os";
-    case 21: return "Kn_os";
-    case 22: return "M_imp";
-    case 23: return "D_imp";
-    case 24: return "K_imp";
+    case 2: return "model";
+    case 3: return "lam";
+    case 4: return "sigma0";
+    case 5: return "K1";
+    case 6: return "K2";
+    case 7: return "M_imp";
+    case 8: return "D_imp";
+    case 9: return "K_imp";
     default: return 0;
   }
 }
@@ -2843,28 +2343,13 @@ const casadi_int* planar2_wall_kern_imp_init_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s0;
-    case 4: return casadi_s1;
-    case 5: return casadi_s1;
-    case 6: return casadi_s1;
-    case 7: return casadi_s1;
-    case 8: return casadi_s1;
-    case 9: return casadi_s1;
-    case 10: return casadi_s1;
-    case 11: return casadi_s1;
-    case 12: return casadi_s1;
-    case 13: return casadi_s1;
-    case 14: return casadi_s1;
-    case 15: return casadi_s1;
-    case 16: return casadi_s1;
-    case 17: return casadi_s1;
-    case 18: return casadi_s1;
-    case 19: return casadi_s1;
-    case 20: return casadi_s1;
-    case 21: return casadi_s1;
-    case 22: return casadi_s1;
-    case 23: return casadi_s1;
-    case 24: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s0;
+    case 5: return casadi_s2;
+    case 6: return casadi_s2;
+    case 7: return casadi_s2;
+    case 8: return casadi_s2;
+    case 9: return casadi_s2;
     default: return 0;
   }
 }
@@ -2879,7 +2364,7 @@ const casadi_int* planar2_wall_kern_imp_init_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_imp_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 25;
+  if (sz_arg) *sz_arg = 10;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -2888,7 +2373,7 @@ int planar2_wall_kern_imp_init_work(casadi_int *sz_arg, casadi_int* sz_res, casa
 
 int planar2_wall_kern_imp_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
@@ -2896,7 +2381,7 @@ int planar2_wall_kern_imp_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
 }
 
 /* planar2_wall_kern_refs:(t)->(z1d,z1d_dot,z1d_ddot,lamd,lamd_dot) */
-static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
   casadi_real a0012, a0013, a0014;
@@ -2924,7 +2409,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar2_wall_kern_refs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f12(arg, res, iw, w, mem);
+  return casadi_f13(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_refs_checkout(void) {
@@ -2975,7 +2460,7 @@ const char* planar2_wall_kern_refs_name_out(casadi_int i) {
 const casadi_int* planar2_wall_kern_refs_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s1;
+    case 0: return casadi_s2;
     default: return 0;
   }
 }
@@ -2983,11 +2468,11 @@ const casadi_int* planar2_wall_kern_refs_sparsity_in(casadi_int i) {
 const casadi_int* planar2_wall_kern_refs_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s1;
-    case 1: return casadi_s1;
-    case 2: return casadi_s1;
-    case 3: return casadi_s1;
-    case 4: return casadi_s1;
+    case 0: return casadi_s2;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
+    case 3: return casadi_s2;
+    case 4: return casadi_s2;
     default: return 0;
   }
 }
@@ -3011,7 +2496,7 @@ int planar2_wall_kern_refs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 }
 
 /* planar2_wall_kern_coords:(q[2],qdot[2])->(z1,z1_dot,F) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
   casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021;
@@ -3044,7 +2529,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar2_wall_kern_coords(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f13(arg, res, iw, w, mem);
+  return casadi_f14(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_coords_checkout(void) {
@@ -3103,9 +2588,9 @@ const casadi_int* planar2_wall_kern_coords_sparsity_in(casadi_int i) {
 const casadi_int* planar2_wall_kern_coords_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s1;
-    case 1: return casadi_s1;
-    case 2: return casadi_s1;
+    case 0: return casadi_s2;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
     default: return 0;
   }
 }
@@ -3129,7 +2614,7 @@ int planar2_wall_kern_coords_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 }
 
 /* planar2_wall_kern_plant:(q[2],qdot[2],u[2],surface_shift,mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel)->(qddot[2],lam) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
   casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
@@ -3361,7 +2846,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar2_wall_kern_plant(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f14(arg, res, iw, w, mem);
+  return casadi_f15(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_plant_checkout(void) {
@@ -3427,19 +2912,19 @@ const casadi_int* planar2_wall_kern_plant_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s0;
-    case 3: return casadi_s1;
+    case 3: return casadi_s2;
     case 4: return casadi_s0;
-    case 5: return casadi_s1;
+    case 5: return casadi_s2;
     case 6: return casadi_s0;
     case 7: return casadi_s0;
-    case 8: return casadi_s1;
-    case 9: return casadi_s1;
-    case 10: return casadi_s1;
-    case 11: return casadi_s1;
-    case 12: return casadi_s1;
-    case 13: return casadi_s1;
-    case 14: return casadi_s1;
-    case 15: return casadi_s1;
+    case 8: return casadi_s2;
+    case 9: return casadi_s2;
+    case 10: return casadi_s2;
+    case 11: return casadi_s2;
+    case 12: return casadi_s2;
+    case 13: return casadi_s2;
+    case 14: return casadi_s2;
+    case 15: return casadi_s2;
     default: return 0;
   }
 }
@@ -3448,7 +2933,7 @@ const casadi_int* planar2_wall_kern_plant_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s1;
+    case 1: return casadi_s2;
     default: return 0;
   }
 }
@@ -3471,42 +2956,40 @@ int planar2_wall_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-/* planar2_wall_kern_grav:(q[2])->(g[2]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_grav:(q[2],model[15])->(g[2]) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
-  casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
-  a0000=arg[0]? arg[0][0] : 0;
-  a0001=arg[0]? arg[0][1] : 0;
-  a0002=9.8100000000000005e+00;
-  a0003=5.0000000000000000e-01;
-  a0004=4.9050000000000002e+00;
-  a0005=cos(a0000);
-  a0006=sin(a0000);
-  a0007=cos(a0001);
-  a0008=sin(a0001);
-  a0009=(a0002*a0005);
-  a0010=(a0002*a0006);
-  a0011=(a0004*a0005);
-  a0012=(a0007*a0009);
-  a0013=(a0008*a0010);
-  a0014=(a0007*a0010);
-  a0015=(a0008*a0009);
-  a0016=(a0012-a0013);
-  a0017=(a0014+a0015);
-  a0018=(a0007*a0016);
-  a0019=(a0003*a0016);
-  a0020=(a0008*a0017);
-  if (res[0]!=0) res[0][1]=a0019;
-  a0021=(a0020+a0018);
-  a0022=(a0019+a0021);
-  a0023=(a0011+a0022);
-  if (res[0]!=0) res[0][0]=a0023;
+  casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021;
+  a0000=arg[1][0];
+  a0001=arg[1][2];
+  a0002=arg[1][1];
+  a0003=arg[1][3];
+  a0004=9.8100000000000005e+00;
+  a0005=5.0000000000000000e-01;
+  a0006=4.9050000000000002e+00;
+  a0007=(a0004*a0000);
+  a0008=(a0004*a0001);
+  a0009=(a0006*a0000);
+  a0010=(a0002*a0007);
+  a0011=(a0003*a0008);
+  a0012=(a0002*a0008);
+  a0013=(a0003*a0007);
+  a0014=(a0010-a0011);
+  a0015=(a0012+a0013);
+  a0016=(a0002*a0014);
+  a0017=(a0005*a0014);
+  a0018=(a0003*a0015);
+  if (res[0]!=0) res[0][1]=a0017;
+  a0019=(a0018+a0016);
+  a0020=(a0017+a0019);
+  a0021=(a0009+a0020);
+  if (res[0]!=0) res[0][0]=a0021;
   return 0;
 }
 
 int planar2_wall_kern_grav(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f16(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_grav_checkout(void) {
@@ -3523,7 +3006,7 @@ void planar2_wall_kern_grav_incref(void) {
 void planar2_wall_kern_grav_decref(void) {
 }
 
-casadi_int planar2_wall_kern_grav_n_in(void) { return 1;}
+casadi_int planar2_wall_kern_grav_n_in(void) { return 2;}
 
 casadi_int planar2_wall_kern_grav_n_out(void) { return 1;}
 
@@ -3538,6 +3021,7 @@ const char* planar2_wall_kern_grav_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
+    case 1: return "model";
     default: return 0;
   }
 }
@@ -3554,6 +3038,7 @@ const casadi_int* planar2_wall_kern_grav_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
+    case 1: return casadi_s1;
     default: return 0;
   }
 }
@@ -3568,7 +3053,7 @@ const casadi_int* planar2_wall_kern_grav_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_grav_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 1;
+  if (sz_arg) *sz_arg = 2;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -3577,57 +3062,53 @@ int planar2_wall_kern_grav_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
 
 int planar2_wall_kern_grav_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_fric:(q[2],qdot[2],lamd,mu_hat,mu_slip_vel)->(tau[2]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_fric:(q[2],qdot[2],model[15],lamd,mu_hat,mu_slip_vel)->(tau[2]) */
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
   casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
-  casadi_real a0024, a0025, a0026, a0027, a0028, a0029, a0030;
-  a0000=arg[0]? arg[0][0] : 0;
-  a0001=arg[0]? arg[0][1] : 0;
-  a0002=arg[1]? arg[1][0] : 0;
-  a0003=arg[1]? arg[1][1] : 0;
-  a0004=arg[4]? arg[4][0] : 0;
-  a0005=arg[2]? arg[2][0] : 0;
-  a0006=arg[3]? arg[3][0] : 0;
-  a0007=cos(a0000);
-  a0008=cos(a0001);
-  a0009=sin(a0001);
-  a0010=sin(a0000);
-  a0011=casadi_sq(a0004);
-  a0012=casadi_fabs(a0005);
-  a0013=(a0006*a0012);
-  a0014=(a0008*a0007);
-  a0015=(a0007*a0008);
-  a0016=(a0009*a0010);
-  a0017=(a0010*a0009);
-  a0018=(a0014-a0016);
-  a0019=(a0015-a0017);
-  a0020=(a0007+a0018);
-  a0021=(a0019*a0003);
-  a0022=(a0020*a0002);
-  a0023=(a0022+a0021);
-  a0024=casadi_sq(a0023);
-  a0025=(a0013*a0023);
-  a0026=(a0024+a0011);
-  a0027=sqrt(a0026);
-  a0028=(a0025/a0027);
-  a0029=(a0020*a0028);
-  a0030=(a0019*a0028);
-  if (res[0]!=0) res[0][0]=a0029;
-  if (res[0]!=0) res[0][1]=a0030;
+  casadi_real a0024, a0025, a0026;
+  a0000=arg[2][0];
+  a0001=arg[2][1];
+  a0002=arg[2][3];
+  a0003=arg[2][2];
+  a0004=arg[1]? arg[1][0] : 0;
+  a0005=arg[2][4];
+  a0006=arg[1]? arg[1][1] : 0;
+  a0007=arg[5]? arg[5][0] : 0;
+  a0008=arg[3]? arg[3][0] : 0;
+  a0009=arg[4]? arg[4][0] : 0;
+  a0010=(a0001*a0000);
+  a0011=(a0002*a0003);
+  a0012=(a0005*a0006);
+  a0013=casadi_sq(a0007);
+  a0014=casadi_fabs(a0008);
+  a0015=(a0010-a0011);
+  a0016=(a0009*a0014);
+  a0017=(a0000+a0015);
+  a0018=(a0017*a0004);
+  a0019=(a0018+a0012);
+  a0020=casadi_sq(a0019);
+  a0021=(a0016*a0019);
+  a0022=(a0020+a0013);
+  a0023=sqrt(a0022);
+  a0024=(a0021/a0023);
+  a0025=(a0017*a0024);
+  a0026=(a0005*a0024);
+  if (res[0]!=0) res[0][0]=a0025;
+  if (res[0]!=0) res[0][1]=a0026;
   return 0;
 }
 
 int planar2_wall_kern_fric(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f17(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_fric_checkout(void) {
@@ -3644,7 +3125,7 @@ void planar2_wall_kern_fric_incref(void) {
 void planar2_wall_kern_fric_decref(void) {
 }
 
-casadi_int planar2_wall_kern_fric_n_in(void) { return 5;}
+casadi_int planar2_wall_kern_fric_n_in(void) { return 6;}
 
 casadi_int planar2_wall_kern_fric_n_out(void) { return 1;}
 
@@ -3660,9 +3141,10 @@ const char* planar2_wall_kern_fric_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "lamd";
-    case 3: return "mu_hat";
-    case 4: return "mu_slip_vel";
+    case 2: return "model";
+    case 3: return "lamd";
+    case 4: return "mu_hat";
+    case 5: return "mu_slip_vel";
     default: return 0;
   }
 }
@@ -3681,8 +3163,9 @@ const casadi_int* planar2_wall_kern_fric_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s1;
-    case 4: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
     default: return 0;
   }
 }
@@ -3697,7 +3180,7 @@ const casadi_int* planar2_wall_kern_fric_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_fric_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 5;
+  if (sz_arg) *sz_arg = 6;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -3706,7 +3189,7 @@ int planar2_wall_kern_fric_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
 
 int planar2_wall_kern_fric_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);

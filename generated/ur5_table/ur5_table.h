@@ -58,7 +58,9 @@ enum {
 };
 const char* ur5_table_status_string(int status);
 
-/* Laws. */
+/* Laws: ids 0 .. NLAWS - 1 are the declared laws (ctc, ctc_desired, vsc, rc, osc, imp); a package
+ * generated with only some of them (generate --laws) keeps their ids, and the others are
+ * refused with ERR_LAW. */
 enum {
   UR5_TABLE_LAW_CTC = 0,   /* computed-torque hybrid law (30), (31), (39), measured-velocity force feed-forward (state 0) */
   UR5_TABLE_LAW_CTC_DESIRED = 1,   /* computed-torque hybrid law with the paper's desired-velocity force feed-forward (31) (state 0) */

@@ -30,7 +30,8 @@ import numpy as np
 from hybridgen import __version__, interface
 from hybridgen.codegen.templates import template_dir
 from hybridgen.codegen.schedule import schedule_kernels
-from hybridgen.errors import HybridgenError
+from hybridgen.codegen.sharing import share
+from hybridgen.errors import HybridgenError, UnknownLawError
 from hybridgen.interface import ABI_VERSION, kernel_name
 from hybridgen.symbolic.laws import LAWS
 from hybridgen.symbolic.plant import CONTACT_TYPES, plant_expressions
@@ -54,6 +55,7 @@ class GenerationContext:
     def __init__(self, prefix: str):
         self.prefix = prefix
         self.functions: list[ca.Function] = []
+        self.model_info = {"size": 0, "inputs": [], "users": {}, "wrapper_kernels": {}}
 
     def add(self, name: str, inputs: dict, outputs: dict) -> ca.Function:
         """Add ``<prefix>_kern_<name>`` with named SX inputs and outputs.
@@ -90,8 +92,40 @@ class GenerationContext:
             with open(path) as fh:
                 text = fh.read()
             with open(path, "w") as fh:
-                fh.write(_postprocess(text, real, schedule=schedule and ext == ".c"))
+                text = _postprocess(text, real, schedule=schedule and ext == ".c")
+                if ext == ".c":
+                    text = _trust_model_pointers(text, self.prefix, self.model_info["users"])
+                fh.write(text)
         return fname
+
+
+_EXPORT = re.compile(r"^(?:CASADI_SYMBOL_EXPORT )?int (\w+)\(const casadi_real\*\* arg.*\)\{\n  return (casadi_f\d+)\(",
+                     re.M)
+
+
+def _trust_model_pointers(text: str, prefix: str, users: dict) -> str:
+    """Drop CasADi's NULL tests on the shared model: the ``model`` kernel's output and the
+    ``model`` input of the kernels that read it (``users``: kernel short name -> input index).
+
+    The wrapper always passes the model buffer, and CasADi tests the pointer at every entry
+    (``arg[i]? arg[i][k] : 0``, ``if (res[0]!=0) ...``): a compare and a branch per value
+    passed.  Only the bodies of those functions change.
+    """
+    impl = {name[len(kernel_name(prefix, "")):]: f for name, f in _EXPORT.findall(text)}
+    edits = {impl["model"]: lambda body: body.replace("if (res[0]!=0) res[0][", "res[0][")} if "model" in impl else {}
+    for short, i in users.items():
+        if short in impl:
+            pat = re.compile(rf"arg\[{i}\]\? arg\[{i}\]\[(\d+)\] : 0")
+            edits[impl[short]] = lambda body, pat=pat, i=i: pat.sub(rf"arg[{i}][\1]", body)
+    out, cur = [], None
+    for line in text.splitlines(keepends=True):
+        m = re.match(r"^static int (casadi_f\d+)\(", line)
+        if m:
+            cur = m.group(1)
+        elif line.startswith("}"):
+            cur = None
+        out.append(edits[cur](line) if cur in edits else line)
+    return "".join(out)
 
 
 _FUNC_DEF = re.compile(r"^((?:static |CASADI_SYMBOL_EXPORT )?(?:int|void|casadi_int|casadi_real|const char\*|const casadi_int\*)"
@@ -140,19 +174,42 @@ def _postprocess(text: str, real: str = "double", schedule: bool = False) -> str
 
 # --------------------------------------------------------------------------- kernels
 def build_kernels(task, model=None, laws=None) -> tuple[GenerationContext, dict]:
-    """All CasADi functions of a task's package in one :class:`GenerationContext`."""
+    """All CasADi functions of a task's package in one :class:`GenerationContext`.
+
+    ``laws`` (names; default every declared law) selects the laws of the package; they keep
+    their declared C law ids.  What every selected law computes from ``(q, q')`` alone is one
+    ``model`` kernel (:func:`hybridgen.codegen.sharing.share`), evaluated once per control
+    step and read by the law kernels.
+    """
     from hybridgen.symbolic.projection import TaskModel
     M = model or TaskModel(task)
     ctx = GenerationContext(task.name)
-    laws = list(laws or LAWS)
+    names = [d.name for d in interface.LAWS if laws is None or d.name in laws]
+    unknown = sorted(set(laws or ()) - set(names))
+    if unknown or not names:
+        raise UnknownLawError(f"unknown law(s) {', '.join(map(repr, unknown)) or 'none given'}; known laws: "
+                              f"{', '.join(d.name for d in interface.LAWS)}")
+    fns = {name: LAWS[name](M).functions() for name in names}
+    users = {f"{name}_init": fns[name][f"{name}_init"] for name in names}
+    for name in interface.WRAPPER_KERNELS:
+        ins, outs = wrapper_expressions(M, name)
+        users[name] = ca.Function(name, list(ins.values()), list(outs.values()), list(ins), list(outs))
+    shared = share({name: fns[name][name] for name in names}, users=users)
+    ctx.add_function(shared.model, "model")
     info = {}
-    for lname in laws:
-        law = LAWS[lname](M)
-        fns = law.functions()
-        ctx.add_function(fns[lname], lname)
-        ctx.add_function(fns[f"{lname}_init"], f"{lname}_init")
-        info[lname] = {"name": lname, "nx": LAWS[lname].nx(M), "nsigma": int(fns[lname].size1_out("sigma")),
-                       "uses_lam": bool(_depends(fns[lname], "lam")), "description": LAWS[lname].description}
+    for name in names:
+        decl = interface.law(name)
+        f = shared.laws[name]
+        ctx.add_function(f, name)
+        ctx.add_function(shared.users[f"{name}_init"], f"{name}_init")
+        info[name] = {"name": name, "id": interface.law_id(name), "nx": LAWS[name].nx(M),
+                      "nsigma": int(f.size1_out("sigma")), "uses_lam": bool(_depends(fns[name][name], "lam")),
+                      "description": decl.description, "inputs": list(f.name_in()),
+                      "init_inputs": list(shared.users[f"{name}_init"].name_in()), "gains": list(decl.gains),
+                      "base": shared.bases.get(name)}
+    info_model = {"size": shared.size, "inputs": list(shared.model.name_in()),
+                  "users": {**{name: shared.laws[name].index_in("model") for name in names},
+                            **{name: f.index_in("model") for name, f in shared.users.items()}}}
     t = ca.SX.sym("t")
     refs = task.references(t)
     ctx.add("refs", {"t": t}, dict(zip(interface.names(interface.REFERENCE), refs)))
@@ -160,7 +217,11 @@ def build_kernels(task, model=None, laws=None) -> tuple[GenerationContext, dict]
             dict(zip(interface.names(interface.COORDINATE_OUTPUTS), (M.s1, M.z1_dot, M.F))))
     ctx.add("plant", *plant_expressions(M))
     for name in interface.WRAPPER_KERNELS:
-        ctx.add(name, *wrapper_expressions(M, name))
+        ctx.add_function(shared.users[name], name)
+    info_model["wrapper_kernels"] = {k: {"inputs": list(shared.users[k].name_in()),
+                                         "outputs": list(shared.users[k].name_out())}
+                                     for k in interface.WRAPPER_KERNELS}
+    ctx.model_info = info_model
     return ctx, info
 
 
@@ -231,8 +292,9 @@ def spec_dict(task, ctx: GenerationContext, laws: dict, real: str) -> dict:
         "laws": [laws[k] for k in laws], "params": params, "plant_params": plant, "kernels": kernels,
         "measured": _fields(interface.MEASURED, dims), "ref_fields": _fields(interface.REFERENCE, dims),
         "coord_fields": _fields(interface.COORDINATE_OUTPUTS, dims), "log_fields": _fields(interface.LOG_FIELDS, dims),
-        "law_inputs": list(interface.LAW_INPUTS), "law_outputs": list(interface.names(interface.LAW_OUTPUTS)),
-        "init_inputs": list(interface.INIT_INPUTS), "plant_kernel_params": list(interface.PLANT_KERNEL_PARAMS),
+        "law_outputs": list(interface.names(interface.LAW_OUTPUTS)), "nmodel": ctx.model_info["size"],
+        "model_inputs": ctx.model_info["inputs"], "plant_kernel_params": list(interface.PLANT_KERNEL_PARAMS),
+        "all_laws": [d.name for d in interface.LAWS],
         "status": [{"value": v, "name": nm, "message": msg} for v, nm, msg in interface.STATUS],
         "rcond_min": interface.RCOND_MIN[real], "period": task.settings.period,
         "substeps": task.settings.substeps, "duration": task.settings.duration,
@@ -248,10 +310,10 @@ def spec_dict(task, ctx: GenerationContext, laws: dict, real: str) -> dict:
         "contact_rows": [1 if part.type in CONTACT_TYPES else 0 for part in task.constraint.parts
                          for _ in range(part.m)],
         "joint_limits": _joint_limits(task.robot),
-        "wrapper_kernels": {k: {"inputs": list(v[0]), "outputs": list(v[1])}
-                            for k, v in interface.WRAPPER_KERNELS.items()},
+        "wrapper_kernels": ctx.model_info["wrapper_kernels"],
         "vsc_start": task.settings.vsc_start, "plant_scenario": task.settings.plant,
         "ctc_feedforward": task.settings.ctc_feedforward,
+        "ctc_law_id": interface.law_id(interface.CTC_FUNCTION_LAWS[task.settings.ctc_feedforward]),
     }
 
 
@@ -272,7 +334,7 @@ def validate(task, numeric=None) -> None:
 
 
 def generate(task, out_dir: str, *, real: str = "double", check: bool = True, progress=None,
-             source_hash: str | None = None, schedule: bool = True) -> str:
+             source_hash: str | None = None, schedule: bool = True, laws=None) -> str:
     """Generate the C package of ``task`` into ``out_dir`` (created); returns ``out_dir``.
 
     Parameters
@@ -291,6 +353,9 @@ def generate(task, out_dir: str, *, real: str = "double", check: bool = True, pr
         :func:`hybridgen.codegen.schedule.schedule_kernels` (the default), or keep CasADi's
         (smaller code and stack on a microcontroller, slower on an out-of-order core:
         ``bench/README.md``).  Recorded as ``kernel_order`` in ``spec.json``.
+    laws : sequence of str, optional
+        Only these laws (names of :data:`hybridgen.interface.LAWS`; default every law); they
+        keep their declared C law ids.
 
     The symbolic model is built once and shared by the check, the kernels and the
     initial state.  The package is written atomically (see :func:`_atomic_folder`).
@@ -306,7 +371,7 @@ def generate(task, out_dir: str, *, real: str = "double", check: bool = True, pr
         say(f"{task.name}: validating")
         validate(task, numeric)
     say(f"{task.name}: building CasADi kernels")
-    ctx, laws = build_kernels(task, model)
+    ctx, laws = build_kernels(task, model, laws)
     q0, qdot0 = initial_state(numeric)
     spec = spec_dict(task, ctx, laws, real)
     spec["q0"], spec["qdot0"] = [float(v) for v in q0], [float(v) for v in qdot0]

@@ -48,6 +48,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
+from hybridgen import interface
 from hybridgen.errors import TaskError
 from hybridgen.interface import PLANT_PARAMS, UNCERTAINTY_BOX, plant_param
 
@@ -535,7 +536,7 @@ def gains_for_file(gains: dict) -> dict:
 # --------------------------------------------------------------------------- design + validation loop
 def tune(task_path: str, *, box: dict | None = None, req: Requirements = Requirements(), n_tune: int = 50,
          n: int = 200, build_dir: str = os.path.join("out", "packages"), executor=None, rounds: int = 4,
-         progress=None, law: str = "vsc"):
+         progress=None, law: str = interface.DESIGN_LAW):
     """Design, generate, validate on ``n_tune`` plants and iterate; then validate on ``n`` plants.
 
     Returns ``(design, validation)`` (:class:`Design`, :class:`hybridgen.design.validate.Validation`)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hybridgen import interface
 from hybridgen.runtime import load
 from hybridgen.study.sweep import sample_plants
 
@@ -174,7 +175,7 @@ class Validation:
         return path
 
 
-def validate(folder: str, n: int, gains: dict, *, box: dict, limits, req, seed: int = 0, law: str = "vsc",
+def validate(folder: str, n: int, gains: dict, *, box: dict, limits, req, seed: int = 0, law: str = interface.DESIGN_LAW,
              duration: float | None = None, executor=None, workers: int | None = None,
              substeps: int | None = None) -> Validation:
     """Run ``law`` with ``gains`` on ``n`` random plants of ``box``; per-coordinate and per-joint figures.

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hybridgen import interface
-from hybridgen.errors import BuildError, DimensionError, HybridgenError, RuntimeStatusError
+from hybridgen.errors import BuildError, DimensionError, HybridgenError, RuntimeStatusError, UnknownLawError
 from hybridgen.interface import ABI_VERSION
 
 __all__ = ["load", "build", "Package", "Controller", "SimResult", "ABI_VERSION"]
@@ -281,11 +281,11 @@ class Package:
     def law_id(self, law: str) -> int:
         """The C law id (``<P>_LAW_<NAME>``) of a law name; HybridgenError for a name the package lacks."""
         if law not in self.laws:
-            raise HybridgenError(f"unknown law {law!r}; this package has {', '.join(self.laws)}")
-        return self.laws.index(law)
+            raise UnknownLawError(f"unknown law {law!r}; this package has {', '.join(self.laws)}")
+        return int(self.law_info[law]["id"])
 
     # ---------------------------------------------------------------- simulation
-    def simulate(self, law: str = "ctc", duration: float | None = None, *, q0=None, qdot0=None, params=None,
+    def simulate(self, law: str = interface.DEFAULT_LAW, duration: float | None = None, *, q0=None, qdot0=None, params=None,
                  plant=None, sigma0=None, dt: float | None = None, substeps: int | None = None) -> "SimResult":
         """Closed-loop simulation in one C call; returns a :class:`SimResult`.
 

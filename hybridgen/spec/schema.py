@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hybridgen.errors import TaskError
-from hybridgen.interface import GAINS, RULES, SCENARIOS
+from hybridgen.interface import GAINS, LAWS, RULES, SCENARIOS
 
 __all__ = ["Key", "TOP", "SECTIONS", "ROBOT", "CONSTRAINT_TYPES", "COORDINATE_TYPES", "MAX_STEPS", "MAX_SUBSTEPS",
            "NAME_MAX", "check_task_name", "check_value", "check_table", "markdown", "json_schema", "write", "main"]
@@ -197,6 +197,12 @@ COORDINATE_TYPES = {
 }
 
 
+def _law_options(section: str) -> tuple:
+    """The task-file keys the laws declare for ``section`` (:attr:`hybridgen.interface.LawDecl.options`)."""
+    return tuple(Key(o.name, "choice", o.doc, "", "", o.default, choices=o.choices)
+                 for d in LAWS for o in d.options if o.section == section)
+
+
 def _items_keys(types: dict, has_m: bool) -> tuple:
     out = {"type": Key("type", "choice", "the item's type", required=True, choices=tuple(types)), "frame": _FRAME}
     for entry in types.values():
@@ -255,8 +261,7 @@ SECTIONS = {
     "control": (
         Key("period", "number", f"control period dt (duration / period <= {MAX_STEPS:,} steps)", "", "s", 1e-3,
             minimum=0.0, exclusive_minimum=True, maximum=1.0),
-        Key("ctc_feedforward", "choice", "force feed-forward of the CTC law: measured or desired joint velocity",
-            "", "", "measured", choices=("measured", "desired")),
+        *_law_options("control"),
     ),
     "simulation": (
         Key("duration", "number", f"simulated time (duration / period <= {MAX_STEPS:,} steps)", "", "s", 5.0,
@@ -267,8 +272,7 @@ SECTIONS = {
             "1/s", 20.0, minimum=0.0, maximum=1e6),
         Key("baumgarte_beta", "number", "Baumgarte position gain", "", "1/s", 20.0, minimum=0.0, maximum=1e6),
         Key("plant", "choice", "plant scenario of simulations", "", "", "nominal", choices=tuple(SCENARIOS)),
-        Key("vsc_start", "choice", "initial VSC state: on the sliding surface, or zero compensator ('off')", "", "",
-            "surface", choices=("surface", "off")),
+        *_law_options("simulation"),
     ),
 }
 

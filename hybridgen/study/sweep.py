@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hybridgen.interface import NOISE_SEEDS, UNCERTAINTY_BOX, plant_param
+from hybridgen import interface
 from hybridgen.runtime import load
 
 __all__ = ["SWEEP_RANGES", "sweep", "SweepResult", "chattering_study", "LocalExecutor", "DaskExecutor",
@@ -252,7 +253,7 @@ class SweepResult:
         return path
 
 
-def sweep(folder: str, n: int = 200, *, laws=("ctc", "vsc"), duration: float = 3.0, seed: int = 0,
+def sweep(folder: str, n: int = 200, *, laws=None, duration: float = 3.0, seed: int = 0,
           ranges: dict | None = None, workers: int | None = None, executor=None,
           params: dict | None = None) -> SweepResult:
     """Monte-Carlo robustness sweep over random plants, in parallel over all cores (or on ``executor``).
@@ -260,9 +261,11 @@ def sweep(folder: str, n: int = 200, *, laws=("ctc", "vsc"), duration: float = 3
     ``executor``: None / ``"local"`` (process pool of ``workers``), ``"dask"``, a Dask scheduler
     address, or an executor object (:func:`make_executor`); the results are equal for the
     same ``seed`` whichever runs them.  ``params``: run-time gains for every run (a dict of
-    gain values, or ``{law: {gain: value}}``).
+    gain values, or ``{law: {gain: value}}``).  ``laws``: default the paper's laws
+    (``LawDecl.paper`` of :data:`hybridgen.interface.LAWS`).
     """
     pkg = load(folder)
+    laws = tuple(laws) if laws else tuple(d.name for d in interface.LAWS if d.paper and d.name in pkg.laws)
     plants = sample_plants(n, pkg.nq, seed, ranges)
     jobs = [(p, tuple(laws), duration, params) for p in plants]
     results = run_jobs(pkg.folder, jobs, executor, workers)
@@ -278,10 +281,10 @@ def chattering_study(folder: str, *, plant: str = "standard-mismatch", duration:
     pkg = load(folder)
     rows = []
     for phi in phis:
-        r = pkg.simulate("vsc", duration, plant=plant, params=pkg.params(phi1=phi, phi2=phi))
+        r = pkg.simulate(interface.DESIGN_LAW, duration, plant=plant, params=pkg.params(phi1=phi, phi2=phi))
         rows.append(dict(kind="boundary layer", As=None, K=None, phi=phi, status=r.status, **r.metrics))
     for As, K in trade:
-        r = pkg.simulate("vsc", duration, plant=plant,
+        r = pkg.simulate(interface.DESIGN_LAW, duration, plant=plant,
                          params=pkg.params(As1=As * np.eye(pkg.nz), As2=As * np.eye(pkg.nlam), Ks1=K, Ks2=K))
         rows.append(dict(kind="As/K", As=As, K=K, phi=0.0, status=r.status, **r.metrics))
     return rows

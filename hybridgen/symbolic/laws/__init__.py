@@ -1,14 +1,21 @@
 """Registry of control laws.
 
-Every law is a subclass of :class:`~hybridgen.laws.base.Law` registered under a
-short name with :func:`register`; adding a law is adding one module here and
-importing it below.  All laws share one kernel signature (see
-:data:`~hybridgen.laws.base.LAW_INPUTS`), so the generated C API, the simulation
-loop and the runtime handle any of them.
+Every law is declared in :data:`hybridgen.interface.LAWS` and implemented by a subclass of
+:class:`~hybridgen.symbolic.laws.base.Law` registered under the same name with
+:func:`register`; adding a law is one declaration, one module here imported below, one
+oracle function and its tests.  :data:`LAWS` is in the declaration's (C law-id) order.
 """
 
-from .base import LAW_INPUTS, LAW_OUTPUTS, Law, LAWS, get_law, register  # noqa: F401
+from hybridgen import interface
+
+from .base import LAW_OUTPUTS, Law, get_law, register  # noqa: F401
+from .base import LAWS as _REGISTERED
 from . import ctc, vsc  # noqa: F401,E402  (registration side effect)
 from . import rc, osc, imp  # noqa: F401,E402  (baseline laws, docs/baselines.md)
 
-__all__ = ["Law", "LAWS", "LAW_INPUTS", "LAW_OUTPUTS", "get_law", "register"]
+if set(_REGISTERED) != {d.name for d in interface.LAWS}:  # pragma: no cover - a declaration without a module
+    raise ImportError(f"declared laws {[d.name for d in interface.LAWS]} but implemented {list(_REGISTERED)}")
+#: The law classes by name, in C law-id order.
+LAWS = {d.name: _REGISTERED[d.name] for d in interface.LAWS}
+
+__all__ = ["Law", "LAWS", "LAW_OUTPUTS", "get_law", "register"]

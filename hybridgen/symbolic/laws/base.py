@@ -1,24 +1,28 @@
 """Common interface of the control laws.
 
-Each law builds two CasADi Functions with fixed, named signatures:
+Every law is declared once in :data:`hybridgen.interface.LAWS` (a
+:class:`~hybridgen.interface.LawDecl`: name, state layout, the gains it reads, its task-file
+options); its symbolic module here subclasses :class:`Law` with the same ``name`` and
+implements :meth:`Law.expressions`.  Each law builds two CasADi Functions:
 
 ``<law>`` (one control evaluation)
-    inputs  :data:`LAW_INPUTS`  -- measured ``q, qdot, lam``, the references, law state
-    ``x``, control period ``dt`` and every run-time gain of
-    :data:`hybridgen.interface.GAINS` (matrices column-major), in that order;
+    inputs  :data:`hybridgen.interface.LAW_COMMON_INPUTS` -- measured ``q, qdot, lam``, the
+    references, the law state ``x`` and the control period ``dt`` -- then the law's own
+    gains (``LawDecl.gains``, matrices column-major);
     outputs :data:`LAW_OUTPUTS` -- torques ``u``, state derivative ``xdot``, next state
     ``x_next = x + dt xdot`` (forward Euler), switching functions ``sigma``,
     ``rcond`` (reciprocal condition estimate of ``S``, checked by the C wrapper) and the
     constraint residual ``F`` (for the wrapper's contact supervision).
 
 ``<law>_init`` (initial law state)
-    inputs ``q, qdot, lam, sigma0`` and the gains; output ``x0``.
+    inputs ``q, qdot, lam, sigma0`` and the law's gains; output ``x0``.
 
-The gains are those of :data:`hybridgen.interface.KERNEL_GAINS`; the others (force filter,
-contact supervision, torque limits, friction compensation) are applied by the C wrapper
-around every law, the same for all laws.
+The gains that are not kernel inputs (force filter, contact supervision, torque limits,
+friction compensation) are applied by the C wrapper around every law, the same for all.
+The generator moves what every law computes from ``(q, q')`` alone into one shared model
+kernel (:mod:`hybridgen.codegen.sharing`); a law is written as if it computed everything.
 
-Stateless laws have ``nx = 0``.  Unused inputs are simply ignored.
+Stateless laws have an empty state.  Unused inputs are simply ignored.
 """
 
 from __future__ import annotations
@@ -29,18 +33,17 @@ from hybridgen import interface
 from hybridgen.errors import HybridgenError
 from hybridgen.interface import GAINS, MEASURED, REFERENCE, names
 
-__all__ = ["Law", "LAWS", "LAW_INPUTS", "LAW_OUTPUTS", "GAIN_NAMES", "register", "get_law"]
+__all__ = ["Law", "LAWS", "LAW_OUTPUTS", "GAIN_NAMES", "register", "get_law", "switch", "ForcePILaw"]
 
 GAIN_NAMES = names(GAINS)
-LAW_INPUTS = interface.LAW_INPUTS
 LAW_OUTPUTS = names(interface.LAW_OUTPUTS)
-INIT_INPUTS = interface.INIT_INPUTS
 
 LAWS: dict[str, type] = {}
 
 
 def register(cls):
-    """Class decorator: add a law to :data:`LAWS` under ``cls.name``."""
+    """Class decorator: add a law to :data:`LAWS` under ``cls.name`` (declared in :data:`hybridgen.interface.LAWS`)."""
+    cls.decl = interface.law(cls.name)
     LAWS[cls.name] = cls
     return cls
 
@@ -53,29 +56,46 @@ def get_law(name: str) -> type:
 
 
 class Law:
-    """Base class.  Subclasses set ``name``, ``nx(model)`` and implement :meth:`expressions`."""
+    """Base class.  Subclasses set ``name`` (a :data:`hybridgen.interface.LAWS` entry) and implement
+    :meth:`expressions` (and :meth:`init_expression` for a law with a state)."""
 
     name = ""
-    description = ""
+    decl: interface.LawDecl
 
     def __init__(self, model):
         self.model = model
         M = model
-        nz, m = M.nz, M.m
-        dims = {"n": M.n, "m": m, "nz": nz, "nsigma": nz + m, "nx": self.nx(M)}
+        dims = interface.Dims(M.n, M.m)
+        dims = dims.with_law(self.decl)
 
         def sym(f):
             shape = [dims[d] for d in f.shape] + [1] * (2 - len(f.shape))
             return ca.SX.sym(f.name, *shape)
 
-        self.sym = {f.name: sym(f) for f in MEASURED[2:] + REFERENCE + GAINS if f.kernel}
-        self.sym.update(q=M.q, qdot=M.qdot, x=ca.SX.sym("x", dims["nx"]), dt=ca.SX.sym("dt"),
-                        sigma0=ca.SX.sym("sigma0", nz + m))
+        self.sym = {f.name: sym(f) for f in MEASURED[2:] + REFERENCE}
+        self.sym.update({f.name: sym(f) for f in GAINS if f.name in self.decl.gains})
+        self.sym.update(q=M.q, qdot=M.qdot, x=ca.SX.sym("x", dims.nx), dt=ca.SX.sym("dt"),
+                        sigma0=ca.SX.sym("sigma0", dims.nsigma))
+
+    @property
+    def description(self) -> str:
+        """The declared one-line description."""
+        return self.decl.description
 
     @classmethod
     def nx(cls, model) -> int:
-        """Size of the law's state on ``model`` (0 for a stateless law)."""
-        return 0
+        """Size of the law's state on ``model`` (0 for a stateless law), from its declared layout."""
+        return cls.decl.nx(interface.Dims(model.n, model.m))
+
+    def state(self) -> dict:
+        """The parts of the state symbol ``x`` by their declared names (``LawDecl.state``)."""
+        out, k = {}, 0
+        dims = interface.Dims(self.model.n, self.model.m)
+        for f in self.decl.state:
+            n = dims.size(f.shape)
+            out[f.name] = self.sym["x"][k:k + n]
+            k += n
+        return out
 
     # -- to implement -----------------------------------------------------------------
     def expressions(self) -> dict:
@@ -93,16 +113,45 @@ class Law:
         x, dt = self.sym["x"], self.sym["dt"]
         outs = {"u": e["u"], "xdot": e["xdot"], "x_next": x + dt * e["xdot"],
                 "sigma": e["sigma"], "rcond": e["rcond"], "F": self.model.F}
-        f = ca.Function(f"{prefix}{self.name}", [self.sym[k] for k in LAW_INPUTS],
-                        [outs[k] for k in LAW_OUTPUTS], list(LAW_INPUTS), list(LAW_OUTPUTS))
-        g = ca.Function(f"{prefix}{self.name}_init", [self.sym[k] for k in INIT_INPUTS],
-                        [self.init_expression()], list(INIT_INPUTS), ["x0"])
+        ins, init_ins = self.decl.inputs, self.decl.init_inputs
+        f = ca.Function(f"{prefix}{self.name}", [self.sym[k] for k in ins],
+                        [outs[k] for k in LAW_OUTPUTS], list(ins), list(LAW_OUTPUTS))
+        g = ca.Function(f"{prefix}{self.name}_init", [self.sym[k] for k in init_ins],
+                        [self.init_expression()], list(init_ins), ["x0"])
         return {self.name: f, f"{self.name}_init": g}
 
     def tracking_error(self):
         """``(e, e_dot)`` motion error in task coordinates."""
         M = self.model
         return M.s1 - self.sym["z1d"], M.z1_dot - self.sym["z1d_dot"]
+
+    def motion_command(self, kd: str, kp: str):
+        """The commanded task acceleration of a PD law with feed-forward, ``z1d'' - Kd e' - Kp e``,
+        with the gains named ``kd`` and ``kp`` (closed loop ``e'' + Kd e' + Kp e = 0``)."""
+        e, ed = self.tracking_error()
+        s = self.sym
+        return s["z1d_ddot"] - s[kd] * ed - s[kp] * e
+
+
+class ForcePILaw(Law):
+    """A law with a PI force loop whose state is the integral ``xi`` of the force error.
+
+    Subclasses set ``force_gains = (Kf, Ki)``: ``lamc = lamd + Kf (lamd - lam) + Ki xi``,
+    ``xi' = lamd - lam``, ``xi(0) = 0``.
+    """
+
+    force_gains = ("", "")
+
+    def force_pi(self):
+        """``(lamc, xi')`` of the PI force loop."""
+        s = self.sym
+        kf, ki = self.force_gains
+        err = s["lamd"] - s["lam"]
+        return s["lamd"] + s[kf] * err + s[ki] * self.state()["xi"], err
+
+    def init_expression(self):
+        """``xi(0) = 0``."""
+        return ca.SX.zeros(self.model.m, 1)
 
 
 def switch(sigma, K, phi):

@@ -33,13 +33,10 @@ from .base import Law, register
 class ComputedTorque(Law):
     """Computed-torque hybrid law (30), (31), (39) with the measured-velocity force feed-forward."""
     name = "ctc"
-    description = "computed-torque hybrid law (30), (31), (39), measured-velocity force feed-forward"
 
     def command(self):
         """The commanded task acceleration (30): ``z1d'' - K1 e' - K2 e``."""
-        e, ed = self.tracking_error()
-        s = self.sym
-        return s["z1d_ddot"] - s["K1"] * ed - s["K2"] * e
+        return self.motion_command("K1", "K2")
 
     def expressions(self):
         M, s = self.model, self.sym
@@ -52,7 +49,6 @@ class ComputedTorque(Law):
 class ComputedTorqueDesired(ComputedTorque):
     """Computed-torque hybrid law with the paper's desired-velocity force feed-forward (31), (35)."""
     name = "ctc_desired"
-    description = "computed-torque hybrid law with the paper's desired-velocity force feed-forward (31)"
 
     def expressions(self):
         M, s = self.model, self.sym

@@ -34,24 +34,16 @@ class Admittance(Law):
     """Admittance law: target ``M_imp, D_imp, K_imp`` around the set-point ``x_0 = -lamd / K_imp``."""
 
     name = "imp"
-    description = "impedance/admittance control: target mass-damper-spring, force through a set-point offset"
-
-    @classmethod
-    def nx(cls, model):
-        """``nx = 2 m``: the compliant set-point ``x_c`` and its rate ``v_c``."""
-        return 2 * model.m
 
     def expressions(self):
         M, s = self.model, self.sym
-        m = M.m
-        x = s["x"]
-        x_c, v_c = x[:m], x[m:]
+        st = self.state()
+        x_c, v_c = st["x_c"], st["v_c"]
         Mi, Di, Ki = s["M_imp"], s["D_imp"], s["K_imp"]
         x_0 = -s["lamd"] / Ki
         v_c_dot = (s["lam"] - Di * v_c - Ki * (x_c - x_0)) / Mi
         a_F = v_c_dot + Di / Mi * (v_c - M.Jqdot) + Ki / Mi * (x_c - M.F)
-        e, ed = self.tracking_error()
-        a1 = s["z1d_ddot"] - s["K1"] * ed - s["K2"] * e
+        a1 = self.motion_command("K1", "K2")
         rhs = ca.vertcat(a1 - M.S1dot_qdot, a_F - M.Jdot_qdot)
         qddot, rcond = qr_solve(M.S, rhs, return_rcond=True)
         u = M.torque(qddot, s["lam"])

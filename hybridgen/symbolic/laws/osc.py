@@ -23,8 +23,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .base import Law, register
-from .rc import force_pi
+from .base import ForcePILaw, register
 
 
 def nullspace_rows(model) -> list[bool]:
@@ -33,28 +32,18 @@ def nullspace_rows(model) -> list[bool]:
 
 
 @register
-class OperationalSpace(Law):
+class OperationalSpace(ForcePILaw):
     """Khatib operational-space hybrid law: ``u = rnea(q, q', S^-1 [a1 - S1dot q'; -Jdot q']) - J^T lamc``."""
 
     name = "osc"
-    description = "Khatib operational-space hybrid control: decoupled PD motion, PI force, null-space damping"
-
-    @classmethod
-    def nx(cls, model):
-        """``nx = m``: the integral ``xi`` of the force error."""
-        return model.m
+    force_gains = ("Kf_os", "Ki_os")
 
     def expressions(self):
         M, s = self.model, self.sym
-        e, ed = self.tracking_error()
-        a_task = s["z1d_ddot"] - s["Kd_os"] * ed - s["Kp_os"] * e
+        a_task = self.motion_command("Kd_os", "Kp_os")
         a_null = -s["Kn_os"] * M.z1_dot
         a1 = ca.vertcat(*[a_null[i] if null else a_task[i] for i, null in enumerate(nullspace_rows(M))])
-        lamc, xi_dot = force_pi(self, "os")
+        lamc, xi_dot = self.force_pi()
         qddot, rcond = M.accel_from_task(a1)
         u = M.torque(qddot, lamc)
         return {"u": u, "xdot": xi_dot, "sigma": ca.SX.zeros(0, 1), "rcond": rcond}
-
-    def init_expression(self):
-        """``xi(0) = 0``."""
-        return ca.SX.zeros(self.model.m, 1)

@@ -23,14 +23,7 @@ from __future__ import annotations
 import casadi as ca
 
 from hybridgen.symbolic.linalg import qr_solve
-from .base import Law, register
-
-
-def force_pi(law, suffix):
-    """``(lamc, xi')`` of the PI force loop with gains ``Kf_<suffix>``, ``Ki_<suffix>`` (state ``x = xi``)."""
-    s = law.sym
-    err = s["lamd"] - s["lam"]
-    return s["lamd"] + s[f"Kf_{suffix}"] * err + s[f"Ki_{suffix}"] * s["x"], err
+from .base import ForcePILaw, register
 
 
 def rcond_of_S(model):
@@ -39,25 +32,16 @@ def rcond_of_S(model):
 
 
 @register
-class RaibertCraig(Law):
+class RaibertCraig(ForcePILaw):
     """Raibert-Craig hybrid law: ``u = c(q, q') + S1^T (-Kp_rc e - Kd_rc e') - J^T lamc`` (module docstring)."""
 
     name = "rc"
-    description = "Raibert-Craig hybrid control: PD motion, PI force, Jacobian-transpose torques, c(q, q') compensation"
-
-    @classmethod
-    def nx(cls, model):
-        """``nx = m``: the integral ``xi`` of the force error."""
-        return model.m
+    force_gains = ("Kf_rc", "Ki_rc")
 
     def expressions(self):
         M, s = self.model, self.sym
         e, ed = self.tracking_error()
         w1 = -s["Kp_rc"] * e - s["Kd_rc"] * ed
-        lamc, xi_dot = force_pi(self, "rc")
+        lamc, xi_dot = self.force_pi()
         u = M.c + ca.mtimes(M.S1.T, w1) - ca.mtimes(M.J.T, lamc)
         return {"u": u, "xdot": xi_dot, "sigma": ca.SX.zeros(0, 1), "rcond": rcond_of_S(M)}
-
-    def init_expression(self):
-        """``xi(0) = 0``."""
-        return ca.SX.zeros(self.model.m, 1)

@@ -31,28 +31,18 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .base import INIT_INPUTS, Law, register, switch
+from .base import Law, register, switch
 
 
 @register
 class VariableStructure(Law):
     """Dynamic-compensator variable-structure law (42)-(54); state ``[y1; y2; lamc]``."""
     name = "vsc"
-    description = "dynamic-compensator variable-structure law (42)-(54), reaching law (51)"
-
-    @classmethod
-    def nx(cls, model):
-        """``nz + 2 m``: the compensators y1 (nz), y2 (m) and the commanded force lamc (m)."""
-        return model.nz + 2 * model.m
-
-    def split(self):
-        """``(y1, y2, lamc)``, the parts of the state symbol ``x``."""
-        x, nz, m = self.sym["x"], self.model.nz, self.model.m
-        return x[:nz], x[nz:nz + m], x[nz + m:]
 
     def expressions(self):
         M, s = self.model, self.sym
-        y1, y2, lamc = self.split()
+        st = self.state()
+        y1, y2, lamc = st["y1"], st["y2"], st["lamc"]
         e, ed = self.tracking_error()
         lam = s["lam"]
         sigma1 = M.z1_dot + y1
