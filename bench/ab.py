@@ -23,7 +23,7 @@ sys.path.insert(0, ROOT)
 
 import numpy as np  # noqa: E402
 
-from hybridgen.bench import _harness_exe  # noqa: E402
+from harness import harness_exe  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -46,7 +46,7 @@ def main(argv=None) -> int:
         return 2
     laws = [law["name"] for law in specs[1]["laws"] if law["name"] in {x["name"] for x in specs[0]["laws"]}]
     with tempfile.TemporaryDirectory() as tmp:
-        exes = [_harness_exe(f, s, os.path.join(tmp, f"h{k}"), repeats=5, calls=20000)
+        exes = [harness_exe(f, s, os.path.join(tmp, f"h{k}"), repeats=5, calls=20000)
                 for k, (f, s) in enumerate(zip((args.a, args.b), specs))]
         times = [{law: [] for law in laws} for _ in exes]
         for _ in range(max(1, args.rounds)):

@@ -565,7 +565,7 @@ def main(argv=None) -> int:
     for t in set(tasks) | set(map_tasks) | set(cost_tasks):
         pkg_of(t)
         normal_inertia(t)
-    from hybridgen.bench import machine
+    from harness import machine
     tmp = tempfile.mkdtemp(prefix="real_contact_")
     futs = {}
     with cf.ProcessPoolExecutor(args.jobs) as ex:

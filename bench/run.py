@@ -16,7 +16,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from hybridgen.bench import (bench_task, c_law_times, cost_model, fma_study, format_table, machine,  # noqa: E402
+from harness import (bench_task, c_law_times, cost_model, fma_study, format_table, machine,  # noqa: E402
                              op_costs, planar_chain_task, schedule_study)
 
 #: scalar flops (add/sub/neg, mul, div) of the CTC kernels before issue 14.4 (bench/README.md)

@@ -31,7 +31,7 @@ def main(argv=None) -> int:
     from hybridgen.runtime import load
     from hybridgen.study.sweep import DaskExecutor, LocalExecutor, sweep
     from hybridgen.symbolic.task import load_task
-    from hybridgen.bench import machine
+    from harness import machine
     laws = tuple(args.laws.split(","))
     folder = os.path.join(tempfile.mkdtemp(prefix="sweep_scale_"), args.task)
     generate(load_task(args.task), folder)

@@ -460,11 +460,32 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _bench_harness():
+    """The benchmark harness ``bench/harness.py`` of the source checkout next to the ``hybridgen`` package, or
+    None (an installed hybridgen has no ``bench/``: the benchmarks are part of the repository, not the library)."""
+    import importlib.util
+    name = "hybridgen_bench_harness"
+    if name in sys.modules:
+        return sys.modules[name]
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "bench", "harness.py")
+    if not os.path.isfile(path):
+        return None
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    sys.modules[name] = mod
+    return mod
+
+
 def _cmd_bench(args) -> int:
     import json
 
-    from hybridgen.bench import bench_task, format_table, machine
     from hybridgen.symbolic.task import load_task, task_names
+    harness = _bench_harness()
+    if harness is None:
+        raise SystemExit(_fail("hybridgen bench runs from a source checkout of hybridgen (it needs bench/harness.py "
+                               "next to the hybridgen package)", 1))
+    bench_task, format_table, machine = harness.bench_task, harness.format_table, harness.machine
     names = args.tasks or task_names()
     results = [bench_task(load_task(n), out_root=args.build_dir, quick=not args.full, log=_progress) for n in names]
     print(f"machine: {machine()}")
@@ -621,10 +642,12 @@ def _cmd_compare(args) -> int:
                 models[pkg.prefix] = build_mjcf(load_task(_task_path(name)), friction=args.friction)
             except MujocoConstraintError as exc:
                 _progress(f"{pkg.prefix}: no MuJoCo scenario ({exc})")
-        if not args.no_cost:
-            from hybridgen.bench import c_law_times
+        if not args.no_cost and _bench_harness() is None:
+            _progress(f"{pkg.prefix}: no C cost per call (the timing harness bench/harness.py is in a source "
+                      f"checkout only)")
+        elif not args.no_cost:
             _progress(f"{pkg.prefix}: timing the C laws")
-            for law, v in c_law_times(pkg.folder, pkg.spec, repeats=5, calls=5000).items():
+            for law, v in _bench_harness().c_law_times(pkg.folder, pkg.spec, repeats=5, calls=5000).items():
                 costs[(pkg.prefix, law)] = v["median"]
     _progress(f"comparing {', '.join(laws or ['every law'])} on {', '.join(folders)}: {', '.join(scenarios)}")
     res = compare(folders, laws=laws, scenarios=scenarios, duration=args.duration, mc_runs=args.mc,

@@ -20,11 +20,34 @@ class UnsupportedJointError(RobotError):
     """The model contains a joint type hybridgen cannot represent symbolically."""
 
 
-class FrameError(HybridgenError, KeyError):
-    """A frame name does not exist in the robot model."""
+class UnknownNameError(HybridgenError, KeyError):
+    """A name (law, gain, scenario, sampling mode...) is not one of the known ones; the message lists them.
+
+    Catchable as :class:`KeyError`, as a failed lookup of a registry is.
+    """
 
     def __str__(self) -> str:  # KeyError quotes its message; keep it readable
         return str(self.args[0]) if self.args else ""
+
+
+class FrameError(UnknownNameError):
+    """A frame name does not exist in the robot model."""
+
+
+class ArgumentError(HybridgenError, ValueError):
+    """An argument of a call is out of range or malformed (a period, duration, friction, file name...)."""
+
+
+class PackageError(HybridgenError, RuntimeError):
+    """A folder is not a loadable generated package, or its library does not match its spec.json (ABI, sizes)."""
+
+
+class StateError(HybridgenError, RuntimeError):
+    """An object is used out of order (a controller stepped before ``reset``)."""
+
+
+class MujocoModelError(HybridgenError, RuntimeError):
+    """A MuJoCo model cannot be compiled, or it does not match the package (joints, constraint surfaces)."""
 
 
 class DimensionError(HybridgenError, ValueError):
@@ -71,6 +94,10 @@ class ConvergenceError(HybridgenError, ArithmeticError):
     def __init__(self, message: str, residual: float | None = None):
         self.residual = residual
         super().__init__(message)
+
+
+class LimitError(HybridgenError, ValueError):
+    """The start or the desired trajectory violates a joint position, velocity or effort limit."""
 
 
 class GainError(HybridgenError, ValueError):

@@ -7,7 +7,7 @@
 (c) A bare-metal ``make CC=arm-none-eabi-gcc CFLAGS=...`` builds ``lib<task>.a`` for a
     Cortex-M4 (float package) and a Cortex-M7 (double package), without -fPIC.
 
-A missing tool skips locally and fails under CI (``CI=true``), as in tests/test_embedded.py.
+A missing tool skips locally and fails under CI (``CI=true``): ``require`` of ``tests/conftest.py``.
 """
 
 import json
@@ -21,36 +21,15 @@ import pytest
 from hybridgen.codegen import generate
 from hybridgen.runtime import load
 from hybridgen.symbolic.task import load_task
+from conftest import require
 
-CI = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
 TASK = "planar2_wall"
 T = 0.37   # reference time of the consumer's call
 
-# tool -> (how to detect it, Debian packages that provide it)
-TOOLS = {
-    "cc": (lambda: shutil.which("cc"), "build-essential"),
-    "make": (lambda: shutil.which("make"), "make"),
-    "cmake": (lambda: shutil.which("cmake"), "cmake"),
-    "arm-none-eabi-gcc": (lambda: shutil.which("arm-none-eabi-gcc") and shutil.which("arm-none-eabi-ar")
-                          and shutil.which("arm-none-eabi-objdump"), "gcc-arm-none-eabi"),
-    "newlib": (lambda: os.path.isfile("/usr/include/newlib/math.h"), "libnewlib-arm-none-eabi"),
-}
 CORTEX_M = {
     "m4-float": ("float", "-O2 -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16"),
     "m7-double": ("double", "-O2 -mcpu=cortex-m7 -mthumb -mfloat-abi=hard -mfpu=fpv5-d16"),
 }
-
-
-def require(*tools):
-    """Skip (locally) or fail (under CI) when a tool is missing, naming the Debian packages."""
-    missing = [t for t in tools if not TOOLS[t][0]()]
-    if missing:
-        debs = " ".join(TOOLS[t][1] for t in missing)
-        msg = (f"missing {', '.join(missing)}: apt-get install --no-install-recommends {debs} "
-               f"(.ci/run installs them)")
-        if CI:
-            pytest.fail(msg + " -- CI=true, so this is an error of .ci/run", pytrace=False)
-        pytest.skip(msg)
 
 
 def run(cmd, cwd=None, **kw):
@@ -215,6 +194,7 @@ def test_make_builds_static_by_default_and_shared_on_request(package, tmp_path):
 
 
 # --------------------------------------------------------------------------- (c) bare metal
+@pytest.mark.arm_toolchain
 @pytest.mark.parametrize("target", list(CORTEX_M))
 def test_bare_metal_make(package, tmp_path, target):
     require("make", "arm-none-eabi-gcc", "newlib")

@@ -14,7 +14,8 @@
 
 Tools (Debian): gcc-arm-none-eabi libnewlib-arm-none-eabi gcc-arm-linux-gnueabihf
 libc6-dev-armhf-cross qemu-user valgrind, installed by ``.ci/run``.  A missing tool skips
-the tests that need it locally and fails them under CI (``CI=true``).
+the tests that need it locally and fails them under CI (``CI=true``): ``require`` of
+``tests/conftest.py``.  Markers: ``arm_toolchain``, ``qemu``, ``valgrind``, ``sanitizers``.
 """
 
 import concurrent.futures as cf
@@ -33,13 +34,12 @@ import pytest
 
 from hybridgen.runtime import build as runtime_build, load
 from hybridgen.interface import STATUS, scenario as _scenario, status_code
-from conftest import ROOT, relerr
+from conftest import ROOT, relerr, require
 
 _spec = importlib.util.spec_from_file_location("bench_embedded", os.path.join(ROOT, "bench", "embedded.py"))
 emb = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(emb)
 
-CI = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
 PACKAGES = emb.packages()
 HARNESS = os.path.join(ROOT, "tests", "c")
 ARM_SYSROOT = "/usr/arm-linux-gnueabihf"
@@ -53,32 +53,8 @@ SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
  ERR_SIZE) = (status_code(n) for n in ("OK", "ERR_NULL", "ERR_NONFINITE", "ERR_PARAM", "ERR_SINGULAR", "ERR_PERIOD",
                                       "ERR_OUTPUT", "ERR_KERNEL", "ERR_LAW", "ERR_SIZE"))
 
-# tool -> (how to detect it, Debian packages that provide it)
-TOOLS = {
-    "cc": (lambda: shutil.which("cc"), "build-essential"),
-    "arm-none-eabi-gcc": (lambda: shutil.which("arm-none-eabi-gcc") and shutil.which("arm-none-eabi-size")
-                          and shutil.which("arm-none-eabi-nm"), "gcc-arm-none-eabi"),
-    "newlib": (lambda: os.path.isfile("/usr/include/newlib/math.h"), "libnewlib-arm-none-eabi"),
-    "arm-linux-gnueabihf-gcc": (lambda: shutil.which(ARM_LINUX_CC), "gcc-arm-linux-gnueabihf"),
-    "armhf-libc": (lambda: os.path.isfile(os.path.join(ARM_SYSROOT, "lib", "ld-linux-armhf.so.3"))
-                   and os.path.isfile(os.path.join(ARM_SYSROOT, "include", "stdio.h")), "libc6-dev-armhf-cross"),
-    "qemu-arm": (lambda: shutil.which("qemu-arm"), "qemu-user"),
-    "valgrind": (lambda: shutil.which("valgrind"), "valgrind"),
-}
 CORTEX_M = ("arm-none-eabi-gcc", "newlib")
 ARM_LINUX = ("arm-linux-gnueabihf-gcc", "armhf-libc", "qemu-arm")
-
-
-def require(*tools):
-    """Skip (locally) or fail (under CI) when a tool is missing, naming the Debian packages."""
-    missing = [t for t in tools if not TOOLS[t][0]()]
-    if missing:
-        debs = " ".join(TOOLS[t][1] for t in missing)
-        msg = (f"missing {', '.join(missing)}: apt-get install --no-install-recommends {debs} "
-               f"(.ci/run installs them)")
-        if CI:
-            pytest.fail(msg + " -- CI=true, so this is an error of .ci/run", pytrace=False)
-        pytest.skip(msg)
 
 
 @pytest.fixture
@@ -294,6 +270,7 @@ def arm_row(name, real, work):
     return _arm_rows[key]
 
 
+@pytest.mark.arm_toolchain
 @pytest.mark.parametrize("real", ["double", "float"])
 @pytest.mark.parametrize("name", PACKAGES)
 def test_cross_compiles_for_cortex_m(name, real, work, folder, say):
@@ -317,6 +294,7 @@ def test_cross_compiles_for_cortex_m(name, real, work, folder, say):
         f"{r['stack']['law_step'][0]} / simulate {r['stack']['simulate'][0]} B")
 
 
+@pytest.mark.arm_toolchain
 def test_embedded_report(work, folder, say):
     """bench/embedded.py runs as a script and prints the table."""
     require(*CORTEX_M)
@@ -338,6 +316,7 @@ DOUBLE_LIBM = {"sin", "cos", "tan", "sqrt", "tanh", "atan2", "fabs", "fmin", "fm
                "asin", "acos", "atan", "sinh", "cosh", "floor", "ceil", "fmod"}
 
 
+@pytest.mark.arm_toolchain
 def test_float_controller_is_single_precision_on_cortex_m4(work, folder):
     require(*CORTEX_M)
     bad = {}
@@ -435,6 +414,8 @@ def replay_runs(name, builder, folder, work):
     return res
 
 
+@pytest.mark.arm_toolchain
+@pytest.mark.qemu
 @pytest.mark.parametrize("name", PACKAGES)
 def test_replay_double_on_arm_equals_host(name, builder, folder, work, say):
     require("cc", *ARM_LINUX)
@@ -448,6 +429,8 @@ def test_replay_double_on_arm_equals_host(name, builder, folder, work, say):
     assert worst <= 1e-12, errs
 
 
+@pytest.mark.arm_toolchain
+@pytest.mark.qemu
 @pytest.mark.parametrize("name", PACKAGES)
 def test_fp_contract_within_replay_tolerance(name, builder, folder, work, say):
     """Issue 14.3: fused multiply-add (the generated Makefile's and CMake project's default
@@ -482,6 +465,8 @@ FLOAT_FACTOR = 100.0
 FLOAT_CAP = 1e-3
 
 
+@pytest.mark.arm_toolchain
+@pytest.mark.qemu
 @pytest.mark.parametrize("name", PACKAGES)
 def test_replay_float_on_arm_error(name, builder, folder, work, say):
     require("cc", *ARM_LINUX)
@@ -566,6 +551,8 @@ def test_float_closed_loop_tracking_host(name, law, folder, say):
     check_tracking(m, law)
 
 
+@pytest.mark.arm_toolchain
+@pytest.mark.qemu
 @pytest.mark.parametrize("name", PACKAGES)
 def test_float_closed_loop_on_arm(name, builder, folder, work, say):
     """<p>_simulate of the float package under qemu-arm vs the double package on the host (2 s, VSC)."""
@@ -1010,10 +997,11 @@ def test_gains_are_validated_once_when_set(name, real, folder):
 FUZZ_ITERATIONS = 20000
 
 
+@pytest.mark.sanitizers
 @pytest.mark.parametrize("real", ["double", "float"])
 @pytest.mark.parametrize("name", PACKAGES)
 def test_fuzz_asan_ubsan(name, real, builder, folder, say):
-    require("cc")
+    require("cc", "sanitizers")
     fld = folder(name, real)
     exe = builder.program("fuzz.c", fld, name, HOST_CC, ["-std=c99", "-O1", "-g", *SANITIZE], f"fuzz-{name}-{real}")
     q0 = [repr(float(v)) for v in json.load(open(os.path.join(fld, "spec.json")))["q0"]]
@@ -1035,6 +1023,7 @@ def test_fuzz_asan_ubsan(name, real, builder, folder, say):
         + " ".join(f"{k}:{v}" for k, v in hist["law_step"].items()))
 
 
+@pytest.mark.valgrind
 @pytest.mark.parametrize("name", PACKAGES)
 def test_valgrind_simulate(name, builder, folder, work, say):
     require("cc", "valgrind")

@@ -225,11 +225,11 @@ def test_huge_durations_are_refused():
 
 def test_check_brackets_a_sign_change_between_samples(monkeypatch):
     """det S changing sign between two samples is a singularity the samples straddle: located by bisection."""
-    from hybridgen.symbolic import consistency
+    from hybridgen.symbolic import consistency, manifold
     task = load_task("planar2_wall")
     nt = NumericTask(task)
     # pretend det S changes sign where the tip crosses y = 0.1 (0.3 sin t = 0.1 at t = asin(1/3))
-    monkeypatch.setattr(consistency, "_orientation",
+    monkeypatch.setattr(manifold, "det_sign",
                         lambda nt_, q, S=None: float(np.sign(float(np.array(nt_.s(q))[0, 0]) - 0.1)))
     rep = check_task(task, samples=6, nt=nt, raise_on_fail=False)
     assert not rep.ok and "between the samples t = 0 s and t = 1 s" in rep.message, rep.message

@@ -70,7 +70,7 @@ def _hits(imports, forbidden):
 
 def test_every_module_is_in_a_layer():
     loose = [m for m in MODULES if _layer(m) is None and m not in
-             ("hybridgen", "hybridgen.errors", "hybridgen.interface", "hybridgen.cli", "hybridgen.bench")]
+             ("hybridgen", "hybridgen.errors", "hybridgen.interface", "hybridgen.cli")]
     assert not loose, f"modules outside the layer folders: {loose}"
 
 

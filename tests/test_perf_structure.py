@@ -12,13 +12,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from hybridgen.bench import op_counts
 from hybridgen.codegen.pipeline import build_kernels
 from hybridgen.symbolic.dynamics import BodyInertia
 from hybridgen.symbolic.linalg import qr_solve, snap_rotation, tree_sum
 from hybridgen.symbolic.projection import TaskModel
 from hybridgen.symbolic.robot import EXAMPLE_ROBOTS, Robot, example_robots_dir
 from hybridgen.symbolic.task import load_task
+from conftest import load_bench
+
+op_counts = load_bench("harness").op_counts
 
 #: scalar flops (add/sub/neg, mul, div) of the CTC kernel before issue 14.4 (bench/README.md)
 FLOPS_BEFORE = {"panda_plane": 2322, "ur5_table": 1636}

@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -122,8 +122,8 @@ def parse_uncertainty(text: str | None, *, base: dict | None = None, key: str = 
         name, _, rng = (s.strip() for s in item.partition("="))
         name = ALIASES.get(name, name)
         if name not in BOX_PARAMS:
-            raise TaskError(f"unknown plant parameter {name!r}; known: {', '.join(sorted(set(BOX_PARAMS) | set(ALIASES)))}",
-                            key)
+            known = ", ".join(sorted(set(BOX_PARAMS) | set(ALIASES)))
+            raise TaskError(f"unknown plant parameter {name!r}; known: {known}", key)
         if name in seen:
             raise TaskError(f"{name} given twice", key)
         seen.add(name)
@@ -240,7 +240,7 @@ class _TrueModel:
 
 def _trajectory(nt, samples: int, duration: float):
     """Desired ``t, q, q', q'', S, lamd, lamd'`` at ``samples`` evenly spaced instants (batched)."""
-    from hybridgen.symbolic.consistency import _motion, check_limits
+    from hybridgen.symbolic.consistency import check_limits, desired_motion
     task = nt.task
     rep = check_limits(task, nt=nt, duration=duration)          # raises on a limit or a singularity
     N_all = rep.q.shape[0]
@@ -252,7 +252,7 @@ def _trajectory(nt, samples: int, duration: float):
     tt = ca.SX.sym("t")
     refs = ca.Function("refs_all", [tt], list(task.references(tt)))
     Z, Zd, Zdd, L, Ld = (np.array(v, dtype=float).T for v in refs.map(len(idx))(ca.DM(t).T))
-    Qd, Qdd, U = _motion(nt, Q, S, (Zd, Zdd, L))
+    Qd, Qdd, U = desired_motion(nt, Q, S, (Zd, Zdd, L))
     return dict(t=t, Q=Q, Qd=Qd, Qdd=Qdd, U=U, S=S, L=L, Ld=Ld, report=rep)
 
 
@@ -267,7 +267,7 @@ def disturbance(nt, traj: dict, points: list[dict], *, coulomb_vel: float | None
     (P, N) the fastest friction mode of the plant (1/s).
     """
     task = nt.task
-    n, nz, m = task.n, task.nz, task.m
+    n, nz = task.n, task.nz
     tm = true_model or _TrueModel(nt)
     cv = plant_param("coulomb_vel").default if coulomb_vel is None else coulomb_vel
     Q, Qd, Qdd, U, S, L, t = (traj[k] for k in ("Q", "Qd", "Qdd", "U", "S", "L", "t"))
@@ -305,12 +305,12 @@ def disturbance(nt, traj: dict, points: list[dict], *, coulomb_vel: float | None
     dl = np.einsum("pnij,pnj->pni", Nl, delta)
     dl_dot = np.gradient(dl, t, axis=1) if N > 1 else np.zeros_like(dl)
     u_true = np.abs(Ur + fric_v) + cou[:, None, :]
-    return dict(d1=d1, d1_dot=d1_dot, stiff=rate, dl=dl, dl_dot=dl_dot, u_true=u_true, M=M, Nl=Nl, Dt=Dt, ms=ms, pay=pay, vis=vis, cou=cou)
+    return dict(d1=d1, d1_dot=d1_dot, stiff=rate, dl=dl, dl_dot=dl_dot, u_true=u_true, M=M, Nl=Nl, Dt=Dt, ms=ms,
+                pay=pay, vis=vis, cou=cou)
 
 
 def _initial_torque(nt, tm, points, q0, qd0, e0):
     """``(u0 (P, n), du (P, n))``: true torque at the start for ``a = z1d''(0) - K2 e0`` is ``u0 + K2 du``."""
-    from hybridgen.symbolic.consistency import _motion
     task = nt.task
     n, nz, m = task.n, task.nz, task.m
     z, zd, zdd, lam, _ = nt.references(0.0)
@@ -494,8 +494,9 @@ def design(task, *, box: dict | None = None, req: Requirements = Requirements(),
                               f"box, {float(np.max(dist['stiff'])):.4g} 1/s, needs dt/substeps < 2.5/rate"))
     ratio = np.maximum(u_traj, peak0) / umax
     j = int(np.argmax(ratio))
-    rows.append(("torque", "", "no effort limits in the robot description" if not np.isfinite(umax).any() else f"design peak |u| / effort limit <= {ratio[j]:.3f} (joint {names[j]!r}: "
-                               f"{max(u_traj[j], peak0[j]):.4g} of {umax[j]:.4g} N m) over the box, trajectory and start"))
+    rows.append(("torque", "", "no effort limits in the robot description" if not np.isfinite(umax).any() else
+                 f"design peak |u| / effort limit <= {ratio[j]:.3f} (joint {names[j]!r}: "
+                 f"{max(u_traj[j], peak0[j]):.4g} of {umax[j]:.4g} N m) over the box, trajectory and start"))
     bounds = dict(d1=d1, d2=d2, dl=np.abs(dist["dl"]).max(axis=(0, 1)), u_traj=u_traj, u_start=peak0, umax=umax,
                   wn=wn_c, wn_err=wn_err, d1_dot=d1dot, substeps=substeps, stiff=float(np.max(dist["stiff"])),
                   wn_zoh=wn_zoh, wn_torque=wn_torque, phase_margin=pm, rho=rho, lam1=lam1, lam2=lam2,

@@ -37,7 +37,8 @@ def _init(folder):
 
 
 def run_one(job, pkg=None) -> dict:
-    """One run ``(plant, law, duration, gains, limits, substeps)`` -> per-run figures, ``status``, per-channel arrays."""
+    """One run ``(plant, law, duration, gains, limits, substeps)`` -> per-run figures, ``status``, per-channel
+    arrays."""
     plant, law, duration, gains, limits, substeps = job
     pkg = pkg or _PKG
     r = pkg.simulate(law, duration, plant=plant, params=pkg.params(**gains), substeps=substeps)
@@ -56,16 +57,16 @@ def run_one(job, pkg=None) -> dict:
 
 
 def _dask_chunk(blob, jobs):
-    from hybridgen.study.sweep import _remote_package
-    pkg = _remote_package(blob)
+    from hybridgen.study.sweep import remote_package
+    pkg = remote_package(blob)
     return [run_one(j, pkg) for j in jobs]
 
 
 def _run(folder: str, jobs: list, executor=None, workers: int | None = None) -> list:
     client = getattr(executor, "client", None)
     if client is not None:                                    # a DaskExecutor of hybridgen.study.sweep
-        from hybridgen.study.sweep import _package_blob
-        blob = client.scatter(_package_blob(folder), broadcast=True)
+        from hybridgen.study.sweep import package_blob
+        blob = client.scatter(package_blob(folder), broadcast=True)
         chunk = getattr(executor, "chunk", 50)
         chunks = [jobs[k:k + chunk] for k in range(0, len(jobs), chunk)]
         out = []
@@ -148,7 +149,8 @@ class Validation:
             d = s[k]
             lines.append(f"{k:16s} {d['median']:10.3e} {d['p95']:10.3e} {d['max']:10.3e} {d['limit']:10.3e}  "
                          f"{'yes' if d['max'] <= d['limit'] else 'NO'}")
-        lines.append(f"{'failed runs':16s} {s['failed']:10d} {'':10s} {'':10s} {0:10d}  {'yes' if not s['failed'] else 'NO'}")
+        lines.append(f"{'failed runs':16s} {s['failed']:10d} {'':10s} {'':10s} {0:10d}  "
+                     f"{'yes' if not s['failed'] else 'NO'}")
         rc = np.array([r["rms_coord"] for r in self.runs if r["status"] == 0])
         if rc.size and self.coord_names:
             lines.append("worst RMS motion error per coordinate: " + ", ".join(
@@ -157,8 +159,8 @@ class Validation:
 
     def plot(self, path: str) -> str:
         """Box plots of every figure divided by its bound (1 = the bound); returns ``path``."""
-        from hybridgen.study.plots import _plt
-        plt = _plt()
+        from hybridgen.study.plots import pyplot
+        plt = pyplot()
         fig, ax = plt.subplots(1, 1, figsize=(7.5, 3.8))
         data = [self.values(k)[np.isfinite(self.values(k))] / self.thresholds[k] for k in FIGURES]
         ax.boxplot(data, tick_labels=list(FIGURES), whis=(5, 95))

@@ -9,7 +9,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from hybridgen.errors import HybridgenError
+from hybridgen.errors import MujocoModelError
 
 __all__ = ["SUPPORTED", "SURFACE_KINDS", "TOOL_PREFIX", "SURFACE_PREFIX", "JOINTS_KEY", "Surface",
            "joint_addresses", "model_joints", "model_surfaces", "F_from_gap", "mass_matrix"]
@@ -51,7 +51,7 @@ class Surface:
         self.tool_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{TOOL_PREFIX}{k}")
         self.tool_site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"{TOOL_PREFIX}{k}")
         if min(self.geom, self.tool_geom, self.tool_site) < 0:
-            raise HybridgenError(f"MuJoCo model: {name} has no matching geoms/site; build it with build_mjcf")
+            raise MujocoModelError(f"MuJoCo model: {name} has no matching geoms/site; build it with build_mjcf")
 
     def normal(self, p: np.ndarray) -> np.ndarray:
         """Unit constraint normal (towards the free side) at the tool position ``p``."""
@@ -80,7 +80,7 @@ def model_joints(model) -> list[str]:
     """hybridgen's joint order stored in the scene (custom text ``hybridgen_joints``)."""
     tid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, JOINTS_KEY)
     if tid < 0:
-        raise HybridgenError(f"the MuJoCo model has no custom text {JOINTS_KEY!r}; build it with build_mjcf")
+        raise MujocoModelError(f"the MuJoCo model has no custom text {JOINTS_KEY!r}; build it with build_mjcf")
     adr, size = model.text_adr[tid], model.text_size[tid]
     raw = bytes(model.text_data[adr:adr + size]).split(b"\0")[0].decode()
     return raw.split()
@@ -92,7 +92,7 @@ def joint_addresses(model, names) -> tuple[np.ndarray, np.ndarray]:
     for n in names:
         jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)
         if jid < 0:
-            raise HybridgenError(f"the MuJoCo model has no joint {n!r}; build it with build_mjcf from the same task")
+            raise MujocoModelError(f"the MuJoCo model has no joint {n!r}; build it with build_mjcf from the same task")
         qadr.append(int(model.jnt_qposadr[jid]))
         vadr.append(int(model.jnt_dofadr[jid]))
     return np.array(qadr, dtype=int), np.array(vadr, dtype=int)

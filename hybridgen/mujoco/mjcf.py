@@ -48,7 +48,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from hybridgen.errors import ConstraintError, HybridgenError, RobotError, TaskError
+from hybridgen.errors import ArgumentError, ConstraintError, MujocoModelError, RobotError, TaskError
 from hybridgen.mujoco.layout import (JOINTS_KEY, SUPPORTED, SURFACE_KINDS, SURFACE_PREFIX, TOOL_PREFIX, F_from_gap,
                                       joint_addresses, mass_matrix)
 
@@ -67,7 +67,7 @@ def _f(x: float) -> str:
     """Shortest round-trip text of a float (``repr``), with ``-0`` written ``0``."""
     x = float(x)
     if not math.isfinite(x):
-        raise HybridgenError(f"non-finite number {x!r} in the MuJoCo model")
+        raise MujocoModelError(f"non-finite number {x!r} in the MuJoCo model")
     return "0" if x == 0 else repr(x)
 
 
@@ -193,18 +193,18 @@ def build_mjcf(task, *, tool_radius: float = 0.005, friction: float = 0.0, solre
     model = robot.model
     r = float(tool_radius)
     if not (math.isfinite(r) and r > 0):
-        raise HybridgenError(f"tool_radius must be positive, got {tool_radius!r}")
+        raise ArgumentError(f"tool_radius must be positive, got {tool_radius!r}")
     for k, s in enumerate(surf):
         if s["kind"] != "plane" and s["radius"] <= r:
-            raise HybridgenError(f"constraint[{k}]: the {s['kind']} radius {s['radius']} must exceed the tool "
-                                 f"radius {r}")
+            raise ArgumentError(f"constraint[{k}]: the {s['kind']} radius {s['radius']} must exceed the tool "
+                                f"radius {r}")
     mu = float(friction)
     if not (math.isfinite(mu) and mu >= 0):
-        raise HybridgenError(f"friction must be >= 0, got {friction!r}")
+        raise ArgumentError(f"friction must be >= 0, got {friction!r}")
     solref = np.asarray(solref, dtype=float).reshape(-1)
     solimp = np.asarray(solimp, dtype=float).reshape(-1)
     if solref.size != 2 or solimp.size != 5:
-        raise HybridgenError(f"solref needs 2 numbers and solimp 5, got {solref.size} and {solimp.size}")
+        raise ArgumentError(f"solref needs 2 numbers and solimp 5, got {solref.size} and {solimp.size}")
     dt = dt0 if timestep is None else float(timestep)
     names = [model.names[j] for j in range(model.njoints)]
     if len(set(names)) != len(names):
@@ -216,7 +216,7 @@ def build_mjcf(task, *, tool_radius: float = 0.005, friction: float = 0.0, solre
         fid = robot.frame_id(s["frame"])
         fr = model.frames[fid]
         if fr.parentJoint == 0:
-            raise HybridgenError(f"constraint[{k}]: frame {s['frame']!r} is fixed to the base; nothing moves")
+            raise ConstraintError(f"constraint[{k}]: frame {s['frame']!r} is fixed to the base; nothing moves")
         tools.setdefault(int(fr.parentJoint), []).append((k, fr.placement))
 
     children = {j: [] for j in range(model.njoints)}
@@ -263,7 +263,7 @@ def build_mjcf(task, *, tool_radius: float = 0.005, friction: float = 0.0, solre
     world = []
     for k, s in enumerate(surf):
         gname = f"{SURFACE_PREFIX}{k}"
-        common = f"contype=\"0\" conaffinity=\"0\" rgba=\"0.6 0.6 0.7 0.5\""
+        common = "contype=\"0\" conaffinity=\"0\" rgba=\"0.6 0.6 0.7 0.5\""
         if s["kind"] == "plane":
             pos = s["point"] - r * s["normal"]
             world.append(f"    <geom name=\"{gname}\" type=\"plane\" size=\"0 0 1\" pos=\"{_v(pos)}\" "
@@ -306,5 +306,5 @@ def load_model(xml: str):
             return mujoco.MjModel.from_xml_path(xml)
         return mujoco.MjModel.from_xml_string(xml)
     except ValueError as exc:  # MuJoCo's compiler errors
-        raise HybridgenError(f"MuJoCo cannot compile the model: {exc}") from exc
+        raise MujocoModelError(f"MuJoCo cannot compile the model: {exc}") from exc
 

@@ -42,7 +42,7 @@ import mujoco
 import numpy as np
 
 from hybridgen import interface
-from hybridgen.errors import HybridgenError, RuntimeStatusError
+from hybridgen.errors import ArgumentError, MujocoModelError, RuntimeStatusError, UnknownNameError
 from hybridgen.mujoco.layout import joint_addresses, model_joints, model_surfaces
 from hybridgen.runtime.package import SimResult
 
@@ -57,14 +57,14 @@ def compile_model(mjcf_or_model):
     if isinstance(mjcf_or_model, mujoco.MjModel):
         return copy.deepcopy(mjcf_or_model)
     if not isinstance(mjcf_or_model, str):
-        raise HybridgenError(f"expected MJCF text, an MJCF path or a mujoco.MjModel, got "
-                             f"{type(mjcf_or_model).__name__}")
+        raise MujocoModelError(f"expected MJCF text, an MJCF path or a mujoco.MjModel, got "
+                               f"{type(mjcf_or_model).__name__}")
     try:
         if mjcf_or_model.lstrip().startswith("<"):
             return mujoco.MjModel.from_xml_string(mjcf_or_model)
         return mujoco.MjModel.from_xml_path(mjcf_or_model)
     except ValueError as exc:  # MuJoCo's compiler errors
-        raise HybridgenError(f"MuJoCo cannot compile the model: {exc}") from exc
+        raise MujocoModelError(f"MuJoCo cannot compile the model: {exc}") from exc
 
 
 def default_substeps(model, dt: float) -> int:
@@ -144,35 +144,35 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = "vsc", duration: float | None
         and why (controller status, non-finite state, or MuJoCo's unstable-simulation warning).
     """
     if sampling not in SAMPLING:
-        raise HybridgenError(f"sampling must be one of {', '.join(SAMPLING)}, got {sampling!r}")
+        raise UnknownNameError(f"sampling must be one of {', '.join(SAMPLING)}, got {sampling!r}")
     m = compile_model(mjcf_or_model)
     dt = float(pkg.spec["period"] if dt is None else dt)
     duration = float(pkg.spec["duration"] if duration is None else duration)
     if not (dt > 0 and math.isfinite(dt)):
-        raise HybridgenError(f"the control period must be positive, got {dt}")
+        raise ArgumentError(f"the control period must be positive, got {dt}")
     steps = int(round(duration / dt))
     if steps <= 0:
-        raise HybridgenError(f"duration {duration} s is shorter than one control period {dt} s")
+        raise ArgumentError(f"duration {duration} s is shorter than one control period {dt} s")
     substeps = default_substeps(m, dt) if substeps is None else int(substeps)
     if substeps <= 0:
-        raise HybridgenError(f"substeps must be positive, got {substeps}")
+        raise ArgumentError(f"substeps must be positive, got {substeps}")
     if friction is not None:
         mu = float(friction)
         if not (mu >= 0 and math.isfinite(mu)):
-            raise HybridgenError(f"friction must be >= 0, got {friction!r}")
+            raise ArgumentError(f"friction must be >= 0, got {friction!r}")
         m.pair_friction[:, :2] = mu
         m.pair_dim[:] = 1 if mu == 0 else 3
     m.opt.timestep = dt / substeps
 
     names = list(pkg.spec.get("joints") or model_joints(m))
     if names != model_joints(m):
-        raise HybridgenError(f"the MuJoCo model's joints {model_joints(m)} are not the package's {names}; "
-                             f"build the MJCF from the package's task")
+        raise MujocoModelError(f"the MuJoCo model's joints {model_joints(m)} are not the package's {names}; "
+                               f"build the MJCF from the package's task")
     qa, va = joint_addresses(m, names)
     surf = model_surfaces(m)
     if len(surf) != pkg.nlam:
-        raise HybridgenError(f"the MuJoCo model has {len(surf)} constraint surfaces but the package has "
-                             f"m = {pkg.nlam} constraint equations; build the MJCF from the package's task")
+        raise MujocoModelError(f"the MuJoCo model has {len(surf)} constraint surfaces but the package has "
+                               f"m = {pkg.nlam} constraint equations; build the MJCF from the package's task")
 
     d = mujoco.MjData(m)
     q0 = np.asarray(pkg.q0 if q0 is None else q0, dtype=float).reshape(-1)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import ast
 import math
+import operator
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Callable, NoReturn
@@ -48,7 +49,7 @@ CONSTANTS: dict[str, float] = {"pi": math.pi, "e": math.e, "tau": math.tau}
 _BINOPS = {ast.Add: (lambda a, b: a + b), ast.Sub: (lambda a, b: a - b),
            ast.Mult: (lambda a, b: a * b), ast.Div: (lambda a, b: a / b),
            ast.Pow: (lambda a, b: a ** b)}
-_NEG = (lambda a: -a)
+_NEG = operator.neg
 _REFUSED_OPS = {ast.BitXor: "^", ast.Mod: "%", ast.FloorDiv: "//", ast.MatMult: "@",
                 ast.BitAnd: "&", ast.BitOr: "|", ast.LShift: "<<", ast.RShift: ">>"}
 _NESTED = ("unsafe expression: nested list literal is not allowed; a list [a, b, ...] "

@@ -88,7 +88,8 @@ class Gains:
             try:
                 arr = np.asarray(v, dtype=float)
             except (TypeError, ValueError):
-                raise GainError(key=f"{where}.{f.name}", message=f"must be a number or a list of numbers, got {v!r}") from None
+                raise GainError(key=f"{where}.{f.name}",
+                                message=f"must be a number or a list of numbers, got {v!r}") from None
             if f.matrix:
                 if arr.ndim == 0:
                     arr = arr * np.eye(size)
@@ -101,7 +102,8 @@ class Gains:
                 if arr.ndim == 0:
                     arr = np.full(size, float(arr))
                 if arr.shape != (size,):
-                    raise GainError(key=f"{where}.{f.name}", message=f"must be a scalar or {size} numbers, got shape {arr.shape}")
+                    raise GainError(key=f"{where}.{f.name}",
+                                    message=f"must be a scalar or {size} numbers, got shape {arr.shape}")
             out[f.name] = arr
         g = cls(**out)
         g.validate(where)
@@ -132,7 +134,8 @@ class Gains:
             if f.rule == "nonnegative" and np.any(v < 0):
                 raise GainError(key=f"{where}.{f.name}", message=f"must be >= 0 ({f.doc}), got {v.tolist()}")
             if f.rule == "hurwitz" and v.size and np.max(np.linalg.eigvals(v).real) >= 0:
-                raise GainError(key=f"{where}.{f.name}", message=f"must be Hurwitz (all eigenvalues with negative real part), "
+                raise GainError(key=f"{where}.{f.name}",
+                                message=f"must be Hurwitz (all eigenvalues with negative real part), "
                                 f"got eigenvalues {np.round(np.linalg.eigvals(v), 6).tolist()}; "
                                 f"use e.g. {f.name} = {f.default:g}")
         if period is not None:

@@ -23,7 +23,7 @@ from typing import Any, Mapping
 from hybridgen.errors import GainError, TaskError
 from hybridgen.spec import schema
 from hybridgen.spec.gains import Gains
-from hybridgen.spec.schema import Key, check_table, check_value
+from hybridgen.spec.schema import check_table, check_value
 
 __all__ = ["TASKS_DIR", "task_names", "find_task", "Settings", "RobotSpec", "ItemSpec", "TaskSpec", "load_spec",
            "MAX_FILE_BYTES"]
@@ -390,5 +390,5 @@ def load_spec(source: str | os.PathLike | dict, *, name: str | None = None) -> T
     settings = _settings(data)
     gains = _gains(data, nz, m, settings.period)
     return TaskSpec(name=name, description=description, frame=frame, robot=robot, constraints=constraints,
-                    coordinates=coordinates, z1d=z1d, lamd=lamd, q_guess=q_guess, z1_offset=z1_offset, gains=gains, ik=ik, z1_start=z1_start,
-                    settings=settings, source=path, base=base)
+                    coordinates=coordinates, z1d=z1d, lamd=lamd, q_guess=q_guess, z1_offset=z1_offset, gains=gains,
+                    ik=ik, z1_start=z1_start, settings=settings, source=path, base=base)

@@ -13,7 +13,7 @@ of merit of :attr:`hybridgen.runtime.package.SimResult.metrics`:
   MJCF of each task (it is built from the task's robot model, on the symbolic side).
 
 The C cost per call of each law can be passed in (``costs``, ns, measured by the C
-timing harness of :mod:`hybridgen.bench`), so the table has it beside the metrics.
+timing harness ``bench/harness.py`` of the source checkout), so the table has it beside the metrics.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hybridgen.runtime import load
-from hybridgen.study.plots import _figure, plot_comparison
+from hybridgen.study.plots import figure, plot_comparison
 from hybridgen.study.sweep import sweep
 
 __all__ = ["SCENARIOS", "METRICS", "compare", "Comparison"]
@@ -132,7 +132,7 @@ class Comparison:
         rows = [r for r in self.rows if r["task"] == task]
         laws = list(dict.fromkeys(r["law"] for r in rows))
         scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
-        fig, ax = _figure(1, 3, (13, 3.6))
+        fig, ax = figure(1, 3, (13, 3.6))
         width = 0.8 / max(len(laws), 1)
         for k, (key, label) in enumerate((("rms_motion", "RMS motion error after 1 s (m, rad)"),
                                           ("rms_force", "RMS force error after 1 s (N)"),

@@ -6,19 +6,42 @@ import os
 
 import numpy as np
 
-__all__ = ["plot_result", "plot_comparison"]
+__all__ = ["plot_result", "plot_comparison", "figure", "pyplot"]
 
 
-def _plt():
-    """pyplot on the Agg backend (for multi-panel study figures)."""
+def pyplot():
+    """pyplot on the Agg backend (for multi-panel study figures).
+
+    Returns
+    -------
+    module
+        ``matplotlib.pyplot``, after ``matplotlib.use("Agg")`` (no display needed).
+    """
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt
 
 
-def _figure(rows: int, cols: int, figsize, **kw):
-    """A Figure on an Agg canvas without pyplot (cheaper to import; nothing global)."""
+def figure(rows: int, cols: int, figsize, **kw):
+    """A Figure on an Agg canvas without pyplot (cheaper to import; nothing global).
+
+    Parameters
+    ----------
+    rows, cols : int
+        The grid of axes.
+    figsize : tuple of float
+        ``(width, height)`` in inches.
+    **kw
+        Passed to ``Figure.subplots`` (``sharex=True``...).
+
+    Returns
+    -------
+    fig : matplotlib.figure.Figure
+        The figure (save it with ``fig.savefig``).
+    axes : numpy.ndarray
+        The axes: a 1-D array of ``rows`` for one column, else ``rows x cols``.
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     fig = Figure(figsize=figsize)
@@ -93,7 +116,7 @@ def plot_comparison(results, path: str, title: str = "") -> str:
     has_sigma = any(r.sigma.size and np.any(r.sigma) for r in results)
     panels = (["lin"] if lin else []) + (["ang"] if ang else []) + ["force", "torque"] + \
         (["sigma"] if has_sigma else []) + ["F"]
-    fig, axes = _figure(len(panels), 1, (9, 2.2 * len(panels)), sharex=True)
+    fig, axes = figure(len(panels), 1, (9, 2.2 * len(panels)), sharex=True)
     ax = dict(zip(panels, axes))
     colors = [f"C{k}" for k in range(10)]
     for li, r in enumerate(results):
@@ -106,10 +129,12 @@ def plot_comparison(results, path: str, title: str = "") -> str:
                 ax[key].semilogy(*_envelope(r.t, np.abs(e[:, i]) + 1e-16), ls=ls, color=colors[i % 10], lw=0.9,
                                  label=f"{name} [{unit}], {tag}")
         for i, (name, unit) in enumerate(_labels(r, "constraints", r.lam.shape[1])):
-            ax["force"].plot(*_envelope(r.t, r.lam[:, i]), ls=ls, color=colors[i % 10], lw=0.9, label=f"lam {name} [{unit}], {tag}")
+            ax["force"].plot(*_envelope(r.t, r.lam[:, i]), ls=ls, color=colors[i % 10], lw=0.9,
+                             label=f"lam {name} [{unit}], {tag}")
         joints = r.meta.get("joints") or [str(j) for j in range(r.u.shape[1])]
         for j in range(r.u.shape[1]):
-            ax["torque"].plot(*_envelope(r.t, r.u[:, j]), ls=ls, color=colors[j % 10], lw=0.6, label=f"u {joints[j]}, {tag}")
+            ax["torque"].plot(*_envelope(r.t, r.u[:, j]), ls=ls, color=colors[j % 10], lw=0.6,
+                              label=f"u {joints[j]}, {tag}")
         if has_sigma and r.sigma.size and np.any(r.sigma):
             for j in range(r.sigma.shape[1]):
                 ax["sigma"].plot(*_envelope(r.t, r.sigma[:, j]), ls=ls, color=colors[j % 10], lw=0.6,

@@ -30,7 +30,7 @@ from hybridgen.interface import NOISE_SEEDS, UNCERTAINTY_BOX, plant_param
 from hybridgen.runtime import load
 
 __all__ = ["SWEEP_RANGES", "sweep", "SweepResult", "chattering_study", "LocalExecutor", "DaskExecutor",
-           "make_executor", "run_jobs"]
+           "make_executor", "run_jobs", "package_blob", "remote_package"]
 
 #: plant parameter -> (low, high): the standard uncertainty box of the declaration
 SWEEP_RANGES = UNCERTAINTY_BOX
@@ -80,8 +80,19 @@ class LocalExecutor:
         """Nothing to release."""
 
 
-def _package_blob(folder: str) -> tuple[str, bytes]:
-    """``(digest, tar bytes)`` of a package folder (sources, spec.json and the built library)."""
+def package_blob(folder: str) -> tuple[str, bytes]:
+    """A package folder packed for Dask workers (:func:`remote_package` unpacks it).
+
+    Parameters
+    ----------
+    folder : str
+        A generated and built package (sources, spec.json and the built library; objects left out).
+
+    Returns
+    -------
+    tuple of (str, bytes)
+        ``(digest, tar.gz bytes)``; the digest (16 hex digits of the SHA-256) names the copy on a worker.
+    """
     buf = io.BytesIO()
     with tarfile.open(fileobj=buf, mode="w:gz") as tar:
         for root, dirs, files in os.walk(folder):
@@ -98,8 +109,19 @@ def _package_blob(folder: str) -> tuple[str, bytes]:
 _REMOTE = {}
 
 
-def _remote_package(blob):
-    """The package of a scattered blob on a Dask worker (extracted and loaded once per process)."""
+def remote_package(blob):
+    """The package of a scattered blob on a Dask worker (extracted and loaded once per process).
+
+    Parameters
+    ----------
+    blob : tuple of (str, bytes)
+        :func:`package_blob` of the package.
+
+    Returns
+    -------
+    hybridgen.runtime.package.Package
+        The package loaded from a folder of the worker's temporary directory named by the digest.
+    """
     digest, data = blob
     if digest not in _REMOTE:
         root = os.path.join(tempfile.gettempdir(), f"hybridgen-worker-{os.getpid()}-{digest}")
@@ -114,7 +136,7 @@ def _remote_package(blob):
 
 
 def _dask_chunk(blob, jobs):
-    pkg = _remote_package(blob)
+    pkg = remote_package(blob)
     return [_run_one(j, pkg) for j in jobs]
 
 
@@ -148,7 +170,7 @@ class DaskExecutor:
 
     def map(self, folder: str, jobs: list) -> list:
         """Results of ``jobs`` on the package in ``folder``, in order."""
-        blob = self.client.scatter(_package_blob(folder), broadcast=True)
+        blob = self.client.scatter(package_blob(folder), broadcast=True)
         chunks = [jobs[k:k + self.chunk] for k in range(0, len(jobs), self.chunk)]
         futures = self.client.map(_dask_chunk, [blob] * len(chunks), chunks, pure=False)
         out = []
@@ -236,8 +258,8 @@ class SweepResult:
 
     def plot(self, path: str) -> str:
         """Histogram figure of the motion and force errors of both laws; returns ``path``."""
-        from hybridgen.study.plots import _plt
-        plt = _plt()
+        from hybridgen.study.plots import pyplot
+        plt = pyplot()
         fig, ax = plt.subplots(1, 2, figsize=(9, 3.6))
         for i, name in enumerate(("rms_motion", "rms_force")):
             data = [np.asarray(self.metrics[law][name]) for law in self.metrics]

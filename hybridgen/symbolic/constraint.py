@@ -33,7 +33,7 @@ class FrameKinematics:
 
     Parameters
     ----------
-    robot : hybridgen.robot.Robot
+    robot : hybridgen.symbolic.robot.Robot
     q : casadi.SX
         Joint coordinates (n x 1).
     default_frame : str
@@ -73,7 +73,7 @@ class FrameSymbols(FrameKinematics):
     """Like :class:`FrameKinematics`, but each frame's placement is a pair of free symbols
     ``(R_f, p_f)``: expressions built on it are functions of ``(p_f, R_f, q)``, so their
     time derivatives follow by the chain rule from the frames' geometric kinematics
-    (:meth:`hybridgen.projection.TaskModel`), a much smaller expression than
+    (:class:`hybridgen.symbolic.projection.TaskModel`), a much smaller expression than
     differentiating the forward kinematics twice.
     """
 
@@ -87,15 +87,53 @@ class FrameSymbols(FrameKinematics):
         return self._cache[frame]
 
 
-def _vec3(value, what: str) -> np.ndarray:
+def vec3(value, what: str) -> np.ndarray:
+    """A parameter that must be a 3-vector, as a float array.
+
+    Parameters
+    ----------
+    value : array_like
+        Three finite numbers.
+    what : str
+        What the vector is, for the error message (``"plane point"``).
+
+    Returns
+    -------
+    numpy.ndarray
+        The vector, shape (3,).
+
+    Raises
+    ------
+    ConstraintError
+        Not three finite numbers.
+    """
     arr = np.asarray(value, dtype=float).reshape(-1)
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise ConstraintError(f"{what} must be 3 finite numbers, got {value!r}")
     return arr
 
 
-def _unit(value, what: str) -> np.ndarray:
-    v = _vec3(value, what)
+def unit_vector(value, what: str) -> np.ndarray:
+    """A parameter that must be a direction: the 3-vector normalised (norm of :func:`hybridgen.symbolic.exact.norm`).
+
+    Parameters
+    ----------
+    value : array_like
+        Three finite numbers, not all zero.
+    what : str
+        What the direction is, for the error message (``"plane normal"``).
+
+    Returns
+    -------
+    numpy.ndarray
+        The unit vector, shape (3,).
+
+    Raises
+    ------
+    ConstraintError
+        Not three finite numbers, or the zero vector.
+    """
+    v = vec3(value, what)
     nrm = exact.norm(v)
     if nrm < 1e-12:
         raise ConstraintError(f"{what} must be a non-zero vector, got {value!r}")
@@ -133,7 +171,8 @@ class Constraint:
     type = None
 
     def expr(self, kin: FrameKinematics):  # pragma: no cover - abstract
-        """The constraint equations ``F(q)`` (``size`` x 1 SX) on the frame kinematics ``kin``; ``F = 0`` on the surface, ``F > 0`` on the free side."""
+        """The constraint equations ``F(q)`` (``size`` x 1 SX) on the frame kinematics ``kin``; ``F = 0`` on the
+        surface, ``F > 0`` on the free side."""
         raise NotImplementedError
 
     def describe(self) -> str:
@@ -151,8 +190,8 @@ class Plane(Constraint):
     normal: Sequence[float] = (0.0, 0.0, 1.0)
 
     def __post_init__(self):
-        self.p0 = _vec3(self.point, "plane point")
-        self.n = _unit(self.normal, "plane normal")
+        self.p0 = vec3(self.point, "plane point")
+        self.n = unit_vector(self.normal, "plane normal")
 
     def expr(self, kin):
         _, p = kin.placement(self.frame)
@@ -171,7 +210,7 @@ class Sphere(Constraint):
     inside: bool = False
 
     def __post_init__(self):
-        self.c = _vec3(self.center, "sphere center")
+        self.c = vec3(self.center, "sphere center")
         self.r = _positive(self.radius, "sphere radius")
 
     def expr(self, kin):
@@ -193,8 +232,8 @@ class Cylinder(Constraint):
     inside: bool = False
 
     def __post_init__(self):
-        self.c = _vec3(self.point, "cylinder point")
-        self.a = _unit(self.axis, "cylinder axis")
+        self.c = vec3(self.point, "cylinder point")
+        self.a = unit_vector(self.axis, "cylinder axis")
         self.r = _positive(self.radius, "cylinder radius")
 
     def expr(self, kin):
@@ -217,8 +256,8 @@ class Line(Constraint):
     m = 2
 
     def __post_init__(self):
-        self.p0 = _vec3(self.point, "line point")
-        self.basis = orthonormal_complement(_unit(self.direction, "line direction"))
+        self.p0 = vec3(self.point, "line point")
+        self.basis = orthonormal_complement(unit_vector(self.direction, "line direction"))
 
     def expr(self, kin):
         _, p = kin.placement(self.frame)
@@ -236,7 +275,7 @@ class Point(Constraint):
     m = 3
 
     def __post_init__(self):
-        self.p0 = _vec3(self.point, "point")
+        self.p0 = vec3(self.point, "point")
 
     def expr(self, kin):
         _, p = kin.placement(self.frame)
@@ -259,8 +298,8 @@ class AxisAlignment(Constraint):
     m = 2
 
     def __post_init__(self):
-        self.a = _unit(self.axis, "tool axis")
-        self.basis = orthonormal_complement(_unit(self.direction, "axis direction"))
+        self.a = unit_vector(self.axis, "tool axis")
+        self.basis = orthonormal_complement(unit_vector(self.direction, "axis direction"))
 
     def expr(self, kin):
         R, _ = kin.placement(self.frame)

@@ -20,7 +20,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from hybridgen.symbolic.constraint import FrameKinematics, _unit, _vec3, make_from_registry
+from hybridgen.symbolic.constraint import FrameKinematics, make_from_registry, unit_vector, vec3
 from hybridgen.errors import ConstraintError
 from hybridgen.symbolic import exact
 
@@ -71,8 +71,8 @@ class Position(Coordinate):
                 raise ConstraintError(f"position axis must be 'x', 'y', 'z' or a vector, got {self.axis!r}")
             self.d = np.array(_AXIS_NAMES[self.axis])
         else:
-            self.d = _unit(self.axis, "position axis")
-        self.o = _vec3(self.origin, "position origin")
+            self.d = unit_vector(self.axis, "position axis")
+        self.o = vec3(self.origin, "position origin")
 
     def expr(self, kin):
         _, p = kin.placement(self.frame)
@@ -120,7 +120,7 @@ class SphereAngle(Coordinate):
     angle: str = "azimuth"
 
     def __post_init__(self):
-        self.c = _vec3(self.center, "sphere center")
+        self.c = vec3(self.center, "sphere center")
         if self.angle not in ("azimuth", "elevation"):
             raise ConstraintError(f"sphere angle must be 'azimuth' or 'elevation', got {self.angle!r}")
 
@@ -153,12 +153,12 @@ class CylinderCoordinate(Coordinate):
     reference: Sequence[float] | None = None
 
     def __post_init__(self):
-        self.c = _vec3(self.point, "cylinder point")
-        self.a = _unit(self.axis, "cylinder axis")
+        self.c = vec3(self.point, "cylinder point")
+        self.a = unit_vector(self.axis, "cylinder axis")
         if self.reference is None:
             ref = np.array([1.0, 0.0, 0.0]) if abs(self.a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
         else:
-            ref = _unit(self.reference, "cylinder reference direction")
+            ref = unit_vector(self.reference, "cylinder reference direction")
         e1 = ref - exact.dot(ref, self.a) * self.a
         if exact.norm(e1) < 1e-9:
             raise ConstraintError("cylinder reference direction must not be parallel to the axis")

@@ -3,7 +3,7 @@
 A :class:`Robot` wraps a Pinocchio ``Model`` restricted to the joint types that
 hybridgen can express symbolically (revolute and prismatic, axis-aligned or
 not, and continuous revolute joints).  Pinocchio is the parser and the numeric
-oracle; the symbolic kinematics and dynamics live in :mod:`hybridgen.dynamics`.
+oracle; the symbolic kinematics and dynamics live in :mod:`hybridgen.symbolic.dynamics`.
 
 Generalised coordinates
 -----------------------
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import metadata
 from typing import Iterable, Mapping, Sequence
 
@@ -329,7 +329,7 @@ class Robot:
         return out
 
     def symbolic(self):
-        """The :class:`hybridgen.dynamics.SymbolicModel` of this robot (cached)."""
+        """The :class:`hybridgen.symbolic.dynamics.SymbolicModel` of this robot (cached)."""
         if self._symbolic is None:
             from hybridgen.symbolic.dynamics import SymbolicModel
             self._symbolic = SymbolicModel(self)
@@ -409,8 +409,9 @@ def _check_body(robot: str, joint: str, M, Y) -> None:
                          f"eigenvalues {np.round(eig, 12).tolist()}")
     a, b, c = eig
     if a + b < c * (1 - TRIANGLE_TOL):
-        raise RobotError(f"{where}: the principal inertias {np.round(eig, 12).tolist()} of the body it carries break "
-                         f"the triangle inequality (I1 + I2 >= I3, {TRIANGLE_TOL:.0%} tolerance): no rigid body has them")
+        raise RobotError(f"{where}: the principal inertias {np.round(eig, 12).tolist()} of the body it carries "
+                         f"break the triangle inequality (I1 + I2 >= I3, {TRIANGLE_TOL:.0%} tolerance): no rigid body "
+                         f"has them")
 
 
 def _refuse_mimic(path: str, model: pin.Model, name: str) -> None:

@@ -87,7 +87,7 @@ class Task:
 
     # ---------------------------------------------------------------- symbolic pieces
     def F(self, kin):
-        """Constraint ``F(q)`` (m x 1) on a :class:`~hybridgen.constraint.FrameKinematics`."""
+        """Constraint ``F(q)`` (m x 1) on a :class:`~hybridgen.symbolic.constraint.FrameKinematics`."""
         return self.constraint.expr(kin)
 
     def s1(self, kin):

@@ -4,6 +4,11 @@ Every figure of a report is measured in the same run, side by side.  ``hybridgen
 bench`` runs the quick version; ``python bench/run.py`` the full one (more repeats,
 the scaling study on planar chains).  C times are the best of a few runs of the median
 of repeats (:func:`c_law_times`); the other times are medians of repeats.
+
+This module is part of the source checkout, not of the installed package: the scripts of
+``bench/`` import it as ``harness`` (``bench/`` is their ``sys.path[0]``), the tests put
+``bench/`` on ``sys.path``, and ``hybridgen bench`` / ``hybridgen compare`` load it from the
+checkout next to the ``hybridgen`` package (``hybridgen.cli``).
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import time
 import numpy as np
 
 __all__ = ["bench_task", "planar_chain_task", "machine", "format_table", "fma_study", "schedule_study",
-           "c_law_times", "op_counts", "op_costs", "cost_model", "OP_CLASSES"]
+           "c_law_times", "harness_exe", "op_counts", "op_costs", "cost_model", "OP_CLASSES"]
 
 
 def machine() -> str:
@@ -61,7 +66,7 @@ def c_law_times(folder: str, spec: dict, *, repeats: int = 11, calls: int = 2000
     P = spec["prefix"]
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        exe = _harness_exe(folder, spec, os.path.join(tmp, "harness"), cflags=cflags, repeats=repeats, calls=calls)
+        exe = harness_exe(folder, spec, os.path.join(tmp, "harness"), cflags=cflags, repeats=repeats, calls=calls)
         for _ in range(max(1, runs)):
             res = json.loads(subprocess.run([exe], check=True, capture_output=True, text=True).stdout)
             if res["status"] != 0:
@@ -73,14 +78,18 @@ def c_law_times(folder: str, spec: dict, *, repeats: int = 11, calls: int = 2000
     return out
 
 
-def _harness_exe(folder: str, spec: dict, exe: str, *, cc: str | None = None, cflags=("-O2",), repeats: int = 11,
+def harness_exe(folder: str, spec: dict, exe: str, *, cc: str | None = None, cflags=("-O2",), repeats: int = 11,
                  calls: int = 20000) -> str:
-    """Compile the timing harness (bench_harness.c.j2) of a package into ``exe``."""
-    from hybridgen.codegen.pipeline import _env
+    """Compile the timing harness (``templates/bench_harness.c.j2``) of a package into ``exe``; returns ``exe``."""
+    import jinja2
+
+    from hybridgen.codegen.templates import template_dir
     P = spec["prefix"]
     src = exe + ".c"
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(template_dir()), undefined=jinja2.StrictUndefined,
+                             keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True)  # as the generator's
     with open(src, "w") as fh:
-        fh.write(_env().get_template("bench_harness.c.j2").render(repeats=repeats, calls=calls, **spec))
+        fh.write(env.get_template("bench_harness.c.j2").render(repeats=repeats, calls=calls, **spec))
     cc = cc or os.environ.get("CC") or shutil.which("cc") or "gcc"
     subprocess.run([cc, *cflags, "-std=c99", "-I", folder, src, os.path.join(folder, f"{P}.c"),
                     os.path.join(folder, f"{P}_kernels.c"), "-lm", "-o", exe], check=True, capture_output=True)
@@ -154,7 +163,7 @@ def fma_study(folder: str, spec: dict, *, rounds: int = 7, calls: int = 20000, l
     P = spec["prefix"]
     out = {"task": P}
     with tempfile.TemporaryDirectory() as tmp:
-        exes = {c: _harness_exe(folder, spec, os.path.join(tmp, f"h_{c}"), cflags=("-O2", "-march=native",
+        exes = {c: harness_exe(folder, spec, os.path.join(tmp, f"h_{c}"), cflags=("-O2", "-march=native",
                                                                                     f"-ffp-contract={c}"),
                                 repeats=5, calls=calls) for c in ("off", "fast")}
         times = _alternate(exes, spec, rounds)
@@ -173,8 +182,8 @@ def fma_study(folder: str, spec: dict, *, rounds: int = 7, calls: int = 20000, l
         out["host_max_rel_diff"] = rel(dumps["fast"], dumps["off"])
         arm_cc, qemu = shutil.which("arm-linux-gnueabihf-gcc"), shutil.which("qemu-arm")
         if arm_cc and qemu:
-            base = _harness_exe(folder, spec, os.path.join(tmp, "h_base"), cflags=("-O2",), repeats=1, calls=1)
-            arm = _harness_exe(folder, spec, os.path.join(tmp, "h_arm"), cc=arm_cc,
+            base = harness_exe(folder, spec, os.path.join(tmp, "h_base"), cflags=("-O2",), repeats=1, calls=1)
+            arm = harness_exe(folder, spec, os.path.join(tmp, "h_arm"), cc=arm_cc,
                                cflags=("-O2", "-mfpu=vfpv4", "-ffp-contract=fast"), repeats=1, calls=1)
             out["armv7_vfpv4_fast_vs_host_max_rel_diff"] = rel(dump([qemu, "-L", "/usr/arm-linux-gnueabihf", arm]),
                                                                dump([base]))
@@ -215,8 +224,8 @@ def schedule_study(task_name: str, folder: str, spec: dict, *, rounds: int = 7, 
         shutil.copytree(folder, raw, ignore=shutil.ignore_patterns("build"))
         ctx, _ = build_kernels(load_task(task_name))
         ctx.generate_c(raw, spec["real"], schedule=False)
-        exes = {"casadi": _harness_exe(raw, spec, os.path.join(tmp, "h_casadi"), repeats=5, calls=calls),
-                "scheduled": _harness_exe(folder, spec, os.path.join(tmp, "h_sched"), repeats=5, calls=calls)}
+        exes = {"casadi": harness_exe(raw, spec, os.path.join(tmp, "h_casadi"), repeats=5, calls=calls),
+                "scheduled": harness_exe(folder, spec, os.path.join(tmp, "h_sched"), repeats=5, calls=calls)}
         times = _alternate(exes, spec, rounds)
         dumps = {c: subprocess.run([exe, "dump"], check=True, capture_output=True, text=True).stdout
                  for c, exe in exes.items()}
