@@ -287,3 +287,16 @@ def test_tool_markers_are_registered():
     assert {t.marker for t in TOOLS.values() if t.marker} <= registered
     assert {"arm_toolchain", "qemu", "valgrind", "sanitizers"} <= registered
     assert "--strict-markers" in opts["addopts"]
+
+
+# --------------------------------------------------------------------------- the benchmarks are not the library
+def test_benchmark_harness_is_in_bench_not_in_the_package(monkeypatch, capsys):
+    from hybridgen import cli
+    with pytest.raises(ImportError):
+        importlib.import_module("hybridgen.bench")
+    harness = cli._bench_harness()          # bench/harness.py of this checkout
+    assert os.path.samefile(harness.__file__, os.path.join(ROOT, "bench", "harness.py"))
+    assert callable(harness.bench_task) and callable(harness.c_law_times)
+    monkeypatch.setattr(cli, "_bench_harness", lambda: None)    # an installed hybridgen: no bench/
+    assert cli.main(["bench", "planar2_wall"]) == 1
+    assert "source checkout" in capsys.readouterr().err
