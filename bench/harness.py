@@ -336,7 +336,8 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
     from hybridgen.codegen import build_kernels, generate
     from hybridgen.spec.gains import Gains
     from hybridgen.runtime.integrate import rk4_zoh
-    from hybridgen.symbolic.laws.base import LAW_INPUTS
+    from hybridgen.symbolic.laws import LAWS
+    from hybridgen.symbolic.projection import TaskModel
     from hybridgen.runtime import build, load
     folder = os.path.join(out_root, task.name)
     t0 = time.perf_counter()
@@ -355,6 +356,9 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
     c_times = c_law_times(folder, spec, repeats=5 if quick else 15, calls=5000 if quick else 20000)
     ctx, _ = build_kernels(task)
     fns = {f.name()[len(task.name) + 6:]: f for f in ctx.functions}
+    # the CasADi VM runs each law as written (one graph), not the kernels that read the shared model
+    M = TaskModel(task)
+    fns.update({name: cls(M).functions()[name] for name, cls in LAWS.items()})
     ref = pkg.references(0.3)
     q, qdot = pkg.q0, pkg.qdot0
     lam = ref["lamd"]
@@ -379,7 +383,7 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
         f = fns[law]
         nx = f.numel_in("x")
         args = dict(q=q, qdot=qdot, lam=lam, x=np.zeros(nx) if law != "vsc" else ctl.x, dt=1e-3, **ref, **gains)
-        pos = [args[k] for k in LAW_INPUTS]
+        pos = [args[k] for k in f.name_in()]
         vm = _median_time(lambda: f(*pos), n_py, rep)
         entry = {"c_ns": c_times[law]["median"], "c_ns_min": c_times[law]["min"], "runtime_us": rt * 1e6,
                  "casadi_vm_us": vm * 1e6, "instructions": int(f.n_instructions())}
@@ -417,7 +421,7 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
             r = fr(k * dt)
             a = dict(q=qq, qdot=vv, lam=lam, x=np.zeros(0), dt=dt, z1d=r[0], z1d_dot=r[1], z1d_ddot=r[2], lamd=r[3],
                      lamd_dot=r[4], **gains)
-            u = fl(*[a[kk] for kk in LAW_INPUTS])[0]
+            u = fl(*[a[kk] for kk in fl.name_in()])[0]
             qq, vv = rk4_zoh(accel, qq, vv, u, dt)
     t0 = time.perf_counter()
     python_loop()

@@ -121,8 +121,5 @@ class RuntimeStatusError(HybridgenError, RuntimeError):
         super().__init__(f"{function} returned status {code}: {text}")
 
 
-class UnknownLawError(HybridgenError, KeyError):
-    """A law name that is not declared in :data:`hybridgen.interface.LAWS`."""
-
-    def __str__(self) -> str:  # KeyError quotes its message; keep it readable
-        return str(self.args[0]) if self.args else ""
+class UnknownLawError(UnknownNameError):
+    """A law name that is not declared in :data:`hybridgen.interface.LAWS` (or not in a package)."""

@@ -32,12 +32,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["ABI_VERSION", "Field", "Option", "LawDecl", "LAWS", "DEFAULT_LAW", "DESIGN_LAW", "CTC_FUNCTION_LAWS", "law", "law_id", "Dims",
-           "GAINS", "MEASURED", "REFERENCE", "LAW_COMMON_INPUTS", "LAW_OUTPUTS", "INIT_COMMON_INPUTS",
-           "COORDINATE_OUTPUTS", "PLANT_PARAMS", "LOG_FIELDS", "STATUS", "FLAGS", "WARNING_STATUS", "KERNEL_GAINS",
-           "WRAPPER_KERNELS", "WRAPPER_OFF", "STATE_FIELDS", "NOISE_SEEDS", "flag", "RCOND_MIN", "SCENARIOS", "RULES",
-           "UNCERTAINTY_BOX",
-           "kernel_name", "size", "names", "gain", "plant_param", "scenario", "status_code"]
+__all__ = ["ABI_VERSION", "Field", "Option", "LawDecl", "LAWS", "DEFAULT_LAW", "DESIGN_LAW", "CTC_FUNCTION_LAWS",
+           "law", "law_id", "Dims", "GAINS", "MEASURED", "REFERENCE", "LAW_COMMON_INPUTS", "LAW_OUTPUTS",
+           "INIT_COMMON_INPUTS", "COORDINATE_OUTPUTS", "PLANT_PARAMS", "LOG_FIELDS", "STATUS", "FLAGS",
+           "WARNING_STATUS", "KERNEL_GAINS", "WRAPPER_KERNELS", "WRAPPER_OFF", "STATE_FIELDS", "NOISE_SEEDS", "flag",
+           "RCOND_MIN", "SCENARIOS", "RULES", "UNCERTAINTY_BOX", "kernel_name", "size", "names", "gain",
+           "plant_param", "scenario", "status_code"]
 
 #: Version of the generated C API and of ``spec.json``; checked by :func:`hybridgen.runtime.load`.
 ABI_VERSION = 4
@@ -206,7 +206,7 @@ class LawDecl:
         One of the paper's laws (the default set of the demo and of the Monte-Carlo sweeps).
     sliding : bool
         A sliding-mode law: it outputs switching functions ``sigma`` (``nsigma``), and
-        ``sigma0`` of :data:`INIT_INPUTS` sets its initial distance to the sliding surface.
+        ``sigma0`` of :data:`INIT_COMMON_INPUTS` sets its initial distance to the sliding surface.
     """
 
     name: str

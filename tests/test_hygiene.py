@@ -97,11 +97,7 @@ def _bare_raises(path):
 #: classes they should become are in hybridgen.errors: UnknownNameError (unknown law, gain, scenario),
 #: PackageError (no spec.json, ABI/size mismatch), ArgumentError (duration, real, file name), StateError
 #: (step before reset).  The count must match exactly, so converting them fails here until the entry goes.
-PENDING_BARE_RAISES = {
-    "hybridgen/runtime/package.py": 11,
-    "hybridgen/symbolic/laws/base.py": 1,
-    "hybridgen/codegen/pipeline.py": 1,
-}
+PENDING_BARE_RAISES: dict = {}
 
 
 def test_no_bare_base_class_raises():
@@ -216,18 +212,7 @@ def _doc_references():
 
 #: Stale names in docstrings of files another branch is changing now (issue 20); each must still be stale
 #: (fixing one fails here until its entry goes).
-PENDING_REFERENCES = {
-    ("hybridgen/codegen/pipeline.py", "hybridgen.consistency.check_task"),          # hybridgen.symbolic.consistency
-    ("hybridgen/codegen/schedule.py", "hybridgen.bench.schedule_study"),            # bench/harness.py
-    ("hybridgen/oracle/reference.py", "hybridgen.task.Task"),                       # hybridgen.symbolic.task.Task
-    ("hybridgen/oracle/reference.py", "hybridgen.gains.Gains"),                     # hybridgen.spec.gains.Gains
-    ("hybridgen/symbolic/dynamics.py", "hybridgen.robot.Robot"),                    # hybridgen.symbolic.robot.Robot
-    ("hybridgen/symbolic/laws/__init__.py", "hybridgen.laws.base.Law"),             # hybridgen.symbolic.laws.base
-    ("hybridgen/symbolic/laws/__init__.py", "hybridgen.laws.base.LAW_INPUTS"),
-    ("hybridgen/symbolic/projection.py", "hybridgen.linalg"),                       # hybridgen.symbolic.linalg
-    ("hybridgen/symbolic/projection.py", "hybridgen.task.Task"),
-    ("hybridgen/symbolic/projection.py", "hybridgen.dynamics.SymbolicModel.frame_motion"),
-}
+PENDING_REFERENCES: set = set()
 
 
 def test_dotted_names_in_docs_and_docstrings_resolve():

@@ -1,7 +1,7 @@
 """Code generation pipeline: validate -> generate -> build -> load.
 
 * :func:`validate` -- a task is loadable, its gains valid and its trajectory free of
-  singularities (:func:`hybridgen.consistency.check_task`).
+  singularities (:func:`hybridgen.symbolic.consistency.check_task`).
 * :func:`generate` -- CasADi generates the kernels (laws, coordinates, references,
   plant) into ``<prefix>_kernels.c``; jinja2 renders the wrapper API, Makefile,
   CMakeLists.txt and README from one plain JSON-able dict (``spec.json``).
@@ -31,7 +31,7 @@ from hybridgen import __version__, interface
 from hybridgen.codegen.templates import template_dir
 from hybridgen.codegen.schedule import schedule_kernels
 from hybridgen.codegen.sharing import share
-from hybridgen.errors import HybridgenError, UnknownLawError
+from hybridgen.errors import ArgumentError, UnknownLawError
 from hybridgen.interface import ABI_VERSION, kernel_name
 from hybridgen.symbolic.laws import LAWS
 from hybridgen.symbolic.plant import CONTACT_TYPES, plant_expressions
@@ -128,7 +128,8 @@ def _trust_model_pointers(text: str, prefix: str, users: dict) -> str:
     return "".join(out)
 
 
-_FUNC_DEF = re.compile(r"^((?:static |CASADI_SYMBOL_EXPORT )?(?:int|void|casadi_int|casadi_real|const char\*|const casadi_int\*)"
+_FUNC_DEF = re.compile(r"^((?:static |CASADI_SYMBOL_EXPORT )?"
+                       r"(?:int|void|casadi_int|casadi_real|const char\*|const casadi_int\*)"
                        r" \w+\()([^)]*)\) \{\s*$")
 
 
@@ -285,7 +286,8 @@ def spec_dict(task, ctx: GenerationContext, laws: dict, real: str) -> dict:
     P = task.name
     return {
         "prefix": P, "PREFIX": P.upper(), "generator": f"hybridgen {__version__}", "abi": ABI_VERSION,
-        "casadi": ".".join(ca.__version__.split(".")[:2]), "real": real, "task": task.name, "description": task.description,
+        "casadi": ".".join(ca.__version__.split(".")[:2]), "real": real, "task": task.name,
+        "description": task.description,
         "robot": task.robot.name, "frame": task.frame, "joints": task.robot.joint_names,
         "joint_units": ["m" if j.kind == "prismatic" else "rad" for j in task.robot.joints],
         "nq": n, "nz": nz, "nlam": m, "nsigma": nz + m, "nx_max": max(v["nx"] for v in laws.values()),
@@ -304,7 +306,8 @@ def spec_dict(task, ctx: GenerationContext, laws: dict, real: str) -> dict:
         "constraints": [{"label": part.type if part.m == 1 else f"{part.type}[{i}]", "unit": part.force_unit}
                         for part in task.constraint.parts for i in range(part.m)],
         "q_guess": [float(v) for v in task.q_guess], "z1_offset": [float(v) for v in task.z1_offset],
-        "state_fields": _fields(interface.STATE_FIELDS, {**dims, "nx_max": max(1, max(v["nx"] for v in laws.values()))}),
+        "state_fields": _fields(interface.STATE_FIELDS,
+                                {**dims, "nx_max": max(1, max(v["nx"] for v in laws.values()))}),
         "flags": [{"value": v, "name": nm, "message": msg} for v, nm, msg in interface.FLAGS],
         "warning_status": list(interface.WARNING_STATUS),
         "contact_rows": [1 if part.type in CONTACT_TYPES else 0 for part in task.constraint.parts
@@ -361,7 +364,7 @@ def generate(task, out_dir: str, *, real: str = "double", check: bool = True, pr
     initial state.  The package is written atomically (see :func:`_atomic_folder`).
     """
     if real not in ("double", "float"):
-        raise HybridgenError(f"real must be 'double' or 'float', got {real!r}")
+        raise ArgumentError(f"real must be 'double' or 'float', got {real!r}")
     from hybridgen.symbolic.consistency import NumericTask, initial_state
     from hybridgen.symbolic.projection import TaskModel
     say = progress or (lambda msg: None)

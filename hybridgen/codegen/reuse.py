@@ -5,7 +5,8 @@ A package generated from a task file records :func:`source_hash` in its ``spec.j
 of hybridgen, the generator's own sources (an edited law makes its packages stale),
 the generation options (laws, kernel order), the minor versions of
 CasADi and example-robot-data (pinned to a minor version by ``pyproject.toml``, as the
-checked-in packages depend on them), the real type and the templates.  :func:`is_reuse_possible` compares it with the hash of the current inputs,
+checked-in packages depend on them), the real type and the templates.  :func:`is_reuse_possible`
+compares it with the hash of the current inputs,
 so ``simulate``, ``sweep``, ``chattering``, ``report`` and ``bench`` regenerate only
 when something that goes into the package changed.
 

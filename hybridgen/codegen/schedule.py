@@ -17,7 +17,7 @@ it, the core waits on the chain with the window full.  This pass
 Operations, operands and rounding are CasADi's: only the order changes, so the results
 are bitwise those of the unscheduled code (``tests/test_schedule.py``).  A function body
 with a statement the pass does not recognise is left as it is.  ``bench/README.md``
-measures the effect (``hybridgen.bench.schedule_study``).
+measures the effect (``schedule_study`` of ``bench/harness.py``).
 """
 
 from __future__ import annotations

@@ -177,7 +177,8 @@ class Validation:
         return path
 
 
-def validate(folder: str, n: int, gains: dict, *, box: dict, limits, req, seed: int = 0, law: str = interface.DESIGN_LAW,
+def validate(folder: str, n: int, gains: dict, *, box: dict, limits, req, seed: int = 0,
+             law: str = interface.DESIGN_LAW,
              duration: float | None = None, executor=None, workers: int | None = None,
              substeps: int | None = None) -> Validation:
     """Run ``law`` with ``gains`` on ``n`` random plants of ``box``; per-coordinate and per-joint figures.

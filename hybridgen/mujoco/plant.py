@@ -105,7 +105,8 @@ def contact_forces(model, data, surfaces) -> np.ndarray:
     return out
 
 
-def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duration: float | None = None, *, dt: float | None = None,
+def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duration: float | None = None, *,
+                    dt: float | None = None,
                     substeps: int | None = None, sampling: str = "average", friction: float | None = None,
                     params=None, sigma0=None, q0=None, qdot0=None) -> SimResult:
     """Closed loop of ``pkg``'s controller ``law`` with MuJoCo as the plant.

@@ -534,7 +534,7 @@ class ReferenceLaws:
 
     Parameters
     ----------
-    task : hybridgen.task.Task
+    task : hybridgen.symbolic.task.Task
         The task; its robot's Pinocchio model, constraint parts, coordinates, frame and
         reference expressions are used.  One Pinocchio ``Data`` is allocated and reused,
         so an instance is not thread-safe.
@@ -550,7 +550,7 @@ class ReferenceLaws:
     All methods take hybridgen coordinates (one per degree of freedom, angles for
     continuous joints) in hybridgen's joint order.  ``ref`` is a dict with ``z1d, z1d_dot,
     z1d_ddot`` (nz) and ``lamd, lamd_dot`` (m), as returned by :meth:`references` or by
-    ``hybridgen.runtime.Package.references``.  ``gains`` is a :class:`~hybridgen.gains.Gains`
+    ``hybridgen.runtime.Package.references``.  ``gains`` is a :class:`~hybridgen.spec.gains.Gains`
     or a dict accepted by :meth:`Gains.from_values` (``As`` also as a flat column-major
     list); a dict is converted and validated at every call, so pass a ``Gains`` in loops.
     """
@@ -742,7 +742,8 @@ class ReferenceLaws:
 
     @staticmethod
     def _ref(ref):
-        return tuple(np.asarray(ref[k], dtype=float).reshape(-1) for k in ("z1d", "z1d_dot", "z1d_ddot", "lamd", "lamd_dot"))
+        return tuple(np.asarray(ref[k], dtype=float).reshape(-1)
+                     for k in ("z1d", "z1d_dot", "z1d_ddot", "lamd", "lamd_dot"))
 
     @staticmethod
     def _accel(geo, a, extra=None):

@@ -1,7 +1,7 @@
 """Symbolic kinematics and dynamics on CasADi SX.
 
 The ``pin`` wheel has no CasADi bindings, so this module re-implements, from a
-:class:`hybridgen.robot.Robot`, the algorithms hybridgen needs in Pinocchio's
+:class:`hybridgen.symbolic.robot.Robot`, the algorithms hybridgen needs in Pinocchio's
 conventions (joint frames, spatial quantities in local frames):
 
 * forward kinematics of joints and frames (:meth:`SymbolicModel.frame_placement`),
@@ -108,7 +108,7 @@ def _axis_rotation(axis: np.ndarray, c, s):
 
 
 class SymbolicModel:
-    """Symbolic kinematics and dynamics of a :class:`~hybridgen.robot.Robot`.
+    """Symbolic kinematics and dynamics of a :class:`~hybridgen.symbolic.robot.Robot`.
 
     All methods take SX (or numeric) arguments and return SX expressions; wrap them
     in ``casadi.Function`` to evaluate.  Joint order is the robot's ``joints`` order.

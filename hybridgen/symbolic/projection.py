@@ -28,7 +28,7 @@ and the decoupled dynamics (28), (29) in exact form (see ``docs/derivation.md``)
     A lam = -(u2 + Jdot q')                      (29)
 
 ``D^-1`` never appears as a matrix: products with it are LDL^T solves, and
-``S^-1`` is a Householder QR solve (:mod:`hybridgen.linalg`).
+``S^-1`` is a Householder QR solve (:mod:`hybridgen.symbolic.linalg`).
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ class TaskModel:
 
     Parameters
     ----------
-    task : hybridgen.task.Task
+    task : hybridgen.symbolic.task.Task
     """
 
     def __init__(self, task, derivatives: str = "chain"):
@@ -82,7 +82,7 @@ class TaskModel:
         With ``X = [p_f; vec(R_f); ...; q]`` for the frames used, an expression ``E(X)``
         has ``dE/dq = E_X dX/dq``, ``E' = E_X X'`` and, at ``q'' = 0``,
         ``E'' = X'^T E_XX X' + E_X X''``, where ``dX/dq``, ``X'`` and ``X''`` come from the
-        geometric recursion :meth:`hybridgen.dynamics.SymbolicModel.frame_motion` (``E'``
+        geometric recursion :meth:`hybridgen.symbolic.dynamics.SymbolicModel.frame_motion` (``E'``
         from the frame velocities costs a few operations; ``(E_X dX/dq) q'`` a row of
         products per coordinate).
         """

@@ -30,7 +30,7 @@ from __future__ import annotations
 import casadi as ca
 
 from hybridgen import interface
-from hybridgen.errors import HybridgenError
+from hybridgen.errors import UnknownLawError
 from hybridgen.interface import GAINS, MEASURED, REFERENCE, names
 
 __all__ = ["Law", "LAWS", "LAW_OUTPUTS", "GAIN_NAMES", "register", "get_law", "switch", "ForcePILaw"]
@@ -49,9 +49,9 @@ def register(cls):
 
 
 def get_law(name: str) -> type:
-    """The registered law class ``name``; HybridgenError listing the known laws otherwise."""
+    """The registered law class ``name``; :class:`~hybridgen.errors.UnknownLawError` listing the known ones."""
     if name not in LAWS:
-        raise HybridgenError(f"unknown law {name!r}; known laws: {', '.join(LAWS)}")
+        raise UnknownLawError(f"unknown law {name!r}; known laws: {', '.join(LAWS)}")
     return LAWS[name]
 
 
