@@ -202,6 +202,23 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--friction", type=_nonnegative_float, default=0.3, help="surface friction of the mujoco scenario")
     rp.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
     rp.set_defaults(func=_cmd_report)
+    fw = sub.add_parser("firmware", help="bare-metal Cortex-M image of one law; --run boots it on qemu-system-arm, "
+                        "compares every period with the host and counts instructions per law step")
+    fw.add_argument("task", help=_PKG_HELP)
+    fw.add_argument("--law", required=True, help="the law the firmware runs (ctc, ctc_desired, vsc, rc, osc, imp)")
+    fw.add_argument("--board", required=True, choices=("mps2-an500", "mps2-an386"),
+                    help="mps2-an500 (Cortex-M7, double-precision FPU) or mps2-an386 (Cortex-M4F, float FPU)")
+    fw.add_argument("--real", choices=("double", "float"),
+                    help="precision of the controller (default: the board's FPU: double on the an500, float on the "
+                         "an386)")
+    fw.add_argument("--run", action="store_true",
+                    help="boot the image on qemu-system-arm, compare with the host run of the same loop (FAIL: exit 1)")
+    fw.add_argument("--steps", type=_positive_int, default=1000, help="control periods of the loop (>= 1000)")
+    fw.add_argument("--only-law", action="store_true",
+                    help="link only this law's kernels (the others become stubs): the text of a one-law firmware")
+    fw.add_argument("--json", help="write the results to this JSON file")
+    fw.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
+    fw.set_defaults(func=_cmd_firmware)
     be = sub.add_parser("bench", help="time the laws: C, ctypes runtime, CasADi VM, numpy+Pinocchio; simulation")
     be.add_argument("tasks", nargs="*", help="tasks (default: all shipped tasks)")
     be.add_argument("--json", help="write the figures to this JSON file")
@@ -639,6 +656,86 @@ def _cmd_compare(args) -> int:
                  "rate (N m/s); bold: the best of the row\n\n" + res.pivot() + "\n")
     paths = res.plot(args.out)
     print(f"wrote {md} and {len(paths)} figures in {args.out}")
+    return 0
+
+
+def _package_dir(arg: str, out_root: str, real: str) -> str:
+    """The folder of a task's package in ``real``: ``out_root/<name>`` (double) or ``<name>-float``,
+    reused while up to date, generated otherwise (no compilation, no loading)."""
+    from hybridgen.codegen.reuse import is_reuse_possible, source_hash
+    path = _task_path(arg)
+    digest = source_hash(path, real)
+    name = _task_name(path) or os.path.splitext(os.path.basename(path))[0]
+    folder = os.path.join(out_root, name if real == "double" else f"{name}-{real}")
+    if is_reuse_possible(folder, digest):
+        _progress(f"{name}: reusing the up-to-date {real} package in {folder}")
+        return folder
+    from hybridgen.codegen import generate
+    from hybridgen.symbolic.task import load_task
+    _progress(f"{name}: generating the {real} package in {folder}")
+    generate(load_task(path), folder, real=real, progress=_progress, source_hash=digest)
+    return folder
+
+
+def _cmd_firmware(args) -> int:
+    import json
+    from hybridgen.errors import TaskError
+    from hybridgen import firmware as fw
+    out = _output_file(args.json, "--json") if args.json else None
+    if args.steps < fw.STEPS_MIN:
+        raise TaskError(f"expected at least {fw.STEPS_MIN} periods, got {args.steps}", "--steps")
+    _output_dir(args.build_dir, "--build-dir")
+    missing = fw.missing_tools(run=args.run)
+    if missing:
+        raise SystemExit(_fail(f"firmware: {', '.join(t for t, _ in missing)} not found: apt-get install "
+                               f"--no-install-recommends {' '.join(sorted(set(d for _, d in missing)))}", 1))
+    board = fw.BOARDS[args.board]
+    if os.path.isdir(args.task):
+        if not os.path.isfile(os.path.join(args.task, "spec.json")):
+            raise TaskError(f"{args.task} is a folder but not a generated package (no spec.json)")
+        folder = args.task
+        with open(os.path.join(folder, "spec.json")) as fh:
+            spec = json.load(fh)
+        if args.real and args.real != spec["real"]:
+            raise TaskError(f"the package in {folder} is {spec['real']}, not {args.real}", "--real")
+        real = spec["real"]
+    else:
+        real = args.real or board.fpu_real
+        from hybridgen.symbolic.laws import LAWS
+        if args.law not in LAWS:
+            raise TaskError(f"unknown law {args.law!r}; known laws: {', '.join(LAWS)}", "--law")
+        folder = _package_dir(args.task, args.build_dir, real)
+        with open(os.path.join(folder, "spec.json")) as fh:
+            spec = json.load(fh)
+    laws = [x["name"] for x in spec["laws"]]
+    if args.law not in laws:
+        raise TaskError(f"unknown law {args.law!r}; this package has {', '.join(laws)}", "--law")
+    double = None
+    if args.run and real == "float":
+        double = _package_dir(args.task if not os.path.isdir(args.task) else spec["task"], args.build_dir, "double")
+    work = os.path.join(args.build_dir, "firmware", f"{spec['prefix']}-{real}")
+    os.makedirs(work, exist_ok=True)
+    _progress(f"{spec['prefix']}: {args.law} firmware for {args.board} ({board.cpu}, {real})"
+              + (", booting on qemu-system-arm" if args.run else ""))
+    res = fw.firmware(folder, args.law, args.board, run=args.run, steps=args.steps, workdir=work,
+                      only_law=args.only_law, double_folder=double)
+    line = (f"{res['package']} {res['law']} on {res['board']} ({res['cpu']}, {res['real']}): image {res['elf']}, "
+            f"text {res['text_bytes']} B, data {res['data_bytes']} B, bss {res['bss_bytes']} B")
+    print(line)
+    if args.run:
+        print(f"{res['steps']} periods: max rel. diff vs host {res['max_rel_diff_vs_host']:.3g} (tolerance "
+              f"{res['tolerance']:.3g}) {'PASS' if res['passed'] else 'FAIL'}; instructions per law step "
+              f"{res['instructions_per_step']:.1f} (min {res['instructions_per_step_min']}, max "
+              f"{res['instructions_per_step_max']}); stack: law step {res['stack_bytes']} B, image "
+              f"{res['image_stack_bytes']} B (painted)")
+    if out:
+        tmp = out + ".tmp"
+        with open(tmp, "w") as fh:
+            json.dump(res, fh, indent=1, sort_keys=True)
+        os.replace(tmp, out)
+    if args.run and not res["passed"]:
+        raise SystemExit(_fail(f"firmware: FAIL: the {res['board']} results differ from the host's by "
+                               f"{res['max_rel_diff_vs_host']:.3g} relative (tolerance {res['tolerance']:.3g})", 1))
     return 0
 
 

@@ -31,6 +31,8 @@ import struct
 import subprocess
 import tempfile
 
+from hybridgen.errors import HybridgenError
+
 __all__ = ["BOARDS", "Board", "FirmwareError", "FLOAT_FACTOR", "FLOAT_CAP", "EPS_F", "DOUBLE_TOL", "float_bound",
            "missing_tools", "render", "build_image", "build_host", "run_image", "run_host", "compare", "firmware"]
 
@@ -64,7 +66,7 @@ def float_bound(err_in: float = 0.0) -> float:
     return min(FLOAT_CAP, FLOAT_FACTOR * max(err_in, EPS_F))
 
 
-class FirmwareError(RuntimeError):
+class FirmwareError(HybridgenError, RuntimeError):
     """A build or run of the firmware failed (compiler, linker or emulator message attached)."""
 
 
