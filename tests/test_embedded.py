@@ -33,16 +33,14 @@ import pytest
 
 from hybridgen.runtime import build as runtime_build, load
 from hybridgen.interface import STATUS, scenario as _scenario, status_code
-from conftest import ROOT, relerr
+from conftest import ARM_SYSROOT, ROOT, relerr, require
 
 _spec = importlib.util.spec_from_file_location("bench_embedded", os.path.join(ROOT, "bench", "embedded.py"))
 emb = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(emb)
 
-CI = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
 PACKAGES = emb.packages()
 HARNESS = os.path.join(ROOT, "tests", "c")
-ARM_SYSROOT = "/usr/arm-linux-gnueabihf"
 QEMU = ["qemu-arm", "-L", ARM_SYSROOT]
 HOST_CC, ARM_LINUX_CC = "cc", "arm-linux-gnueabihf-gcc"
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
@@ -53,41 +51,9 @@ SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
  ERR_SIZE) = (status_code(n) for n in ("OK", "ERR_NULL", "ERR_NONFINITE", "ERR_PARAM", "ERR_SINGULAR", "ERR_PERIOD",
                                       "ERR_OUTPUT", "ERR_KERNEL", "ERR_LAW", "ERR_SIZE"))
 
-# tool -> (how to detect it, Debian packages that provide it)
-TOOLS = {
-    "cc": (lambda: shutil.which("cc"), "build-essential"),
-    "arm-none-eabi-gcc": (lambda: shutil.which("arm-none-eabi-gcc") and shutil.which("arm-none-eabi-size")
-                          and shutil.which("arm-none-eabi-nm"), "gcc-arm-none-eabi"),
-    "newlib": (lambda: os.path.isfile("/usr/include/newlib/math.h"), "libnewlib-arm-none-eabi"),
-    "arm-linux-gnueabihf-gcc": (lambda: shutil.which(ARM_LINUX_CC), "gcc-arm-linux-gnueabihf"),
-    "armhf-libc": (lambda: os.path.isfile(os.path.join(ARM_SYSROOT, "lib", "ld-linux-armhf.so.3"))
-                   and os.path.isfile(os.path.join(ARM_SYSROOT, "include", "stdio.h")), "libc6-dev-armhf-cross"),
-    "qemu-arm": (lambda: shutil.which("qemu-arm"), "qemu-user"),
-    "valgrind": (lambda: shutil.which("valgrind"), "valgrind"),
-}
+# the tools (TOOLS, require: skip locally, fail under CI=true) and the say fixture are in conftest.py
 CORTEX_M = ("arm-none-eabi-gcc", "newlib")
 ARM_LINUX = ("arm-linux-gnueabihf-gcc", "armhf-libc", "qemu-arm")
-
-
-def require(*tools):
-    """Skip (locally) or fail (under CI) when a tool is missing, naming the Debian packages."""
-    missing = [t for t in tools if not TOOLS[t][0]()]
-    if missing:
-        debs = " ".join(TOOLS[t][1] for t in missing)
-        msg = (f"missing {', '.join(missing)}: apt-get install --no-install-recommends {debs} "
-               f"(.ci/run installs them)")
-        if CI:
-            pytest.fail(msg + " -- CI=true, so this is an error of .ci/run", pytrace=False)
-        pytest.skip(msg)
-
-
-@pytest.fixture
-def say(capsys):
-    """Print a result line even though pytest captures output."""
-    def _say(msg):
-        with capsys.disabled():
-            print(f"\n  [embedded] {msg}", end="", flush=True)
-    return _say
 
 
 def _run(cmd, **kw):
@@ -477,9 +443,9 @@ def test_fp_contract_within_replay_tolerance(name, builder, folder, work, say):
 # inside the kernels, which is backward stable with the same conditioning, so of the same
 # order.  We allow FLOAT_FACTOR x max(err_in, eps_f) with eps_f = 2^-24, and never more than
 # FLOAT_CAP (1e-3 relative to max(1, |output|)).
-EPS_F = float(np.finfo(np.float32).eps) / 2
-FLOAT_FACTOR = 100.0
-FLOAT_CAP = 1e-3
+# (One declaration, hybridgen.firmware, which the bare-metal firmware comparison uses too.)
+from hybridgen.firmware import EPS_F, FLOAT_CAP, FLOAT_FACTOR  # noqa: E402
+assert EPS_F == float(np.finfo(np.float32).eps) / 2
 
 
 @pytest.mark.parametrize("name", PACKAGES)

@@ -3,6 +3,8 @@
 * ``runtime/`` and ``study/`` never import CasADi, Pinocchio, jinja2, nor the symbolic,
   codegen or oracle layers: a generated package plus the runtime works without them;
 * the symbolic, spec and codegen layers never import ctypes;
+* ``firmware/`` (bare-metal images of a generated package) never imports CasADi, Pinocchio,
+  ctypes nor the symbolic, codegen, runtime or oracle layers;
 * ``spec/`` (the task-file layer) imports numpy and tomllib but never CasADi, Pinocchio nor the
   symbolic, codegen, runtime or oracle layers: a task file loads into frozen objects without them;
 * no module imports a network library;
@@ -92,6 +94,17 @@ def test_generation_side_never_imports_ctypes(layer):
         bad = {m: [i for i in v if i == "ctypes"] for m, v in bad.items()}
     bad = {m: v for m, v in bad.items() if v}
     assert not bad, bad
+
+
+def test_firmware_needs_no_symbolic_tools():
+    # hybridgen.firmware builds images of a generated package: no CasADi, Pinocchio, nor the
+    # symbolic, codegen or oracle layers (the CLI generates the package first)
+    forbidden = ("casadi", "pinocchio", "ctypes", "hybridgen.symbolic", "hybridgen.codegen", "hybridgen.oracle",
+                 "hybridgen.runtime", "hybridgen.spec.expr")
+    mods = [m for m in MODULES if _layer(m) == "firmware"]
+    assert mods
+    bad = {m: _hits(IMPORTS[m], forbidden) for m in mods}
+    assert not {m: v for m, v in bad.items() if v}, bad
 
 
 def test_spec_needs_no_symbolic_tools():
