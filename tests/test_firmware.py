@@ -273,3 +273,23 @@ def test_cli_failed_comparison_exits_1(fwdir, monkeypatch):
                          "--build-dir", os.path.join(fwdir, "cli"))
     _one_line_error(code, err, 1, "FAIL", "mps2-an500")
     assert "FAIL" in out and json.load(open(js))["passed"] is False
+
+
+@pytest.mark.parametrize("board", ["mps2-an500", "mps2-an386"])
+def test_example_main_compiles_for_the_core(board, tmp_path, fwdir, float_pkg):
+    """examples/firmware/main.c (the starting point for real boards) builds warning-free and links
+    with the image's startup and linker script: no heap, no stdio."""
+    require("arm-none-eabi-gcc", "newlib")
+    folder = DOUBLE if fw.BOARDS[board].fpu_real == "double" else float_pkg
+    b = fw.BOARDS[board]
+    src = fw.render(folder, "vsc", board, str(tmp_path))
+    objs = fw.package_objects(folder, board, os.path.join(fwdir, f"example-{board}"))
+    elf = str(tmp_path / "example.elf")
+    proc = subprocess.run([fw.ARM_CC, *b.cflags, *fw.CFLAGS, "-Werror", f"-I{folder}", f"-I{tmp_path}",
+                           os.path.join(ROOT, "examples", "firmware", "main.c"), src["startup"], *objs,
+                           "-nostartfiles", "--specs=nano.specs", f"-T{src['link']}", "-Wl,--gc-sections",
+                           "-lm", "-lc", "-lgcc", "-o", elf], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    syms = fw._symbols(elf)
+    assert "SysTick_Handler" in syms and "panda_plane_law_step" in syms
+    assert not [s for s in fw.FORBIDDEN if s in syms]

@@ -557,7 +557,8 @@ def firmware(folder: str, law: str, board: str, *, run: bool = False, steps: int
             if real == "float":
                 hosts["double"] = ex.submit(build_host, double_folder, law, os.path.join(workdir, "host-double"),
                                             steps)
-        image = build_image(folder, law, board, os.path.join(workdir, f"{board}-{law}"), steps,
+        imgdir = os.path.join(workdir, f"{board}-{law}" + ("-only" if only_law else ""))
+        image = build_image(folder, law, board, imgdir, steps,
                             only_law=only_law, objdir=os.path.join(workdir, f"{board}-package"))
         if image["forbidden"]:
             raise FirmwareError(f"the image links {', '.join(image['forbidden'])}: heap or stdio on the target")
@@ -567,7 +568,7 @@ def firmware(folder: str, law: str, board: str, *, run: bool = False, steps: int
                "only_law": bool(only_law), "elf": image["elf"]}
         if not run:
             return out
-        target = run_image(image, board, os.path.join(workdir, f"{board}-{law}"))
+        target = run_image(image, board, imgdir)
         exe = {k: v.result() for k, v in hosts.items()}
     host = run_host(exe[real], real)
     calib, per = target["brackets"][0], target["brackets"][1:]

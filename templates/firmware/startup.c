@@ -94,10 +94,17 @@ void BusFault_Handler(void) { fault("fault: BusFault\n"); }
 void UsageFault_Handler(void) { fault("fault: UsageFault\n"); }
 void Default_Handler(void) { fault("fault: unexpected exception\n"); }
 
-/* ARMv7-M vector table: initial stack pointer, then the exception handlers (no interrupts
- * are enabled: the loop of main.c is the period, see examples/firmware/ for a timer). */
+/* Handlers an application may define (weak: Default_Handler until it does), CMSIS names. */
+void SVC_Handler(void) __attribute__((weak, alias("Default_Handler")));
+void DebugMon_Handler(void) __attribute__((weak, alias("Default_Handler")));
+void PendSV_Handler(void) __attribute__((weak, alias("Default_Handler")));
+void SysTick_Handler(void) __attribute__((weak, alias("Default_Handler")));
+
+/* ARMv7-M vector table: initial stack pointer, then the system exceptions (no device
+ * interrupt is used: the loop of main.c is the period; examples/firmware/main.c runs the
+ * law in SysTick_Handler instead).  A real part appends its device IRQ vectors. */
 __attribute__((section(".isr_vector"), used)) void (*const hg_vectors[16])(void) = {
     (void (*)(void))__stack_top, Reset_Handler, Default_Handler, HardFault_Handler, MemManage_Handler,
-    BusFault_Handler, UsageFault_Handler, 0, 0, 0, 0, Default_Handler, Default_Handler, 0, Default_Handler,
-    Default_Handler,
+    BusFault_Handler, UsageFault_Handler, 0, 0, 0, 0, SVC_Handler, DebugMon_Handler, 0, PendSV_Handler,
+    SysTick_Handler,
 };
