@@ -99,16 +99,18 @@ def test_float_vsc_on_cortex_m4f(fwdir, float_pkg, say):
     require(*TOOLS)
     r = run_fw(float_pkg, "mps2-an386", fwdir, double_folder=DOUBLE)
     assert (r["board"], r["real"], r["steps"]) == ("mps2-an386", "float", STEPS)
-    # the documented float bound, with err_in measured on this loop (host double, float-rounded start)
-    assert 0 < r["err_in"] < 1e-4
-    assert r["tolerance"] == fw.float_bound(r["err_in"]) == min(fw.FLOAT_CAP, fw.FLOAT_FACTOR * r["err_in"])
+    # the documented float bound, min(FLOAT_CAP, FLOAT_FACTOR max(err, EPS_F)), with err measured on this
+    # loop: input rounding alone (host double on float-rounded inputs) or the host float build's own error
+    assert 0 < r["err_in"] < 1e-4 and 0 < r["err_float_host"] < 1e-4
+    err = max(r["err_in"], r["err_float_host"])
+    assert r["tolerance"] == fw.float_bound(err) == min(fw.FLOAT_CAP, fw.FLOAT_FACTOR * max(err, fw.EPS_F))
     assert r["max_rel_diff_vs_host"] <= r["tolerance"]
     assert r["max_rel_diff_vs_host_double"] <= r["tolerance"]
     assert r["passed"] and r["statuses"] == [0]
     assert 0 < r["stack_bytes"] <= r["image_stack_bytes"] <= STACK_MAX
     say(f"{TASK} vsc float on mps2-an386 (Cortex-M4F): max rel. diff vs host float {r['max_rel_diff_vs_host']:.3g}, "
-        f"vs host double {r['max_rel_diff_vs_host_double']:.3g} (bound {r['tolerance']:.3g} = 100 x err_in "
-        f"{r['err_in']:.3g}); {r['instructions_per_step']:.0f} instructions per law step; stack {r['stack_bytes']} B")
+        f"vs host double {r['max_rel_diff_vs_host_double']:.3g} (bound {r['tolerance']:.3g}: err_in {r['err_in']:.3g}, "
+        f"host float vs double {r['err_float_host']:.3g}); {r['instructions_per_step']:.0f} instructions per law step; stack {r['stack_bytes']} B")
 
 
 def test_host_loop_equals_an_independent_loop(fwdir):

@@ -111,12 +111,23 @@ def dist(tmp_path_factory):
     return {"sdist": out / sdist, "wheel": wheels[0], "venv": venv, "work": work, "env": env}
 
 
+#: the files of templates/ that ship (jinja2 templates; the firmware's C sources in templates/firmware/)
+TEMPLATE_FILES = (".j2", ".c", ".h")
+
+
+def _template_files():
+    """Paths under templates/ (subfolders included, e.g. firmware/main.c.j2) of the shipped files."""
+    base = os.path.join(ROOT, "templates")
+    return sorted(os.path.relpath(os.path.join(d, f), base).replace(os.sep, "/")
+                  for d, _, files in os.walk(base) for f in files if f.endswith(TEMPLATE_FILES))
+
+
 def test_sdist_contains_templates_tasks_and_license(dist):
     with tarfile.open(dist["sdist"]) as tf:
         names = [n.split("/", 1)[1] for n in tf.getnames() if "/" in n]
-    templates = {os.path.basename(n) for n in names if n.startswith("templates/") and n.endswith(".j2")}
+    templates = {n[len("templates/"):] for n in names if n.startswith("templates/") and n.endswith(TEMPLATE_FILES)}
     tasks = {os.path.basename(n) for n in names if n.startswith("hybridgen/tasks/") and n.endswith(".toml")}
-    assert templates == {f for f in os.listdir(os.path.join(ROOT, "templates")) if f.endswith(".j2")}
+    assert templates == set(_template_files())
     assert tasks == {f for f in os.listdir(os.path.join(ROOT, "hybridgen", "tasks")) if f.endswith(".toml")}
     assert "LICENSE" in names and "pyproject.toml" in names
     assert not [n for n in names if n.startswith((".venv/", "build/")) or n.endswith((".so", ".pyc"))]
@@ -126,9 +137,8 @@ def test_wheel_contains_every_package_templates_tasks_and_license(dist):
     with zipfile.ZipFile(dist["wheel"]) as zf:
         names = set(zf.namelist())
         meta = zf.read(f"hybridgen-{VERSION}.dist-info/METADATA").decode()
-    for f in os.listdir(os.path.join(ROOT, "templates")):
-        if f.endswith(".j2"):
-            assert f"hybridgen/templates/{f}" in names
+    for f in _template_files():
+        assert f"hybridgen/templates/{f}" in names, f
     for f in os.listdir(os.path.join(ROOT, "hybridgen", "tasks")):
         if f.endswith(".toml"):
             assert f"hybridgen/tasks/{f}" in names
