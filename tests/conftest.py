@@ -45,7 +45,6 @@ TOOLS = {
     "qemu-arm": (lambda: shutil.which("qemu-arm"), "qemu-user"),
     "qemu-system-arm": (lambda: shutil.which("qemu-system-arm"), "qemu-system-arm"),
     "valgrind": (lambda: shutil.which("valgrind"), "valgrind"),
-    "llvm-mca": (lambda: shutil.which("llvm-mca"), "llvm"),
 }
 
 
