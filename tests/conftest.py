@@ -155,3 +155,14 @@ def bare(pkg, **gains):
     as derived (no force filter, supervision, saturation or friction compensation), then ``gains``."""
     from hybridgen.interface import WRAPPER_OFF
     return pkg.params(**{**WRAPPER_OFF, **gains})
+
+
+@pytest.fixture
+def say(capsys, request):
+    """Print a result line even though pytest captures output (tagged with the test module)."""
+    tag = request.module.__name__.rpartition(".")[2].removeprefix("test_")
+
+    def _say(msg):
+        with capsys.disabled():
+            print(f"\n  [{tag}] {msg}", end="", flush=True)
+    return _say
