@@ -1,25 +1,40 @@
 #!/usr/bin/env python3
-"""Hand-written Pinocchio C++ baseline of the computed-torque hybrid law (issue 14, point 1).
+"""Hand-written Pinocchio C++ baselines of the computed-torque hybrid law (issues 14 and 25).
 
     python bench/pinocchio_baseline.py [TASKS ...] [--build-dir bench/build/pinocchio] [--quick]
 
-For each task (default: panda_plane ur5_table) this builds one C++ binary from
-``bench/pinocchio/main.cpp``, linked with the generated C package ``generated/<task>/`` (compiled
-with ``gcc -O2 -std=c99``), runs it and prints a table.  The binary
+Builds one C++ program for both tasks (panda_plane, ur5_table) from ``bench/pinocchio/``, linked
+with the generated C packages ``generated/<task>/`` (``gcc -O2 -std=c99``), runs it per task and
+prints a table.  The program holds three C++ versions of the law:
 
-1. checks that the C++ law (Pinocchio kinematics, frame Jacobian, classical acceleration,
-   fixed-size Householder QR, RNEA) gives the same torques as the generated ``<task>_ctc``
-   (max |u_c - u_pin| / max(1, |u|) over random states), and
-2. times both, interleaved, in the same process (median ns per call over repeats).
+* ``expert`` (``expert_ctc.hpp``, the strongest: the ratio reported is against it): one
+  kinematics pass that the frame Jacobian, the classical acceleration and the RNEA reuse, and a
+  fixed-size Gaussian elimination with partial pivoting for ``S``;
+* ``lu`` and ``qr`` (``pinocchio_ctc.hpp``, the baseline of issue 14): a second ``rnea`` call
+  and Eigen's fixed-size ``PartialPivLU`` or ``HouseholderQR`` (hybridgen's solver).
+
+For each task the program
+
+1. checks that every C++ version gives the same torques and statuses as the generated
+   ``<task>_ctc`` (max |u_c - u_pin| / max(1, |u|) over random states) and does no heap
+   allocation,
+2. times them all, interleaved, in the same process (median ns per call over repeats), and
+3. under ``valgrind --tool=callgrind`` counts the instructions per call of each (deterministic:
+   the robust figure on a loaded machine).
+
+The CPU's model name is printed with the table.  Two builds: ``bench`` (``-O2``, header-only
+Pinocchio, timing code) and ``check`` (what ``tests/test_pinocchio_cpp.py`` runs: ``-O1``, no
+timing code, the wheel's compiled Pinocchio algorithms).  Objects are cached under
+``bench/build/pinocchio/obj`` by a hash of their inputs.
 
 The C++ side rebuilds hybridgen's reduced Pinocchio model: this script writes the full model of
 the URDF that hybridgen loads (a Pinocchio text archive; the pin wheel has no urdfdom headers for
 a C++ URDF parser), the locked joints and the reference configuration, and the C++ side calls
 ``pinocchio::buildReducedModel``.
 
-``run_baseline(tasks)`` is what ``bench/run.py`` calls.  Nothing is downloaded: the compiler
-uses the headers and libraries of the installed ``pin`` wheel (cmeel prefix) and the Eigen
-headers found next to it.
+``run_baseline(tasks)`` is what ``bench/run.py`` calls, ``check(task)`` what the test calls.
+Nothing is downloaded: the compiler uses the headers and libraries of the installed ``pin``
+wheel (cmeel prefix) and the Eigen headers found next to it.
 """
 
 from __future__ import annotations
@@ -41,7 +56,8 @@ DEFAULT_BUILD = os.path.join(ROOT, "bench", "build", "pinocchio")
 TASKS = ("panda_plane", "ur5_table")
 TOLERANCE = 1e-10
 
-__all__ = ["pinocchio_headers", "toolchain", "ToolchainMissing", "build", "run", "run_baseline", "format_table", "TASKS", "TOLERANCE"]
+__all__ = ["pinocchio_headers", "toolchain", "ToolchainMissing", "build", "check", "run", "run_baseline",
+           "callgrind_counts", "cpu_name", "format_table", "TASKS", "VARIANTS", "TOLERANCE"]
 
 
 class ToolchainMissing(RuntimeError):
@@ -109,7 +125,9 @@ def toolchain() -> dict:
     # compile definitions of the pinocchio::pinocchio_headers CMake target of the wheel
     defines = ["BOOST_MPL_LIMIT_LIST_SIZE=30", "BOOST_MPL_LIMIT_VECTOR_SIZE=30",
                "BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "BOOST_FUSION_INVOKE_MAX_ARITY=12", "NDEBUG"]
+    pin_default = any(f.startswith("libpinocchio_default.so") for f in os.listdir(lib))
     return {"prefix": prefix, "include": inc, "lib": lib, "eigen": eigen, "cxx": cxx, "cc": cc,
+            "pinocchio_default": pin_default,
             "cflags": ["-O2", "-std=c99"],
             "cxxflags": ["-O2", "-std=c++17", "-w"] + [f"-D{d}" for d in defines]
             + ["-isystem", inc, "-isystem", eigen],
@@ -190,7 +208,7 @@ def write_model_file(task: str, folder: str) -> str:
     def nums(v):
         return " ".join(repr(float(x)) for x in v)
     with open(path, "w") as fh:
-        fh.write(f"archive {archive}\nurdf {urdf}\nlock {' '.join(lock)}\nqref {nums(qref)}\n"
+        fh.write(f"task {task}\narchive {archive}\nurdf {urdf}\nlock {' '.join(lock)}\nqref {nums(qref)}\n"
                  f"frame {spec['frame']} {fid}\njoints {' '.join(spec['joints'])}\n"
                  f"q0 {nums(spec['q0'])}\nduration {float(spec.get('duration', 5.0))!r}\n")
     return path
@@ -205,52 +223,134 @@ def _run(cmd, cwd=None):
 
 
 def _digest(paths, extra) -> str:
-    h = hashlib.sha256(" ".join(extra).encode())
+    h = hashlib.sha256("\0".join(extra).encode())
     for p in paths:
+        h.update(p.encode())
         with open(p, "rb") as fh:
             h.update(fh.read())
-    return h.hexdigest()
+    return h.hexdigest()[:20]
 
 
-def build(task: str, build_dir: str = DEFAULT_BUILD, log=None) -> str:
-    """Compile the generated C of ``task`` and the C++ baseline into one binary; returns its path.
+def _compiler_ids(tc: dict) -> list[str]:
+    """What else a cached object depends on: compiler versions, the Pinocchio and Eigen headers'."""
+    ids = []
+    for c in (tc["cc"], tc["cxx"]):
+        ids.append(_run([c, "--version"]).stdout.splitlines()[0])
+    for f in (os.path.join(tc["include"], "pinocchio", "config.hpp"),
+              os.path.join(tc["eigen"], "Eigen", "src", "Core", "util", "Macros.h"),
+              os.path.join(tc["include"], "boost", "version.hpp")):
+        with open(f, "rb") as fh:
+            ids.append(hashlib.sha256(fh.read()).hexdigest())
+    return ids
 
-    Skips the compilation when the sources and flags have not changed since the last build.
+
+KINDS = ("check", "bench")
+
+
+def _flags(tc: dict, kind: str) -> list[str]:
+    """C++ flags of the law's translation unit (``main.cpp``) for ``kind``.
+
+    ``bench``: ``-O2``, header-only Pinocchio (every algorithm instantiated, and inlined where GCC
+    chooses, in this translation unit) and the timing and instruction-count code (``-DHG_BENCH``).
+    ``check`` (the test): the equality and allocation checks only, ``-O1``, and, when the wheel
+    ships ``libpinocchio_default``, its compiled instances of the Pinocchio algorithms
+    (``PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION``; the laws pass every vector to Pinocchio as a
+    ``VectorXd`` map, the type they are compiled for): the same source, less to compile.
     """
+    base = [f for f in tc["cxxflags"] if f != "-O2"]
+    if kind == "bench":
+        return ["-O2", "-DHG_BENCH", *base]
+    if kind != "check":
+        raise ValueError(f"kind must be one of {KINDS}")
+    return ["-O1", *_instantiation(tc), *base]
+
+
+def _instantiation(tc: dict) -> list[str]:
+    return ["-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION"] if tc["pinocchio_default"] else []
+
+
+def build(kind: str = "bench", build_dir: str = DEFAULT_BUILD, log=None) -> str:
+    """Compile one program for both tasks (the generated C packages and the C++ laws); returns its path.
+
+    ``kind`` is ``"bench"`` (timing build) or ``"check"`` (what the test runs; see :func:`_flags`).
+    Every object is cached under ``build_dir`` by a hash of its sources, flags, compiler versions
+    and the Pinocchio, Eigen and boost headers' versions: a rebuild with nothing changed is a lookup.
+    ``model_io.cpp`` (the model archive's boost serialization and ``buildReducedModel``) is one
+    object for both kinds, compiled at ``-O1``.  The objects are compiled two at a time.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+    if isinstance(kind, str) and kind in TASKS:  # the former build(task, ...) signature
+        kind = "bench"
     tc = toolchain()
-    gen = os.path.join(GENERATED, task)
-    out = os.path.join(build_dir, task)
-    os.makedirs(out, exist_ok=True)
-    csrc = [os.path.join(gen, f"{task}.c"), os.path.join(gen, f"{task}_kernels.c")]
-    hdrs = [os.path.join(gen, f"{task}.h"), os.path.join(gen, f"{task}_kernels.h")]
-    cxxsrc = [os.path.join(SRC, f) for f in ("main.cpp", "pinocchio_ctc.hpp", "tasks.hpp")]
-    exe = os.path.join(out, f"pin_ctc_{task}")
-    define = f"-DHG_TASK_{task.upper()}"
-    stamp = os.path.join(out, "stamp")
-    digest = _digest(csrc + hdrs + cxxsrc, tc["cflags"] + tc["cxxflags"] + tc["ldflags"] + [define])
-    if os.path.isfile(exe) and os.path.isfile(stamp) and open(stamp).read() == digest:
+    ids = _compiler_ids(tc)
+    tasks = TASKS  # tasks.hpp includes both generated packages
+    obj_dir = os.path.join(build_dir, "obj")
+    os.makedirs(obj_dir, exist_ok=True)
+    gen_inc = [a for t in tasks for a in ("-I", os.path.join(GENERATED, t))]
+    hdrs = [os.path.join(GENERATED, t, f"{t}{suf}.h") for t in tasks for suf in ("", "_kernels")]
+    ours = [os.path.join(SRC, f) for f in ("pinocchio_ctc.hpp", "expert_ctc.hpp", "tasks.hpp", "model_io.hpp")]
+    jobs = []  # (object, command, what)
+    for t in tasks:
+        for src in (os.path.join(GENERATED, t, f"{t}.c"), os.path.join(GENERATED, t, f"{t}_kernels.c")):
+            cmd = [tc["cc"], *tc["cflags"], "-I", os.path.join(GENERATED, t), "-c", src]
+            d = _digest([src] + hdrs, cmd + ids)
+            jobs.append((os.path.join(obj_dir, f"{os.path.basename(src)[:-2]}-{d}.o"), cmd, None))
+    io_src = os.path.join(SRC, "model_io.cpp")
+    io_cmd = [tc["cxx"], "-O1", *_instantiation(tc), *[f for f in tc["cxxflags"] if f != "-O2"], "-c", io_src]
+    d = _digest([io_src, ours[-1]], io_cmd + ids)
+    jobs.append((os.path.join(obj_dir, f"model_io-{d}.o"), io_cmd, "model_io.cpp (-O1)"))
+    cxxflags = _flags(tc, kind)
+    extra_ld = ["-lpinocchio_default"] if tc["pinocchio_default"] else []
+    main_src = os.path.join(SRC, "main.cpp")
+    main_cmd = [tc["cxx"], *cxxflags, *gen_inc, "-I", SRC, "-c", main_src]
+    d = _digest([main_src] + ours + hdrs, main_cmd + ids)
+    jobs.append((os.path.join(obj_dir, f"main-{kind}-{d}.o"), main_cmd, f"main.cpp ({kind}: {cxxflags[0]})"))
+    link = ["-o", None, *tc["ldflags"], *extra_ld, "-lm"]
+    exe_digest = _digest([], [o for o, _, _ in jobs] + link[2:] + [tc["cxx"]])
+    exe = os.path.join(build_dir, f"pin_ctc_{kind}-{exe_digest}")
+    if os.path.isfile(exe):
         return exe
-    objs = []
-    for src in csrc:
-        obj = os.path.join(out, os.path.basename(src)[:-2] + ".o")
-        _run([tc["cc"], *tc["cflags"], "-I", gen, "-c", src, "-o", obj])
-        objs.append(obj)
-    if log:
-        log(f"  compiling the Pinocchio C++ baseline for {task} (g++ -O2, ~1 min)")
-    _run([tc["cxx"], *tc["cxxflags"], define, "-I", gen, "-I", SRC, os.path.join(SRC, "main.cpp"), *objs,
-          "-o", exe, *tc["ldflags"], "-lm"])
-    with open(stamp, "w") as fh:
-        fh.write(digest)
+    todo = [(o, c, w) for o, c, w in jobs if not os.path.isfile(o)]
+
+    def compile_one(job):
+        obj, cmd, what = job
+        if log and what:
+            log(f"  compiling the Pinocchio C++ baseline: {what}")
+        tmp = f"{obj}.{os.getpid()}.tmp"
+        _run([*cmd, "-o", tmp])
+        os.replace(tmp, obj)  # atomic: a cached object is always complete
+    with ThreadPoolExecutor(2) as ex:
+        list(ex.map(compile_one, todo))
+    tmp = f"{exe}.{os.getpid()}.tmp"
+    link[1] = tmp
+    _run([tc["cxx"], *[o for o, _, _ in jobs], *link])
+    os.replace(tmp, exe)
     return exe
 
 
-def run(task: str, build_dir: str = DEFAULT_BUILD, states: int = 200, repeats: int = 15, calls: int = 20000,
-        seed: int = 1, log=None) -> dict:
-    """Build (if needed) and run the binary of ``task``; returns its JSON figures (plus ``output``)."""
-    exe = build(task, build_dir, log=log)
+def cpu_name() -> str:
+    """The CPU's model name from /proc/cpuinfo (with its family and model), or the platform's."""
+    import platform
+    info = {}
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if ":" in line:
+                    k, v = (x.strip() for x in line.split(":", 1))
+                    info.setdefault(k, v)
+                elif info:
+                    break
+    except OSError:
+        pass
+    name = info.get("model name") or platform.processor() or platform.machine()
+    if "cpu family" in info and "model" in info:
+        name += f" (family {info['cpu family']}, model {info['model']})"
+    return name
+
+
+def _run_exe(exe: str, task: str, build_dir: str, args: list[str], prefix: list[str] = ()) -> dict:
     model = write_model_file(task, os.path.join(build_dir, task))
-    res = subprocess.run([exe, model, "--states", str(states), "--repeats", str(repeats), "--calls", str(calls),
-                          "--seed", str(seed)], capture_output=True, text=True)
+    res = subprocess.run([*prefix, exe, model, *args], capture_output=True, text=True)
     lines = [ln for ln in res.stdout.splitlines() if ln.startswith("{")]
     if not lines:
         raise RuntimeError(f"{exe} failed ({res.returncode}):\n{res.stdout}\n{res.stderr}")
@@ -260,27 +360,111 @@ def run(task: str, build_dir: str = DEFAULT_BUILD, states: int = 200, repeats: i
     return out
 
 
-def run_baseline(tasks=TASKS, build_dir: str = DEFAULT_BUILD, quick: bool = False, log=None) -> dict:
-    """Equality check and interleaved timing of the Pinocchio C++ law against the generated C.
+def check(task: str, build_dir: str = DEFAULT_BUILD, states: int = 100, seed: int = 1, log=None) -> dict:
+    """Equality and allocation check of every C++ variant against ``<task>_ctc`` (check build, no timing)."""
+    exe = build("check", build_dir, log=log)
+    return _run_exe(exe, task, build_dir, ["--states", str(states), "--seed", str(seed)])
 
-    Returns ``{task: {"c_ns", "pin_ns", "ratio", "max_rel_err", "states_checked", ...}}``.
+
+VARIANTS = ("expert", "lu", "qr")  # the C++ laws, the strongest first
+LABELS = {"c": "generated C", "expert": "expert (one pass, GE)", "lu": "old (rnea x2, LU)", "qr": "old (rnea x2, QR)"}
+
+
+def callgrind_counts(task: str, exe: str, build_dir: str = DEFAULT_BUILD, calls: int = 640) -> dict:
+    """Instructions per call of each law (``{"c": .., "expert": .., ...}``), counted by callgrind.
+
+    The binary runs ``calls`` calls of each law over its 64 timing states with collection on and
+    dumps the counts under the law's name; deterministic, unlike the times on a loaded machine.
+    Returns ``{}`` when valgrind is not installed.
+    """
+    import glob
+    import shutil
+    import tempfile
+    if not shutil.which("valgrind"):
+        return {}
+    with tempfile.TemporaryDirectory(dir=build_dir) as tmp:
+        out = os.path.join(tmp, "cg.out")
+        _run_exe(exe, task, build_dir, ["--states", "4", "--repeats", "0", "--callgrind", str(calls)],
+                 prefix=["valgrind", "--tool=callgrind", "--collect-atstart=no", f"--callgrind-out-file={out}"])
+        counts = {}
+        for f in glob.glob(out + "*"):
+            desc = total = None
+            with open(f) as fh:
+                for line in fh:
+                    if line.startswith("desc: Trigger: Client Request: "):
+                        desc = line.split(":", 3)[-1].strip()
+                    elif line.startswith(("summary:", "totals:")):
+                        total = int(line.split()[1])
+            if desc and total is not None:
+                counts[desc] = total / calls
+    return counts
+
+
+def run(task: str, build_dir: str = DEFAULT_BUILD, states: int = 200, repeats: int = 15, calls: int = 20000,
+        seed: int = 1, log=None, callgrind: int = 640) -> dict:
+    """Build (if needed) and run the bench program for ``task``; returns its JSON figures (plus ``output``).
+
+    Adds, per variant ``v`` of :data:`VARIANTS`: ``ratio_<v>`` (its ns over the generated C's),
+    ``<v>_ir`` and ``ir_ratio_<v>`` (instructions per call, when valgrind is installed), and
+    ``strongest`` (the variant with the fewest ns), ``ratio`` / ``ir_ratio`` against it and the
+    former keys ``pin_ns`` (the strongest's ns), ``pin_qr_ns``, ``ratio_qr``.
+    """
+    exe = build("bench", build_dir, log=log)
+    out = _run_exe(exe, task, build_dir, ["--states", str(states), "--repeats", str(repeats), "--calls", str(calls),
+                                          "--seed", str(seed)])
+    if callgrind:
+        for k, v in callgrind_counts(task, exe, build_dir, callgrind).items():
+            out[f"{k}_ir"] = v
+    for v in VARIANTS:
+        out[f"ratio_{v}"] = out[f"{v}_ns"] / out["c_ns"]
+        if f"{v}_ir" in out and "c_ir" in out:
+            out[f"ir_ratio_{v}"] = out[f"{v}_ir"] / out["c_ir"]
+    best = min(VARIANTS, key=lambda v: out[f"{v}_ns"])
+    out["strongest"] = best
+    out["ratio"] = out[f"ratio_{best}"]
+    if f"ir_ratio_{best}" in out:
+        out["ir_ratio"] = out[f"ir_ratio_{best}"]
+    out["pin_ns"], out["pin_qr_ns"], out["ratio_qr"] = out[f"{best}_ns"], out["qr_ns"], out["ratio_qr"]
+    out["cpu"] = cpu_name()
+    return out
+
+
+def run_baseline(tasks=TASKS, build_dir: str = DEFAULT_BUILD, quick: bool = False, log=None) -> dict:
+    """Equality check, interleaved timing and instruction counts of the C++ laws against the generated C.
+
+    Returns ``{task: {"c_ns", "expert_ns", "lu_ns", "qr_ns", "c_ir", ..., "ratio", "strongest",
+    "max_rel_err", "states_checked", "cpu", ...}}`` (see :func:`run`).
     """
     out = {}
     for task in tasks:
         out[task] = run(task, build_dir, states=50 if quick else 200, repeats=11 if quick else 15,
-                        calls=5000 if quick else 20000, log=log)
+                        calls=5000 if quick else 20000, log=log, callgrind=320 if quick else 640)
     return out
 
 
 def format_table(results: dict) -> str:
-    """The table of :func:`run_baseline`'s results (ns per call, ratios, max difference)."""
-    head = (f"{'task':<12} {'n':>2}  {'C ns':>5}  {'pin LU ns':>9}  {'pin QR ns':>9}  {'LU/C':>5}  {'QR/C':>5}  "
-            f"{'states':>6}  {'max rel diff':>12}  {'allocs/call':>11}")
-    rows = [head, "-" * len(head)]
+    """The table of :func:`run_baseline`'s results: ns and instructions per call, ratios to the C."""
+    cpu = next(iter(results.values()))["cpu"] if results else cpu_name()
+    head = (f"{'task':<12} {'law':<22} {'ns/call':>8} {'instr/call':>10} {'ns / C':>7} {'instr / C':>9} "
+            f"{'max rel diff':>12} {'allocs':>6}")
+    rows = [f"CPU: {cpu}", head, "-" * len(head)]
     for task, r in results.items():
-        rows.append(f"{task:<12} {r['nq']:>2}  {r['c_ns']:>5.0f}  {r['pin_ns']:>9.0f}  {r['pin_qr_ns']:>9.0f}  "
-                    f"{r['ratio']:>5.2f}  {r['ratio_qr']:>5.2f}  {r['states_checked']:>6d}  "
-                    f"{r['max_rel_err']:>12.1e}  {r['allocs_per_call_c'] + r['allocs_per_call_pin']:>11.0f}")
+        for v in ("c",) + VARIANTS:
+            ir = r.get(f"{v}_ir")
+            rat = "" if v == "c" else f"{r[f'ratio_{v}']:.2f}"
+            irr = "" if v == "c" or f"ir_ratio_{v}" not in r else f"{r[f'ir_ratio_{v}']:.2f}"
+            err = "" if v == "c" else f"{r[f'max_rel_err_{v}']:.1e}"
+            rows.append(f"{task:<12} {LABELS[v]:<22} {r[f'{v}_ns']:>8.0f} "
+                        f"{'' if ir is None else f'{ir:.0f}':>10} {rat:>7} {irr:>9} {err:>12} "
+                        f"{r[f'allocs_per_call_{v}']:>6.0f}")
+    rows.append("")
+    for task, r in results.items():
+        s = r["strongest"]
+        line = (f"{task}: generated C {r['ratio']:.2f}x faster than the strongest baseline ({LABELS[s]}; "
+                f"{r['c_ns']:.0f} vs {r[f'{s}_ns']:.0f} ns")
+        if "ir_ratio" in r:
+            line += f"; {r['ir_ratio']:.2f}x fewer instructions: {r['c_ir']:.0f} vs {r[f'{s}_ir']:.0f}"
+        rows.append(line + f"), {r['states_checked']} states checked")
     return "\n".join(rows)
 
 
@@ -295,6 +479,7 @@ def main(argv=None):
     except ToolchainMissing as exc:
         print(f"pinocchio_baseline: {exc}", file=sys.stderr)
         return 1
+    print(f"CPU: {cpu_name()}")
     res = run_baseline(args.tasks, args.build_dir, args.quick, log=print)
     for r in res.values():
         for ln in r["output"]:

@@ -142,8 +142,8 @@ def main():
     checks.append(("panda_plane C simulation >= 50x Python loop", sr >= 50, f"{sr:.0f}x"))
     gc = p["generate_s"] + p["compile_s"]
     checks.append(("panda_plane generate + compile < 15 s", gc < 15, f"{gc:.1f} s"))
-    # hand-written Pinocchio C++ law against the generated C, same binary (bench/pinocchio_baseline.py)
-    print("\nPinocchio C++ baseline (bench/pinocchio/, interleaved in one binary):")
+    # hand-written Pinocchio C++ laws against the generated C, same binary (bench/pinocchio_baseline.py)
+    print("\nPinocchio C++ baselines (bench/pinocchio/, interleaved in one binary; instructions by callgrind):")
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     import pinocchio_baseline as pcpp
     try:
@@ -153,14 +153,16 @@ def main():
         checks.append(("panda_plane CTC >= 3.5x faster than the Pinocchio C++ baseline", False, "not run"))
     else:
         print(pcpp.format_table(base))
-        for t, r in base.items():
-            print(f"  {t}: generated C {r['c_ns']:.0f} ns, Pinocchio C++ {r['pin_ns']:.0f} ns per call: "
-                  f"C {r['ratio']:.2f}x faster (max rel diff {r['max_rel_err']:.1e})")
         out["pinocchio_cpp"] = {t: {k: v for k, v in r.items() if k != "output"} for t, r in base.items()}
-        if "panda_plane" in base:
+        for t, r in base.items():  # the ratio against the strongest baseline (the expert one)
+            s = r["strongest"]
+            ir = f", {r['ir_ratio']:.2f}x fewer instructions" if "ir_ratio" in r else ""
+            checks.append((f"{t} CTC faster than the strongest Pinocchio C++ baseline ({s}, same binary)",
+                           r["ratio"] > 1.0, f"{r['ratio']:.2f}x ({r['c_ns']:.0f} ns vs {r[f'{s}_ns']:.0f} ns){ir}"))
+        if "panda_plane" in base:  # the target of issue 14, against the baseline of its time
             r = base["panda_plane"]
-            checks.append(("panda_plane CTC >= 3.5x faster than the Pinocchio C++ baseline (LU, same binary)",
-                           r["ratio"] >= 3.5, f"{r['ratio']:.2f}x ({r['c_ns']:.0f} ns vs {r['pin_ns']:.0f} ns)"))
+            checks.append(("panda_plane CTC >= 3.5x faster than the issue-14 Pinocchio C++ baseline (rnea x2, LU)",
+                           r["ratio_lu"] >= 3.5, f"{r['ratio_lu']:.2f}x ({r['c_ns']:.0f} ns vs {r['lu_ns']:.0f} ns)"))
     print("\ntargets:")
     for name, ok, val in checks:
         print(f"  {'PASS' if ok else 'FAIL'}  {name}: {val}")

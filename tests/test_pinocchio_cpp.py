@@ -1,7 +1,12 @@
-"""The hand-written Pinocchio C++ law (bench/pinocchio/) equals the generated C <task>_ctc.
+"""The hand-written Pinocchio C++ laws (bench/pinocchio/) equal the generated C <task>_ctc.
 
-Builds the baseline binary of each task (cached under bench/build/pinocchio/) and runs only its
-equality check: no timing is asserted.  Skipped when the pin wheel's C++ headers are absent.
+Builds the check program once for both tasks (``pinocchio_baseline.build("check")``: -O1, no
+timing code, the wheel's compiled Pinocchio algorithms when it ships them; cached under
+bench/build/pinocchio/ by a hash of its inputs, so a rerun does not compile) and runs its
+equality check on every C++ variant: the expert baseline (one kinematics pass, fixed-size
+Gaussian elimination) and the previous one (second rnea call, Eigen's LU or QR).  No timing is
+measured or asserted: speed is bench/pinocchio_baseline.py's.  Skipped when the pin wheel's C++
+headers are absent.
 """
 
 import os
@@ -22,19 +27,17 @@ TASKS = ["ur5_table", "panda_plane"]
 
 
 @pytest.fixture(scope="module")
-def built():
-    """Build both binaries at once (one g++ per core; each takes about a minute)."""
-    from concurrent.futures import ThreadPoolExecutor
-    with ThreadPoolExecutor(len(TASKS)) as ex:
-        return dict(zip(TASKS, ex.map(pb.build, TASKS)))
+def check_program():
+    return pb.build("check")
 
 
 @pytest.mark.parametrize("task", TASKS)
-def test_pinocchio_cpp_equals_generated_ctc(task, built):
-    r = pb.run(task, states=100, repeats=1, calls=64)  # timing figures are ignored
+def test_pinocchio_cpp_equals_generated_ctc(task, check_program):
+    r = pb.check(task, states=100)
+    assert r["task"] == task, r["output"]
     assert r["returncode"] == 0, r["output"]
     assert r["states_checked"] >= 50, r["output"]
-    assert r["status_mismatch"] == 0, r["output"]
-    assert r["max_rel_err_lu"] < 1e-10, r["output"]
-    assert r["max_rel_err_qr"] < 1e-10, r["output"]
-    assert r["allocs_per_call_pin"] == 0, r["output"]  # fixed-size Eigen, preallocated Pinocchio Data
+    assert r["status_mismatch"] == 0, r["output"]  # every variant returns the generated status
+    for v in pb.VARIANTS:
+        assert r[f"max_rel_err_{v}"] < pb.TOLERANCE, (v, r["output"])
+        assert r[f"allocs_per_call_{v}"] == 0, (v, r["output"])  # fixed-size Eigen, preallocated Data

@@ -1,39 +1,48 @@
 // main.cpp -- hand-written Pinocchio C++ computed-torque hybrid law against the generated C <p>_ctc.
 //
-//   pin_ctc_<task> MODEL_FILE [--states N] [--repeats R] [--calls C] [--seed S]
+//   pin_ctc MODEL_FILE [--states N] [--repeats R] [--calls C] [--seed S] [--callgrind K]
 //
-// MODEL_FILE is written by bench/pinocchio_baseline.py: the full Pinocchio model of the URDF that
-// hybridgen loads (a Pinocchio text archive: the pin wheel ships no urdfdom headers, so the C++
-// side cannot parse URDF itself), the joints hybridgen locks and the reference configuration
-// (pinocchio::buildReducedModel then gives the identical reduced model), the task frame and its
-// index, the joint order, q0 and the task duration (from spec.json).
+// One program for both tasks: MODEL_FILE (written by bench/pinocchio_baseline.py, read by
+// model_io.cpp) names the task, and the program runs that task's instance.
 //
-// Two C++ variants of the law are run: the linear solve by fixed-size partial-pivot LU (the
-// fastest Eigen solver here: the baseline) and by fixed-size Householder QR (hybridgen's solver).
+// Three C++ variants of the law (all against the same generated <p>_ctc):
+//   expert: expert_ctc.hpp: one kinematics pass that the RNEA reuses, a fixed-size Gaussian
+//           elimination for S (the strongest baseline: the ratio of the bench is against it);
+//   lu, qr: pinocchio_ctc.hpp: the previous baseline: a second rnea() call and Eigen's
+//           fixed-size PartialPivLU or HouseholderQR (hybridgen's solver) for S.
 // 1. equality: at N random states (q0 + uniform +-0.2 rad, q' uniform +-1 rad/s, references
-//    <p>_references(t) at random t in [0, duration]) the C++ torques equal the generated C
-//    torques: max_i |u_c - u_pin| / max(1, max_i |u_c|) is printed (max over the states);
-// 2. timing: the laws over 64 precomputed varied states, in interleaved blocks of C calls each
-//    (the order rotates), R repeats; the medians (ns per call) and the ratios are printed;
-// 3. heap allocations per call of each law during one extra block.
+//    <p>_references(t) at random t in [0, duration]) every variant's torques equal the generated
+//    C torques: max_i |u_c - u_pin| / max(1, max_i |u_c|) is printed (max over the states), and
+//    every variant returns the generated status;
+// 2. heap allocations per call of each law during one extra block;
+// 3. (built with -DHG_BENCH only) timing: the laws over 64 precomputed varied states, in
+//    interleaved blocks of C calls each (the order rotates), R repeats; the medians (ns per
+//    call) and the ratios are printed;
+// 4. (HG_BENCH, --callgrind K, run under valgrind --tool=callgrind --collect-atstart=no) each
+//    law runs K calls over the same 64 states with collection on, then its counts are dumped
+//    under its name: instructions per call, deterministic (bench/pinocchio_baseline.py reads them).
 // The last line of stdout is one JSON object with every figure.
+#include "model_io.hpp"
 #include "tasks.hpp"
 
-#include <pinocchio/algorithm/model.hpp>
-#include <pinocchio/serialization.hpp>
-
 #include <algorithm>
-#include <chrono>
 #include <cstdio>
 #include <cstdlib>
-#include <fstream>
-#include <iostream>
 #include <new>
 #include <random>
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <vector>
+
+#ifdef HG_BENCH
+#include <chrono>
+#if __has_include(<valgrind/callgrind.h>)
+#include <valgrind/callgrind.h>
+#define HG_HAVE_CALLGRIND 1
+#endif
+#endif
 
 // ------------------------------------------------------------------ heap allocation counter
 // operator new is replaced globally; malloc of this program's own objects (Eigen's aligned_malloc
@@ -58,72 +67,19 @@ void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 namespace {
 
 using namespace hgbench;
-constexpr int N = TaskDef::N;
-constexpr int NZ = TaskDef::NZ;
-using Clock = std::chrono::steady_clock;
 
-struct ModelFile {
-  std::string archive, urdf, frame;
-  std::size_t frame_index = 0;
-  std::vector<std::string> lock, joints;
-  std::vector<double> qref, q0;
-  double duration = 0.0;
+struct Options {
+  int nstates = 200, repeats = 15, calls = 20000, callgrind = 0;
+  unsigned long seed = 1;
 };
-
-ModelFile read_model_file(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::runtime_error("cannot open model file " + path);
-  ModelFile m;
-  std::string line;
-  while (std::getline(in, line)) {
-    std::istringstream ls(line);
-    std::string key;
-    if (!(ls >> key)) continue;
-    if (key == "archive") {
-      std::getline(ls >> std::ws, m.archive);
-    } else if (key == "urdf") {
-      std::getline(ls >> std::ws, m.urdf);
-    } else if (key == "frame") {
-      ls >> m.frame >> m.frame_index;
-    } else if (key == "lock" || key == "joints") {
-      std::string s;
-      auto& v = key == "lock" ? m.lock : m.joints;
-      while (ls >> s) v.push_back(s);
-    } else if (key == "qref" || key == "q0") {
-      double x;
-      auto& v = key == "qref" ? m.qref : m.q0;
-      while (ls >> x) v.push_back(x);
-    } else if (key == "duration") {
-      ls >> m.duration;
-    }
-  }
-  if (m.archive.empty() || m.frame.empty() || m.joints.empty() || m.q0.empty())
-    throw std::runtime_error("model file " + path + " lacks archive, frame, joints or q0");
-  return m;
-}
 
 void require(bool ok, const std::string& what) {
   if (!ok) throw std::runtime_error(what);
 }
 
-// The reduced model exactly as hybridgen builds it (hybridgen/symbolic/robot.py: _reduce):
-// the full URDF model, then buildReducedModel with the same locked joints and configuration.
-pinocchio::Model build_model(const ModelFile& mf) {
-  pinocchio::Model full;
-  full.loadFromText(mf.archive);
-  if (mf.lock.empty()) return full;
-  std::vector<pinocchio::JointIndex> ids;
-  for (const auto& name : mf.lock) {
-    require(full.existJointName(name), "no joint " + name + " to lock");
-    ids.push_back(full.getJointId(name));
-  }
-  std::sort(ids.begin(), ids.end());
-  require((int)mf.qref.size() == full.nq, "qref has the wrong size");
-  Eigen::VectorXd qref = Eigen::Map<const Eigen::VectorXd>(mf.qref.data(), (Eigen::Index)mf.qref.size());
-  return pinocchio::buildReducedModel(full, ids, qref);
-}
-
+template <class T>
 void check_model(const pinocchio::Model& model, const ModelFile& mf) {
+  constexpr int N = T::Def::N;
   require(model.nq == N && model.nv == N, "reduced model has nq, nv != " + std::to_string(N));
   require((int)mf.joints.size() == N && (int)mf.q0.size() == N, "joints / q0 of the model file");
   for (int k = 0; k < N; ++k) {
@@ -132,43 +88,44 @@ void check_model(const pinocchio::Model& model, const ModelFile& mf) {
     require(model.joints[jid].idx_q() == k && model.joints[jid].idx_v() == k && model.joints[jid].nq() == 1,
             "joint " + mf.joints[k] + " is not a one-coordinate joint in hybridgen order");
   }
-  require(mf.frame == kFrameName, "model file frame " + mf.frame + " != task frame " + kFrameName);
-  require(mf.frame_index < model.frames.size() && model.frames[mf.frame_index].name == kFrameName,
+  require(mf.frame == T::frame, "model file frame " + mf.frame + " != task frame " + T::frame);
+  require(mf.frame_index < model.frames.size() && model.frames[mf.frame_index].name == T::frame,
           "frame index of " + mf.frame);
-  if (TaskDef::JointCoord >= 0)
-    require(mf.joints[TaskDef::JointCoord] == kJointCoordName, "joint coordinate is not " +
-            std::string(kJointCoordName));
+  if (T::Def::JointCoord >= 0)
+    require(mf.joints[T::Def::JointCoord] == T::joint_coord, "joint coordinate is not " + std::string(T::joint_coord));
 }
 
+template <class T>
 struct State {
-  double q[N], qd[N];
-  GenRef gref;
-  Ref<NZ> ref;
+  double q[T::Def::N], qd[T::Def::N];
+  typename T::GenRef gref;
+  Ref<T::Def::NZ> ref;
 };
 
+template <class T>
 struct Sampler {
   std::mt19937_64 rng;
   const ModelFile& mf;
   Sampler(unsigned long seed, const ModelFile& m) : rng(seed), mf(m) {}
   double uniform(double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng); }
-  bool draw(State& s) {
-    for (int k = 0; k < N; ++k) {
+  bool draw(State<T>& s) {
+    for (int k = 0; k < T::Def::N; ++k) {
       s.q[k] = mf.q0[k] + uniform(-0.2, 0.2);
       s.qd[k] = uniform(-1.0, 1.0);
     }
-    if (HG(references)(uniform(0.0, mf.duration), &s.gref) != HG_OK) return false;
-    from_generated(s.gref, s.ref);
+    if (T::references(uniform(0.0, mf.duration), &s.gref) != T::OK) return false;
+    from_generated<T::Def::NZ>(s.gref, s.ref);
     return true;
   }
 };
 
-double median(std::vector<double> v) {
+[[maybe_unused]] double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   const std::size_t n = v.size();
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
-std::string json_list(const std::vector<double>& v) {
+[[maybe_unused]] std::string json_list(const std::vector<double>& v) {
   std::ostringstream os;
   os.precision(6);
   os << "[";
@@ -177,133 +134,187 @@ std::string json_list(const std::vector<double>& v) {
   return os.str();
 }
 
+constexpr int NV = 4;  // 0: generated C, 1: expert, 2: lu, 3: qr
+const char* const kNames[NV] = {"c", "expert", "lu", "qr"};
+
+template <class F>
+void for_each_law(F&& f) {
+  f(std::integral_constant<int, 0>{});
+  f(std::integral_constant<int, 1>{});
+  f(std::integral_constant<int, 2>{});
+  f(std::integral_constant<int, 3>{});
+}
+
+template <class F>
+void with_law(int k, F&& f) {
+  switch (k) {
+    case 0: f(std::integral_constant<int, 0>{}); break;
+    case 1: f(std::integral_constant<int, 1>{}); break;
+    case 2: f(std::integral_constant<int, 2>{}); break;
+    default: f(std::integral_constant<int, 3>{}); break;
+  }
+}
+
+template <class T>
+int run_task(const ModelFile& mf, const Options& opt) {
+  constexpr int N = T::Def::N;
+  constexpr int NZ = T::Def::NZ;
+  const pinocchio::Model model = build_model(mf);
+  check_model<T>(model, mf);
+  typename T::GenParams params;
+  T::default_params(&params);
+  // the law alone, like the Pinocchio version: no torque saturation in the wrapper
+  for (int k = 0; k < N; ++k) params.u_max[k] = 0;
+  if (T::set_params(&params) != 0) throw std::runtime_error("set_params refused the gains");
+  const Gains<NZ> gains = gains_from_generated<NZ>(params);
+  const auto fid = (pinocchio::FrameIndex)mf.frame_index;
+  ExpertCtc<typename T::Def> law_ex(model, fid, T::make_task(), gains);
+  PinocchioCtc<typename T::Def, Solver::LU> law_lu(model, fid, T::make_task(), gains);
+  PinocchioCtc<typename T::Def, Solver::QR> law_qr(model, fid, T::make_task(), gains);
+  // law K at state s; returns its status (K a compile-time constant: one loop per law)
+  auto call = [&](auto kc, const State<T>& s, double* u) -> int {
+    constexpr int K = decltype(kc)::value;
+    if constexpr (K == 0) return T::ctc(&params, s.q, s.qd, &s.gref, u);
+    else if constexpr (K == 1) return law_ex(s.q, s.qd, s.ref, u);
+    else if constexpr (K == 2) return law_lu(s.q, s.qd, s.ref, u);
+    else return law_qr(s.q, s.qd, s.ref, u);
+  };
+
+  // ---------------------------------------------------------------- 1. equality
+  Sampler<T> sampler(opt.seed, mf);
+  double err[NV] = {0.0, 0.0, 0.0, 0.0}, max_u = 0.0;
+  int checked = 0, status_mismatch = 0, skipped = 0;
+  for (int i = 0; i < opt.nstates; ++i) {
+    State<T> s;
+    if (!sampler.draw(s)) { ++skipped; continue; }
+    double u[NV][N];
+    int st[NV];
+    for_each_law([&](auto kc) { st[kc()] = call(kc, s, u[kc()]); });
+    if (st[1] != st[0] || st[2] != st[0] || st[3] != st[0]) { ++status_mismatch; continue; }
+    if (st[0] != T::OK) { ++skipped; continue; }
+    double nu = 0.0;
+    for (int j = 0; j < N; ++j) nu = std::max(nu, std::abs(u[0][j]));
+    for (int k = 1; k < NV; ++k) {
+      double du = 0.0;
+      for (int j = 0; j < N; ++j) du = std::max(du, std::abs(u[0][j] - u[k][j]));
+      err[k] = std::max(err[k], du / std::max(1.0, nu));
+    }
+    max_u = std::max(max_u, nu);
+    ++checked;
+  }
+  const double max_err = std::max({err[1], err[2], err[3]});
+  std::printf("%s: %d states checked (%d skipped, %d status mismatches): max |u_c - u_pin| / max(1, |u|) = "
+              "%.3g (expert), %.3g (LU), %.3g (QR); max |u| = %.1f\n", T::name, checked, skipped, status_mismatch,
+              err[1], err[2], err[3], max_u);
+
+  // 64 precomputed states for the allocation count and the timing
+  constexpr int NS = 64;
+  std::vector<State<T>> states(NS);
+  Sampler<T> tsampler(opt.seed + 1000, mf);
+  for (int i = 0; i < NS;) {
+    double u[N];
+    if (tsampler.draw(states[i]) && call(std::integral_constant<int, 0>{}, states[i], u) == T::OK) ++i;
+  }
+  double sink = 0.0;
+  auto loop = [&](auto kc, int n) {  // n calls of law kc cycling through the states
+    double u[N], acc = 0.0;
+    for (int i = 0; i < n; ++i) {
+      acc += call(kc, states[i & (NS - 1)], u);
+      acc += u[0];
+    }
+    sink += acc;
+  };
+
+  // ---------------------------------------------------------------- 2. heap allocations
+  double allocs[NV];
+  for_each_law([&](auto kc) {
+    const long a0 = g_allocs;
+    loop(kc, 1000);
+    allocs[kc()] = double(g_allocs - a0) / 1000;
+  });
+  std::printf("%s: heap allocations per call: C %.3g, expert %.3g, LU %.3g, QR %.3g\n", T::name, allocs[0],
+              allocs[1], allocs[2], allocs[3]);
+  std::ostringstream js;
+  js.precision(6);
+  js << "{\"task\": \"" << T::name << "\", \"nq\": " << N << ", \"states_checked\": " << checked
+     << ", \"skipped\": " << skipped << ", \"status_mismatch\": " << status_mismatch << ", \"max_rel_err\": " << max_err
+     << ", \"max_rel_err_expert\": " << err[1] << ", \"max_rel_err_lu\": " << err[2] << ", \"max_rel_err_qr\": " << err[3]
+     << ", \"max_abs_u\": " << max_u << ", \"allocs_per_call_c\": " << allocs[0]
+     << ", \"allocs_per_call_expert\": " << allocs[1] << ", \"allocs_per_call_lu\": " << allocs[2]
+     << ", \"allocs_per_call_qr\": " << allocs[3] << ", \"allocs_per_call_pin\": " << allocs[1] + allocs[2] + allocs[3]
+     << ", \"pinocchio\": \"" << PINOCCHIO_VERSION << "\"";
+
+#ifdef HG_BENCH
+  // ---------------------------------------------------------------- 3. timing
+  using Clock = std::chrono::steady_clock;
+  auto timed = [&](auto kc, int n) {
+    const auto t0 = Clock::now();
+    loop(kc, n);
+    const auto t1 = Clock::now();
+    return std::chrono::duration<double, std::nano>(t1 - t0).count() / n;
+  };
+  if (opt.repeats > 0) {
+    for_each_law([&](auto kc) { timed(kc, opt.calls / 4); });  // warm-up
+    std::vector<double> t[NV];
+    for (int r = 0; r < opt.repeats; ++r)  // interleaved blocks; the order rotates
+      for (int j = 0; j < NV; ++j)
+        with_law((r + j) % NV, [&](auto kc) { t[kc()].push_back(timed(kc, opt.calls)); });
+    double ns[NV];
+    for (int k = 0; k < NV; ++k) ns[k] = median(t[k]);
+    std::printf("%s: ns/call (median of %d x %d calls, interleaved): generated C %.0f, expert %.0f, LU %.0f, QR %.0f;"
+                " ratio to C: expert %.2f, LU %.2f, QR %.2f\n", T::name, opt.repeats, opt.calls, ns[0], ns[1], ns[2],
+                ns[3], ns[1] / ns[0], ns[2] / ns[0], ns[3] / ns[0]);
+    js << ", \"repeats\": " << opt.repeats << ", \"calls\": " << opt.calls;
+    for (int k = 0; k < NV; ++k)
+      js << ", \"" << kNames[k] << "_ns\": " << ns[k] << ", \"" << kNames[k] << "_ns_all\": " << json_list(t[k]);
+  }
+  // ---------------------------------------------------------------- 4. instruction counts
+  if (opt.callgrind > 0) {
+#ifdef HG_HAVE_CALLGRIND
+    for_each_law([&](auto kc) {
+      loop(kc, NS);  // warm
+      CALLGRIND_ZERO_STATS;
+      CALLGRIND_TOGGLE_COLLECT;
+      loop(kc, opt.callgrind);
+      CALLGRIND_TOGGLE_COLLECT;
+      CALLGRIND_DUMP_STATS_AT(kNames[kc()]);
+    });
+    js << ", \"callgrind_calls\": " << opt.callgrind;
+#else
+    throw std::runtime_error("built without <valgrind/callgrind.h>: no --callgrind");
+#endif
+  }
+#endif
+  js << ", \"sink\": " << (sink == sink ? 0 : 1) << "}";
+  std::printf("%s\n", js.str().c_str());
+  return (checked > 0 && status_mismatch == 0) ? 0 : 1;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   if (argc < 2) {
-    std::fprintf(stderr, "usage: %s MODEL_FILE [--states N] [--repeats R] [--calls C] [--seed S]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s MODEL_FILE [--states N] [--repeats R] [--calls C] [--seed S] [--callgrind K]\n",
+                 argv[0]);
     return 2;
   }
-  int nstates = 200, repeats = 15, calls = 20000;
-  unsigned long seed = 1;
+  Options opt;
   for (int i = 2; i + 1 < argc; i += 2) {
     const std::string k = argv[i];
-    if (k == "--states") nstates = std::atoi(argv[i + 1]);
-    else if (k == "--repeats") repeats = std::atoi(argv[i + 1]);
-    else if (k == "--calls") calls = std::atoi(argv[i + 1]);
-    else if (k == "--seed") seed = std::strtoul(argv[i + 1], nullptr, 10);
+    if (k == "--states") opt.nstates = std::atoi(argv[i + 1]);
+    else if (k == "--repeats") opt.repeats = std::atoi(argv[i + 1]);
+    else if (k == "--calls") opt.calls = std::atoi(argv[i + 1]);
+    else if (k == "--seed") opt.seed = std::strtoul(argv[i + 1], nullptr, 10);
+    else if (k == "--callgrind") opt.callgrind = std::atoi(argv[i + 1]);
     else { std::fprintf(stderr, "unknown option %s\n", k.c_str()); return 2; }
   }
   try {
     const ModelFile mf = read_model_file(argv[1]);
-    const pinocchio::Model model = build_model(mf);
-    check_model(model, mf);
-    GenParams params;
-    HG(default_params)(&params);
-    // the law alone, like the Pinocchio version: no torque saturation in the wrapper
-    for (int k = 0; k < N; ++k) params.u_max[k] = 0;
-    if (HG(set_params)(&params) != 0) throw std::runtime_error("set_params refused the gains");
-    const Gains<NZ> gains = gains_from_generated(params);
-    const auto fid = (pinocchio::FrameIndex)mf.frame_index;
-    PinocchioCtc<TaskDef, Solver::LU> law_lu(model, fid, make_task(), gains);
-    PinocchioCtc<TaskDef, Solver::QR> law_qr(model, fid, make_task(), gains);
-
-    // ---------------------------------------------------------------- 1. equality
-    Sampler sampler(seed, mf);
-    double err_lu = 0.0, err_qr = 0.0, max_u = 0.0;
-    int checked = 0, status_mismatch = 0, skipped = 0;
-    auto rel_err = [](const double* uc, const double* up) {
-      double du = 0.0, nu = 0.0;
-      for (int k = 0; k < N; ++k) {
-        du = std::max(du, std::abs(uc[k] - up[k]));
-        nu = std::max(nu, std::abs(uc[k]));
-      }
-      return du / std::max(1.0, nu);
-    };
-    for (int i = 0; i < nstates; ++i) {
-      State s;
-      if (!sampler.draw(s)) { ++skipped; continue; }
-      double uc[N], ul[N], uq[N];
-      const int sc = HG(ctc)(&params, s.q, s.qd, &s.gref, uc);
-      const int sl = law_lu(s.q, s.qd, s.ref, ul);
-      const int sq = law_qr(s.q, s.qd, s.ref, uq);
-      if (sc != sl || sc != sq) { ++status_mismatch; continue; }
-      if (sc != HG_OK) { ++skipped; continue; }
-      err_lu = std::max(err_lu, rel_err(uc, ul));
-      err_qr = std::max(err_qr, rel_err(uc, uq));
-      for (int k = 0; k < N; ++k) max_u = std::max(max_u, std::abs(uc[k]));
-      ++checked;
-    }
-    const double max_err = std::max(err_lu, err_qr);
-    std::printf("%s: %d states checked (%d skipped, %d status mismatches): max |u_c - u_pin| / max(1, |u|) = "
-                "%.3g (LU), %.3g (QR); max |u| = %.1f\n", kTaskName, checked, skipped, status_mismatch, err_lu,
-                err_qr, max_u);
-
-    // ---------------------------------------------------------------- 2. timing
-    constexpr int NS = 64;
-    std::vector<State> states(NS);
-    Sampler tsampler(seed + 1000, mf);
-    for (int i = 0; i < NS;) {
-      double u[N];
-      if (tsampler.draw(states[i]) && HG(ctc)(&params, states[i].q, states[i].qd, &states[i].gref, u) == HG_OK) ++i;
-    }
-    volatile double sink = 0.0;
-    // ns per call of f(state, u) over n calls cycling through the 64 states
-    auto timed = [&](int n, auto&& f) {
-      double u[N], acc = 0.0;
-      const auto t0 = Clock::now();
-      for (int i = 0; i < n; ++i) {
-        const State& s = states[i & (NS - 1)];
-        acc += f(s, u);
-        acc += u[0];
-      }
-      const auto t1 = Clock::now();
-      sink = sink + acc;
-      return std::chrono::duration<double, std::nano>(t1 - t0).count() / n;
-    };
-    auto f_c = [&](const State& s, double* u) { return HG(ctc)(&params, s.q, s.qd, &s.gref, u); };
-    auto f_lu = [&](const State& s, double* u) { return law_lu(s.q, s.qd, s.ref, u); };
-    auto f_qr = [&](const State& s, double* u) { return law_qr(s.q, s.qd, s.ref, u); };
-    timed(calls / 4, f_c);  // warm-up
-    timed(calls / 4, f_lu);
-    timed(calls / 4, f_qr);
-    std::vector<double> tc, tl, tq;
-    for (int r = 0; r < repeats; ++r) {  // interleaved blocks; the order rotates
-      for (int j = 0; j < 3; ++j) {
-        switch ((r + j) % 3) {
-          case 0: tc.push_back(timed(calls, f_c)); break;
-          case 1: tl.push_back(timed(calls, f_lu)); break;
-          default: tq.push_back(timed(calls, f_qr)); break;
-        }
-      }
-    }
-    const double c_ns = median(tc), lu_ns = median(tl), qr_ns = median(tq);
-    std::printf("%s: generated C %.0f ns/call, Pinocchio C++ %.0f ns/call (LU; %.0f with QR), ratio %.2f (QR %.2f)"
-                " (median of %d x %d calls)\n", kTaskName, c_ns, lu_ns, qr_ns, lu_ns / c_ns, qr_ns / c_ns, repeats,
-                calls);
-
-    // ---------------------------------------------------------------- 3. heap allocations
-    const int nalloc = 1000;
-    long a0 = g_allocs;
-    timed(nalloc, f_c);
-    const double allocs_c = double(g_allocs - a0) / nalloc;
-    a0 = g_allocs;
-    timed(nalloc, f_lu);
-    timed(nalloc, f_qr);
-    const double allocs_pin = double(g_allocs - a0) / (2 * nalloc);
-    std::printf("%s: heap allocations per call: C %.3g, Pinocchio C++ %.3g\n", kTaskName, allocs_c, allocs_pin);
-
-    std::printf("{\"task\": \"%s\", \"nq\": %d, \"states_checked\": %d, \"skipped\": %d, \"status_mismatch\": %d, "
-                "\"max_rel_err\": %.6g, \"max_rel_err_lu\": %.6g, \"max_rel_err_qr\": %.6g, \"max_abs_u\": %.6g, "
-                "\"c_ns\": %.6g, \"pin_ns\": %.6g, \"pin_qr_ns\": %.6g, \"ratio\": %.6g, \"ratio_qr\": %.6g, "
-                "\"repeats\": %d, \"calls\": %d, \"c_ns_all\": %s, \"pin_ns_all\": %s, \"pin_qr_ns_all\": %s, "
-                "\"allocs_per_call_c\": %.6g, \"allocs_per_call_pin\": %.6g, \"pinocchio\": \"%s\"}\n",
-                kTaskName, N, checked, skipped, status_mismatch, max_err, err_lu, err_qr, max_u, c_ns, lu_ns, qr_ns,
-                lu_ns / c_ns, qr_ns / c_ns, repeats, calls, json_list(tc).c_str(), json_list(tl).c_str(),
-                json_list(tq).c_str(), allocs_c, allocs_pin, PINOCCHIO_VERSION);
-    return (checked > 0 && status_mismatch == 0) ? 0 : 1;
+    if (mf.task == PandaPlane::name) return run_task<PandaPlane>(mf, opt);
+    if (mf.task == Ur5Table::name) return run_task<Ur5Table>(mf, opt);
+    throw std::runtime_error("task " + mf.task + " is not in this program (tasks.hpp)");
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "pin_ctc_%s: %s\n", kTaskName, e.what());
+    std::fprintf(stderr, "pin_ctc: %s\n", e.what());
     return 1;
   }
 }

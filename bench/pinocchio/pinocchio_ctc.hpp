@@ -1,4 +1,6 @@
-// pinocchio_ctc.hpp -- the computed-torque hybrid law of hybridgen, written by hand with Pinocchio.
+// pinocchio_ctc.hpp -- the computed-torque hybrid law of hybridgen, written by hand with Pinocchio:
+// the baseline of issue 14 ("old" in the bench: a second rnea() call and Eigen's generic
+// fixed-size solvers).  expert_ctc.hpp is the strongest version (one pass, fixed-size elimination).
 //
 // Same law as the generated C function <p>_ctc (docs/derivation.md, hybridgen/symbolic/laws/ctc.py):
 //
@@ -28,7 +30,9 @@
 #include <pinocchio/multibody.hpp>
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
+#include <stdexcept>
 
 namespace hgbench {
 
@@ -73,6 +77,9 @@ class PinocchioCtc {
   using Mat6N = Eigen::Matrix<double, 6, N>;
   using Mat3N = Eigen::Matrix<double, 3, N>;
   using RowN = Eigen::Matrix<double, 1, N>;
+  // Pinocchio 4 passes vectors on as Eigen::Ref<const PlainObject>: a Map of VectorXd makes the
+  // algorithms one instantiation for every task (the wheel's compiled one in the check build)
+  using MapX = Eigen::Map<const Eigen::VectorXd>;
 
   double rcond_min = 1e-7;  // as <P>_RCOND_MIN of the generated package
 
@@ -93,7 +100,7 @@ class PinocchioCtc {
       return ERR_NONFINITE;
 
     // one kinematics pass: placements, velocities, accelerations at q'' = 0 (the drifts)
-    pinocchio::forwardKinematics(model_, data_, q_, v_, a0_);
+    pinocchio::forwardKinematics(model_, data_, MapX(q_.data(), N), MapX(v_.data(), N), MapX(a0_.data(), N));
     pinocchio::computeJointJacobians(model_, data_);  // reuses data_.oMi of the pass above
     pinocchio::getFrameJacobian(model_, data_, frame_, LOCAL_WORLD_ALIGNED, J6_);  // sets oMf
     const pinocchio::SE3& M = data_.oMf[frame_];
@@ -178,7 +185,8 @@ class PinocchioCtc {
     else qdd_ = lu_.solve(rhs);
 
     // u = D qdd* + c - J^T lamd, one Newton-Euler pass
-    const VecN tau = pinocchio::rnea(model_, data_, q_, v_, qdd_) - Jrow.transpose() * ref.lamd;
+    const VecN tau = pinocchio::rnea(model_, data_, MapX(q_.data(), N), MapX(v_.data(), N), MapX(qdd_.data(), N)) -
+                     Jrow.transpose() * ref.lamd;
     if (!tau.allFinite()) return ERR_OUTPUT;
     Eigen::Map<VecN> out(u);
     out = tau;

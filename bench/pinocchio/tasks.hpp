@@ -1,7 +1,8 @@
 // tasks.hpp -- the two benchmarked tasks, by hand, and the glue to their generated C packages.
 //
-// Compile with exactly one of -DHG_TASK_PANDA_PLANE or -DHG_TASK_UR5_TABLE and with
-// -I generated/<task>.  HG(name) pastes the generated prefix: HG(ctc) is <task>_ctc.
+// One program serves both tasks (compile with -I generated/panda_plane -I generated/ur5_table;
+// the generated symbols have the task's prefix).  Each task is a traits struct: its definition
+// (PlaneTask), its names, and the generated functions it calls (TaskTraits::ctc is <task>_ctc).
 //
 // The task definitions repeat the task files (hybridgen/tasks/<task>.toml):
 //   panda_plane: frame panda_hand_tcp, plane z = 0.4 (normal +z),
@@ -9,61 +10,66 @@
 //   ur5_table:   frame tool0, plane z = 0.25 (normal +z), coordinates x, y, r02, r12, atan2(r10, r00)
 #pragma once
 
+#include "expert_ctc.hpp"
 #include "pinocchio_ctc.hpp"
+
+#include "panda_plane.h"
+#include "ur5_table.h"
 
 #include <type_traits>
 #include <utility>
 
-#if defined(HG_TASK_PANDA_PLANE)
-#include "panda_plane.h"
-#define HG(name) panda_plane_##name
-#define HG_NQ PANDA_PLANE_NQ
-#define HG_NZ PANDA_PLANE_NZ
-#define HG_NLAM PANDA_PLANE_NLAM
-#define HG_OK PANDA_PLANE_OK
 namespace hgbench {
-using TaskDef = PlaneTask<7, 2>;
-inline constexpr const char* kTaskName = "panda_plane";
-inline constexpr const char* kFrameName = "panda_hand_tcp";
-inline constexpr const char* kJointCoordName = "panda_joint3";
-inline TaskDef make_task() {
-  TaskDef t;
-  t.plane_point = Eigen::Vector3d(0.0, 0.0, 0.4);
-  t.plane_normal = Eigen::Vector3d(0.0, 0.0, 1.0);
-  return t;
+
+#define HG_TASK_TRAITS(P, UP)                                                                    \
+  using GenRef = P##_ref;                                                                        \
+  using GenParams = P##_params;                                                                  \
+  static constexpr int OK = UP##_OK;                                                             \
+  static constexpr int NQ = UP##_NQ, NZ = UP##_NZ, NLAM = UP##_NLAM;                              \
+  static int ctc(const GenParams* p, const double* q, const double* qd, const GenRef* r, double* u) { \
+    return P##_ctc(p, q, qd, r, u);                                                              \
+  }                                                                                              \
+  static int references(double t, GenRef* r) { return P##_references(t, r); }                   \
+  static void default_params(GenParams* p) { P##_default_params(p); }                            \
+  static int set_params(GenParams* p) { return P##_set_params(p); }
+
+struct PandaPlane {
+  HG_TASK_TRAITS(panda_plane, PANDA_PLANE)
+  using Def = PlaneTask<7, 2>;
+  static constexpr const char* name = "panda_plane";
+  static constexpr const char* frame = "panda_hand_tcp";
+  static constexpr const char* joint_coord = "panda_joint3";
+  static Def make_task() {
+    Def t;
+    t.plane_point = Eigen::Vector3d(0.0, 0.0, 0.4);
+    t.plane_normal = Eigen::Vector3d(0.0, 0.0, 1.0);
+    return t;
+  }
+};
+
+struct Ur5Table {
+  HG_TASK_TRAITS(ur5_table, UR5_TABLE)
+  using Def = PlaneTask<6, -1>;
+  static constexpr const char* name = "ur5_table";
+  static constexpr const char* frame = "tool0";
+  static constexpr const char* joint_coord = "";
+  static Def make_task() {
+    Def t;
+    t.plane_point = Eigen::Vector3d(0.0, 0.0, 0.25);
+    t.plane_normal = Eigen::Vector3d(0.0, 0.0, 1.0);
+    return t;
+  }
+};
+#undef HG_TASK_TRAITS
+
+template <class T>
+constexpr bool check_traits() {
+  static_assert(T::NQ == T::Def::N, "joint count of the generated package");
+  static_assert(T::NZ == T::Def::NZ, "coordinate count of the generated package");
+  static_assert(T::NLAM == 1, "one plane constraint");
+  return true;
 }
-}  // namespace hgbench
-#elif defined(HG_TASK_UR5_TABLE)
-#include "ur5_table.h"
-#define HG(name) ur5_table_##name
-#define HG_NQ UR5_TABLE_NQ
-#define HG_NZ UR5_TABLE_NZ
-#define HG_NLAM UR5_TABLE_NLAM
-#define HG_OK UR5_TABLE_OK
-namespace hgbench {
-using TaskDef = PlaneTask<6, -1>;
-inline constexpr const char* kTaskName = "ur5_table";
-inline constexpr const char* kFrameName = "tool0";
-inline constexpr const char* kJointCoordName = "";
-inline TaskDef make_task() {
-  TaskDef t;
-  t.plane_point = Eigen::Vector3d(0.0, 0.0, 0.25);
-  t.plane_normal = Eigen::Vector3d(0.0, 0.0, 1.0);
-  return t;
-}
-}  // namespace hgbench
-#else
-#error "define HG_TASK_PANDA_PLANE or HG_TASK_UR5_TABLE"
-#endif
-
-static_assert(HG_NQ == hgbench::TaskDef::N, "joint count of the generated package");
-static_assert(HG_NZ == hgbench::TaskDef::NZ, "coordinate count of the generated package");
-static_assert(HG_NLAM == 1, "one plane constraint");
-
-namespace hgbench {
-
-using GenRef = HG(ref);
-using GenParams = HG(params);
+static_assert(check_traits<PandaPlane>() && check_traits<Ur5Table>());
 
 // ---------------------------------------------------------------------------------------------
 // The ONLY code that names fields of the generated structs (<p>_ref and <p>_params).
@@ -74,9 +80,8 @@ struct has_dot_names : std::false_type {};
 template <class R>
 struct has_dot_names<R, std::void_t<decltype(std::declval<const R&>().z1d_dot)>> : std::true_type {};
 
-template <class R>
-inline void from_generated(const R& g, Ref<TaskDef::NZ>& r) {
-  constexpr int NZ = TaskDef::NZ;
+template <int NZ, class R>
+inline void from_generated(const R& g, Ref<NZ>& r) {
   r.z1d = Eigen::Map<const Eigen::Matrix<double, NZ, 1>>(g.z1d);
   if constexpr (has_dot_names<R>::value) {
     r.z1d_dot = Eigen::Map<const Eigen::Matrix<double, NZ, 1>>(g.z1d_dot);
@@ -88,8 +93,8 @@ inline void from_generated(const R& g, Ref<TaskDef::NZ>& r) {
   r.lamd = g.lamd[0];
 }
 
-inline Gains<TaskDef::NZ> gains_from_generated(const GenParams& p) {
-  constexpr int NZ = TaskDef::NZ;
+template <int NZ, class P>
+inline Gains<NZ> gains_from_generated(const P& p) {
   Gains<NZ> g;
   g.K1 = Eigen::Map<const Eigen::Matrix<double, NZ, 1>>(p.K1);
   g.K2 = Eigen::Map<const Eigen::Matrix<double, NZ, 1>>(p.K2);
