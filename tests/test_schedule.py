@@ -87,16 +87,24 @@ def test_inputs_are_read_before_any_output_is_written_and_the_operations_are_kep
         reads = [i for i, line in enumerate(lines) if "=arg[" in line]
         writes = [i for i, line in enumerate(lines) if _STORE.match(line)]
         assert not reads or not writes or max(reads) < min(writes)
-    # every statement is an assignment of a fresh variable (SSA) or an output store
+    # every statement is an assignment or an output store (the shared model's are unconditional);
+    # every variable is assigned before it is read, and variables are reused once their value is dead
+    trusted = re.compile(r"^  res\[\d+\]\[\d+\]=(.*);$")
     for body in _bodies(text):
-        seen = set()
+        assigned, declared, n = set(), 0, 0
         for line in body.split("\n"):
             m = _ASSIGN.match(line)
-            if m:
-                assert m.group(1) not in seen
-                seen.add(m.group(1))
+            if line.startswith("  casadi_real "):
+                declared += line.count(",") + 1
+            elif m:
+                assert set(re.findall(r"\ba\d+\b", m.group(2))) <= assigned, line
+                assigned.add("a" + m.group(1))
+                n += 1
             else:
-                assert _STORE.match(line) or line.startswith("  (void)") or line.startswith("  casadi_real ")
+                assert _STORE.match(line) or trusted.match(line) or line.startswith("  (void)"), line
+        assert declared == len(assigned)
+        if n > 200:
+            assert declared < n / 3, (declared, n)
 
 
 def test_a_body_with_an_unknown_statement_is_left_as_it_is():
@@ -106,7 +114,7 @@ def test_a_body_with_an_unknown_statement_is_left_as_it_is():
                        "  a0=sin(a0);", "  if (res[0]!=0) res[0][0]=a0;", "  if (res[0]!=0) res[0][1]=a1;",
                        "  return 0;", "}"])
     out = schedule_kernels(known)
-    assert out != known and "sin(a0000)" in out
+    assert out != known and "=sin(a0);" in out
     unknown = known.replace("  a1=(a0*a0);", "  casadi_copy(w, 2, w+2);")
     assert schedule_kernels(unknown) == unknown
     # deterministic
@@ -121,7 +129,7 @@ def test_the_longest_chain_goes_first():
             "  a2=(a0/a0);", "  a2=(a2/a0);", "  a2=sqrt(a2);", "  if (res[0]!=0) res[0][1]=a2;"]
     out = schedule_kernels("\n".join([head, "  casadi_real a0, a1, a2;"] + body + ["  return 0;", "}"]))
     lines = [line for line in out.split("\n") if "=" in line and "casadi_real" not in line]
-    assert lines[1] == "  a0001=(a0000/a0000);"               # the division chain before the product
+    assert lines[1] == "  a1=(a0/a0);"                        # the division chain before the product
     assert np.argmax([("res[0][1]" in line) for line in lines]) > np.argmax([("res[0][0]" in line) for line in lines])
 
 
@@ -138,4 +146,3 @@ def test_generate_can_keep_casadis_order(tmp_path):
     a = (tmp_path / "casadi" / "planar2_wall_kernels.c").read_text()
     b = (tmp_path / "scheduled" / "planar2_wall_kernels.c").read_text()
     assert a != b and b == open(os.path.join(root, "generated", "planar2_wall", "planar2_wall_kernels.c")).read()
-    assert not re.search(r"\ba0000\b", a) and re.search(r"\ba0000\b", b)

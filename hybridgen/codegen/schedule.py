@@ -135,21 +135,36 @@ def _order(stmts, width: int) -> list[int]:
 
 
 def _emit(stmts, order: list[int]) -> list[str]:
-    names = {}
+    """The statements in ``order``, their values in a few reused variables (a value's variable is
+    free after its last read, the lowest free one is taken next), as CasADi's own work variables
+    are: the source holds one declaration per variable live at a time, not one per statement."""
+    pos = {i: p for p, i in enumerate(order)}
+    last = {}
     for i in order:
-        if stmts[i][0] != "store":
-            names[i] = f"a{len(names):04d}"
+        for d in stmts[i][2]:
+            last[d] = max(last.get(d, -1), pos[i])
+    names, free, count = {}, [], 0
     out = []
-    decl = list(names.values())
-    for k in range(0, len(decl), 12):
-        out.append("  casadi_real " + ", ".join(decl[k:k + 12]) + ";")
-
-    def text(s):
-        return re.sub(r"@(\d+)@", lambda m: names[int(m.group(1))], s)
-    for i in order:
-        kind, body = stmts[i][0], stmts[i][1]
-        out.append(text(body) if kind == "store" else f"  {names[i]}={text(body)};")
-    return out
+    for p, i in enumerate(order):
+        kind, body, deps = stmts[i][0], stmts[i][1], stmts[i][2]
+        text = re.sub(r"@(\d+)@", lambda m: names[int(m.group(1))], body)
+        for d in deps:                      # operands read for the last time: their variables are free
+            if last[d] == p:
+                heapq.heappush(free, int(names[d][1:]))
+        if kind == "store":
+            out.append(text)
+            continue
+        if i not in last:                   # a value nobody reads (CasADi does not write those)
+            raise ValueError("unused value")
+        if free:
+            k = heapq.heappop(free)
+        else:
+            k, count = count, count + 1
+        names[i] = f"a{k}"
+        out.append(f"  {names[i]}={text};")
+    decl = [f"a{k}" for k in range(count)]
+    head = ["  casadi_real " + ", ".join(decl[k:k + 16]) + ";" for k in range(0, len(decl), 16)]
+    return head + out
 
 
 def schedule_kernels(text: str, width: int = WIDTH) -> str:
