@@ -522,7 +522,7 @@ int panda_plane_coordinates(const real* q, const real* qdot, real* z1, real* z1_
 
 /* ---------------------------------------------------------------- laws */
 /* The shared model: what every law of the package computes from (q, qdot) alone, once per step. */
-#define NMODEL 174
+#define NMODEL 163
 static int model_eval(const real* q, const real* qdot, real* model) {
   const real* arg[panda_plane_kern_model_SZ_ARG];
   real* res[panda_plane_kern_model_SZ_RES];

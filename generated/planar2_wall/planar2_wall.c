@@ -412,7 +412,7 @@ int planar2_wall_coordinates(const real* q, const real* qdot, real* z1, real* z1
 
 /* ---------------------------------------------------------------- laws */
 /* The shared model: what every law of the package computes from (q, qdot) alone, once per step. */
-#define NMODEL 15
+#define NMODEL 14
 static int model_eval(const real* q, const real* qdot, real* model) {
   const real* arg[planar2_wall_kern_model_SZ_ARG];
   real* res[planar2_wall_kern_model_SZ_RES];

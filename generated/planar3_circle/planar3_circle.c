@@ -430,7 +430,7 @@ int planar3_circle_coordinates(const real* q, const real* qdot, real* z1, real* 
 
 /* ---------------------------------------------------------------- laws */
 /* The shared model: what every law of the package computes from (q, qdot) alone, once per step. */
-#define NMODEL 54
+#define NMODEL 45
 static int model_eval(const real* q, const real* qdot, real* model) {
   const real* arg[planar3_circle_kern_model_SZ_ARG];
   real* res[planar3_circle_kern_model_SZ_RES];

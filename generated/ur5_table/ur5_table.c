@@ -496,7 +496,7 @@ int ur5_table_coordinates(const real* q, const real* qdot, real* z1, real* z1_do
 
 /* ---------------------------------------------------------------- laws */
 /* The shared model: what every law of the package computes from (q, qdot) alone, once per step. */
-#define NMODEL 140
+#define NMODEL 129
 static int model_eval(const real* q, const real* qdot, real* model) {
   const real* arg[ur5_table_kern_model_SZ_ARG];
   real* res[ur5_table_kern_model_SZ_RES];

@@ -498,7 +498,7 @@ int ur5_table_normal_coordinates(const real* q, const real* qdot, real* z1, real
 
 /* ---------------------------------------------------------------- laws */
 /* The shared model: what every law of the package computes from (q, qdot) alone, once per step. */
-#define NMODEL 142
+#define NMODEL 131
 static int model_eval(const real* q, const real* qdot, real* model) {
   const real* arg[ur5_table_normal_kern_model_SZ_ARG];
   real* res[ur5_table_normal_kern_model_SZ_RES];

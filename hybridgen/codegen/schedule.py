@@ -134,6 +134,37 @@ def _order(stmts, width: int) -> list[int]:
     return order
 
 
+def _sink_loads(stmts, order: list[int]) -> list[int]:
+    """``order`` with every load moved down to just before its first reader (never past the first
+    store, so inputs are still read before any output is written).  The list schedule issues a
+    load as soon as it is ready, and a kernel that reads many inputs (a law reading the shared
+    model) would then hold them all at once: GCC spills them to the stack and reads them back."""
+    loads = {i for i in order if stmts[i][0] == "load"}
+    pending = {}
+    for i in order:
+        for d in stmts[i][2]:
+            if d in loads and d not in pending:
+                pending[d] = i
+    readers = {}
+    for d, i in pending.items():
+        readers.setdefault(i, []).append(d)
+    out, done = [], set()
+    for i in order:
+        if i in loads:
+            continue
+        if stmts[i][0] == "store" and len(done) < len(loads):
+            rest = [d for d in order if d in loads and d not in done]
+            out += rest
+            done.update(rest)
+        for d in sorted(readers.get(i, ()), key=order.index):
+            if d not in done:
+                out.append(d)
+                done.add(d)
+        out.append(i)
+    out += [d for d in order if d in loads and d not in done]
+    return out
+
+
 def _emit(stmts, order: list[int]) -> list[str]:
     """The statements in ``order``, their values in a few reused variables (a value's variable is
     free after its last read, the lowest free one is taken next), as CasADi's own work variables
@@ -203,5 +234,5 @@ def schedule_kernels(text: str, width: int = WIDTH) -> str:
             out.extend(head + body)
             continue
         out.extend(line for line in head if line.startswith("  (void)"))
-        out.extend(_emit(stmts, _order(stmts, width)))
+        out.extend(_emit(stmts, _sink_loads(stmts, _order(stmts, width))))
     return "\n".join(out)

@@ -32,6 +32,8 @@ MODEL_INPUTS = ("q", "qdot")
 _IN, _OUT, _CONST = ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST
 #: operations cheaper than passing their result through memory
 _CHEAP = {ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_NEG, ca.OP_SQ, ca.OP_TWICE}
+#: most cheap operations a law repeats to save passing one value
+RECOMPUTE = 2
 
 
 class Shared:
@@ -159,13 +161,35 @@ def share(functions: dict, shared_inputs: tuple = MODEL_INPUTS, users: dict | No
     def boundary_of(part):
         return {w for w in part if w in outputs_of or any(c not in part for c in consumers.get(w, ()))}
 
-    # a boundary value that one cheap operation makes from other boundary values, the inputs
-    # or constants is recomputed by the laws: a flop instead of a store and a load
+    # a boundary value that a few cheap operations make from other boundary values, the inputs
+    # or constants is recomputed by the laws: at most RECOMPUTE flops instead of a store and a load
     boundary = boundary_of(common)
-    for w in sorted(boundary):
-        if op[w] in _CHEAP and all(a in boundary or op[a] == _CONST or (op[a] == _IN and pure[a]) for a in args[w]):
-            common.discard(w)
-    boundary = sorted(boundary_of(common))
+
+    def cone(w, budget):
+        """The cheap common nodes that recomputing ``w`` takes, down to boundary values, inputs and
+        constants; None beyond ``budget`` operations."""
+        need, stack = [], [w]
+        while stack:
+            v = stack.pop()
+            if v in need:
+                continue
+            if op[v] not in _CHEAP:
+                return None
+            need.append(v)
+            if len(need) > budget:
+                return None
+            stack += [a for a in args[v] if a in common and a not in boundary and op[a] not in (_CONST, _IN)]
+        return need
+
+    for w in sorted(boundary, reverse=True):
+        if w in outputs_of:
+            continue
+        nodes = cone(w, RECOMPUTE)
+        if nodes is not None:
+            for v in nodes:
+                common.discard(v)
+            boundary = boundary_of(common)
+    boundary = sorted(boundary)
 
     msym = ca.SX.sym("model", len(boundary))
     replace_model = {w: msym[i] for i, w in enumerate(boundary)}
