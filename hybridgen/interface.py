@@ -36,7 +36,7 @@ __all__ = ["ABI_VERSION", "Field", "Option", "LawDecl", "LAWS", "DEFAULT_LAW", "
            "law", "law_id", "Dims", "GAINS", "MEASURED", "REFERENCE", "LAW_COMMON_INPUTS", "LAW_OUTPUTS",
            "INIT_COMMON_INPUTS", "COORDINATE_OUTPUTS", "PLANT_PARAMS", "LOG_FIELDS", "STATUS", "FLAGS",
            "WARNING_STATUS", "KERNEL_GAINS", "WRAPPER_KERNELS", "WRAPPER_OFF", "STATE_FIELDS", "NOISE_SEEDS", "flag",
-           "RCOND_MIN", "SCENARIOS", "RULES", "UNCERTAINTY_BOX", "kernel_name", "size", "names", "gain",
+           "RCOND_MIN", "SCENARIOS", "RULES", "UNCERTAINTY_BOX", "C_FUNCTIONS", "kernel_name", "size", "names", "gain",
            "plant_param", "scenario", "status_code"]
 
 #: Version of the generated C API and of ``spec.json``; checked by :func:`hybridgen.runtime.load`.
@@ -455,6 +455,27 @@ STATUS = (
 #: Statuses that are not errors: the outputs are written (the safe output).
 WARNING_STATUS = ("CONTACT_LOST",)
 
+# ----------------------------------------------------------------------------- C functions
+#: The public C functions ``<p>_<name>`` of a package: name -> (return type, argument types), as the
+#: ctypes runtime binds them.  ``"P:<struct>"`` is a pointer to ``<p>_<struct>``, ``"R"`` a real, ``"A"`` an
+#: array of reals, ``"i"`` an int, ``"I"`` a pointer to an int, ``"s"`` a C string, None void.
+C_FUNCTIONS = {
+    "status_string": ("s", ["i"]),
+    "info": ("s", []),
+    "default_params": (None, ["P:params"]),
+    "check_params": ("i", ["P:params"]),
+    "set_params": ("i", ["P:params"]),
+    "default_plant": (None, ["P:plant"]),
+    "references": ("i", ["R", "P:ref"]),
+    "coordinates": ("i", ["A", "A", "A", "A", "A"]),
+    "ctc": ("i", ["P:params", "A", "A", "P:ref", "A"]),
+    "law_reset": ("i", ["i", "P:params", "P:state", "A", "A", "A", "A"]),
+    "law_step": ("i", ["P:params", "P:state", "A", "A", "A", "P:ref", "R", "A", "A"]),
+    "plant": ("i", ["P:plant", "A", "A", "A", "A", "A"]),
+    "simulate": ("i", ["i", "P:params", "P:plant", "A", "A", "A", "R", "i", "i", "P:log", "I"]),
+}
+
+
 #: Smallest accepted reciprocal condition of ``S = [S1; J]`` (min |R_ii| / max |R_ii| of its QR).
 RCOND_MIN = {"double": 1e-7, "float": 1e-4}
 
@@ -557,6 +578,13 @@ class Dims:
         if name not in ("n", "m", "nz", "nsigma", "nx", "nx_max"):
             raise KeyError(f"unknown dimension {name!r}")
         return getattr(self, name)
+
+    def get(self, name: str, default=None):
+        """``self[name]``, or ``default`` for a name that is not a dimension."""
+        try:
+            return self[name]
+        except KeyError:
+            return default
 
     def size(self, shape: tuple) -> int:
         """Number of entries of ``shape``."""

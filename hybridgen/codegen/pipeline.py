@@ -272,7 +272,7 @@ def spec_dict(task, ctx: GenerationContext, laws: dict, real: str) -> dict:
     Every list of names in it comes from :mod:`hybridgen.interface`, resolved for the task.
     """
     nz, m, n = task.nz, task.m, task.n
-    dims = {"n": n, "m": m, "nz": nz, "nsigma": nz + m}
+    dims = interface.Dims(n, m, nx_max=max(1, max(v["nx"] for v in laws.values())))
     g = task.gains
     params = _fields(interface.GAINS, dims, {k: getattr(g, k) for k in interface.names(interface.GAINS)})
     plant = _fields(interface.PLANT_PARAMS, dims, {f.name: task.setting(f.setting)
@@ -306,8 +306,7 @@ def spec_dict(task, ctx: GenerationContext, laws: dict, real: str) -> dict:
         "constraints": [{"label": part.type if part.m == 1 else f"{part.type}[{i}]", "unit": part.force_unit}
                         for part in task.constraint.parts for i in range(part.m)],
         "q_guess": [float(v) for v in task.q_guess], "z1_offset": [float(v) for v in task.z1_offset],
-        "state_fields": _fields(interface.STATE_FIELDS,
-                                {**dims, "nx_max": max(1, max(v["nx"] for v in laws.values()))}),
+        "state_fields": _fields(interface.STATE_FIELDS, dims),
         "flags": [{"value": v, "name": nm, "message": msg} for v, nm, msg in interface.FLAGS],
         "warning_status": list(interface.WARNING_STATUS),
         "contact_rows": [1 if part.type in CONTACT_TYPES else 0 for part in task.constraint.parts

@@ -181,8 +181,9 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
     d.qpos[qa], d.qvel[va] = q0, qdot0
     mujoco.mj_forward(m, d)
 
-    n, nz, nl, ns = pkg.nq, pkg.nz, pkg.nlam, pkg.nsigma
-    sizes = {f.name: interface.size(f.shape, {"n": n, "m": nl, "nz": nz, "nsigma": ns}) for f in interface.LOG_FIELDS}
+    dims = interface.Dims(pkg.nq, pkg.nlam)
+    sizes = {f.name: dims.size(f.shape) for f in interface.LOG_FIELDS}
+    nl = pkg.nlam
     sizes.update(lam_inst=nl, gap=nl)
     arrays = {k: np.full((steps, s), np.nan) for k, s in sizes.items()}
     status_log = np.zeros(steps, dtype=np.intc)

@@ -9,7 +9,7 @@
 >>> res = pkg.simulate("vsc", duration=5.0, plant="standard-mismatch")
 >>> res.save("run.npz"); res.metrics["rms_force"]
 
-Every C signature is declared once in :data:`SIGNATURES`.  Non-zero status codes
+Every C signature is declared once, in :data:`hybridgen.interface.C_FUNCTIONS`.  Non-zero status codes
 raise :class:`~hybridgen.errors.RuntimeStatusError` naming the function and code.
 """
 
@@ -33,22 +33,6 @@ from hybridgen.interface import ABI_VERSION
 __all__ = ["load", "build", "Package", "Controller", "SimResult", "ABI_VERSION"]
 
 
-# name -> (restype, argtypes); "P:<struct>" is a pointer to that struct, "R" a real, "A" an array pointer
-SIGNATURES = {
-    "status_string": ("s", ["i"]),
-    "info": ("s", []),
-    "default_params": (None, ["P:params"]),
-    "check_params": ("i", ["P:params"]),
-    "set_params": ("i", ["P:params"]),
-    "default_plant": (None, ["P:plant"]),
-    "references": ("i", ["R", "P:ref"]),
-    "coordinates": ("i", ["A", "A", "A", "A", "A"]),
-    "ctc": ("i", ["P:params", "A", "A", "P:ref", "A"]),
-    "law_reset": ("i", ["i", "P:params", "P:state", "A", "A", "A", "A"]),
-    "law_step": ("i", ["P:params", "P:state", "A", "A", "A", "P:ref", "R", "A", "A"]),
-    "plant": ("i", ["P:plant", "A", "A", "A", "A", "A"]),
-    "simulate": ("i", ["i", "P:params", "P:plant", "A", "A", "A", "R", "i", "i", "P:log", "I"]),
-}
 
 
 def _compiler() -> str:
@@ -140,7 +124,7 @@ class Package:
         structs = {"params": self.Params, "ref": self.Ref, "state": self.State, "plant": self.Plant, "log": self.Log}
         kinds = {"i": C.c_int, "R": R, "A": C.c_void_p, "s": C.c_char_p, "I": C.POINTER(C.c_int), None: None}
         self._fn = {}
-        for name, (res, args) in SIGNATURES.items():
+        for name, (res, args) in interface.C_FUNCTIONS.items():
             f = getattr(self.lib, f"{P}_{name}")
             f.restype = kinds[res]
             f.argtypes = [C.POINTER(structs[a[2:]]) if a.startswith("P:") else kinds[a] for a in args]

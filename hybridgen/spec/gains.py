@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from hybridgen.errors import GainError
-from hybridgen.interface import GAINS
+from hybridgen.interface import GAINS, Dims
 
 __all__ = ["Gains"]
 
@@ -68,7 +68,7 @@ class Gains:
         if unknown:
             raise GainError(f"{where}: unknown gain(s) {', '.join(sorted(unknown))}; "
                             f"known: {', '.join(cls.DEFAULTS)}")
-        dims = {"nz": nz, "m": m, "n": nz + m}
+        dims = Dims(nz + m, m)
         out = {}
         for f in GAINS:
             v = values.get(f.name, f.default)

@@ -21,6 +21,7 @@ from types import MappingProxyType
 from typing import Any, Mapping
 
 from hybridgen.errors import GainError, TaskError
+from hybridgen.interface import Dims
 from hybridgen.spec import schema
 from hybridgen.spec.gains import Gains
 from hybridgen.spec.schema import check_table, check_value
@@ -307,7 +308,7 @@ def _gains(data: dict, nz: int, m: int, period: float) -> Gains:
     values = {}
     keys = {k.name: k for k in schema.SECTIONS["gains"]}
     for k, v in tbl.items():
-        values[k] = check_value(v, f"gains.{k}", keys[k], {"nz": nz, "m": m, "n": nz + m})
+        values[k] = check_value(v, f"gains.{k}", keys[k], Dims(nz + m, m))
     values = {k: ([list(r) for r in v] if isinstance(v, tuple) and v and isinstance(v[0], tuple) else
                   (list(v) if isinstance(v, tuple) else v)) for k, v in values.items()}
     try:
@@ -367,7 +368,7 @@ def load_spec(source: str | os.PathLike | dict, *, name: str | None = None) -> T
     constraints = _items(data, "constraint", schema.CONSTRAINT_TYPES)
     coordinates = _items(data, "coordinate", schema.COORDINATE_TYPES)
     m, nz = sum(c.size for c in constraints), len(coordinates)
-    dims = {"m": m, "nz": nz, "n": robot.n}
+    dims = {"m": m, "nz": nz, "n": robot.n}  # nz: the coordinate tables given (checked against n - m later)
 
     ref = _section(data, "reference")
     for key in ("z1d", "lamd"):
