@@ -1,4 +1,4 @@
-"""The independent numeric reference (hybridgen.reference) against the CasADi model and the generated C."""
+"""The independent numeric reference (hybridgen.oracle) against the CasADi model and the generated C."""
 
 import ast
 import dataclasses
@@ -238,8 +238,12 @@ def test_baseline_laws_match_c(name, law):
 
 
 # ------------------------------------------------------------------ independence and errors
-def test_reference_module_does_not_use_casadi():
-    path = os.path.join(ROOT, "hybridgen", "oracle", "reference.py")
+ORACLE_MODULES = ("jets", "geometry", "laws", "reference")
+
+
+@pytest.mark.parametrize("module", ORACLE_MODULES)
+def test_reference_module_does_not_use_casadi(module):
+    path = os.path.join(ROOT, "hybridgen", "oracle", f"{module}.py")
     with open(path) as fh:
         tree = ast.parse(fh.read())
     imported = set()
@@ -250,15 +254,21 @@ def test_reference_module_does_not_use_casadi():
             imported.add(("." * node.level) + (node.module or ""))
     assert not any("casadi" in i for i in imported), imported
     assert imported <= {"__future__", "math", "collections.abc", "dataclasses", "numpy", "pinocchio",
-                        "hybridgen.errors", "hybridgen.spec.expr", "hybridgen.spec.gains"}, imported
+                        "hybridgen.interface", "hybridgen.errors", "hybridgen.spec.expr", "hybridgen.spec.gains",
+                        *(f"hybridgen.oracle.{m}" for m in ORACLE_MODULES)}, imported
     # one grammar: no function table or AST walk of its own, no private fields, no class-name dispatch
     private = [node.attr for node in ast.walk(tree) if isinstance(node, ast.Attribute) and node.attr.startswith("_")
                and not node.attr.startswith("__") and not (isinstance(node.value, ast.Name) and node.value.id == "self")]
     assert not private, f"the oracle reads private attributes: {private}"
     compares = [ast.unparse(node) for node in ast.walk(tree) if isinstance(node, ast.Compare) and "__name__" in ast.unparse(node)]
     assert not compares, f"the oracle dispatches on class names: {compares}"
-    code = "import sys, hybridgen.oracle.reference; sys.exit(1 if 'casadi' in sys.modules else 0)"
+    code = f"import sys, hybridgen.oracle.{module}; sys.exit(1 if 'casadi' in sys.modules else 0)"
     assert subprocess.run([sys.executable, "-c", code], cwd=ROOT).returncode == 0
+
+
+def test_oracle_modules_are_all_checked():
+    files = {f[:-3] for f in os.listdir(os.path.join(ROOT, "hybridgen", "oracle")) if f.endswith(".py")}
+    assert files - {"__init__"} == set(ORACLE_MODULES)
 
 
 def test_unsupported_terms_raise_not_implemented():

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hybridgen import interface
+import hybridgen.interface as interface
 from hybridgen.oracle.geometry import Geometry, TaskGeometry
 from hybridgen.oracle.laws import ORACLE
 from hybridgen.spec.gains import Gains

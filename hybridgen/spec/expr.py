@@ -8,7 +8,7 @@ returns a backend-independent :class:`Expression`; :meth:`Expression.evaluate`
 runs it against a :class:`Backend` (the function table of a numeric or symbolic
 library plus how to make constants and vectors).  The CasADi backend lives on the
 symbolic side (:mod:`hybridgen.symbolic.expression`), the numeric jet backend in
-the oracle (:mod:`hybridgen.oracle.reference`); this module imports neither.
+the oracle (:mod:`hybridgen.oracle.jets`); this module imports neither.
 
 Accepted syntax: int/float literals, ASCII names (from the ``names`` mapping or
 :data:`CONSTANTS`), unary ``+``/``-``, binary ``+ - * / **``, parentheses, calls
