@@ -387,12 +387,9 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
         vm = _median_time(lambda: f(*pos), n_py, rep)
         entry = {"c_ns": c_times[law]["median"], "c_ns_min": c_times[law]["min"], "runtime_us": rt * 1e6,
                  "casadi_vm_us": vm * 1e6, "instructions": int(f.n_instructions())}
-        if refimpl is not None:
-            if law == "ctc":
-                call = lambda: refimpl.ctc(q, qdot, ref, g)
-            else:
-                x = ctl.x
-                call = lambda: refimpl.vsc_step(q, qdot, lam, ref, x, 1e-3, g)
+        if refimpl is not None:   # any law, through the oracle's registry (hybridgen.oracle.laws.ORACLE)
+            x = ctl.x
+            call = lambda: refimpl.step(law, q, qdot, lam, ref, x, 1e-3, g)
             entry["numpy_pinocchio_us"] = _median_time(call, n_py // 2, rep) * 1e6
         out["laws"][law] = entry
         log(f"  {law}: C {entry['c_ns']:.0f} ns, runtime {entry['runtime_us']:.1f} us, CasADi VM "

@@ -114,11 +114,10 @@ def test_oracle_law_matches_generated_kernel(name, law):
         else:
             assert out["sigma"].size == 0
         assert relerr(out["F"], pkg.coordinates(q, qdot)[2]) < TOL_C, k
-        # rcond: same meaning as the kernel's (the C accepted the step: its estimate >= RCOND_MIN); a
-        # QR-diagonal estimate is never below the true reciprocal condition number
-        sv = np.linalg.svd(oracle.geometry(q, qdot).S, compute_uv=False)
-        assert sv[-1] / sv[0] * (1 - 1e-12) <= out["rcond"] <= 1.0
-        assert out["rcond"] > rc_floor
+        # rcond: the reciprocal condition number of S, which the kernel's QR-diagonal estimate bounds
+        # from above; the C accepted the step (its estimate >= RCOND_MIN), and so does the oracle's
+        r = np.abs(np.diag(np.linalg.qr(oracle.geometry(q, qdot).S, mode="r")))
+        assert rc_floor < out["rcond"] <= r.min() / r.max() * (1 + 1e-12) <= 1.0 + 1e-12
     if law == "vsc":   # both branches of sat() and of sgn were exercised
         assert inside > 0 and outside > 0
 

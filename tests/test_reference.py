@@ -253,7 +253,7 @@ def test_reference_module_does_not_use_casadi(module):
         elif isinstance(node, ast.ImportFrom):
             imported.add(("." * node.level) + (node.module or ""))
     assert not any("casadi" in i for i in imported), imported
-    assert imported <= {"__future__", "math", "collections.abc", "dataclasses", "numpy", "pinocchio",
+    assert imported <= {"__future__", "math", "collections.abc", "dataclasses", "functools", "numpy", "pinocchio",
                         "hybridgen.interface", "hybridgen.errors", "hybridgen.spec.expr", "hybridgen.spec.gains",
                         *(f"hybridgen.oracle.{m}" for m in ORACLE_MODULES)}, imported
     # one grammar: no function table or AST walk of its own, no private fields, no class-name dispatch

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import pinocchio as pin
@@ -305,9 +306,9 @@ class Geometry:
     S1: np.ndarray
     S1dot_qdot: np.ndarray
 
-    @property
+    @cached_property
     def S(self) -> np.ndarray:
-        """``S = [S1; J]`` (n x n)."""
+        """``S = [S1; J]`` (n x n), formed once."""
         return np.vstack([self.S1, self.J])
 
 
@@ -658,15 +659,16 @@ class Evaluation:
         return self.owner.jdot_times_at(self, w)
 
     def rcond(self) -> float:
-        """Reciprocal condition estimate of ``S = [S1; J]``: ``min |R_ii| / max |R_ii|`` of its QR.
+        """Reciprocal condition number of ``S = [S1; J]``: ``sigma_min / sigma_max`` (singular values).
 
-        The generated kernels return the same kind of estimate from their own Householder QR
-        (with structurally simple rows and columns eliminated first), so the two agree in
-        meaning (1 well conditioned, 0 singular), not digit for digit.
+        The generated kernels return an estimate of the same quantity, ``min |R_ii| / max |R_ii|``
+        of their Householder QR of ``S`` (with structurally simple rows and columns eliminated
+        first), which is never below this one: the two agree in meaning (1 well conditioned,
+        0 singular), not digit for digit.
 
         Returns
         -------
         float
         """
-        r = np.abs(np.diag(np.linalg.qr(self.geo.S, mode="r")))
-        return float(r.min() / r.max()) if r.max() > 0 else 0.0
+        sv = np.linalg.svd(self.geo.S, compute_uv=False)
+        return float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0

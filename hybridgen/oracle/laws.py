@@ -76,8 +76,9 @@ def _pi_force(lam, lamd, xi, Kf, Ki):
 
 def _switch(sigma, K, phi):
     """``K sgn(sigma)``, or ``K sat(sigma / phi)`` where ``phi > 0``, elementwise."""
-    K = np.broadcast_to(np.asarray(K, dtype=float), sigma.shape)
-    phi = np.broadcast_to(np.asarray(phi, dtype=float), sigma.shape)
+    K, phi = np.asarray(K, dtype=float), np.asarray(phi, dtype=float)
+    if K.shape != sigma.shape or phi.shape != sigma.shape:   # scalar gains: one per channel
+        K, phi = np.broadcast_to(K, sigma.shape), np.broadcast_to(phi, sigma.shape)
     out = K * np.sign(sigma)
     layer = phi > 0
     if np.any(layer):
