@@ -125,6 +125,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--laws", type=_law_list, default=None, metavar="LAW,LAW",
                    help="generate only these laws (they keep their C law ids; default every law: "
                         + ", ".join(d.name for d in _interface().LAWS) + ")")
+    g.add_argument("--share-model", action="store_true",
+                   help="one shared kernel for what every law computes from (q, qdot) alone, evaluated once "
+                        "per step: less code for a package of several laws, 5-16 %% more instructions per "
+                        "step (bench/README.md); default: each law kernel computes everything itself")
     g.add_argument("--kernel-order", choices=("scheduled", "casadi"), default="scheduled",
                    help="statement order of the kernels: scheduled (critical path first, faster on out-of-order "
                         "cores) or casadi (CasADi's order: about 10 %% smaller code and 10-20 %% less stack on "
@@ -330,9 +334,9 @@ def _cmd_generate(args) -> int:
     task = load_task(path)
     out = args.out or os.path.join("generated", task.name)
     _output_dir(out, "--out")
-    options = {"laws": args.laws, "kernel_order": args.kernel_order}
+    options = {"laws": args.laws, "kernel_order": args.kernel_order, "share_model": args.share_model}
     generate(task, out, real=args.real, progress=_progress, source_hash=source_hash(path, args.real, options),
-             schedule=args.kernel_order == "scheduled", laws=args.laws)
+             schedule=args.kernel_order == "scheduled", laws=args.laws, share_model=args.share_model)
     print(out)
     return 0
 

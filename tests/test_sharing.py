@@ -5,7 +5,7 @@
 * The model carries the work every law shares: each law kernel is smaller than the law.
 * Adding a gain to one law leaves every other kernel of the package byte-identical.
 * ``generate --laws`` keeps the declared law ids, and a law of a subset package simulates
-  bitwise as in the full package.
+  bitwise as in the full package; so does every law of a ``--share-model`` package.
 * The reuse hash covers the generator's own sources and the generation options.
 """
 
@@ -147,3 +147,19 @@ def test_reuse_hash_covers_generator_sources_and_options(tmp_path):
     assert source_hash(path, options={"laws": None, "kernel_order": "scheduled"}) == h
     assert source_hash(path, options={"laws": ("vsc",)}) != h
     assert source_hash(path, options={"kernel_order": "casadi"}) != h
+
+
+def test_a_shared_model_package_simulates_bitwise_as_the_default_one(tmp_path):
+    out = tmp_path / "shared"
+    assert cli.main(["generate", "ur5_table", "--share-model", "--out", str(out)]) == 0
+    shared = load(str(out))
+    plain = load(os.path.join(ROOT, "generated", "ur5_table"))
+    assert shared.spec["share_model"] and not plain.spec["share_model"]
+    assert shared.spec["nmodel"] > 0 and plain.spec["nmodel"] == 0
+    assert any(law["base"] for law in shared.spec["laws"])      # ctc_desired reads ctc's outputs
+    for law in shared.laws:
+        a = shared.simulate(law, 0.3, plant="standard-mismatch")
+        b = plain.simulate(law, 0.3, plant="standard-mismatch")
+        assert a.status == b.status == 0
+        for k in ("q", "u", "lam", "sigma"):
+            assert np.array_equal(getattr(a, k), getattr(b, k)), (law, k)

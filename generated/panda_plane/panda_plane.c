@@ -374,12 +374,6 @@ static int ref_finite(const panda_plane_ref* r) {
 }
 
 /* ---------------------------------------------------------------- kernel calls */
-static int call_model(const real** arg, real** res) {
-  int iw[panda_plane_kern_model_SZ_IW + 1];
-  real w[panda_plane_kern_model_SZ_W + 1];
-  return panda_plane_kern_model(arg, res, iw, w, 0) ? PANDA_PLANE_ERR_KERNEL : PANDA_PLANE_OK;
-}
-
 static int call_ctc(const real** arg, real** res) {
   int iw[panda_plane_kern_ctc_SZ_IW + 1];
   real w[panda_plane_kern_ctc_SZ_W + 1];
@@ -521,15 +515,11 @@ int panda_plane_coordinates(const real* q, const real* qdot, real* z1, real* z1_
 }
 
 /* ---------------------------------------------------------------- laws */
-/* The shared model: what every law of the package computes from (q, qdot) alone, once per step. */
-#define NMODEL 163
+/* No shared model: every law kernel computes all it needs (generate --share-model makes one). */
+#define NMODEL 1
 static int model_eval(const real* q, const real* qdot, real* model) {
-  const real* arg[panda_plane_kern_model_SZ_ARG];
-  real* res[panda_plane_kern_model_SZ_RES];
-  arg[0] = q;
-  arg[1] = qdot;
-  res[0] = model;
-  return call_model(arg, res);
+  (void)q; (void)qdot; (void)model;
+  return PANDA_PLANE_OK;
 }
 
 /* computed-torque hybrid law (30), (31), (39), measured-velocity force feed-forward */
@@ -540,19 +530,19 @@ static int law_ctc(const panda_plane_params* p, const real* x, const real* q, co
   real* res[panda_plane_kern_ctc_SZ_RES > panda_plane_kern_ctc_SZ_RES ? panda_plane_kern_ctc_SZ_RES : panda_plane_kern_ctc_SZ_RES];
   real rcond = 0;
   int st;
+  (void)model;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = lam;
-  arg[4] = ref->z1d;
-  arg[5] = ref->z1d_dot;
-  arg[6] = ref->z1d_ddot;
-  arg[7] = ref->lamd;
-  arg[8] = ref->lamd_dot;
-  arg[9] = x;
-  arg[10] = &dt;
-  arg[11] = p->K1;
-  arg[12] = p->K2;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -569,47 +559,23 @@ static int law_ctc(const panda_plane_params* p, const real* x, const real* q, co
 static int law_ctc_desired(const panda_plane_params* p, const real* x, const real* q, const real* qdot,
                      const real* model, const real* lam, const panda_plane_ref* ref, real dt, real* u,
                      real* x_next, real* sigma, real* F) {
-  const real* arg[panda_plane_kern_ctc_desired_SZ_ARG > panda_plane_kern_ctc_SZ_ARG ? panda_plane_kern_ctc_desired_SZ_ARG : panda_plane_kern_ctc_SZ_ARG];
-  real* res[panda_plane_kern_ctc_desired_SZ_RES > panda_plane_kern_ctc_SZ_RES ? panda_plane_kern_ctc_desired_SZ_RES : panda_plane_kern_ctc_SZ_RES];
+  const real* arg[panda_plane_kern_ctc_desired_SZ_ARG > panda_plane_kern_ctc_desired_SZ_ARG ? panda_plane_kern_ctc_desired_SZ_ARG : panda_plane_kern_ctc_desired_SZ_ARG];
+  real* res[panda_plane_kern_ctc_desired_SZ_RES > panda_plane_kern_ctc_desired_SZ_RES ? panda_plane_kern_ctc_desired_SZ_RES : panda_plane_kern_ctc_desired_SZ_RES];
   real rcond = 0;
-  real base[9];
   int st;
-  /* the outputs of law ctc first: this law's graph holds all of them */
+  (void)model;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = lam;
-  arg[4] = ref->z1d;
-  arg[5] = ref->z1d_dot;
-  arg[6] = ref->z1d_ddot;
-  arg[7] = ref->lamd;
-  arg[8] = ref->lamd_dot;
-  arg[9] = x;
-  arg[10] = &dt;
-  arg[11] = p->K1;
-  arg[12] = p->K2;
-  res[0] = base + 0;
-  res[1] = base + 7;
-  res[2] = base + 7;
-  res[3] = base + 7;
-  res[4] = base + 7;
-  res[5] = base + 8;
-  st = call_ctc(arg, res);
-  if (st) return st;
-  arg[0] = q;
-  arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = base;
-  arg[4] = lam;
-  arg[5] = ref->z1d;
-  arg[6] = ref->z1d_dot;
-  arg[7] = ref->z1d_ddot;
-  arg[8] = ref->lamd;
-  arg[9] = ref->lamd_dot;
-  arg[10] = x;
-  arg[11] = &dt;
-  arg[12] = p->K1;
-  arg[13] = p->K2;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -630,26 +596,26 @@ static int law_vsc(const panda_plane_params* p, const real* x, const real* q, co
   real* res[panda_plane_kern_vsc_SZ_RES > panda_plane_kern_vsc_SZ_RES ? panda_plane_kern_vsc_SZ_RES : panda_plane_kern_vsc_SZ_RES];
   real rcond = 0;
   int st;
+  (void)model;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = lam;
-  arg[4] = ref->z1d;
-  arg[5] = ref->z1d_dot;
-  arg[6] = ref->z1d_ddot;
-  arg[7] = ref->lamd;
-  arg[8] = ref->lamd_dot;
-  arg[9] = x;
-  arg[10] = &dt;
-  arg[11] = p->K1;
-  arg[12] = p->K2;
-  arg[13] = p->K3;
-  arg[14] = p->As1;
-  arg[15] = p->As2;
-  arg[16] = p->Ks1;
-  arg[17] = p->Ks2;
-  arg[18] = p->phi1;
-  arg[19] = p->phi2;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
+  arg[12] = p->K3;
+  arg[13] = p->As1;
+  arg[14] = p->As2;
+  arg[15] = p->Ks1;
+  arg[16] = p->Ks2;
+  arg[17] = p->phi1;
+  arg[18] = p->phi2;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -670,21 +636,21 @@ static int law_rc(const panda_plane_params* p, const real* x, const real* q, con
   real* res[panda_plane_kern_rc_SZ_RES > panda_plane_kern_rc_SZ_RES ? panda_plane_kern_rc_SZ_RES : panda_plane_kern_rc_SZ_RES];
   real rcond = 0;
   int st;
+  (void)model;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = lam;
-  arg[4] = ref->z1d;
-  arg[5] = ref->z1d_dot;
-  arg[6] = ref->z1d_ddot;
-  arg[7] = ref->lamd;
-  arg[8] = ref->lamd_dot;
-  arg[9] = x;
-  arg[10] = &dt;
-  arg[11] = p->Kp_rc;
-  arg[12] = p->Kd_rc;
-  arg[13] = p->Kf_rc;
-  arg[14] = p->Ki_rc;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->Kp_rc;
+  arg[11] = p->Kd_rc;
+  arg[12] = p->Kf_rc;
+  arg[13] = p->Ki_rc;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -705,22 +671,22 @@ static int law_osc(const panda_plane_params* p, const real* x, const real* q, co
   real* res[panda_plane_kern_osc_SZ_RES > panda_plane_kern_osc_SZ_RES ? panda_plane_kern_osc_SZ_RES : panda_plane_kern_osc_SZ_RES];
   real rcond = 0;
   int st;
+  (void)model;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = lam;
-  arg[4] = ref->z1d;
-  arg[5] = ref->z1d_dot;
-  arg[6] = ref->z1d_ddot;
-  arg[7] = ref->lamd;
-  arg[8] = ref->lamd_dot;
-  arg[9] = x;
-  arg[10] = &dt;
-  arg[11] = p->Kp_os;
-  arg[12] = p->Kd_os;
-  arg[13] = p->Kf_os;
-  arg[14] = p->Ki_os;
-  arg[15] = p->Kn_os;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->Kp_os;
+  arg[11] = p->Kd_os;
+  arg[12] = p->Kf_os;
+  arg[13] = p->Ki_os;
+  arg[14] = p->Kn_os;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -741,22 +707,22 @@ static int law_imp(const panda_plane_params* p, const real* x, const real* q, co
   real* res[panda_plane_kern_imp_SZ_RES > panda_plane_kern_imp_SZ_RES ? panda_plane_kern_imp_SZ_RES : panda_plane_kern_imp_SZ_RES];
   real rcond = 0;
   int st;
+  (void)model;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = lam;
-  arg[4] = ref->z1d;
-  arg[5] = ref->z1d_dot;
-  arg[6] = ref->z1d_ddot;
-  arg[7] = ref->lamd;
-  arg[8] = ref->lamd_dot;
-  arg[9] = x;
-  arg[10] = &dt;
-  arg[11] = p->K1;
-  arg[12] = p->K2;
-  arg[13] = p->M_imp;
-  arg[14] = p->D_imp;
-  arg[15] = p->K_imp;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
+  arg[12] = p->M_imp;
+  arg[13] = p->D_imp;
+  arg[14] = p->K_imp;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -828,8 +794,8 @@ static int safe_output(const panda_plane_params* p, const real* q, const real* q
   real* res[panda_plane_kern_grav_SZ_RES];
   real g[NQ];
   int st, i;
+  (void)model;
   arg[0] = q;
-  arg[1] = model;
   res[0] = g;
   st = call_grav(arg, res);
   if (st) return st;
@@ -847,12 +813,12 @@ static int friction_compensation(const panda_plane_params* p, const real* q, con
   real* res[panda_plane_kern_fric_SZ_RES];
   real tau[NQ];
   int st, i;
+  (void)model;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = ref->lamd;
-  arg[4] = p->mu_hat;
-  arg[5] = p->mu_slip_vel;
+  arg[2] = ref->lamd;
+  arg[3] = p->mu_hat;
+  arg[4] = p->mu_slip_vel;
   res[0] = tau;
   st = call_fric(arg, res);
   if (st) return st;
@@ -953,7 +919,7 @@ int panda_plane_ctc(const panda_plane_params* p, const real* q, const real* qdot
 
 int panda_plane_law_reset(int law, const panda_plane_params* p, panda_plane_state* s, const real* q,
                  const real* qdot, const real* lam, const real* sigma0) {
-  const real* arg[14];
+  const real* arg[13];
   real* res[1];
   real x_[NXMAX], zero[NSIGMA], model[NMODEL];
   int st = PANDA_PLANE_OK, nx, i;
@@ -973,76 +939,70 @@ int panda_plane_law_reset(int law, const panda_plane_params* p, panda_plane_stat
     case PANDA_PLANE_LAW_CTC:
       arg[0] = q;
       arg[1] = qdot;
-      arg[2] = model;
-      arg[3] = lam;
-      arg[4] = sigma0 ? sigma0 : zero;
-      arg[5] = p->K1;
-      arg[6] = p->K2;
+      arg[2] = lam;
+      arg[3] = sigma0 ? sigma0 : zero;
+      arg[4] = p->K1;
+      arg[5] = p->K2;
       st = call_ctc_init(arg, res);
       break;
     case PANDA_PLANE_LAW_CTC_DESIRED:
       arg[0] = q;
       arg[1] = qdot;
-      arg[2] = model;
-      arg[3] = lam;
-      arg[4] = sigma0 ? sigma0 : zero;
-      arg[5] = p->K1;
-      arg[6] = p->K2;
+      arg[2] = lam;
+      arg[3] = sigma0 ? sigma0 : zero;
+      arg[4] = p->K1;
+      arg[5] = p->K2;
       st = call_ctc_desired_init(arg, res);
       break;
     case PANDA_PLANE_LAW_VSC:
       arg[0] = q;
       arg[1] = qdot;
-      arg[2] = model;
-      arg[3] = lam;
-      arg[4] = sigma0 ? sigma0 : zero;
-      arg[5] = p->K1;
-      arg[6] = p->K2;
-      arg[7] = p->K3;
-      arg[8] = p->As1;
-      arg[9] = p->As2;
-      arg[10] = p->Ks1;
-      arg[11] = p->Ks2;
-      arg[12] = p->phi1;
-      arg[13] = p->phi2;
+      arg[2] = lam;
+      arg[3] = sigma0 ? sigma0 : zero;
+      arg[4] = p->K1;
+      arg[5] = p->K2;
+      arg[6] = p->K3;
+      arg[7] = p->As1;
+      arg[8] = p->As2;
+      arg[9] = p->Ks1;
+      arg[10] = p->Ks2;
+      arg[11] = p->phi1;
+      arg[12] = p->phi2;
       st = call_vsc_init(arg, res);
       break;
     case PANDA_PLANE_LAW_RC:
       arg[0] = q;
       arg[1] = qdot;
-      arg[2] = model;
-      arg[3] = lam;
-      arg[4] = sigma0 ? sigma0 : zero;
-      arg[5] = p->Kp_rc;
-      arg[6] = p->Kd_rc;
-      arg[7] = p->Kf_rc;
-      arg[8] = p->Ki_rc;
+      arg[2] = lam;
+      arg[3] = sigma0 ? sigma0 : zero;
+      arg[4] = p->Kp_rc;
+      arg[5] = p->Kd_rc;
+      arg[6] = p->Kf_rc;
+      arg[7] = p->Ki_rc;
       st = call_rc_init(arg, res);
       break;
     case PANDA_PLANE_LAW_OSC:
       arg[0] = q;
       arg[1] = qdot;
-      arg[2] = model;
-      arg[3] = lam;
-      arg[4] = sigma0 ? sigma0 : zero;
-      arg[5] = p->Kp_os;
-      arg[6] = p->Kd_os;
-      arg[7] = p->Kf_os;
-      arg[8] = p->Ki_os;
-      arg[9] = p->Kn_os;
+      arg[2] = lam;
+      arg[3] = sigma0 ? sigma0 : zero;
+      arg[4] = p->Kp_os;
+      arg[5] = p->Kd_os;
+      arg[6] = p->Kf_os;
+      arg[7] = p->Ki_os;
+      arg[8] = p->Kn_os;
       st = call_osc_init(arg, res);
       break;
     case PANDA_PLANE_LAW_IMP:
       arg[0] = q;
       arg[1] = qdot;
-      arg[2] = model;
-      arg[3] = lam;
-      arg[4] = sigma0 ? sigma0 : zero;
-      arg[5] = p->K1;
-      arg[6] = p->K2;
-      arg[7] = p->M_imp;
-      arg[8] = p->D_imp;
-      arg[9] = p->K_imp;
+      arg[2] = lam;
+      arg[3] = sigma0 ? sigma0 : zero;
+      arg[4] = p->K1;
+      arg[5] = p->K2;
+      arg[6] = p->M_imp;
+      arg[7] = p->D_imp;
+      arg[8] = p->K_imp;
       st = call_imp_init(arg, res);
       break;
     default: return PANDA_PLANE_ERR_LAW;

@@ -264,12 +264,6 @@ static int ref_finite(const planar2_wall_ref* r) {
 }
 
 /* ---------------------------------------------------------------- kernel calls */
-static int call_model(const real** arg, real** res) {
-  int iw[planar2_wall_kern_model_SZ_IW + 1];
-  real w[planar2_wall_kern_model_SZ_W + 1];
-  return planar2_wall_kern_model(arg, res, iw, w, 0) ? PLANAR2_WALL_ERR_KERNEL : PLANAR2_WALL_OK;
-}
-
 static int call_ctc(const real** arg, real** res) {
   int iw[planar2_wall_kern_ctc_SZ_IW + 1];
   real w[planar2_wall_kern_ctc_SZ_W + 1];
@@ -411,15 +405,11 @@ int planar2_wall_coordinates(const real* q, const real* qdot, real* z1, real* z1
 }
 
 /* ---------------------------------------------------------------- laws */
-/* The shared model: what every law of the package computes from (q, qdot) alone, once per step. */
-#define NMODEL 14
+/* No shared model: every law kernel computes all it needs (generate --share-model makes one). */
+#define NMODEL 1
 static int model_eval(const real* q, const real* qdot, real* model) {
-  const real* arg[planar2_wall_kern_model_SZ_ARG];
-  real* res[planar2_wall_kern_model_SZ_RES];
-  arg[0] = q;
-  arg[1] = qdot;
-  res[0] = model;
-  return call_model(arg, res);
+  (void)q; (void)qdot; (void)model;
+  return PLANAR2_WALL_OK;
 }
 
 /* computed-torque hybrid law (30), (31), (39), measured-velocity force feed-forward */
@@ -430,19 +420,19 @@ static int law_ctc(const planar2_wall_params* p, const real* x, const real* q, c
   real* res[planar2_wall_kern_ctc_SZ_RES > planar2_wall_kern_ctc_SZ_RES ? planar2_wall_kern_ctc_SZ_RES : planar2_wall_kern_ctc_SZ_RES];
   real rcond = 0;
   int st;
+  (void)model;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = lam;
-  arg[4] = ref->z1d;
-  arg[5] = ref->z1d_dot;
-  arg[6] = ref->z1d_ddot;
-  arg[7] = ref->lamd;
-  arg[8] = ref->lamd_dot;
-  arg[9] = x;
-  arg[10] = &dt;
-  arg[11] = p->K1;
-  arg[12] = p->K2;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -459,47 +449,23 @@ static int law_ctc(const planar2_wall_params* p, const real* x, const real* q, c
 static int law_ctc_desired(const planar2_wall_params* p, const real* x, const real* q, const real* qdot,
                      const real* model, const real* lam, const planar2_wall_ref* ref, real dt, real* u,
                      real* x_next, real* sigma, real* F) {
-  const real* arg[planar2_wall_kern_ctc_desired_SZ_ARG > planar2_wall_kern_ctc_SZ_ARG ? planar2_wall_kern_ctc_desired_SZ_ARG : planar2_wall_kern_ctc_SZ_ARG];
-  real* res[planar2_wall_kern_ctc_desired_SZ_RES > planar2_wall_kern_ctc_SZ_RES ? planar2_wall_kern_ctc_desired_SZ_RES : planar2_wall_kern_ctc_SZ_RES];
+  const real* arg[planar2_wall_kern_ctc_desired_SZ_ARG > planar2_wall_kern_ctc_desired_SZ_ARG ? planar2_wall_kern_ctc_desired_SZ_ARG : planar2_wall_kern_ctc_desired_SZ_ARG];
+  real* res[planar2_wall_kern_ctc_desired_SZ_RES > planar2_wall_kern_ctc_desired_SZ_RES ? planar2_wall_kern_ctc_desired_SZ_RES : planar2_wall_kern_ctc_desired_SZ_RES];
   real rcond = 0;
-  real base[4];
   int st;
-  /* the outputs of law ctc first: this law's graph holds all of them */
+  (void)model;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = lam;
-  arg[4] = ref->z1d;
-  arg[5] = ref->z1d_dot;
-  arg[6] = ref->z1d_ddot;
-  arg[7] = ref->lamd;
-  arg[8] = ref->lamd_dot;
-  arg[9] = x;
-  arg[10] = &dt;
-  arg[11] = p->K1;
-  arg[12] = p->K2;
-  res[0] = base + 0;
-  res[1] = base + 2;
-  res[2] = base + 2;
-  res[3] = base + 2;
-  res[4] = base + 2;
-  res[5] = base + 3;
-  st = call_ctc(arg, res);
-  if (st) return st;
-  arg[0] = q;
-  arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = base;
-  arg[4] = lam;
-  arg[5] = ref->z1d;
-  arg[6] = ref->z1d_dot;
-  arg[7] = ref->z1d_ddot;
-  arg[8] = ref->lamd;
-  arg[9] = ref->lamd_dot;
-  arg[10] = x;
-  arg[11] = &dt;
-  arg[12] = p->K1;
-  arg[13] = p->K2;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -520,26 +486,26 @@ static int law_vsc(const planar2_wall_params* p, const real* x, const real* q, c
   real* res[planar2_wall_kern_vsc_SZ_RES > planar2_wall_kern_vsc_SZ_RES ? planar2_wall_kern_vsc_SZ_RES : planar2_wall_kern_vsc_SZ_RES];
   real rcond = 0;
   int st;
+  (void)model;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = lam;
-  arg[4] = ref->z1d;
-  arg[5] = ref->z1d_dot;
-  arg[6] = ref->z1d_ddot;
-  arg[7] = ref->lamd;
-  arg[8] = ref->lamd_dot;
-  arg[9] = x;
-  arg[10] = &dt;
-  arg[11] = p->K1;
-  arg[12] = p->K2;
-  arg[13] = p->K3;
-  arg[14] = p->As1;
-  arg[15] = p->As2;
-  arg[16] = p->Ks1;
-  arg[17] = p->Ks2;
-  arg[18] = p->phi1;
-  arg[19] = p->phi2;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
+  arg[12] = p->K3;
+  arg[13] = p->As1;
+  arg[14] = p->As2;
+  arg[15] = p->Ks1;
+  arg[16] = p->Ks2;
+  arg[17] = p->phi1;
+  arg[18] = p->phi2;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -560,21 +526,21 @@ static int law_rc(const planar2_wall_params* p, const real* x, const real* q, co
   real* res[planar2_wall_kern_rc_SZ_RES > planar2_wall_kern_rc_SZ_RES ? planar2_wall_kern_rc_SZ_RES : planar2_wall_kern_rc_SZ_RES];
   real rcond = 0;
   int st;
+  (void)model;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = lam;
-  arg[4] = ref->z1d;
-  arg[5] = ref->z1d_dot;
-  arg[6] = ref->z1d_ddot;
-  arg[7] = ref->lamd;
-  arg[8] = ref->lamd_dot;
-  arg[9] = x;
-  arg[10] = &dt;
-  arg[11] = p->Kp_rc;
-  arg[12] = p->Kd_rc;
-  arg[13] = p->Kf_rc;
-  arg[14] = p->Ki_rc;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->Kp_rc;
+  arg[11] = p->Kd_rc;
+  arg[12] = p->Kf_rc;
+  arg[13] = p->Ki_rc;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -595,22 +561,22 @@ static int law_osc(const planar2_wall_params* p, const real* x, const real* q, c
   real* res[planar2_wall_kern_osc_SZ_RES > planar2_wall_kern_osc_SZ_RES ? planar2_wall_kern_osc_SZ_RES : planar2_wall_kern_osc_SZ_RES];
   real rcond = 0;
   int st;
+  (void)model;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = lam;
-  arg[4] = ref->z1d;
-  arg[5] = ref->z1d_dot;
-  arg[6] = ref->z1d_ddot;
-  arg[7] = ref->lamd;
-  arg[8] = ref->lamd_dot;
-  arg[9] = x;
-  arg[10] = &dt;
-  arg[11] = p->Kp_os;
-  arg[12] = p->Kd_os;
-  arg[13] = p->Kf_os;
-  arg[14] = p->Ki_os;
-  arg[15] = p->Kn_os;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->Kp_os;
+  arg[11] = p->Kd_os;
+  arg[12] = p->Kf_os;
+  arg[13] = p->Ki_os;
+  arg[14] = p->Kn_os;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -631,22 +597,22 @@ static int law_imp(const planar2_wall_params* p, const real* x, const real* q, c
   real* res[planar2_wall_kern_imp_SZ_RES > planar2_wall_kern_imp_SZ_RES ? planar2_wall_kern_imp_SZ_RES : planar2_wall_kern_imp_SZ_RES];
   real rcond = 0;
   int st;
+  (void)model;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = lam;
-  arg[4] = ref->z1d;
-  arg[5] = ref->z1d_dot;
-  arg[6] = ref->z1d_ddot;
-  arg[7] = ref->lamd;
-  arg[8] = ref->lamd_dot;
-  arg[9] = x;
-  arg[10] = &dt;
-  arg[11] = p->K1;
-  arg[12] = p->K2;
-  arg[13] = p->M_imp;
-  arg[14] = p->D_imp;
-  arg[15] = p->K_imp;
+  arg[2] = lam;
+  arg[3] = ref->z1d;
+  arg[4] = ref->z1d_dot;
+  arg[5] = ref->z1d_ddot;
+  arg[6] = ref->lamd;
+  arg[7] = ref->lamd_dot;
+  arg[8] = x;
+  arg[9] = &dt;
+  arg[10] = p->K1;
+  arg[11] = p->K2;
+  arg[12] = p->M_imp;
+  arg[13] = p->D_imp;
+  arg[14] = p->K_imp;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -718,8 +684,8 @@ static int safe_output(const planar2_wall_params* p, const real* q, const real* 
   real* res[planar2_wall_kern_grav_SZ_RES];
   real g[NQ];
   int st, i;
+  (void)model;
   arg[0] = q;
-  arg[1] = model;
   res[0] = g;
   st = call_grav(arg, res);
   if (st) return st;
@@ -737,12 +703,12 @@ static int friction_compensation(const planar2_wall_params* p, const real* q, co
   real* res[planar2_wall_kern_fric_SZ_RES];
   real tau[NQ];
   int st, i;
+  (void)model;
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = model;
-  arg[3] = ref->lamd;
-  arg[4] = p->mu_hat;
-  arg[5] = p->mu_slip_vel;
+  arg[2] = ref->lamd;
+  arg[3] = p->mu_hat;
+  arg[4] = p->mu_slip_vel;
   res[0] = tau;
   st = call_fric(arg, res);
   if (st) return st;
@@ -843,7 +809,7 @@ int planar2_wall_ctc(const planar2_wall_params* p, const real* q, const real* qd
 
 int planar2_wall_law_reset(int law, const planar2_wall_params* p, planar2_wall_state* s, const real* q,
                  const real* qdot, const real* lam, const real* sigma0) {
-  const real* arg[14];
+  const real* arg[13];
   real* res[1];
   real x_[NXMAX], zero[NSIGMA], model[NMODEL];
   int st = PLANAR2_WALL_OK, nx, i;
@@ -863,76 +829,70 @@ int planar2_wall_law_reset(int law, const planar2_wall_params* p, planar2_wall_s
     case PLANAR2_WALL_LAW_CTC:
       arg[0] = q;
       arg[1] = qdot;
-      arg[2] = model;
-      arg[3] = lam;
-      arg[4] = sigma0 ? sigma0 : zero;
-      arg[5] = p->K1;
-      arg[6] = p->K2;
+      arg[2] = lam;
+      arg[3] = sigma0 ? sigma0 : zero;
+      arg[4] = p->K1;
+      arg[5] = p->K2;
       st = call_ctc_init(arg, res);
       break;
     case PLANAR2_WALL_LAW_CTC_DESIRED:
       arg[0] = q;
       arg[1] = qdot;
-      arg[2] = model;
-      arg[3] = lam;
-      arg[4] = sigma0 ? sigma0 : zero;
-      arg[5] = p->K1;
-      arg[6] = p->K2;
+      arg[2] = lam;
+      arg[3] = sigma0 ? sigma0 : zero;
+      arg[4] = p->K1;
+      arg[5] = p->K2;
       st = call_ctc_desired_init(arg, res);
       break;
     case PLANAR2_WALL_LAW_VSC:
       arg[0] = q;
       arg[1] = qdot;
-      arg[2] = model;
-      arg[3] = lam;
-      arg[4] = sigma0 ? sigma0 : zero;
-      arg[5] = p->K1;
-      arg[6] = p->K2;
-      arg[7] = p->K3;
-      arg[8] = p->As1;
-      arg[9] = p->As2;
-      arg[10] = p->Ks1;
-      arg[11] = p->Ks2;
-      arg[12] = p->phi1;
-      arg[13] = p->phi2;
+      arg[2] = lam;
+      arg[3] = sigma0 ? sigma0 : zero;
+      arg[4] = p->K1;
+      arg[5] = p->K2;
+      arg[6] = p->K3;
+      arg[7] = p->As1;
+      arg[8] = p->As2;
+      arg[9] = p->Ks1;
+      arg[10] = p->Ks2;
+      arg[11] = p->phi1;
+      arg[12] = p->phi2;
       st = call_vsc_init(arg, res);
       break;
     case PLANAR2_WALL_LAW_RC:
       arg[0] = q;
       arg[1] = qdot;
-      arg[2] = model;
-      arg[3] = lam;
-      arg[4] = sigma0 ? sigma0 : zero;
-      arg[5] = p->Kp_rc;
-      arg[6] = p->Kd_rc;
-      arg[7] = p->Kf_rc;
-      arg[8] = p->Ki_rc;
+      arg[2] = lam;
+      arg[3] = sigma0 ? sigma0 : zero;
+      arg[4] = p->Kp_rc;
+      arg[5] = p->Kd_rc;
+      arg[6] = p->Kf_rc;
+      arg[7] = p->Ki_rc;
       st = call_rc_init(arg, res);
       break;
     case PLANAR2_WALL_LAW_OSC:
       arg[0] = q;
       arg[1] = qdot;
-      arg[2] = model;
-      arg[3] = lam;
-      arg[4] = sigma0 ? sigma0 : zero;
-      arg[5] = p->Kp_os;
-      arg[6] = p->Kd_os;
-      arg[7] = p->Kf_os;
-      arg[8] = p->Ki_os;
-      arg[9] = p->Kn_os;
+      arg[2] = lam;
+      arg[3] = sigma0 ? sigma0 : zero;
+      arg[4] = p->Kp_os;
+      arg[5] = p->Kd_os;
+      arg[6] = p->Kf_os;
+      arg[7] = p->Ki_os;
+      arg[8] = p->Kn_os;
       st = call_osc_init(arg, res);
       break;
     case PLANAR2_WALL_LAW_IMP:
       arg[0] = q;
       arg[1] = qdot;
-      arg[2] = model;
-      arg[3] = lam;
-      arg[4] = sigma0 ? sigma0 : zero;
-      arg[5] = p->K1;
-      arg[6] = p->K2;
-      arg[7] = p->M_imp;
-      arg[8] = p->D_imp;
-      arg[9] = p->K_imp;
+      arg[2] = lam;
+      arg[3] = sigma0 ? sigma0 : zero;
+      arg[4] = p->K1;
+      arg[5] = p->K2;
+      arg[6] = p->M_imp;
+      arg[7] = p->D_imp;
+      arg[8] = p->K_imp;
       st = call_imp_init(arg, res);
       break;
     default: return PLANAR2_WALL_ERR_LAW;

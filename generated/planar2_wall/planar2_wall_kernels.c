@@ -38,7 +38,6 @@ extern "C" {
 #define casadi_f14 CASADI_PREFIX(f14)
 #define casadi_f15 CASADI_PREFIX(f15)
 #define casadi_f16 CASADI_PREFIX(f16)
-#define casadi_f17 CASADI_PREFIX(f17)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -54,8 +53,6 @@ extern "C" {
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
-#define casadi_s4 CASADI_PREFIX(s4)
-#define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_sign CASADI_PREFIX(sign)
 #define casadi_sq CASADI_PREFIX(sq)
 
@@ -104,274 +101,151 @@ int planar2_wall_kernels_casadi_int_size(void) { return (int) sizeof(casadi_int)
 int planar2_wall_kernels_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {2, 1, 1};
-static const casadi_int casadi_s1[3] = {14, 1, 1};
-static const casadi_int casadi_s2[3] = {1, 1, 1};
-static const casadi_int casadi_s3[3] = {0, 1, 1};
-static const casadi_int casadi_s4[3] = {4, 1, 1};
-static const casadi_int casadi_s5[3] = {3, 1, 1};
+static const casadi_int casadi_s1[3] = {1, 1, 1};
+static const casadi_int casadi_s2[3] = {0, 1, 1};
+static const casadi_int casadi_s3[3] = {3, 1, 1};
 
-/* planar2_wall_kern_model:(q[2],qdot[2])->(model[14]) */
+/* planar2_wall_kern_ctc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2)->(u[2],xdot[0],x_next[0],sigma[0],rcond,F) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13;
-  a0=0.;
-  a1=1.;
-  a2=2.;
-  a3=9.8100000000000005e+00;
-  a4=1.2000000000000000e+00;
-  a5=arg[0]? arg[0][0] : 0;
-  a6=cos(a5);
-  a7=arg[0]? arg[0][1] : 0;
-  a8=cos(a7);
-  a5=sin(a5);
-  a7=sin(a7);
-  a9=arg[1]? arg[1][0] : 0;
-  a9=casadi_sq(a9);
-  a10=(a6*a8);
-  res[0][0]=a6;
-  a11=(a5*a7);
-  a12=(a5*a8);
-  a13=(a6*a7);
-  a3=(a3*a5);
-  res[0][1]=a8;
-  res[0][2]=a5;
-  res[0][3]=a7;
-  a10=(a10-a11);
-  a11=(a12+a13);
-  a12=(a13+a12);
-  a3=(a3-a9);
-  a6=(a6+a10);
-  res[0][4]=a10;
-  a5=(a5+a11);
-  res[0][6]=a12;
-  a7=(a7*a3);
-  a3=(a8*a3);
-  a8=casadi_sq(a6);
-  a9=casadi_fabs(a6);
-  a11=casadi_sq(a5);
-  a9=(2.*a9);
-  a0=(a0<=a6);
-  a13=(a5*a12);
-  a4=(a6-a4);
-  res[0][5]=a5;
-  res[0][10]=a7;
-  res[0][11]=a3;
-  a3=(a8+a11);
-  a0=(2.*a0);
-  a4=(-a4);
-  a7=sqrt(a3);
-  a3=(2.*a3);
-  a0=(a0-a1);
-  res[0][13]=a4;
-  a1=(a7*a9);
-  a0=(a0*a7);
-  a1=(a3+a1);
-  a3=(a6+a0);
-  a4=casadi_fabs(a0);
-  res[0][8]=a0;
-  a0=(a2/a1);
-  a1=(a3*a10);
-  a1=(a13+a1);
-  a1=(a0*a1);
-  res[0][7]=a0;
-  a0=(a1*a5);
-  res[0][9]=a1;
-  a0=(a12-a0);
-  a0=casadi_fabs(a0);
-  a1=casadi_fmin(a4,a0);
-  a0=casadi_fmax(a4,a0);
-  a0=(a1/a0);
-  res[0][12]=a0;
-  return 0;
-}
-
-int planar2_wall_kern_model(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f0(arg, res, iw, w, mem);
-}
-
-int planar2_wall_kern_model_checkout(void) {
-  return 0;
-}
-
-void planar2_wall_kern_model_release(int mem) {
-  (void)mem;
-}
-
-void planar2_wall_kern_model_incref(void) {
-}
-
-void planar2_wall_kern_model_decref(void) {
-}
-
-casadi_int planar2_wall_kern_model_n_in(void) { return 2;}
-
-casadi_int planar2_wall_kern_model_n_out(void) { return 1;}
-
-casadi_real planar2_wall_kern_model_default_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    default: return 0;
-  }
-}
-
-const char* planar2_wall_kern_model_name_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "q";
-    case 1: return "qdot";
-    default: return 0;
-  }
-}
-
-const char* planar2_wall_kern_model_name_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "model";
-    default: return 0;
-  }
-}
-
-const casadi_int* planar2_wall_kern_model_sparsity_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s0;
-    case 1: return casadi_s0;
-    default: return 0;
-  }
-}
-
-const casadi_int* planar2_wall_kern_model_sparsity_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s1;
-    default: return 0;
-  }
-}
-
-int planar2_wall_kern_model_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 2;
-  if (sz_res) *sz_res = 1;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 0;
-  return 0;
-}
-
-int planar2_wall_kern_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 0*sizeof(casadi_real);
-  return 0;
-}
-
-/* planar2_wall_kern_ctc:(q[2],qdot[2],model[14],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2)->(u[2],xdot[0],x_next[0],sigma[0],rcond,F) */
-static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
-  casadi_real a16, a17, a18, a19, a20, a21, a22;
-  a0=arg[2][0];
-  a1=arg[2][4];
-  a2=(a0+a1);
-  a3=arg[1]? arg[1][1] : 0;
-  a4=(a1*a3);
+  casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28;
+  a0=0.;
+  a1=arg[0]? arg[0][0] : 0;
+  a2=cos(a1);
+  a3=arg[0]? arg[0][1] : 0;
+  a4=cos(a3);
+  a1=sin(a1);
+  a3=sin(a3);
   a5=arg[1]? arg[1][0] : 0;
-  a6=(a5+a3);
-  a7=arg[2][5];
-  a8=(a7*a5);
-  a9=(a2*a5);
-  a10=arg[2][6];
-  a3=(a10*a3);
-  a11=arg[4]? arg[4][0] : 0;
-  a11=(a7-a11);
-  a12=(a5+a6);
-  a8=(a5*a8);
-  a13=-1.;
-  a14=(a9+a4);
-  a15=arg[12]? arg[12][0] : 0;
-  a11=(a15*a11);
-  a3=(a12*a3);
-  a5=(a5*a9);
-  a4=(a12*a4);
-  a9=arg[2][8];
-  a2=(a2+a9);
-  a12=arg[5]? arg[5][0] : 0;
-  a12=(a14-a12);
-  a14=arg[2][9];
+  a6=arg[1]? arg[1][1] : 0;
+  a7=(a5+a6);
+  a8=1.;
+  a9=2.;
+  a10=-1.;
+  a11=9.8100000000000005e+00;
+  a12=casadi_sq(a5);
+  a13=(a5+a7);
+  a14=5.0000000000000000e-01;
   a15=(a14*a7);
-  a9=(a13/a9);
-  a13=9.8100000000000005e+00;
-  a3=(a8+a3);
-  a8=(a14*a2);
-  a14=arg[11]? arg[11][0] : 0;
-  a12=(a14*a12);
-  a4=(a5+a4);
-  a5=(a10-a15);
-  a13=(a13*a0);
-  a14=(a7*a4);
-  a1=(a1-a8);
-  a8=arg[6]? arg[6][0] : 0;
-  a8=(a8-a12);
-  a12=5.0000000000000000e-01;
-  a15=(a12*a6);
   a16=3.3333333333333331e-01;
-  a8=(a8-a11);
-  a11=4.9050000000000002e+00;
-  a0=(a11*a0);
-  a3=(a8+a3);
-  a6=(a6*a15);
-  a8=(a2*a3);
-  a11=arg[7]? arg[7][0] : 0;
-  a15=(a7*a11);
-  a10=(a10*a11);
-  a11=arg[2][7];
-  a17=arg[2][1];
-  a18=arg[2][3];
-  a19=arg[2][10];
-  a20=arg[2][11];
-  a21=arg[2][12];
-  a22=arg[2][13];
-  if (res[4]!=0) res[4][0]=a21;
-  if (res[5]!=0) res[5][0]=a22;
-  a8=(a8-a14);
-  a8=(a11*a8);
-  a7=(a8*a7);
-  a2=(a8*a2);
-  a4=(a4+a7);
-  a2=(a3-a2);
-  a3=(a4/a5);
-  a1=(a1*a3);
+  a17=4.9050000000000002e+00;
+  a18=1.2000000000000000e+00;
+  a7=(a7*a15);
+  a15=(a2*a4);
+  a19=(a11*a2);
+  a20=(a1*a3);
+  a21=(a1*a4);
+  a22=(a2*a3);
+  a11=(a11*a1);
+  a17=(a17*a2);
+  a15=(a15-a20);
+  a20=(a21+a22);
+  a21=(a22+a21);
+  a11=(a11-a12);
+  a2=(a2+a15);
+  a12=(a15*a6);
+  a1=(a1+a20);
+  a6=(a21*a6);
+  a20=(a3*a11);
+  a11=(a4*a11);
+  a22=casadi_sq(a2);
+  a23=(a2*a5);
+  a24=casadi_sq(a1);
+  a25=casadi_fabs(a2);
+  a25=(2.*a25);
+  a0=(a0<=a2);
+  a26=(a1*a5);
+  a27=arg[3]? arg[3][0] : 0;
+  a27=(a1-a27);
+  a28=(a23+a12);
+  a6=(a13*a6);
+  a22=(a22+a24);
+  a0=(2.*a0);
+  a24=arg[11]? arg[11][0] : 0;
+  a24=(a24*a27);
+  a23=(a5*a23);
+  a27=arg[4]? arg[4][0] : 0;
+  a27=(a28-a27);
+  a5=(a5*a26);
+  a26=sqrt(a22);
+  a22=(2.*a22);
+  a0=(a0-a8);
+  a8=(a13*a12);
+  a12=arg[10]? arg[10][0] : 0;
+  a12=(a12*a27);
+  a13=(a1*a21);
+  a5=(a5+a6);
+  a6=arg[6]? arg[6][0] : 0;
+  a27=(a1*a6);
+  a6=(a21*a6);
+  a18=(a2-a18);
+  a8=(a23+a8);
+  a23=arg[5]? arg[5][0] : 0;
+  a12=(a23-a12);
+  a18=(-a18);
+  a23=(a1*a8);
+  a12=(a12-a24);
+  if (res[5]!=0) res[5][0]=a18;
+  a5=(a12+a5);
+  a12=(a26*a25);
+  a0=(a0*a26);
+  a12=(a22+a12);
+  a2=(a2+a0);
+  a10=(a10/a0);
+  a0=casadi_fabs(a0);
+  a9=(a9/a12);
+  a12=(a2*a5);
+  a18=(a2*a15);
+  a12=(a12-a23);
+  a13=(a13+a18);
+  a12=(a9*a12);
+  a9=(a9*a13);
+  a13=(a12*a1);
+  a1=(a9*a1);
+  a9=(a9*a2);
+  a2=(a12*a2);
+  a8=(a8+a13);
+  a1=(a21-a1);
+  a9=(a15-a9);
+  a2=(a5-a2);
+  a5=(a8/a1);
+  a1=casadi_fabs(a1);
+  a8=casadi_fmin(a0,a1);
+  a0=casadi_fmax(a0,a1);
+  a0=(a8/a0);
+  a1=(a9*a5);
   a1=(a2+a1);
-  a1=(a1*a9);
-  a2=(a13+a1);
-  a3=(a1-a3);
-  a1=(a16*a1);
-  a4=(a17*a2);
-  a2=(a18*a2);
-  a5=(a12*a3);
-  a3=(a16*a3);
-  a0=(a1+a0);
-  a1=(a4-a19);
-  a2=(a20+a2);
-  a2=(a2-a6);
-  a4=(a1+a5);
-  a1=(a12*a1);
-  a2=(a18*a2);
-  a4=(a17*a4);
-  a1=(a3+a1);
-  a2=(a2+a4);
-  a3=(a1-a10);
-  a1=(a1+a2);
+  if (res[4]!=0) res[4][0]=a0;
+  a0=(a1*a10);
+  a1=(a19+a0);
+  a2=(a0-a5);
+  a0=(a16*a0);
+  a5=(a4*a1);
+  a1=(a3*a1);
+  a8=(a14*a2);
+  a2=(a16*a2);
+  a0=(a0+a17);
+  a5=(a5-a20);
+  a1=(a11+a1);
+  a1=(a1-a7);
+  a7=(a5+a8);
+  a5=(a14*a5);
+  a1=(a3*a1);
+  a3=(a4*a7);
+  a2=(a2+a5);
+  a1=(a1+a3);
+  a3=(a2-a6);
+  a1=(a2+a1);
   if (res[0]!=0) res[0][1]=a3;
   a0=(a0+a1);
-  a0=(a0-a15);
+  a0=(a0-a27);
   if (res[0]!=0) res[0][0]=a0;
   return 0;
 }
 
 int planar2_wall_kern_ctc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f1(arg, res, iw, w, mem);
+  return casadi_f0(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_ctc_checkout(void) {
@@ -388,7 +262,7 @@ void planar2_wall_kern_ctc_incref(void) {
 void planar2_wall_kern_ctc_decref(void) {
 }
 
-casadi_int planar2_wall_kern_ctc_n_in(void) { return 13;}
+casadi_int planar2_wall_kern_ctc_n_in(void) { return 12;}
 
 casadi_int planar2_wall_kern_ctc_n_out(void) { return 6;}
 
@@ -404,17 +278,16 @@ const char* planar2_wall_kern_ctc_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "model";
-    case 3: return "lam";
-    case 4: return "z1d";
-    case 5: return "z1d_dot";
-    case 6: return "z1d_ddot";
-    case 7: return "lamd";
-    case 8: return "lamd_dot";
-    case 9: return "x";
-    case 10: return "dt";
-    case 11: return "K1";
-    case 12: return "K2";
+    case 2: return "lam";
+    case 3: return "z1d";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
+    case 6: return "lamd";
+    case 7: return "lamd_dot";
+    case 8: return "x";
+    case 9: return "dt";
+    case 10: return "K1";
+    case 11: return "K2";
     default: return 0;
   }
 }
@@ -438,16 +311,15 @@ const casadi_int* planar2_wall_kern_ctc_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s2;
-    case 5: return casadi_s2;
-    case 6: return casadi_s2;
-    case 7: return casadi_s2;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
     case 8: return casadi_s2;
-    case 9: return casadi_s3;
-    case 10: return casadi_s2;
-    case 11: return casadi_s2;
-    case 12: return casadi_s2;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
     default: return 0;
   }
 }
@@ -456,18 +328,18 @@ const casadi_int* planar2_wall_kern_ctc_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s3;
-    case 2: return casadi_s3;
-    case 3: return casadi_s3;
-    case 4: return casadi_s2;
-    case 5: return casadi_s2;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
+    case 3: return casadi_s2;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_ctc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 13;
+  if (sz_arg) *sz_arg = 12;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -476,21 +348,21 @@ int planar2_wall_kern_ctc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 
 int planar2_wall_kern_ctc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_ctc_init:(q[2],qdot[2],model[14],lam,sigma0[2],K1,K2)->(x0[0]) */
-static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_ctc_init:(q[2],qdot[2],lam,sigma0[2],K1,K2)->(x0[0]) */
+static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
 }
 
 int planar2_wall_kern_ctc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f2(arg, res, iw, w, mem);
+  return casadi_f1(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_ctc_init_checkout(void) {
@@ -507,7 +379,7 @@ void planar2_wall_kern_ctc_init_incref(void) {
 void planar2_wall_kern_ctc_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_ctc_init_n_in(void) { return 7;}
+casadi_int planar2_wall_kern_ctc_init_n_in(void) { return 6;}
 
 casadi_int planar2_wall_kern_ctc_init_n_out(void) { return 1;}
 
@@ -523,11 +395,10 @@ const char* planar2_wall_kern_ctc_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "model";
-    case 3: return "lam";
-    case 4: return "sigma0";
-    case 5: return "K1";
-    case 6: return "K2";
+    case 2: return "lam";
+    case 3: return "sigma0";
+    case 4: return "K1";
+    case 5: return "K2";
     default: return 0;
   }
 }
@@ -546,10 +417,9 @@ const casadi_int* planar2_wall_kern_ctc_init_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s0;
-    case 5: return casadi_s2;
-    case 6: return casadi_s2;
+    case 3: return casadi_s0;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
@@ -557,14 +427,14 @@ const casadi_int* planar2_wall_kern_ctc_init_sparsity_in(casadi_int i) {
 const casadi_int* planar2_wall_kern_ctc_init_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s3;
+    case 0: return casadi_s2;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_ctc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 7;
+  if (sz_arg) *sz_arg = 6;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -573,110 +443,204 @@ int planar2_wall_kern_ctc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casa
 
 int planar2_wall_kern_ctc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_ctc_desired:(q[2],qdot[2],model[14],base[4],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2)->(u[2],xdot[0],x_next[0],sigma[0],rcond,F) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_ctc_desired:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2)->(u[2],xdot[0],x_next[0],sigma[0],rcond,F) */
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
-  casadi_real a16, a17, a18, a19, a20, a21, a22;
-  a0=5.0000000000000000e-01;
-  a1=3.3333333333333331e-01;
-  a2=-1.;
-  a3=arg[2][1];
-  a0=(a0*a3);
-  a4=arg[2][0];
-  a5=arg[2][4];
-  a6=(a4+a5);
-  a7=(a1+a0);
-  a8=arg[2][8];
-  a9=(a2/a8);
-  a8=(a6+a8);
-  a10=arg[2][5];
-  a11=arg[2][9];
-  a12=(a11*a10);
-  a13=arg[1]? arg[1][0] : 0;
-  a14=(a4*a13);
-  a6=(a6*a13);
-  a0=(a7+a0);
-  a15=arg[1]? arg[1][1] : 0;
-  a16=(a3*a15);
+  casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31;
+  casadi_real a32, a33, a34, a35, a36, a37;
+  a0=0.;
+  a1=5.0000000000000000e-01;
+  a2=arg[0]? arg[0][0] : 0;
+  a3=cos(a2);
+  a4=arg[0]? arg[0][1] : 0;
+  a5=cos(a4);
+  a2=sin(a2);
+  a4=sin(a4);
+  a6=arg[1]? arg[1][0] : 0;
+  a7=arg[1]? arg[1][1] : 0;
+  a8=(a6+a7);
+  a9=3.3333333333333331e-01;
+  a10=1.;
+  a11=2.;
+  a12=-1.;
+  a13=(a6+a8);
+  a14=9.8100000000000005e+00;
+  a15=casadi_sq(a6);
+  a16=(a1*a8);
+  a17=4.9050000000000002e+00;
+  a18=1.2000000000000000e+00;
+  a8=(a8*a16);
+  a16=(a3*a5);
+  a19=(a1*a5);
+  a20=(a2*a4);
+  a21=(a2*a5);
+  a22=(a3*a4);
+  a23=(a3*a6);
+  a24=(a4*a7);
+  a25=(a5*a7);
+  a26=(a9+a19);
+  a27=(a2*a6);
+  a16=(a16-a20);
+  a20=(a14*a3);
+  a28=(a21+a22);
+  a21=(a22+a21);
+  a19=(a26+a19);
+  a22=(a5*a23);
+  a29=(a3+a16);
+  a30=(a16*a7);
+  a28=(a2+a28);
+  a7=(a21*a7);
+  a19=(a19-a12);
+  a24=(a2*a24);
+  a31=casadi_sq(a29);
+  a32=(a29*a6);
+  a33=casadi_sq(a28);
+  a34=casadi_fabs(a29);
+  a34=(2.*a34);
+  a0=(a0<=a29);
+  a35=(a28*a6);
+  a36=arg[3]? arg[3][0] : 0;
+  a36=(a28-a36);
+  a37=(a32+a30);
+  a7=(a13*a7);
+  a31=(a31+a33);
+  a0=(2.*a0);
+  a33=arg[11]? arg[11][0] : 0;
+  a33=(a33*a36);
+  a32=(a6*a32);
+  a36=arg[4]? arg[4][0] : 0;
+  a37=(a37-a36);
+  a6=(a6*a35);
+  a35=sqrt(a31);
+  a31=(2.*a31);
+  a0=(a0-a10);
+  a10=(a13*a30);
+  a13=arg[10]? arg[10][0] : 0;
+  a13=(a13*a37);
+  a19=(a9+a19);
+  a6=(a6+a7);
+  a7=(a28*a21);
+  a25=(a3*a25);
+  a27=(a4*a27);
+  a10=(a32+a10);
+  a26=(a26/a19);
+  a30=arg[5]? arg[5][0] : 0;
+  a13=(a30-a13);
+  a30=(a28/a19);
+  a22=(a22-a24);
+  a2=(a14*a2);
+  a14=(a28*a10);
+  a24=(a25-a27);
+  a13=(a13-a33);
+  a3=(a17*a3);
   a17=arg[6]? arg[6][0] : 0;
-  a18=(a8*a17);
-  a11=(a11*a8);
-  a19=arg[2][6];
-  a12=(a19-a12);
-  a20=arg[2][3];
-  a21=(a20*a15);
-  a0=(a0-a2);
-  a2=arg[2][2];
-  a22=(a2*a13);
-  a3=(a3*a14);
-  a4=(a4*a16);
-  a16=arg[2][7];
-  a16=(a16*a18);
-  a11=(a5-a11);
-  a0=(a1+a0);
-  a2=(a2*a21);
-  a18=(a20*a22);
-  a20=(a13+a15);
-  a5=(a5*a15);
-  a6=(a13*a6);
-  a7=(a7/a0);
-  a15=(a16*a10);
-  a8=(a16*a8);
-  a16=(a10/a0);
-  a2=(a3-a2);
-  a3=(a4-a18);
-  a4=(a13+a20);
-  a12=(a15/a12);
-  a8=(a17-a8);
-  a13=(a2+a3);
-  a2=(a3+a2);
-  a3=(a4*a5);
-  a4=(a14+a13);
-  a3=(a6+a3);
-  a5=arg[3]? arg[3][0] : 0;
-  a6=arg[3]? arg[3][1] : 0;
-  a13=arg[2][12];
-  a14=arg[2][13];
-  if (res[4]!=0) res[4][0]=a13;
-  if (res[5]!=0) res[5][0]=a14;
-  a13=casadi_sq(a7);
-  a14=(a7*a10);
-  a0=(a13*a0);
-  a13=(a19-a14);
-  a11=(a11*a12);
-  a2=(a12*a2);
-  a0=(a1-a0);
-  a1=(a8+a11);
-  a0=(a13/a0);
-  a1=(a1*a9);
-  a1=(a1*a4);
-  a1=(a1-a2);
-  a1=(a3-a1);
-  a2=(a7*a0);
-  a0=(a19*a0);
-  a2=(a16-a2);
-  a2=(a10*a2);
-  a0=(a2+a0);
-  a0=(a1/a0);
-  a1=(a10*a0);
-  a0=(a19*a0);
-  a1=(a5+a1);
-  a0=(a6+a0);
-  if (res[0]!=0) res[0][0]=a1;
-  if (res[0]!=0) res[0][1]=a0;
+  a25=(a28*a17);
+  a17=(a21*a17);
+  a27=(a22+a24);
+  a22=(a24+a22);
+  a6=(a13+a6);
+  a2=(a2-a15);
+  a13=(a29-a18);
+  a15=(a23+a27);
+  a18=(a4*a2);
+  a2=(a5*a2);
+  a13=(-a13);
+  a23=(a35*a34);
+  a0=(a0*a35);
+  a24=casadi_sq(a26);
+  a27=(a26*a28);
+  if (res[5]!=0) res[5][0]=a13;
+  a13=(a31+a23);
+  a23=(a29+a0);
+  a19=(a24*a19);
+  a24=(a21-a27);
+  a12=(a12/a0);
+  a0=casadi_fabs(a0);
+  a11=(a11/a13);
+  a13=(a23*a6);
+  a27=(a23*a16);
+  a29=(a23*a36);
+  a19=(a9-a19);
+  a13=(a13-a14);
+  a7=(a7+a27);
+  a14=(a24/a19);
+  a13=(a11*a13);
+  a7=(a11*a7);
+  a11=(a11*a29);
+  a19=(a13*a28);
+  a24=(a7*a28);
+  a27=(a11*a28);
+  a7=(a7*a23);
+  a13=(a13*a23);
+  a11=(a11*a23);
+  a23=(a26*a14);
+  a14=(a21*a14);
+  a19=(a10+a19);
+  a24=(a21-a24);
+  a7=(a16-a7);
+  a6=(a6-a13);
+  a11=(a36-a11);
+  a13=(a19/a24);
+  a16=(a27/a24);
+  a19=(a30-a23);
+  a23=casadi_fabs(a24);
+  a24=casadi_fmin(a0,a23);
+  a0=casadi_fmax(a0,a23);
+  a19=(a28*a19);
+  a0=(a24/a0);
+  a14=(a19+a14);
+  a19=(a7*a13);
+  a7=(a7*a16);
+  a16=(a16*a22);
+  a6=(a6+a19);
+  a7=(a11+a7);
+  if (res[4]!=0) res[4][0]=a0;
+  a0=(a6*a12);
+  a6=(a7*a12);
+  a7=(a20+a0);
+  a6=(a6*a15);
+  a11=(a0-a13);
+  a0=(a9*a0);
+  a12=(a5*a7);
+  a7=(a4*a7);
+  a6=(a6-a16);
+  a13=(a1*a11);
+  a9=(a9*a11);
+  a0=(a0+a3);
+  a3=(a12-a18);
+  a2=(a2+a7);
+  a6=(a10-a6);
+  a2=(a2-a8);
+  a7=(a3+a13);
+  a6=(a6/a14);
+  a1=(a1*a3);
+  a2=(a4*a2);
+  a3=(a5*a7);
+  a1=(a9+a1);
+  a2=(a2+a3);
+  a3=(a1-a17);
+  a1=(a1+a2);
+  a0=(a0+a1);
+  a1=(a28*a6);
+  a2=(a21*a6);
+  a0=(a0-a25);
+  a0=(a0+a1);
+  a1=(a3+a2);
+  if (res[0]!=0) res[0][0]=a0;
+  if (res[0]!=0) res[0][1]=a1;
   return 0;
 }
 
 int planar2_wall_kern_ctc_desired(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f3(arg, res, iw, w, mem);
+  return casadi_f2(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_ctc_desired_checkout(void) {
@@ -693,7 +657,7 @@ void planar2_wall_kern_ctc_desired_incref(void) {
 void planar2_wall_kern_ctc_desired_decref(void) {
 }
 
-casadi_int planar2_wall_kern_ctc_desired_n_in(void) { return 14;}
+casadi_int planar2_wall_kern_ctc_desired_n_in(void) { return 12;}
 
 casadi_int planar2_wall_kern_ctc_desired_n_out(void) { return 6;}
 
@@ -709,18 +673,16 @@ const char* planar2_wall_kern_ctc_desired_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "model";
-    case 3: return "base";
-    case 4: return "lam";
-    case 5: return "z1d";
-    case 6: return "z1d_dot";
-    case 7: return "z1d_ddot";
-    case 8: return "lamd";
-    case 9: return "lamd_dot";
-    case 10: return "x";
-    case 11: return "dt";
-    case 12: return "K1";
-    case 13: return "K2";
+    case 2: return "lam";
+    case 3: return "z1d";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
+    case 6: return "lamd";
+    case 7: return "lamd_dot";
+    case 8: return "x";
+    case 9: return "dt";
+    case 10: return "K1";
+    case 11: return "K2";
     default: return 0;
   }
 }
@@ -744,17 +706,15 @@ const casadi_int* planar2_wall_kern_ctc_desired_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s4;
-    case 4: return casadi_s2;
-    case 5: return casadi_s2;
-    case 6: return casadi_s2;
-    case 7: return casadi_s2;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
     case 8: return casadi_s2;
-    case 9: return casadi_s2;
-    case 10: return casadi_s3;
-    case 11: return casadi_s2;
-    case 12: return casadi_s2;
-    case 13: return casadi_s2;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
     default: return 0;
   }
 }
@@ -763,18 +723,18 @@ const casadi_int* planar2_wall_kern_ctc_desired_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s3;
-    case 2: return casadi_s3;
-    case 3: return casadi_s3;
-    case 4: return casadi_s2;
-    case 5: return casadi_s2;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
+    case 3: return casadi_s2;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_ctc_desired_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 14;
+  if (sz_arg) *sz_arg = 12;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -783,21 +743,21 @@ int planar2_wall_kern_ctc_desired_work(casadi_int *sz_arg, casadi_int* sz_res, c
 
 int planar2_wall_kern_ctc_desired_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 14*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_ctc_desired_init:(q[2],qdot[2],model[14],lam,sigma0[2],K1,K2)->(x0[0]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_ctc_desired_init:(q[2],qdot[2],lam,sigma0[2],K1,K2)->(x0[0]) */
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return 0;
 }
 
 int planar2_wall_kern_ctc_desired_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f4(arg, res, iw, w, mem);
+  return casadi_f3(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_ctc_desired_init_checkout(void) {
@@ -814,7 +774,7 @@ void planar2_wall_kern_ctc_desired_init_incref(void) {
 void planar2_wall_kern_ctc_desired_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_ctc_desired_init_n_in(void) { return 7;}
+casadi_int planar2_wall_kern_ctc_desired_init_n_in(void) { return 6;}
 
 casadi_int planar2_wall_kern_ctc_desired_init_n_out(void) { return 1;}
 
@@ -830,11 +790,10 @@ const char* planar2_wall_kern_ctc_desired_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "model";
-    case 3: return "lam";
-    case 4: return "sigma0";
-    case 5: return "K1";
-    case 6: return "K2";
+    case 2: return "lam";
+    case 3: return "sigma0";
+    case 4: return "K1";
+    case 5: return "K2";
     default: return 0;
   }
 }
@@ -853,10 +812,9 @@ const casadi_int* planar2_wall_kern_ctc_desired_init_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s0;
-    case 5: return casadi_s2;
-    case 6: return casadi_s2;
+    case 3: return casadi_s0;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
@@ -864,14 +822,14 @@ const casadi_int* planar2_wall_kern_ctc_desired_init_sparsity_in(casadi_int i) {
 const casadi_int* planar2_wall_kern_ctc_desired_init_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s3;
+    case 0: return casadi_s2;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_ctc_desired_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 7;
+  if (sz_arg) *sz_arg = 6;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -880,186 +838,219 @@ int planar2_wall_kern_ctc_desired_init_work(casadi_int *sz_arg, casadi_int* sz_r
 
 int planar2_wall_kern_ctc_desired_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_vsc:(q[2],qdot[2],model[14],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[3],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(u[2],xdot[3],x_next[3],sigma[2],rcond,F) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_vsc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[3],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(u[2],xdot[3],x_next[3],sigma[2],rcond,F) */
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
   casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31;
-  casadi_real a32, a33, a34, a35, a36, a37, a38, a39, a40, a41, a42, a43, a44, a45;
+  casadi_real a32, a33, a34, a35, a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
   a0=0.;
   a1=-1.;
-  a2=arg[2][0];
-  a3=arg[2][4];
-  a4=(a2+a3);
-  a5=arg[1]? arg[1][1] : 0;
-  a6=(a3*a5);
-  a7=1.;
-  a8=arg[18]? arg[18][0] : 0;
-  a9=(a8<=a0);
-  a10=(a0<a8);
-  a11=arg[1]? arg[1][0] : 0;
-  a12=(a4*a11);
-  a13=arg[2][5];
-  a14=arg[4]? arg[4][0] : 0;
-  a14=(a13-a14);
-  a8=(a8+a9);
-  a9=(!a10);
-  a15=(a12+a6);
-  a16=arg[12]? arg[12][0] : 0;
-  a14=(a16*a14);
-  a16=(a11+a5);
-  a17=(a13*a11);
-  a18=arg[9]? arg[9][0] : 0;
-  a19=(a15+a18);
-  a20=arg[5]? arg[5][0] : 0;
-  a15=(a15-a20);
-  a20=arg[2][6];
-  a5=(a20*a5);
-  a21=(a11+a16);
-  a22=casadi_sign(a19);
-  a8=(a19/a8);
-  a23=arg[11]? arg[11][0] : 0;
-  a15=(a23*a15);
-  a23=arg[14]? arg[14][0] : 0;
-  a23=(a23*a19);
-  a17=(a11*a17);
-  a5=(a21*a5);
-  a11=(a11*a12);
-  a12=arg[13]? arg[13][0] : 0;
-  a24=arg[3]? arg[3][0] : 0;
-  a25=(a24/a12);
-  a6=(a21*a6);
-  a14=(a14+a15);
-  a5=(a17+a5);
-  a15=arg[6]? arg[6][0] : 0;
-  a14=(a14-a15);
-  a15=arg[2][8];
-  a4=(a4+a15);
-  a6=(a11+a6);
-  a11=(a1/a15);
+  a2=arg[0]? arg[0][0] : 0;
+  a3=cos(a2);
+  a4=arg[0]? arg[0][1] : 0;
+  a5=cos(a4);
+  a2=sin(a2);
+  a4=sin(a4);
+  a6=arg[17]? arg[17][0] : 0;
+  a7=(a6<=a0);
+  a8=(a0<a6);
+  a9=1.;
+  a6=(a6+a7);
+  a7=(!a8);
+  a10=arg[1]? arg[1][0] : 0;
+  a11=arg[1]? arg[1][1] : 0;
+  a12=(a10+a11);
+  a13=2.;
+  a14=(a10+a12);
   a15=9.8100000000000005e+00;
-  a15=(a15*a2);
-  a17=(a13*a6);
-  a21=arg[2][9];
-  a26=(a21*a13);
-  a27=arg[19]? arg[19][0] : 0;
-  a28=(a27<=a0);
-  a21=(a21*a4);
-  a8=casadi_fmax(a8,a1);
-  a29=arg[8]? arg[8][0] : 0;
-  a29=(a29/a12);
-  a0=(a0<a27);
-  a26=(a20-a26);
-  a27=(a27+a28);
-  a8=casadi_fmin(a8,a7);
-  a3=(a3-a21);
-  a21=arg[9]? arg[9][1] : 0;
-  a25=(a21-a25);
-  a28=5.0000000000000000e-01;
-  a8=(a10?a8:0);
-  a10=casadi_sign(a25);
-  a27=(a25/a27);
-  a30=(a28*a16);
-  a31=(!a0);
-  a32=arg[7]? arg[7][0] : 0;
-  a24=(a24-a32);
-  a32=3.3333333333333331e-01;
-  a33=4.9050000000000002e+00;
-  a16=(a16*a30);
-  a2=(a33*a2);
-  a30=arg[15]? arg[15][0] : 0;
-  a30=(a30*a25);
-  a24=(a29-a24);
-  a29=arg[9]? arg[9][2] : 0;
-  a33=(a13*a29);
-  a20=(a20*a29);
-  a30=(a24-a30);
+  a16=casadi_sq(a10);
+  a17=5.0000000000000000e-01;
+  a18=arg[12]? arg[12][0] : 0;
+  a19=arg[2]? arg[2][0] : 0;
+  a20=(a19/a18);
+  a21=(a17*a12);
+  a22=arg[18]? arg[18][0] : 0;
+  a23=(a22<=a0);
+  a24=arg[7]? arg[7][0] : 0;
+  a24=(a24/a18);
+  a25=(a0<a22);
+  a26=3.3333333333333331e-01;
+  a12=(a12*a21);
+  a21=arg[6]? arg[6][0] : 0;
+  a19=(a19-a21);
+  a21=(a22+a23);
+  a22=4.9050000000000002e+00;
+  a23=(!a25);
+  a27=1.2000000000000000e+00;
+  a28=arg[8]? arg[8][1] : 0;
+  a20=(a28-a20);
+  a19=(a24-a19);
+  a24=casadi_sign(a20);
+  a21=(a20/a21);
+  a29=arg[14]? arg[14][0] : 0;
+  a29=(a29*a20);
+  a30=arg[8]? arg[8][0] : 0;
+  a31=arg[3]? arg[3][0] : 0;
+  a32=arg[4]? arg[4][0] : 0;
+  a33=arg[11]? arg[11][0] : 0;
   a34=arg[10]? arg[10][0] : 0;
-  a35=(a34*a14);
-  a36=(a34*a24);
-  a37=arg[16]? arg[16][0] : 0;
-  a38=arg[2][7];
-  a39=arg[2][1];
-  a40=arg[2][3];
-  a41=arg[2][10];
-  a42=arg[2][11];
-  a43=arg[17]? arg[17][0] : 0;
-  a44=arg[2][12];
-  a45=arg[2][13];
-  if (res[1]!=0) res[1][0]=a14;
-  if (res[1]!=0) res[1][1]=a24;
-  if (res[3]!=0) res[3][0]=a19;
-  a1=casadi_fmax(a27,a1);
-  if (res[3]!=0) res[3][1]=a25;
-  a18=(a18+a35);
-  if (res[4]!=0) res[4][0]=a44;
-  a19=(a21+a36);
-  if (res[5]!=0) res[5][0]=a45;
-  a1=casadi_fmin(a1,a7);
-  if (res[2]!=0) res[2][0]=a18;
-  a7=(a9?a22:0);
-  if (res[2]!=0) res[2][1]=a19;
-  a0=(a0?a1:0);
-  a1=(a8+a7);
-  a1=(a37*a1);
-  a1=(a23-a1);
-  a1=(a1-a14);
-  a1=(a1+a5);
-  a5=(a4*a1);
-  a7=(a31?a10:0);
-  a5=(a5-a17);
-  a0=(a0+a7);
-  a5=(a38*a5);
-  a0=(a43*a0);
-  a7=(a5*a13);
-  a4=(a5*a4);
-  a0=(a30+a0);
-  a5=(a6+a7);
-  a1=(a1-a4);
-  a0=(a12*a0);
-  a4=(a5/a26);
-  a5=(a34*a0);
-  if (res[1]!=0) res[1][2]=a0;
-  a0=(a29+a5);
-  if (res[2]!=0) res[2][2]=a0;
-  a0=(a3*a4);
-  a0=(a1+a0);
-  a0=(a0*a11);
-  a1=(a15+a0);
-  a3=(a0-a4);
-  a0=(a32*a0);
-  a4=(a39*a1);
-  a1=(a40*a1);
-  a5=(a28*a3);
-  a3=(a32*a3);
+  a35=arg[13]? arg[13][0] : 0;
+  a36=arg[15]? arg[15][0] : 0;
+  a37=arg[5]? arg[5][0] : 0;
+  a38=arg[16]? arg[16][0] : 0;
+  a39=arg[8]? arg[8][2] : 0;
+  a40=arg[9]? arg[9][0] : 0;
+  if (res[3]!=0) res[3][1]=a20;
+  a20=(a40*a19);
+  if (res[1]!=0) res[1][1]=a19;
+  a19=(a19-a29);
+  a20=(a28+a20);
+  if (res[2]!=0) res[2][1]=a20;
+  a20=(a3*a5);
+  a28=(a15*a3);
+  a29=(a2*a4);
+  a41=(a2*a5);
+  a42=(a3*a4);
+  a15=(a15*a2);
+  a22=(a22*a3);
+  a21=casadi_fmax(a21,a1);
+  a20=(a20-a29);
+  a29=(a41+a42);
+  a41=(a42+a41);
+  a15=(a15-a16);
+  a16=casadi_fmin(a21,a9);
+  a3=(a3+a20);
+  a21=(a20*a11);
+  a2=(a2+a29);
+  a11=(a41*a11);
+  a29=(a4*a15);
+  a15=(a5*a15);
+  a42=(a3*a10);
+  a43=casadi_sq(a3);
+  a44=casadi_sq(a2);
+  a31=(a2-a31);
+  a45=casadi_fabs(a3);
+  a0=(a0<=a3);
+  a45=(2.*a45);
+  a46=(a2*a10);
+  a47=(a42+a21);
+  a31=(a33*a31);
+  a33=(a43+a44);
+  a0=(2.*a0);
+  a11=(a14*a11);
+  a42=(a10*a42);
+  a43=(a47+a30);
+  a32=(a47-a32);
+  a44=sqrt(a33);
+  a33=(2.*a33);
+  a10=(a10*a46);
+  a0=(a0-a9);
+  a46=casadi_sign(a43);
+  a6=(a43/a6);
+  a32=(a34*a32);
+  a34=(a35*a43);
+  a14=(a14*a21);
+  a21=(a2*a41);
+  a10=(a10+a11);
+  a11=(a25?a16:0);
+  a16=(a2*a39);
+  a25=(a41*a39);
+  a31=(a31+a32);
+  a27=(a3-a27);
+  a14=(a42+a14);
+  if (res[3]!=0) res[3][0]=a43;
+  a31=(a31-a37);
+  a27=(-a27);
+  a32=(a2*a14);
+  a23=(a23?a24:0);
+  a24=(a40*a31);
+  if (res[1]!=0) res[1][0]=a31;
+  a11=(a11+a23);
+  if (res[5]!=0) res[5][0]=a27;
+  a6=casadi_fmax(a6,a1);
+  a11=(a38*a11);
+  a23=(a30+a24);
+  a24=(a44*a45);
+  a0=(a0*a44);
+  a6=casadi_fmin(a6,a9);
+  if (res[2]!=0) res[2][0]=a23;
+  a9=(a19+a11);
+  a6=(a8?a6:0);
+  a8=(a33+a24);
+  a3=(a3+a0);
+  a1=(a1/a0);
+  a0=casadi_fabs(a0);
+  a9=(a18*a9);
+  a8=(a13/a8);
+  a11=(a3*a20);
+  a13=(a40*a9);
+  if (res[1]!=0) res[1][2]=a9;
+  a9=(a21+a11);
+  a11=(a39+a13);
+  if (res[2]!=0) res[2][2]=a11;
+  a9=(a8*a9);
+  a7=(a7?a46:0);
+  a11=(a9*a2);
+  a9=(a9*a3);
+  a6=(a6+a7);
+  a7=(a41-a11);
+  a9=(a20-a9);
+  a6=(a36*a6);
+  a11=casadi_fabs(a7);
+  a13=casadi_fmin(a0,a11);
+  a0=casadi_fmax(a0,a11);
+  a6=(a34-a6);
+  a0=(a13/a0);
+  a6=(a6-a31);
+  a6=(a6+a10);
+  a10=(a3*a6);
+  a10=(a10-a32);
+  a8=(a8*a10);
+  if (res[4]!=0) res[4][0]=a0;
+  a0=(a8*a2);
+  a2=(a8*a3);
+  a0=(a14+a0);
+  a2=(a6-a2);
+  a0=(a0/a7);
+  a3=(a9*a0);
+  a2=(a2+a3);
+  a1=(a2*a1);
+  a2=(a28+a1);
+  a0=(a1-a0);
+  a1=(a26*a1);
+  a3=(a5*a2);
+  a2=(a4*a2);
+  a6=(a17*a0);
+  a0=(a26*a0);
+  a1=(a1+a22);
+  a3=(a3-a29);
+  a2=(a15+a2);
+  a2=(a2-a12);
+  a6=(a3+a6);
+  a3=(a17*a3);
+  a2=(a4*a2);
+  a4=(a5*a6);
+  a0=(a0+a3);
+  a2=(a2+a4);
+  a3=(a0-a25);
   a0=(a0+a2);
-  a2=(a4-a41);
-  a1=(a42+a1);
-  a1=(a1-a16);
-  a4=(a2+a5);
-  a2=(a28*a2);
-  a1=(a40*a1);
-  a4=(a39*a4);
-  a2=(a3+a2);
-  a1=(a1+a4);
-  a3=(a2-a20);
-  a1=(a2+a1);
   if (res[0]!=0) res[0][1]=a3;
-  a0=(a0+a1);
-  a0=(a0-a33);
+  a0=(a1+a0);
+  a0=(a0-a16);
   if (res[0]!=0) res[0][0]=a0;
   return 0;
 }
 
 int planar2_wall_kern_vsc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f4(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_vsc_checkout(void) {
@@ -1076,7 +1067,7 @@ void planar2_wall_kern_vsc_incref(void) {
 void planar2_wall_kern_vsc_decref(void) {
 }
 
-casadi_int planar2_wall_kern_vsc_n_in(void) { return 20;}
+casadi_int planar2_wall_kern_vsc_n_in(void) { return 19;}
 
 casadi_int planar2_wall_kern_vsc_n_out(void) { return 6;}
 
@@ -1092,24 +1083,23 @@ const char* planar2_wall_kern_vsc_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "model";
-    case 3: return "lam";
-    case 4: return "z1d";
-    case 5: return "z1d_dot";
-    case 6: return "z1d_ddot";
-    case 7: return "lamd";
-    case 8: return "lamd_dot";
-    case 9: return "x";
-    case 10: return "dt";
-    case 11: return "K1";
-    case 12: return "K2";
-    case 13: return "K3";
-    case 14: return "As1";
-    case 15: return "As2";
-    case 16: return "Ks1";
-    case 17: return "Ks2";
-    case 18: return "phi1";
-    case 19: return "phi2";
+    case 2: return "lam";
+    case 3: return "z1d";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
+    case 6: return "lamd";
+    case 7: return "lamd_dot";
+    case 8: return "x";
+    case 9: return "dt";
+    case 10: return "K1";
+    case 11: return "K2";
+    case 12: return "K3";
+    case 13: return "As1";
+    case 14: return "As2";
+    case 15: return "Ks1";
+    case 16: return "Ks2";
+    case 17: return "phi1";
+    case 18: return "phi2";
     default: return 0;
   }
 }
@@ -1133,23 +1123,22 @@ const casadi_int* planar2_wall_kern_vsc_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s2;
-    case 5: return casadi_s2;
-    case 6: return casadi_s2;
-    case 7: return casadi_s2;
-    case 8: return casadi_s2;
-    case 9: return casadi_s5;
-    case 10: return casadi_s2;
-    case 11: return casadi_s2;
-    case 12: return casadi_s2;
-    case 13: return casadi_s2;
-    case 14: return casadi_s2;
-    case 15: return casadi_s2;
-    case 16: return casadi_s2;
-    case 17: return casadi_s2;
-    case 18: return casadi_s2;
-    case 19: return casadi_s2;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s3;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    case 16: return casadi_s1;
+    case 17: return casadi_s1;
+    case 18: return casadi_s1;
     default: return 0;
   }
 }
@@ -1158,18 +1147,18 @@ const casadi_int* planar2_wall_kern_vsc_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s5;
-    case 2: return casadi_s5;
+    case 1: return casadi_s3;
+    case 2: return casadi_s3;
     case 3: return casadi_s0;
-    case 4: return casadi_s2;
-    case 5: return casadi_s2;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_vsc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 20;
+  if (sz_arg) *sz_arg = 19;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1178,40 +1167,47 @@ int planar2_wall_kern_vsc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 
 int planar2_wall_kern_vsc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 20*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 19*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_vsc_init:(q[2],qdot[2],model[14],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(x0[3]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_vsc_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2)->(x0[3]) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a0, a1, a2, a3, a4, a5, a6;
-  a0=arg[3]? arg[3][0] : 0;
-  a1=arg[7]? arg[7][0] : 0;
-  a1=(a0/a1);
-  a2=arg[2][0];
-  a3=arg[2][4];
-  a2=(a2+a3);
-  a4=arg[1]? arg[1][1] : 0;
-  a3=(a3*a4);
-  a4=arg[1]? arg[1][0] : 0;
-  a5=arg[4]? arg[4][0] : 0;
-  a6=arg[4]? arg[4][1] : 0;
-  if (res[0]!=0) res[0][2]=a0;
-  a0=(a2*a4);
-  a0=(a0+a3);
-  a0=(a5-a0);
-  a1=(a1+a6);
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9;
+  a0=arg[0]? arg[0][0] : 0;
+  a1=cos(a0);
+  a2=arg[0]? arg[0][1] : 0;
+  a3=cos(a2);
+  a0=sin(a0);
+  a2=sin(a2);
+  a4=arg[2]? arg[2][0] : 0;
+  a5=arg[6]? arg[6][0] : 0;
+  a5=(a4/a5);
+  a6=arg[1]? arg[1][0] : 0;
+  a7=arg[1]? arg[1][1] : 0;
+  a8=arg[3]? arg[3][0] : 0;
+  a9=arg[3]? arg[3][1] : 0;
+  if (res[0]!=0) res[0][2]=a4;
+  a4=(a5+a9);
+  if (res[0]!=0) res[0][1]=a4;
+  a3=(a1*a3);
+  a0=(a0*a2);
+  a0=(a3-a0);
+  a1=(a1+a0);
+  a0=(a0*a7);
+  a1=(a1*a6);
+  a0=(a1+a0);
+  a0=(a8-a0);
   if (res[0]!=0) res[0][0]=a0;
-  if (res[0]!=0) res[0][1]=a1;
   return 0;
 }
 
 int planar2_wall_kern_vsc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_vsc_init_checkout(void) {
@@ -1228,7 +1224,7 @@ void planar2_wall_kern_vsc_init_incref(void) {
 void planar2_wall_kern_vsc_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_vsc_init_n_in(void) { return 14;}
+casadi_int planar2_wall_kern_vsc_init_n_in(void) { return 13;}
 
 casadi_int planar2_wall_kern_vsc_init_n_out(void) { return 1;}
 
@@ -1244,18 +1240,17 @@ const char* planar2_wall_kern_vsc_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "model";
-    case 3: return "lam";
-    case 4: return "sigma0";
-    case 5: return "K1";
-    case 6: return "K2";
-    case 7: return "K3";
-    case 8: return "As1";
-    case 9: return "As2";
-    case 10: return "Ks1";
-    case 11: return "Ks2";
-    case 12: return "phi1";
-    case 13: return "phi2";
+    case 2: return "lam";
+    case 3: return "sigma0";
+    case 4: return "K1";
+    case 5: return "K2";
+    case 6: return "K3";
+    case 7: return "As1";
+    case 8: return "As2";
+    case 9: return "Ks1";
+    case 10: return "Ks2";
+    case 11: return "phi1";
+    case 12: return "phi2";
     default: return 0;
   }
 }
@@ -1274,17 +1269,16 @@ const casadi_int* planar2_wall_kern_vsc_init_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s0;
-    case 5: return casadi_s2;
-    case 6: return casadi_s2;
-    case 7: return casadi_s2;
-    case 8: return casadi_s2;
-    case 9: return casadi_s2;
-    case 10: return casadi_s2;
-    case 11: return casadi_s2;
-    case 12: return casadi_s2;
-    case 13: return casadi_s2;
+    case 3: return casadi_s0;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
     default: return 0;
   }
 }
@@ -1292,14 +1286,14 @@ const casadi_int* planar2_wall_kern_vsc_init_sparsity_in(casadi_int i) {
 const casadi_int* planar2_wall_kern_vsc_init_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s3;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_vsc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 14;
+  if (sz_arg) *sz_arg = 13;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1308,93 +1302,135 @@ int planar2_wall_kern_vsc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casa
 
 int planar2_wall_kern_vsc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 14*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_rc:(q[2],qdot[2],model[14],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x,dt,Kp_rc,Kd_rc,Kf_rc,Ki_rc)->(u[2],xdot,x_next,sigma[0],rcond,F) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_rc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x,dt,Kp_rc,Kd_rc,Kf_rc,Ki_rc)->(u[2],xdot,x_next,sigma[0],rcond,F) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14;
-  a0=9.8100000000000005e+00;
-  a1=5.0000000000000000e-01;
-  a2=arg[2][0];
-  a0=(a0*a2);
-  a3=arg[1]? arg[1][0] : 0;
-  a4=arg[1]? arg[1][1] : 0;
-  a5=(a3+a4);
-  a6=arg[2][4];
-  a7=(a2+a6);
-  a4=(a6*a4);
-  a8=(a1*a5);
-  a9=arg[2][3];
-  a10=(a9*a0);
-  a3=(a7*a3);
-  a11=arg[2][1];
-  a0=(a11*a0);
-  a5=(a5*a8);
-  a8=arg[2][11];
-  a8=(a8+a10);
-  a3=(a3+a4);
-  a4=arg[2][10];
-  a0=(a0-a4);
-  a4=arg[2][5];
-  a10=arg[4]? arg[4][0] : 0;
-  a10=(a4-a10);
-  a12=arg[7]? arg[7][0] : 0;
-  a13=arg[3]? arg[3][0] : 0;
-  a13=(a12-a13);
-  a5=(a8-a5);
-  a8=arg[5]? arg[5][0] : 0;
-  a3=(a3-a8);
-  a8=(a11*a0);
-  a11=arg[11]? arg[11][0] : 0;
-  a10=(a11*a10);
-  a11=arg[13]? arg[13][0] : 0;
-  a11=(a11*a13);
-  a0=(a1*a0);
-  a1=(a9*a5);
-  a5=arg[12]? arg[12][0] : 0;
-  a3=(a5*a3);
-  a5=arg[14]? arg[14][0] : 0;
-  a9=arg[9]? arg[9][0] : 0;
-  a5=(a5*a9);
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
+  casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28;
+  a0=0.;
+  a1=1.;
+  a2=2.;
+  a3=9.8100000000000005e+00;
+  a4=5.0000000000000000e-01;
+  a5=arg[0]? arg[0][0] : 0;
+  a6=cos(a5);
+  a7=arg[0]? arg[0][1] : 0;
+  a8=cos(a7);
+  a7=sin(a7);
+  a5=sin(a5);
+  a9=arg[1]? arg[1][0] : 0;
+  a10=casadi_sq(a9);
+  a11=arg[1]? arg[1][1] : 0;
+  a12=(a9+a11);
+  a13=(a4*a12);
   a14=4.9050000000000002e+00;
-  a2=(a14*a2);
-  a11=(a12+a11);
+  a15=1.2000000000000000e+00;
+  a16=arg[6]? arg[6][0] : 0;
+  a17=arg[2]? arg[2][0] : 0;
+  a17=(a16-a17);
+  a12=(a12*a13);
+  a13=arg[12]? arg[12][0] : 0;
+  a13=(a13*a17);
+  a18=arg[13]? arg[13][0] : 0;
+  a19=arg[8]? arg[8][0] : 0;
+  a18=(a18*a19);
+  a20=arg[9]? arg[9][0] : 0;
+  a20=(a20*a17);
+  a21=arg[3]? arg[3][0] : 0;
+  a22=arg[4]? arg[4][0] : 0;
+  a23=arg[10]? arg[10][0] : 0;
+  a24=arg[11]? arg[11][0] : 0;
+  if (res[1]!=0) res[1][0]=a17;
+  a13=(a16+a13);
+  a16=(a19+a20);
+  a13=(a13+a18);
+  if (res[2]!=0) res[2][0]=a16;
+  a16=(a6*a8);
+  a17=(a3*a6);
+  a18=(a5*a7);
+  a19=(a5*a8);
+  a20=(a6*a7);
+  a3=(a3*a5);
+  a14=(a14*a6);
+  a25=(a7*a17);
+  a17=(a8*a17);
+  a16=(a16-a18);
+  a18=(a19+a20);
+  a19=(a20+a19);
+  a3=(a3-a10);
+  a6=(a6+a16);
+  a10=(a16*a11);
+  a5=(a5+a18);
+  a11=(a19*a13);
+  a18=(a8*a3);
+  a3=(a7*a3);
+  a20=casadi_sq(a6);
+  a26=casadi_fabs(a6);
+  a27=casadi_sq(a5);
+  a26=(2.*a26);
+  a0=(a0<=a6);
+  a28=(a5*a19);
+  a9=(a6*a9);
+  a18=(a18+a25);
+  a3=(a17-a3);
+  a17=(a5-a21);
+  a20=(a20+a27);
+  a0=(2.*a0);
+  a12=(a18-a12);
+  a13=(a5*a13);
+  a9=(a9+a10);
+  a8=(a8*a3);
+  a10=sqrt(a20);
+  a18=(2.*a20);
+  a0=(a0-a1);
+  a1=(a7*a12);
+  a7=(a9-a22);
+  a9=(a23*a17);
+  a3=(a4*a3);
+  a4=(a6-a15);
+  a7=(a24*a7);
   a1=(a1+a8);
-  a3=(a10+a3);
-  a5=(a11+a5);
-  a1=(a0+a1);
-  a7=(a7*a3);
-  a3=(a6*a3);
-  a6=arg[10]? arg[10][0] : 0;
-  a6=(a6*a13);
-  a4=(a4*a5);
-  a8=arg[2][6];
-  a5=(a8*a5);
-  a1=(a2+a1);
-  a2=arg[2][12];
-  a8=arg[2][13];
-  if (res[1]!=0) res[1][0]=a13;
-  if (res[4]!=0) res[4][0]=a2;
-  if (res[5]!=0) res[5][0]=a8;
-  a0=(a0-a3);
-  a2=(a9+a6);
-  a1=(a1-a7);
-  a0=(a0-a5);
-  if (res[2]!=0) res[2][0]=a2;
+  a4=(-a4);
+  a1=(a3+a1);
+  a7=(a9+a7);
+  if (res[5]!=0) res[5][0]=a4;
+  a1=(a14+a1);
+  a4=(a6*a7);
+  a7=(a16*a7);
   a1=(a1-a4);
-  if (res[0]!=0) res[0][1]=a0;
+  a3=(a3-a7);
+  a4=(a10*a26);
+  a0=(a0*a10);
+  a1=(a1-a13);
+  a3=(a3-a11);
+  a4=(a18+a4);
+  a6=(a6+a0);
+  a0=casadi_fabs(a0);
   if (res[0]!=0) res[0][0]=a1;
+  if (res[0]!=0) res[0][1]=a3;
+  a1=(a2/a4);
+  a2=(a6*a16);
+  a2=(a28+a2);
+  a1=(a1*a2);
+  a1=(a1*a5);
+  a1=(a19-a1);
+  a1=casadi_fabs(a1);
+  a2=casadi_fmin(a0,a1);
+  a0=casadi_fmax(a0,a1);
+  a0=(a2/a0);
+  if (res[4]!=0) res[4][0]=a0;
   return 0;
 }
 
 int planar2_wall_kern_rc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f6(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_rc_checkout(void) {
@@ -1411,7 +1447,7 @@ void planar2_wall_kern_rc_incref(void) {
 void planar2_wall_kern_rc_decref(void) {
 }
 
-casadi_int planar2_wall_kern_rc_n_in(void) { return 15;}
+casadi_int planar2_wall_kern_rc_n_in(void) { return 14;}
 
 casadi_int planar2_wall_kern_rc_n_out(void) { return 6;}
 
@@ -1427,19 +1463,18 @@ const char* planar2_wall_kern_rc_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "model";
-    case 3: return "lam";
-    case 4: return "z1d";
-    case 5: return "z1d_dot";
-    case 6: return "z1d_ddot";
-    case 7: return "lamd";
-    case 8: return "lamd_dot";
-    case 9: return "x";
-    case 10: return "dt";
-    case 11: return "Kp_rc";
-    case 12: return "Kd_rc";
-    case 13: return "Kf_rc";
-    case 14: return "Ki_rc";
+    case 2: return "lam";
+    case 3: return "z1d";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
+    case 6: return "lamd";
+    case 7: return "lamd_dot";
+    case 8: return "x";
+    case 9: return "dt";
+    case 10: return "Kp_rc";
+    case 11: return "Kd_rc";
+    case 12: return "Kf_rc";
+    case 13: return "Ki_rc";
     default: return 0;
   }
 }
@@ -1463,18 +1498,17 @@ const casadi_int* planar2_wall_kern_rc_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s2;
-    case 5: return casadi_s2;
-    case 6: return casadi_s2;
-    case 7: return casadi_s2;
-    case 8: return casadi_s2;
-    case 9: return casadi_s2;
-    case 10: return casadi_s2;
-    case 11: return casadi_s2;
-    case 12: return casadi_s2;
-    case 13: return casadi_s2;
-    case 14: return casadi_s2;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
     default: return 0;
   }
 }
@@ -1483,18 +1517,18 @@ const casadi_int* planar2_wall_kern_rc_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s2;
-    case 2: return casadi_s2;
-    case 3: return casadi_s3;
-    case 4: return casadi_s2;
-    case 5: return casadi_s2;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_rc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 15;
+  if (sz_arg) *sz_arg = 14;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1503,15 +1537,15 @@ int planar2_wall_kern_rc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
 
 int planar2_wall_kern_rc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 15*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 14*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_rc_init:(q[2],qdot[2],model[14],lam,sigma0[2],Kp_rc,Kd_rc,Kf_rc,Ki_rc)->(x0) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_rc_init:(q[2],qdot[2],lam,sigma0[2],Kp_rc,Kd_rc,Kf_rc,Ki_rc)->(x0) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0;
   a0=0.;
@@ -1520,7 +1554,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 int planar2_wall_kern_rc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f7(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_rc_init_checkout(void) {
@@ -1537,7 +1571,7 @@ void planar2_wall_kern_rc_init_incref(void) {
 void planar2_wall_kern_rc_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_rc_init_n_in(void) { return 9;}
+casadi_int planar2_wall_kern_rc_init_n_in(void) { return 8;}
 
 casadi_int planar2_wall_kern_rc_init_n_out(void) { return 1;}
 
@@ -1553,13 +1587,12 @@ const char* planar2_wall_kern_rc_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "model";
-    case 3: return "lam";
-    case 4: return "sigma0";
-    case 5: return "Kp_rc";
-    case 6: return "Kd_rc";
-    case 7: return "Kf_rc";
-    case 8: return "Ki_rc";
+    case 2: return "lam";
+    case 3: return "sigma0";
+    case 4: return "Kp_rc";
+    case 5: return "Kd_rc";
+    case 6: return "Kf_rc";
+    case 7: return "Ki_rc";
     default: return 0;
   }
 }
@@ -1578,12 +1611,11 @@ const casadi_int* planar2_wall_kern_rc_init_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s0;
-    case 5: return casadi_s2;
-    case 6: return casadi_s2;
-    case 7: return casadi_s2;
-    case 8: return casadi_s2;
+    case 3: return casadi_s0;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
     default: return 0;
   }
 }
@@ -1591,14 +1623,14 @@ const casadi_int* planar2_wall_kern_rc_init_sparsity_in(casadi_int i) {
 const casadi_int* planar2_wall_kern_rc_init_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
+    case 0: return casadi_s1;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_rc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 9;
+  if (sz_arg) *sz_arg = 8;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1607,133 +1639,169 @@ int planar2_wall_kern_rc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casad
 
 int planar2_wall_kern_rc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 8*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_osc:(q[2],qdot[2],model[14],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x,dt,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os)->(u[2],xdot,x_next,sigma[0],rcond,F) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_osc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x,dt,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os)->(u[2],xdot,x_next,sigma[0],rcond,F) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
-  casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25;
-  a0=arg[2][0];
-  a1=arg[2][4];
-  a2=(a0+a1);
-  a3=arg[1]? arg[1][1] : 0;
-  a4=(a1*a3);
+  casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31;
+  casadi_real a32, a33;
+  a0=0.;
+  a1=arg[0]? arg[0][0] : 0;
+  a2=cos(a1);
+  a3=arg[0]? arg[0][1] : 0;
+  a4=cos(a3);
+  a1=sin(a1);
+  a3=sin(a3);
   a5=arg[1]? arg[1][0] : 0;
-  a6=(a5+a3);
-  a7=arg[2][5];
-  a8=(a7*a5);
-  a9=(a2*a5);
-  a10=arg[2][6];
-  a3=(a10*a3);
-  a11=arg[4]? arg[4][0] : 0;
-  a11=(a7-a11);
-  a12=(a5+a6);
-  a8=(a5*a8);
-  a13=-1.;
-  a14=(a9+a4);
-  a15=arg[11]? arg[11][0] : 0;
-  a11=(a15*a11);
-  a3=(a12*a3);
-  a5=(a5*a9);
-  a4=(a12*a4);
-  a9=arg[2][8];
-  a2=(a2+a9);
-  a12=arg[5]? arg[5][0] : 0;
-  a12=(a14-a12);
-  a14=arg[2][9];
+  a6=arg[1]? arg[1][1] : 0;
+  a7=(a5+a6);
+  a8=1.;
+  a9=2.;
+  a10=-1.;
+  a11=9.8100000000000005e+00;
+  a12=casadi_sq(a5);
+  a13=(a5+a7);
+  a14=5.0000000000000000e-01;
   a15=(a14*a7);
-  a9=(a13/a9);
-  a13=9.8100000000000005e+00;
-  a3=(a8+a3);
-  a8=(a14*a2);
-  a14=arg[12]? arg[12][0] : 0;
-  a12=(a14*a12);
-  a4=(a5+a4);
-  a5=(a10-a15);
-  a13=(a13*a0);
-  a14=(a7*a4);
-  a1=(a1-a8);
-  a8=arg[6]? arg[6][0] : 0;
-  a8=(a8-a12);
-  a12=5.0000000000000000e-01;
-  a15=(a12*a6);
-  a8=(a8-a11);
-  a11=3.3333333333333331e-01;
-  a3=(a8+a3);
-  a6=(a6*a15);
-  a8=4.9050000000000002e+00;
-  a15=arg[7]? arg[7][0] : 0;
-  a16=arg[3]? arg[3][0] : 0;
-  a16=(a15-a16);
-  a0=(a8*a0);
-  a8=(a2*a3);
-  a17=arg[14]? arg[14][0] : 0;
-  a18=arg[9]? arg[9][0] : 0;
-  a17=(a17*a18);
-  a19=arg[13]? arg[13][0] : 0;
-  a19=(a19*a16);
-  a20=arg[10]? arg[10][0] : 0;
-  a20=(a20*a16);
-  a8=(a8-a14);
-  a14=(a15+a19);
-  a15=arg[2][7];
-  a19=arg[2][1];
-  a21=arg[2][3];
-  a22=arg[2][10];
-  a23=arg[2][11];
-  a24=arg[2][12];
-  a25=arg[2][13];
-  if (res[1]!=0) res[1][0]=a16;
-  a8=(a15*a8);
-  a15=(a18+a20);
-  if (res[4]!=0) res[4][0]=a24;
-  if (res[5]!=0) res[5][0]=a25;
-  a14=(a14+a17);
-  if (res[2]!=0) res[2][0]=a15;
-  a15=(a8*a7);
-  a2=(a8*a2);
-  a7=(a7*a14);
-  a8=(a10*a14);
-  a4=(a4+a15);
-  a2=(a3-a2);
-  a3=(a4/a5);
-  a1=(a1*a3);
+  a16=3.3333333333333331e-01;
+  a17=4.9050000000000002e+00;
+  a7=(a7*a15);
+  a15=1.2000000000000000e+00;
+  a18=arg[6]? arg[6][0] : 0;
+  a19=arg[2]? arg[2][0] : 0;
+  a19=(a18-a19);
+  a20=arg[13]? arg[13][0] : 0;
+  a21=arg[8]? arg[8][0] : 0;
+  a20=(a20*a21);
+  a22=arg[12]? arg[12][0] : 0;
+  a22=(a22*a19);
+  a23=arg[9]? arg[9][0] : 0;
+  a23=(a23*a19);
+  a24=arg[4]? arg[4][0] : 0;
+  a25=arg[11]? arg[11][0] : 0;
+  a26=arg[3]? arg[3][0] : 0;
+  a27=arg[10]? arg[10][0] : 0;
+  a28=arg[5]? arg[5][0] : 0;
+  if (res[1]!=0) res[1][0]=a19;
+  a18=(a18+a22);
+  a19=(a21+a23);
+  a18=(a18+a20);
+  if (res[2]!=0) res[2][0]=a19;
+  a19=(a2*a4);
+  a20=(a11*a2);
+  a21=(a1*a3);
+  a22=(a1*a4);
+  a23=(a2*a3);
+  a11=(a11*a1);
+  a17=(a17*a2);
+  a19=(a19-a21);
+  a21=(a22+a23);
+  a22=(a23+a22);
+  a11=(a11-a12);
+  a2=(a2+a19);
+  a12=(a19*a6);
+  a1=(a1+a21);
+  a6=(a22*a6);
+  a21=(a3*a11);
+  a11=(a4*a11);
+  a23=casadi_sq(a2);
+  a29=(a2*a5);
+  a30=casadi_sq(a1);
+  a31=casadi_fabs(a2);
+  a31=(2.*a31);
+  a0=(a0<=a2);
+  a32=(a1*a5);
+  a26=(a1-a26);
+  a33=(a29+a12);
+  a6=(a13*a6);
+  a23=(a23+a30);
+  a0=(2.*a0);
+  a26=(a27*a26);
+  a27=(a5*a29);
+  a24=(a33-a24);
+  a5=(a5*a32);
+  a29=sqrt(a23);
+  a23=(2.*a23);
+  a0=(a0-a8);
+  a8=(a13*a12);
+  a12=(a25*a24);
+  a13=(a1*a22);
+  a5=(a5+a6);
+  a6=(a1*a18);
+  a18=(a22*a18);
+  a15=(a2-a15);
+  a8=(a27+a8);
+  a12=(a28-a12);
+  a15=(-a15);
+  a24=(a1*a8);
+  a12=(a12-a26);
+  if (res[5]!=0) res[5][0]=a15;
+  a5=(a12+a5);
+  a12=(a29*a31);
+  a0=(a0*a29);
+  a12=(a23+a12);
+  a2=(a2+a0);
+  a10=(a10/a0);
+  a0=casadi_fabs(a0);
+  a9=(a9/a12);
+  a12=(a2*a5);
+  a15=(a2*a19);
+  a12=(a12-a24);
+  a13=(a13+a15);
+  a12=(a9*a12);
+  a9=(a9*a13);
+  a13=(a12*a1);
+  a1=(a9*a1);
+  a9=(a9*a2);
+  a2=(a12*a2);
+  a8=(a8+a13);
+  a1=(a22-a1);
+  a9=(a19-a9);
+  a2=(a5-a2);
+  a5=(a8/a1);
+  a1=casadi_fabs(a1);
+  a8=casadi_fmin(a0,a1);
+  a0=casadi_fmax(a0,a1);
+  a0=(a8/a0);
+  a1=(a9*a5);
   a1=(a2+a1);
-  a1=(a1*a9);
-  a2=(a13+a1);
-  a3=(a1-a3);
-  a1=(a11*a1);
-  a4=(a19*a2);
-  a2=(a21*a2);
-  a5=(a12*a3);
-  a3=(a11*a3);
-  a0=(a1+a0);
-  a1=(a4-a22);
-  a2=(a23+a2);
-  a2=(a2-a6);
-  a4=(a1+a5);
-  a1=(a12*a1);
-  a2=(a21*a2);
-  a4=(a19*a4);
-  a1=(a3+a1);
-  a2=(a2+a4);
-  a3=(a1-a8);
-  a1=(a1+a2);
+  if (res[4]!=0) res[4][0]=a0;
+  a0=(a1*a10);
+  a1=(a20+a0);
+  a2=(a0-a5);
+  a0=(a16*a0);
+  a5=(a4*a1);
+  a1=(a3*a1);
+  a8=(a14*a2);
+  a2=(a16*a2);
+  a0=(a0+a17);
+  a5=(a5-a21);
+  a1=(a11+a1);
+  a1=(a1-a7);
+  a7=(a5+a8);
+  a5=(a14*a5);
+  a1=(a3*a1);
+  a3=(a4*a7);
+  a2=(a2+a5);
+  a1=(a1+a3);
+  a3=(a2-a18);
+  a1=(a2+a1);
   if (res[0]!=0) res[0][1]=a3;
   a0=(a0+a1);
-  a0=(a0-a7);
+  a0=(a0-a6);
   if (res[0]!=0) res[0][0]=a0;
   return 0;
 }
 
 int planar2_wall_kern_osc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f9(arg, res, iw, w, mem);
+  return casadi_f8(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_osc_checkout(void) {
@@ -1750,7 +1818,7 @@ void planar2_wall_kern_osc_incref(void) {
 void planar2_wall_kern_osc_decref(void) {
 }
 
-casadi_int planar2_wall_kern_osc_n_in(void) { return 16;}
+casadi_int planar2_wall_kern_osc_n_in(void) { return 15;}
 
 casadi_int planar2_wall_kern_osc_n_out(void) { return 6;}
 
@@ -1766,20 +1834,19 @@ const char* planar2_wall_kern_osc_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "model";
-    case 3: return "lam";
-    case 4: return "z1d";
-    case 5: return "z1d_dot";
-    case 6: return "z1d_ddot";
-    case 7: return "lamd";
-    case 8: return "lamd_dot";
-    case 9: return "x";
-    case 10: return "dt";
-    case 11: return "Kp_os";
-    case 12: return "Kd_os";
-    case 13: return "Kf_os";
-    case 14: return "Ki_os";
-    case 15: return "Kn_os";
+    case 2: return "lam";
+    case 3: return "z1d";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
+    case 6: return "lamd";
+    case 7: return "lamd_dot";
+    case 8: return "x";
+    case 9: return "dt";
+    case 10: return "Kp_os";
+    case 11: return "Kd_os";
+    case 12: return "Kf_os";
+    case 13: return "Ki_os";
+    case 14: return "Kn_os";
     default: return 0;
   }
 }
@@ -1803,19 +1870,18 @@ const casadi_int* planar2_wall_kern_osc_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s2;
-    case 5: return casadi_s2;
-    case 6: return casadi_s2;
-    case 7: return casadi_s2;
-    case 8: return casadi_s2;
-    case 9: return casadi_s2;
-    case 10: return casadi_s2;
-    case 11: return casadi_s2;
-    case 12: return casadi_s2;
-    case 13: return casadi_s2;
-    case 14: return casadi_s2;
-    case 15: return casadi_s2;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
     default: return 0;
   }
 }
@@ -1824,18 +1890,18 @@ const casadi_int* planar2_wall_kern_osc_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s2;
-    case 2: return casadi_s2;
-    case 3: return casadi_s3;
-    case 4: return casadi_s2;
-    case 5: return casadi_s2;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_osc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 16;
+  if (sz_arg) *sz_arg = 15;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1844,15 +1910,15 @@ int planar2_wall_kern_osc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 
 int planar2_wall_kern_osc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 15*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_osc_init:(q[2],qdot[2],model[14],lam,sigma0[2],Kp_os,Kd_os,Kf_os,Ki_os,Kn_os)->(x0) */
-static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_osc_init:(q[2],qdot[2],lam,sigma0[2],Kp_os,Kd_os,Kf_os,Ki_os,Kn_os)->(x0) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0;
   a0=0.;
@@ -1861,7 +1927,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar2_wall_kern_osc_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f10(arg, res, iw, w, mem);
+  return casadi_f9(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_osc_init_checkout(void) {
@@ -1878,7 +1944,7 @@ void planar2_wall_kern_osc_init_incref(void) {
 void planar2_wall_kern_osc_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_osc_init_n_in(void) { return 10;}
+casadi_int planar2_wall_kern_osc_init_n_in(void) { return 9;}
 
 casadi_int planar2_wall_kern_osc_init_n_out(void) { return 1;}
 
@@ -1894,14 +1960,13 @@ const char* planar2_wall_kern_osc_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "model";
-    case 3: return "lam";
-    case 4: return "sigma0";
-    case 5: return "Kp_os";
-    case 6: return "Kd_os";
-    case 7: return "Kf_os";
-    case 8: return "Ki_os";
-    case 9: return "Kn_os";
+    case 2: return "lam";
+    case 3: return "sigma0";
+    case 4: return "Kp_os";
+    case 5: return "Kd_os";
+    case 6: return "Kf_os";
+    case 7: return "Ki_os";
+    case 8: return "Kn_os";
     default: return 0;
   }
 }
@@ -1920,13 +1985,12 @@ const casadi_int* planar2_wall_kern_osc_init_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s0;
-    case 5: return casadi_s2;
-    case 6: return casadi_s2;
-    case 7: return casadi_s2;
-    case 8: return casadi_s2;
-    case 9: return casadi_s2;
+    case 3: return casadi_s0;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
     default: return 0;
   }
 }
@@ -1934,14 +1998,14 @@ const casadi_int* planar2_wall_kern_osc_init_sparsity_in(casadi_int i) {
 const casadi_int* planar2_wall_kern_osc_init_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
+    case 0: return casadi_s1;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_osc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 10;
+  if (sz_arg) *sz_arg = 9;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1950,153 +2014,187 @@ int planar2_wall_kern_osc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casa
 
 int planar2_wall_kern_osc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_imp:(q[2],qdot[2],model[14],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[2],dt,K1,K2,M_imp,D_imp,K_imp)->(u[2],xdot[2],x_next[2],sigma[0],rcond,F) */
-static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_imp:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[2],dt,K1,K2,M_imp,D_imp,K_imp)->(u[2],xdot[2],x_next[2],sigma[0],rcond,F) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
-  casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27;
-  a0=arg[15]? arg[15][0] : 0;
-  a1=arg[7]? arg[7][0] : 0;
-  a1=(a1/a0);
-  a2=arg[14]? arg[14][0] : 0;
-  a3=arg[9]? arg[9][1] : 0;
-  a4=(a2*a3);
-  a5=arg[13]? arg[13][0] : 0;
-  a2=(a2/a5);
-  a6=(a0/a5);
-  a7=arg[2][0];
-  a8=arg[2][4];
-  a9=(a7+a8);
-  a10=arg[3]? arg[3][0] : 0;
-  a4=(a10-a4);
-  a11=arg[1]? arg[1][1] : 0;
-  a12=(a8*a11);
-  a13=arg[1]? arg[1][0] : 0;
-  a14=arg[2][5];
-  a15=(a14*a13);
-  a16=(a9*a13);
-  a17=arg[2][6];
-  a18=(a17*a11);
-  a11=(a13+a11);
-  a19=1.2000000000000000e+00;
-  a19=(a9-a19);
-  a20=(a13*a15);
-  a21=(a16+a12);
-  a15=(a15+a18);
-  a22=arg[4]? arg[4][0] : 0;
-  a22=(a14-a22);
-  a23=(a13+a11);
-  a24=arg[9]? arg[9][0] : 0;
-  a19=(a24+a19);
-  a13=(a13*a16);
-  a1=(a24+a1);
-  a16=arg[5]? arg[5][0] : 0;
-  a16=(a21-a16);
-  a15=(a3-a15);
-  a21=arg[12]? arg[12][0] : 0;
-  a21=(a21*a22);
-  a18=(a23*a18);
-  a12=(a23*a12);
-  a0=(a0*a1);
-  a1=arg[11]? arg[11][0] : 0;
-  a1=(a1*a16);
-  a2=(a2*a15);
-  a6=(a6*a19);
-  a15=(a20+a18);
-  a12=(a13+a12);
-  a0=(a4-a0);
-  a4=arg[6]? arg[6][0] : 0;
-  a1=(a4-a1);
-  a4=-1.;
-  a13=9.8100000000000005e+00;
-  a0=(a0/a5);
-  a1=(a1-a21);
-  a5=arg[2][8];
-  a9=(a9+a5);
-  a4=(a4/a5);
-  a5=(a13*a7);
-  a1=(a1+a15);
-  a13=arg[2][9];
-  a15=(a13*a14);
-  a13=(a13*a9);
-  a16=5.0000000000000000e-01;
-  a18=(a9*a1);
-  a19=(a16*a11);
-  a15=(a17-a15);
-  a20=3.3333333333333331e-01;
-  a8=(a8-a13);
-  a13=4.9050000000000002e+00;
-  a7=(a13*a7);
-  a11=(a11*a19);
-  a13=(a14*a10);
-  a10=(a17*a10);
-  a2=(a0+a2);
-  a17=arg[10]? arg[10][0] : 0;
-  a19=(a17*a3);
-  a17=(a17*a0);
-  a2=(a2+a6);
-  a6=arg[2][7];
-  a21=arg[2][1];
-  a22=arg[2][3];
-  a23=arg[2][10];
-  a25=arg[2][11];
-  a26=arg[2][12];
-  a27=arg[2][13];
-  if (res[1]!=0) res[1][0]=a3;
-  a19=(a24+a19);
-  if (res[1]!=0) res[1][1]=a0;
-  a0=(a3+a17);
-  if (res[4]!=0) res[4][0]=a26;
-  a2=(a2-a12);
-  if (res[5]!=0) res[5][0]=a27;
-  if (res[2]!=0) res[2][0]=a19;
-  if (res[2]!=0) res[2][1]=a0;
-  a0=(a14*a2);
-  a0=(a0+a18);
-  a0=(a6*a0);
-  a3=(a0*a14);
-  a0=(a0*a9);
-  a2=(a2-a3);
-  a0=(a1-a0);
-  a1=(a2/a15);
-  a2=(a8*a1);
-  a0=(a0-a2);
-  a0=(a0*a4);
-  a2=(a5+a0);
-  a1=(a0+a1);
-  a0=(a20*a0);
-  a3=(a21*a2);
-  a2=(a22*a2);
-  a4=(a16*a1);
-  a1=(a20*a1);
-  a0=(a0+a7);
-  a3=(a3-a23);
-  a2=(a25+a2);
-  a2=(a2-a11);
-  a4=(a3+a4);
-  a3=(a16*a3);
-  a2=(a22*a2);
-  a4=(a21*a4);
-  a1=(a1+a3);
-  a2=(a2+a4);
-  a3=(a1-a10);
+  casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31;
+  casadi_real a32, a33, a34, a35, a36, a37, a38, a39;
+  a0=arg[0]? arg[0][0] : 0;
+  a1=cos(a0);
+  a2=arg[0]? arg[0][1] : 0;
+  a3=cos(a2);
+  a0=sin(a0);
+  a2=sin(a2);
+  a4=arg[14]? arg[14][0] : 0;
+  a5=arg[6]? arg[6][0] : 0;
+  a5=(a5/a4);
+  a6=arg[13]? arg[13][0] : 0;
+  a7=arg[8]? arg[8][1] : 0;
+  a8=(a6*a7);
+  a9=arg[12]? arg[12][0] : 0;
+  a6=(a6/a9);
+  a10=(a4/a9);
+  a11=arg[2]? arg[2][0] : 0;
+  a8=(a11-a8);
+  a12=0.;
+  a13=1.2000000000000000e+00;
+  a14=arg[1]? arg[1][0] : 0;
+  a15=arg[1]? arg[1][1] : 0;
+  a16=(a14+a15);
+  a17=1.;
+  a18=2.;
+  a19=-1.;
+  a20=9.8100000000000005e+00;
+  a21=(a14+a16);
+  a22=casadi_sq(a14);
+  a23=5.0000000000000000e-01;
+  a24=3.3333333333333331e-01;
+  a25=(a23*a16);
+  a26=4.9050000000000002e+00;
+  a27=arg[8]? arg[8][0] : 0;
+  a5=(a27+a5);
+  a16=(a16*a25);
+  a4=(a4*a5);
+  a5=arg[9]? arg[9][0] : 0;
+  a25=(a5*a7);
+  a28=arg[4]? arg[4][0] : 0;
+  a29=arg[10]? arg[10][0] : 0;
+  a30=arg[3]? arg[3][0] : 0;
+  a31=arg[11]? arg[11][0] : 0;
+  a32=arg[5]? arg[5][0] : 0;
+  if (res[1]!=0) res[1][0]=a7;
+  a4=(a8-a4);
+  a8=(a27+a25);
+  a4=(a4/a9);
+  if (res[2]!=0) res[2][0]=a8;
+  a8=(a1*a3);
+  a9=(a20*a1);
+  a25=(a0*a2);
+  a33=(a0*a3);
+  a34=(a1*a2);
+  a20=(a20*a0);
+  a26=(a26*a1);
+  a5=(a5*a4);
+  if (res[1]!=0) res[1][1]=a4;
+  a8=(a8-a25);
+  a25=(a33+a34);
+  a33=(a34+a33);
+  a20=(a20-a22);
+  a5=(a7+a5);
+  a1=(a1+a8);
+  a22=(a8*a15);
+  a0=(a0+a25);
+  a15=(a33*a15);
+  a25=(a2*a20);
+  a20=(a3*a20);
+  a34=casadi_sq(a1);
+  a35=(a1*a14);
+  a36=casadi_sq(a0);
+  a37=(a0*a14);
+  a38=casadi_fabs(a1);
+  a12=(a12<=a1);
+  a38=(2.*a38);
+  a13=(a1-a13);
+  a39=(a35+a22);
+  a30=(a0-a30);
+  a34=(a34+a36);
+  a36=(a37+a15);
+  a12=(2.*a12);
+  a27=(a27+a13);
+  a28=(a39-a28);
+  a30=(a31*a30);
+  a31=sqrt(a34);
+  a7=(a7-a36);
+  a34=(2.*a34);
+  a36=(a14*a37);
+  a28=(a29*a28);
+  a15=(a21*a15);
+  a6=(a6*a7);
+  a7=(a10*a27);
+  a10=(a14*a35);
+  a14=(a21*a22);
+  a12=(a12-a17);
+  a17=(a0*a33);
+  a21=(a32-a28);
+  a15=(a36+a15);
+  a4=(a4+a6);
+  a6=(a0*a11);
+  a10=(a10+a14);
+  a11=(a33*a11);
+  a14=(a21-a30);
+  a13=(-a13);
+  a4=(a4+a7);
+  if (res[2]!=0) res[2][1]=a5;
+  a5=(a14+a15);
+  if (res[5]!=0) res[5][0]=a13;
+  a4=(a4-a10);
+  a7=(a0*a4);
+  a10=(a31*a38);
+  a12=(a12*a31);
+  a10=(a34+a10);
+  a1=(a1+a12);
+  a13=(a19/a12);
+  a12=casadi_fabs(a12);
+  a10=(a18/a10);
+  a14=(a1*a5);
+  a15=(a1*a8);
+  a7=(a7+a14);
+  a14=(a17+a15);
+  a7=(a10*a7);
+  a10=(a10*a14);
+  a14=(a7*a0);
+  a0=(a10*a0);
+  a10=(a10*a1);
+  a1=(a7*a1);
+  a4=(a4-a14);
+  a0=(a33-a0);
+  a7=(a8-a10);
+  a1=(a5-a1);
+  a4=(a4/a0);
+  a0=casadi_fabs(a0);
+  a5=casadi_fmin(a12,a0);
+  a0=casadi_fmax(a12,a0);
+  a0=(a5/a0);
+  a5=(a7*a4);
+  a1=(a1-a5);
+  if (res[4]!=0) res[4][0]=a0;
+  a0=(a1*a13);
+  a1=(a9+a0);
+  a4=(a0+a4);
+  a0=(a24*a0);
+  a5=(a3*a1);
+  a1=(a2*a1);
+  a7=(a23*a4);
+  a4=(a24*a4);
+  a0=(a0+a26);
+  a5=(a5-a25);
+  a1=(a20+a1);
+  a1=(a1-a16);
+  a7=(a5+a7);
+  a5=(a23*a5);
+  a1=(a2*a1);
+  a2=(a3*a7);
+  a3=(a4+a5);
   a1=(a1+a2);
-  if (res[0]!=0) res[0][1]=a3;
+  a2=(a3-a11);
+  a1=(a3+a1);
+  if (res[0]!=0) res[0][1]=a2;
   a0=(a0+a1);
-  a0=(a0-a13);
+  a0=(a0-a6);
   if (res[0]!=0) res[0][0]=a0;
   return 0;
 }
 
 int planar2_wall_kern_imp(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f11(arg, res, iw, w, mem);
+  return casadi_f10(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_imp_checkout(void) {
@@ -2113,7 +2211,7 @@ void planar2_wall_kern_imp_incref(void) {
 void planar2_wall_kern_imp_decref(void) {
 }
 
-casadi_int planar2_wall_kern_imp_n_in(void) { return 16;}
+casadi_int planar2_wall_kern_imp_n_in(void) { return 15;}
 
 casadi_int planar2_wall_kern_imp_n_out(void) { return 6;}
 
@@ -2129,20 +2227,19 @@ const char* planar2_wall_kern_imp_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "model";
-    case 3: return "lam";
-    case 4: return "z1d";
-    case 5: return "z1d_dot";
-    case 6: return "z1d_ddot";
-    case 7: return "lamd";
-    case 8: return "lamd_dot";
-    case 9: return "x";
-    case 10: return "dt";
-    case 11: return "K1";
-    case 12: return "K2";
-    case 13: return "M_imp";
-    case 14: return "D_imp";
-    case 15: return "K_imp";
+    case 2: return "lam";
+    case 3: return "z1d";
+    case 4: return "z1d_dot";
+    case 5: return "z1d_ddot";
+    case 6: return "lamd";
+    case 7: return "lamd_dot";
+    case 8: return "x";
+    case 9: return "dt";
+    case 10: return "K1";
+    case 11: return "K2";
+    case 12: return "M_imp";
+    case 13: return "D_imp";
+    case 14: return "K_imp";
     default: return 0;
   }
 }
@@ -2166,19 +2263,18 @@ const casadi_int* planar2_wall_kern_imp_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s2;
-    case 5: return casadi_s2;
-    case 6: return casadi_s2;
-    case 7: return casadi_s2;
-    case 8: return casadi_s2;
-    case 9: return casadi_s0;
-    case 10: return casadi_s2;
-    case 11: return casadi_s2;
-    case 12: return casadi_s2;
-    case 13: return casadi_s2;
-    case 14: return casadi_s2;
-    case 15: return casadi_s2;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s0;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
     default: return 0;
   }
 }
@@ -2189,16 +2285,16 @@ const casadi_int* planar2_wall_kern_imp_sparsity_out(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s0;
-    case 3: return casadi_s3;
-    case 4: return casadi_s2;
-    case 5: return casadi_s2;
+    case 3: return casadi_s2;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
 
 int planar2_wall_kern_imp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 16;
+  if (sz_arg) *sz_arg = 15;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -2207,32 +2303,47 @@ int planar2_wall_kern_imp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 
 int planar2_wall_kern_imp_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 15*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_imp_init:(q[2],qdot[2],model[14],lam,sigma0[2],K1,K2,M_imp,D_imp,K_imp)->(x0[2]) */
-static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_imp_init:(q[2],qdot[2],lam,sigma0[2],K1,K2,M_imp,D_imp,K_imp)->(x0[2]) */
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a0, a1, a2;
-  a0=arg[2][5];
-  a1=arg[1]? arg[1][0] : 0;
-  a0=(a0*a1);
-  a1=arg[2][6];
-  a2=arg[1]? arg[1][1] : 0;
-  a1=(a1*a2);
-  a2=arg[2][13];
-  if (res[0]!=0) res[0][0]=a2;
-  a0=(a0+a1);
-  if (res[0]!=0) res[0][1]=a0;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
+  a0=1.2000000000000000e+00;
+  a1=arg[0]? arg[0][0] : 0;
+  a2=cos(a1);
+  a3=arg[0]? arg[0][1] : 0;
+  a4=cos(a3);
+  a1=sin(a1);
+  a3=sin(a3);
+  a5=(a2*a4);
+  a4=(a1*a4);
+  a6=(a2*a3);
+  a3=(a1*a3);
+  a7=(a4+a6);
+  a4=(a6+a4);
+  a3=(a5-a3);
+  a1=(a1+a7);
+  a5=arg[1]? arg[1][1] : 0;
+  a4=(a4*a5);
+  a2=(a2+a3);
+  a3=arg[1]? arg[1][0] : 0;
+  a1=(a1*a3);
+  a0=(a2-a0);
+  a0=(-a0);
+  a1=(a1+a4);
+  if (res[0]!=0) res[0][0]=a0;
+  if (res[0]!=0) res[0][1]=a1;
   return 0;
 }
 
 int planar2_wall_kern_imp_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f12(arg, res, iw, w, mem);
+  return casadi_f11(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_imp_init_checkout(void) {
@@ -2249,7 +2360,7 @@ void planar2_wall_kern_imp_init_incref(void) {
 void planar2_wall_kern_imp_init_decref(void) {
 }
 
-casadi_int planar2_wall_kern_imp_init_n_in(void) { return 10;}
+casadi_int planar2_wall_kern_imp_init_n_in(void) { return 9;}
 
 casadi_int planar2_wall_kern_imp_init_n_out(void) { return 1;}
 
@@ -2265,14 +2376,13 @@ const char* planar2_wall_kern_imp_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "model";
-    case 3: return "lam";
-    case 4: return "sigma0";
-    case 5: return "K1";
-    case 6: return "K2";
-    case 7: return "M_imp";
-    case 8: return "D_imp";
-    case 9: return "K_imp";
+    case 2: return "lam";
+    case 3: return "sigma0";
+    case 4: return "K1";
+    case 5: return "K2";
+    case 6: return "M_imp";
+    case 7: return "D_imp";
+    case 8: return "K_imp";
     default: return 0;
   }
 }
@@ -2291,13 +2401,12 @@ const casadi_int* planar2_wall_kern_imp_init_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s0;
-    case 5: return casadi_s2;
-    case 6: return casadi_s2;
-    case 7: return casadi_s2;
-    case 8: return casadi_s2;
-    case 9: return casadi_s2;
+    case 3: return casadi_s0;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
     default: return 0;
   }
 }
@@ -2312,7 +2421,7 @@ const casadi_int* planar2_wall_kern_imp_init_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_imp_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 10;
+  if (sz_arg) *sz_arg = 9;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -2321,7 +2430,7 @@ int planar2_wall_kern_imp_init_work(casadi_int *sz_arg, casadi_int* sz_res, casa
 
 int planar2_wall_kern_imp_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
@@ -2329,7 +2438,7 @@ int planar2_wall_kern_imp_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
 }
 
 /* planar2_wall_kern_refs:(t)->(z1d,z1d_dot,z1d_ddot,lamd,lamd_dot) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=2.9999999999999999e-01;
@@ -2356,7 +2465,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar2_wall_kern_refs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f13(arg, res, iw, w, mem);
+  return casadi_f12(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_refs_checkout(void) {
@@ -2407,7 +2516,7 @@ const char* planar2_wall_kern_refs_name_out(casadi_int i) {
 const casadi_int* planar2_wall_kern_refs_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
+    case 0: return casadi_s1;
     default: return 0;
   }
 }
@@ -2415,11 +2524,11 @@ const casadi_int* planar2_wall_kern_refs_sparsity_in(casadi_int i) {
 const casadi_int* planar2_wall_kern_refs_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
-    case 1: return casadi_s2;
-    case 2: return casadi_s2;
-    case 3: return casadi_s2;
-    case 4: return casadi_s2;
+    case 0: return casadi_s1;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
     default: return 0;
   }
 }
@@ -2443,7 +2552,7 @@ int planar2_wall_kern_refs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 }
 
 /* planar2_wall_kern_coords:(q[2],qdot[2])->(z1,z1_dot,F) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=1.2000000000000000e+00;
@@ -2475,7 +2584,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar2_wall_kern_coords(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f14(arg, res, iw, w, mem);
+  return casadi_f13(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_coords_checkout(void) {
@@ -2534,9 +2643,9 @@ const casadi_int* planar2_wall_kern_coords_sparsity_in(casadi_int i) {
 const casadi_int* planar2_wall_kern_coords_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
-    case 1: return casadi_s2;
-    case 2: return casadi_s2;
+    case 0: return casadi_s1;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
     default: return 0;
   }
 }
@@ -2560,7 +2669,7 @@ int planar2_wall_kern_coords_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 }
 
 /* planar2_wall_kern_plant:(q[2],qdot[2],u[2],surface_shift,mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel)->(qddot[2],lam) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
   casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31;
@@ -2777,7 +2886,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar2_wall_kern_plant(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f14(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_plant_checkout(void) {
@@ -2843,19 +2952,19 @@ const casadi_int* planar2_wall_kern_plant_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s0;
-    case 3: return casadi_s2;
+    case 3: return casadi_s1;
     case 4: return casadi_s0;
-    case 5: return casadi_s2;
+    case 5: return casadi_s1;
     case 6: return casadi_s0;
     case 7: return casadi_s0;
-    case 8: return casadi_s2;
-    case 9: return casadi_s2;
-    case 10: return casadi_s2;
-    case 11: return casadi_s2;
-    case 12: return casadi_s2;
-    case 13: return casadi_s2;
-    case 14: return casadi_s2;
-    case 15: return casadi_s2;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
     default: return 0;
   }
 }
@@ -2864,7 +2973,7 @@ const casadi_int* planar2_wall_kern_plant_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s2;
+    case 1: return casadi_s1;
     default: return 0;
   }
 }
@@ -2887,31 +2996,33 @@ int planar2_wall_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-/* planar2_wall_kern_grav:(q[2],model[14])->(g[2]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_grav:(q[2])->(g[2]) */
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=9.8100000000000005e+00;
   a1=5.0000000000000000e-01;
   a2=4.9050000000000002e+00;
-  a3=arg[1][0];
-  a4=(a0*a3);
-  a5=arg[1][2];
-  a0=(a0*a5);
-  a2=(a2*a3);
-  a3=arg[1][1];
-  a5=(a3*a4);
-  a6=arg[1][3];
-  a7=(a6*a0);
-  a0=(a3*a0);
-  a4=(a6*a4);
-  a5=(a5-a7);
-  a0=(a0+a4);
-  a3=(a3*a5);
-  a1=(a1*a5);
+  a3=arg[0]? arg[0][0] : 0;
+  a4=cos(a3);
+  a3=sin(a3);
+  a5=arg[0]? arg[0][1] : 0;
+  a6=cos(a5);
+  a5=sin(a5);
+  a7=(a0*a4);
+  a0=(a0*a3);
+  a2=(a2*a4);
+  a3=(a6*a7);
+  a4=(a5*a0);
   a0=(a6*a0);
+  a7=(a5*a7);
+  a3=(a3-a4);
+  a0=(a0+a7);
+  a4=(a6*a3);
+  a1=(a1*a3);
+  a0=(a5*a0);
   if (res[0]!=0) res[0][1]=a1;
-  a0=(a0+a3);
+  a0=(a0+a4);
   a0=(a1+a0);
   a0=(a2+a0);
   if (res[0]!=0) res[0][0]=a0;
@@ -2919,7 +3030,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar2_wall_kern_grav(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f15(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_grav_checkout(void) {
@@ -2936,7 +3047,7 @@ void planar2_wall_kern_grav_incref(void) {
 void planar2_wall_kern_grav_decref(void) {
 }
 
-casadi_int planar2_wall_kern_grav_n_in(void) { return 2;}
+casadi_int planar2_wall_kern_grav_n_in(void) { return 1;}
 
 casadi_int planar2_wall_kern_grav_n_out(void) { return 1;}
 
@@ -2951,7 +3062,6 @@ const char* planar2_wall_kern_grav_name_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "model";
     default: return 0;
   }
 }
@@ -2968,7 +3078,6 @@ const casadi_int* planar2_wall_kern_grav_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s1;
     default: return 0;
   }
 }
@@ -2983,7 +3092,7 @@ const casadi_int* planar2_wall_kern_grav_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_grav_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 2;
+  if (sz_arg) *sz_arg = 1;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -2992,51 +3101,55 @@ int planar2_wall_kern_grav_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
 
 int planar2_wall_kern_grav_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_fric:(q[2],qdot[2],model[14],lamd,mu_hat,mu_slip_vel)->(tau[2]) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* planar2_wall_kern_fric:(q[2],qdot[2],lamd,mu_hat,mu_slip_vel)->(tau[2]) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a0, a1, a2, a3, a4, a5, a6;
-  a0=arg[2][0];
-  a1=arg[2][1];
-  a1=(a1*a0);
-  a2=arg[2][3];
-  a3=arg[2][2];
-  a2=(a2*a3);
-  a3=arg[2][4];
-  a4=arg[1]? arg[1][1] : 0;
-  a4=(a3*a4);
-  a5=arg[5]? arg[5][0] : 0;
-  a5=casadi_sq(a5);
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
+  a0=arg[0]? arg[0][0] : 0;
+  a1=cos(a0);
+  a2=arg[0]? arg[0][1] : 0;
+  a3=cos(a2);
+  a2=sin(a2);
+  a0=sin(a0);
+  a4=arg[4]? arg[4][0] : 0;
+  a4=casadi_sq(a4);
+  a5=arg[2]? arg[2][0] : 0;
+  a5=casadi_fabs(a5);
   a6=arg[3]? arg[3][0] : 0;
-  a6=casadi_fabs(a6);
-  a1=(a1-a2);
-  a2=arg[4]? arg[4][0] : 0;
-  a2=(a2*a6);
-  a0=(a0+a1);
-  a1=arg[1]? arg[1][0] : 0;
-  a1=(a0*a1);
-  a1=(a1+a4);
-  a4=casadi_sq(a1);
-  a1=(a2*a1);
-  a2=(a4+a5);
-  a2=sqrt(a2);
-  a1=(a1/a2);
-  a0=(a0*a1);
-  a1=(a3*a1);
-  if (res[0]!=0) res[0][0]=a0;
-  if (res[0]!=0) res[0][1]=a1;
+  a5=(a6*a5);
+  a6=(a3*a1);
+  a3=(a1*a3);
+  a7=(a2*a0);
+  a0=(a0*a2);
+  a2=(a6-a7);
+  a0=(a3-a0);
+  a1=(a1+a2);
+  a2=arg[1]? arg[1][1] : 0;
+  a2=(a0*a2);
+  a3=arg[1]? arg[1][0] : 0;
+  a3=(a1*a3);
+  a2=(a3+a2);
+  a3=casadi_sq(a2);
+  a2=(a5*a2);
+  a3=(a3+a4);
+  a3=sqrt(a3);
+  a2=(a2/a3);
+  a1=(a1*a2);
+  a0=(a0*a2);
+  if (res[0]!=0) res[0][0]=a1;
+  if (res[0]!=0) res[0][1]=a0;
   return 0;
 }
 
 int planar2_wall_kern_fric(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f16(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_fric_checkout(void) {
@@ -3053,7 +3166,7 @@ void planar2_wall_kern_fric_incref(void) {
 void planar2_wall_kern_fric_decref(void) {
 }
 
-casadi_int planar2_wall_kern_fric_n_in(void) { return 6;}
+casadi_int planar2_wall_kern_fric_n_in(void) { return 5;}
 
 casadi_int planar2_wall_kern_fric_n_out(void) { return 1;}
 
@@ -3069,10 +3182,9 @@ const char* planar2_wall_kern_fric_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
-    case 2: return "model";
-    case 3: return "lamd";
-    case 4: return "mu_hat";
-    case 5: return "mu_slip_vel";
+    case 2: return "lamd";
+    case 3: return "mu_hat";
+    case 4: return "mu_slip_vel";
     default: return 0;
   }
 }
@@ -3091,9 +3203,8 @@ const casadi_int* planar2_wall_kern_fric_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s2;
-    case 5: return casadi_s2;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
     default: return 0;
   }
 }
@@ -3108,7 +3219,7 @@ const casadi_int* planar2_wall_kern_fric_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_fric_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 6;
+  if (sz_arg) *sz_arg = 5;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -3117,7 +3228,7 @@ int planar2_wall_kern_fric_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
 
 int planar2_wall_kern_fric_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);

@@ -17,24 +17,6 @@ extern "C" {
 #define casadi_int int
 #endif
 
-int ur5_table_normal_kern_model(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int ur5_table_normal_kern_model_checkout(void);
-void ur5_table_normal_kern_model_release(int mem);
-void ur5_table_normal_kern_model_incref(void);
-void ur5_table_normal_kern_model_decref(void);
-casadi_int ur5_table_normal_kern_model_n_in(void);
-casadi_int ur5_table_normal_kern_model_n_out(void);
-casadi_real ur5_table_normal_kern_model_default_in(casadi_int i);
-const char* ur5_table_normal_kern_model_name_in(casadi_int i);
-const char* ur5_table_normal_kern_model_name_out(casadi_int i);
-const casadi_int* ur5_table_normal_kern_model_sparsity_in(casadi_int i);
-const casadi_int* ur5_table_normal_kern_model_sparsity_out(casadi_int i);
-int ur5_table_normal_kern_model_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int ur5_table_normal_kern_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_model_SZ_ARG 2
-#define ur5_table_normal_kern_model_SZ_RES 1
-#define ur5_table_normal_kern_model_SZ_IW 0
-#define ur5_table_normal_kern_model_SZ_W 0
 int ur5_table_normal_kern_ctc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int ur5_table_normal_kern_ctc_checkout(void);
 void ur5_table_normal_kern_ctc_release(int mem);
@@ -49,7 +31,7 @@ const casadi_int* ur5_table_normal_kern_ctc_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_ctc_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_ctc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_ctc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_ctc_SZ_ARG 13
+#define ur5_table_normal_kern_ctc_SZ_ARG 12
 #define ur5_table_normal_kern_ctc_SZ_RES 6
 #define ur5_table_normal_kern_ctc_SZ_IW 0
 #define ur5_table_normal_kern_ctc_SZ_W 0
@@ -67,7 +49,7 @@ const casadi_int* ur5_table_normal_kern_ctc_init_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_ctc_init_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_ctc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_ctc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_ctc_init_SZ_ARG 7
+#define ur5_table_normal_kern_ctc_init_SZ_ARG 6
 #define ur5_table_normal_kern_ctc_init_SZ_RES 1
 #define ur5_table_normal_kern_ctc_init_SZ_IW 0
 #define ur5_table_normal_kern_ctc_init_SZ_W 0
@@ -85,7 +67,7 @@ const casadi_int* ur5_table_normal_kern_ctc_desired_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_ctc_desired_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_ctc_desired_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_ctc_desired_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_ctc_desired_SZ_ARG 14
+#define ur5_table_normal_kern_ctc_desired_SZ_ARG 12
 #define ur5_table_normal_kern_ctc_desired_SZ_RES 6
 #define ur5_table_normal_kern_ctc_desired_SZ_IW 0
 #define ur5_table_normal_kern_ctc_desired_SZ_W 0
@@ -103,7 +85,7 @@ const casadi_int* ur5_table_normal_kern_ctc_desired_init_sparsity_in(casadi_int 
 const casadi_int* ur5_table_normal_kern_ctc_desired_init_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_ctc_desired_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_ctc_desired_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_ctc_desired_init_SZ_ARG 7
+#define ur5_table_normal_kern_ctc_desired_init_SZ_ARG 6
 #define ur5_table_normal_kern_ctc_desired_init_SZ_RES 1
 #define ur5_table_normal_kern_ctc_desired_init_SZ_IW 0
 #define ur5_table_normal_kern_ctc_desired_init_SZ_W 0
@@ -121,7 +103,7 @@ const casadi_int* ur5_table_normal_kern_vsc_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_vsc_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_vsc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_vsc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_vsc_SZ_ARG 20
+#define ur5_table_normal_kern_vsc_SZ_ARG 19
 #define ur5_table_normal_kern_vsc_SZ_RES 6
 #define ur5_table_normal_kern_vsc_SZ_IW 0
 #define ur5_table_normal_kern_vsc_SZ_W 0
@@ -139,7 +121,7 @@ const casadi_int* ur5_table_normal_kern_vsc_init_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_vsc_init_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_vsc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_vsc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_vsc_init_SZ_ARG 14
+#define ur5_table_normal_kern_vsc_init_SZ_ARG 13
 #define ur5_table_normal_kern_vsc_init_SZ_RES 1
 #define ur5_table_normal_kern_vsc_init_SZ_IW 0
 #define ur5_table_normal_kern_vsc_init_SZ_W 0
@@ -157,7 +139,7 @@ const casadi_int* ur5_table_normal_kern_rc_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_rc_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_rc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_rc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_rc_SZ_ARG 15
+#define ur5_table_normal_kern_rc_SZ_ARG 14
 #define ur5_table_normal_kern_rc_SZ_RES 6
 #define ur5_table_normal_kern_rc_SZ_IW 0
 #define ur5_table_normal_kern_rc_SZ_W 0
@@ -175,7 +157,7 @@ const casadi_int* ur5_table_normal_kern_rc_init_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_rc_init_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_rc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_rc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_rc_init_SZ_ARG 9
+#define ur5_table_normal_kern_rc_init_SZ_ARG 8
 #define ur5_table_normal_kern_rc_init_SZ_RES 1
 #define ur5_table_normal_kern_rc_init_SZ_IW 0
 #define ur5_table_normal_kern_rc_init_SZ_W 0
@@ -193,7 +175,7 @@ const casadi_int* ur5_table_normal_kern_osc_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_osc_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_osc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_osc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_osc_SZ_ARG 16
+#define ur5_table_normal_kern_osc_SZ_ARG 15
 #define ur5_table_normal_kern_osc_SZ_RES 6
 #define ur5_table_normal_kern_osc_SZ_IW 0
 #define ur5_table_normal_kern_osc_SZ_W 0
@@ -211,7 +193,7 @@ const casadi_int* ur5_table_normal_kern_osc_init_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_osc_init_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_osc_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_osc_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_osc_init_SZ_ARG 10
+#define ur5_table_normal_kern_osc_init_SZ_ARG 9
 #define ur5_table_normal_kern_osc_init_SZ_RES 1
 #define ur5_table_normal_kern_osc_init_SZ_IW 0
 #define ur5_table_normal_kern_osc_init_SZ_W 0
@@ -229,7 +211,7 @@ const casadi_int* ur5_table_normal_kern_imp_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_imp_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_imp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_imp_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_imp_SZ_ARG 16
+#define ur5_table_normal_kern_imp_SZ_ARG 15
 #define ur5_table_normal_kern_imp_SZ_RES 6
 #define ur5_table_normal_kern_imp_SZ_IW 0
 #define ur5_table_normal_kern_imp_SZ_W 0
@@ -247,7 +229,7 @@ const casadi_int* ur5_table_normal_kern_imp_init_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_imp_init_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_imp_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_imp_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_imp_init_SZ_ARG 10
+#define ur5_table_normal_kern_imp_init_SZ_ARG 9
 #define ur5_table_normal_kern_imp_init_SZ_RES 1
 #define ur5_table_normal_kern_imp_init_SZ_IW 0
 #define ur5_table_normal_kern_imp_init_SZ_W 0
@@ -319,7 +301,7 @@ const casadi_int* ur5_table_normal_kern_grav_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_grav_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_grav_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_grav_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_grav_SZ_ARG 2
+#define ur5_table_normal_kern_grav_SZ_ARG 1
 #define ur5_table_normal_kern_grav_SZ_RES 1
 #define ur5_table_normal_kern_grav_SZ_IW 0
 #define ur5_table_normal_kern_grav_SZ_W 0
@@ -337,7 +319,7 @@ const casadi_int* ur5_table_normal_kern_fric_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_fric_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_fric_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_fric_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_fric_SZ_ARG 6
+#define ur5_table_normal_kern_fric_SZ_ARG 5
 #define ur5_table_normal_kern_fric_SZ_RES 1
 #define ur5_table_normal_kern_fric_SZ_IW 0
 #define ur5_table_normal_kern_fric_SZ_W 0

@@ -30,7 +30,7 @@ import numpy as np
 from hybridgen import __version__, interface
 from hybridgen.codegen.templates import template_dir
 from hybridgen.codegen.schedule import schedule_kernels
-from hybridgen.codegen.sharing import share
+from hybridgen.codegen.sharing import Shared, share
 from hybridgen.errors import ArgumentError, UnknownLawError
 from hybridgen.interface import ABI_VERSION, kernel_name
 from hybridgen.symbolic.laws import LAWS
@@ -174,13 +174,15 @@ def _postprocess(text: str, real: str = "double", schedule: bool = False) -> str
 
 
 # --------------------------------------------------------------------------- kernels
-def build_kernels(task, model=None, laws=None) -> tuple[GenerationContext, dict]:
+def build_kernels(task, model=None, laws=None, share_model: bool = False) -> tuple[GenerationContext, dict]:
     """All CasADi functions of a task's package in one :class:`GenerationContext`.
 
     ``laws`` (names; default every declared law) selects the laws of the package; they keep
-    their declared C law ids.  What every selected law computes from ``(q, q')`` alone is one
-    ``model`` kernel (:func:`hybridgen.codegen.sharing.share`), evaluated once per control
-    step and read by the law kernels.
+    their declared C law ids.  With ``share_model``, what every selected law computes from
+    ``(q, q')`` alone is one ``model`` kernel (:func:`hybridgen.codegen.sharing.share`),
+    evaluated once per control step and read by the law kernels: less code for a package of
+    several laws, at 5-16 % more instructions per step (``bench/README.md``); by default each
+    law kernel computes everything itself.
     """
     from hybridgen.symbolic.projection import TaskModel
     M = model or TaskModel(task)
@@ -195,8 +197,11 @@ def build_kernels(task, model=None, laws=None) -> tuple[GenerationContext, dict]
     for name in interface.WRAPPER_KERNELS:
         ins, outs = wrapper_expressions(M, name)
         users[name] = ca.Function(name, list(ins.values()), list(outs.values()), list(ins), list(outs))
-    shared = share({name: fns[name][name] for name in names}, users=users)
-    ctx.add_function(shared.model, "model")
+    if share_model:
+        shared = share({name: fns[name][name] for name in names}, users=users)
+        ctx.add_function(shared.model, "model")
+    else:
+        shared = Shared(None, {name: fns[name][name] for name in names}, 0, {}, users)
     info = {}
     for name in names:
         decl = interface.law(name)
@@ -208,9 +213,10 @@ def build_kernels(task, model=None, laws=None) -> tuple[GenerationContext, dict]
                       "description": decl.description, "inputs": list(f.name_in()),
                       "init_inputs": list(shared.users[f"{name}_init"].name_in()), "gains": list(decl.gains),
                       "base": shared.bases.get(name)}
-    info_model = {"size": shared.size, "inputs": list(shared.model.name_in()),
+    info_model = {"size": shared.size, "inputs": list(shared.model.name_in()) if share_model else [],
                   "users": {**{name: shared.laws[name].index_in("model") for name in names},
-                            **{name: f.index_in("model") for name, f in shared.users.items()}}}
+                            **{name: f.index_in("model") for name, f in shared.users.items()}}
+                  if share_model else {}}
     t = ca.SX.sym("t")
     refs = task.references(t)
     ctx.add("refs", {"t": t}, dict(zip(interface.names(interface.REFERENCE), refs)))
@@ -336,7 +342,7 @@ def validate(task, numeric=None) -> None:
 
 
 def generate(task, out_dir: str, *, real: str = "double", check: bool = True, progress=None,
-             source_hash: str | None = None, schedule: bool = True, laws=None) -> str:
+             source_hash: str | None = None, schedule: bool = True, laws=None, share_model: bool = False) -> str:
     """Generate the C package of ``task`` into ``out_dir`` (created); returns ``out_dir``.
 
     Parameters
@@ -358,6 +364,9 @@ def generate(task, out_dir: str, *, real: str = "double", check: bool = True, pr
     laws : sequence of str, optional
         Only these laws (names of :data:`hybridgen.interface.LAWS`; default every law); they
         keep their declared C law ids.
+    share_model : bool
+        One shared ``model`` kernel for what every law computes from ``(q, q')`` alone (see
+        :func:`build_kernels`); recorded as ``share_model`` in ``spec.json``.
 
     The symbolic model is built once and shared by the check, the kernels and the
     initial state.  The package is written atomically (see :func:`_atomic_folder`).
@@ -373,12 +382,13 @@ def generate(task, out_dir: str, *, real: str = "double", check: bool = True, pr
         say(f"{task.name}: validating")
         validate(task, numeric)
     say(f"{task.name}: building CasADi kernels")
-    ctx, laws = build_kernels(task, model, laws)
+    ctx, laws = build_kernels(task, model, laws, share_model=share_model)
     q0, qdot0 = initial_state(numeric)
     spec = spec_dict(task, ctx, laws, real)
     spec["q0"], spec["qdot0"] = [float(v) for v in q0], [float(v) for v in qdot0]
     spec["source_hash"] = source_hash
     spec["kernel_order"] = "scheduled" if schedule else "casadi"
+    spec["share_model"] = bool(share_model)
     say(f"{task.name}: generating C ({len(ctx.functions)} kernels)")
     with _atomic_folder(out_dir) as tmp:
         ctx.generate_c(tmp, real, schedule=schedule)

@@ -94,7 +94,8 @@ def source_hash(task_path: str, real: str = "double", options: dict | None = Non
     real : {'double', 'float'}
         Floating-point type of the package.
     options : dict, optional
-        The generation options (``laws``, ``kernel_order``); None and the defaults hash alike.
+        The generation options (``laws``, ``kernel_order``, ``share_model``); None and the defaults
+        hash alike.
 
     Returns
     -------
@@ -115,7 +116,7 @@ def source_hash(task_path: str, real: str = "double", options: dict | None = Non
         if os.path.isfile(path):
             with open(path, "rb") as fh:
                 h.update(fh.read())
-    opts = {"laws": None, "kernel_order": "scheduled", **(options or {})}
+    opts = {"laws": None, "kernel_order": "scheduled", "share_model": False, **(options or {})}
     opts["laws"] = list(opts["laws"]) if opts["laws"] else None
     meta = {"generator": __version__, "real": real, "templates": _templates_digest(),
             "sources": generator_digest(), "options": opts, **{d: _version(d) for d in _DISTRIBUTIONS}}
