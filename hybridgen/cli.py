@@ -162,6 +162,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="bound on the RMS force error after 1 s, N (default 0.5)")
     tu.add_argument("--torque-rate", type=_positive_float, default=1e3,
                     help="bound on the RMS torque rate, N m/s (default 1e3)")
+    tu.add_argument("--integrator", choices=("rosenbrock", "rk4"), default="rosenbrock",
+                    help="plant integrator of the validation sweeps (default rosenbrock: linearly implicit in the "
+                    "joint friction, substeps from the fastest friction mode)")
     tu.add_argument("--n", type=_positive_int, default=200, help="plants of the final validation sweep (default 200)")
     tu.add_argument("--n-tune", type=_positive_int, default=50,
                     help="plants of each validation sweep while iterating (default 50)")
@@ -521,7 +524,8 @@ def _cmd_tune(args) -> int:
     req = Requirements(motion_bandwidth=args.motion_bandwidth, force_bandwidth=args.force_bandwidth,
                        reaching_bandwidth=args.reaching_bandwidth, sensor_bandwidth=args.sensor_bandwidth,
                        contact_bandwidth=args.contact_bandwidth, phase_margin=args.phase_margin,
-                       motion_error=args.motion_error, force_error=args.force_error, torque_rate=args.torque_rate)
+                       motion_error=args.motion_error, force_error=args.force_error, torque_rate=args.torque_rate,
+                       integrator=args.integrator)
     from hybridgen.design.tune import format_design, gains_for_file, tune
     executor = _executor(args)
     try:

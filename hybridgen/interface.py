@@ -33,11 +33,11 @@ from dataclasses import dataclass
 __all__ = ["ABI_VERSION", "Field", "GAINS", "MEASURED", "REFERENCE", "LAW_INPUTS", "LAW_OUTPUTS", "INIT_INPUTS",
            "COORDINATE_OUTPUTS", "PLANT_PARAMS", "LOG_FIELDS", "STATUS", "FLAGS", "WARNING_STATUS", "KERNEL_GAINS",
            "WRAPPER_KERNELS", "WRAPPER_OFF", "STATE_FIELDS", "NOISE_SEEDS", "flag", "RCOND_MIN", "SCENARIOS", "RULES",
-           "UNCERTAINTY_BOX",
+           "UNCERTAINTY_BOX", "PLANT_LIN_OUTPUTS", "INTEGRATORS", "INTEGRATOR_PARAM",
            "kernel_name", "size", "names", "gain", "plant_param", "scenario", "status_code"]
 
 #: Version of the generated C API and of ``spec.json``; checked by :func:`hybridgen.runtime.load`.
-ABI_VERSION = 4
+ABI_VERSION = 5
 
 #: Rules a value must satisfy (checked in Python and, except ``hurwitz``, in the generated C).
 RULES = {
@@ -255,6 +255,8 @@ PLANT_PARAMS = (
     Field("sensor_delay", (), "1", "delay of the force measurement in control periods", 0, "nonnegative", "ulong",
           maximum=16),
     Field("seed", (), "1", "seed of the force-measurement noise", 1, "nonnegative", "ulong"),
+    Field("plant_integrator", (), "1", "plant integrator of <p>_simulate: 0 RK4, 1 Rosenbrock (ROS2, linearly implicit "
+          "in the joint friction: light links need few substeps)", 0, "nonnegative", "ulong", maximum=1),
 )
 
 #: Integer plant parameters that seed random draws (unbounded), as opposed to integer settings
@@ -272,6 +274,19 @@ PLANT_OUTPUTS = (
     Field("qddot", ("n",), "rad/s^2 or m/s^2", "joint accelerations"),
     Field("lam", ("m",), "N", "constraint force"),
 )
+
+#: Outputs of the linearised plant kernel ``plant_lin`` (the Rosenbrock plant step): the plant's,
+#: then ``W = G B``, minus the derivative of ``q''`` in ``q'`` through the joint friction.
+PLANT_LIN_OUTPUTS = PLANT_OUTPUTS + (
+    Field("W", ("n", "n"), "1/s", "joint-friction Jacobian -dq''/dq' (column-major)"),
+    Field("v_scale", (), "rad/s", "velocity scale of the joint friction's regularisation (coulomb_vel): the ROS2 "
+          "step's error tolerance is ROS2_TOL times it"),
+)
+
+#: Plant integrators of ``<p>_simulate`` (plant parameter :data:`INTEGRATOR_PARAM`): value -> name.
+INTEGRATORS = {0: "rk4", 1: "rosenbrock"}
+#: The plant parameter that selects the integrator of ``<p>_simulate``.
+INTEGRATOR_PARAM = "plant_integrator"
 
 # ----------------------------------------------------------------------------- simulation log
 #: Arrays of the closed-loop log (``<p>_log``: one row per control step), SimResult, npz/CSV.

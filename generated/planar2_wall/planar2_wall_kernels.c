@@ -38,6 +38,7 @@ extern "C" {
 #define casadi_f14 CASADI_PREFIX(f14)
 #define casadi_f15 CASADI_PREFIX(f15)
 #define casadi_f16 CASADI_PREFIX(f16)
+#define casadi_f17 CASADI_PREFIX(f17)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -53,6 +54,7 @@ extern "C" {
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
+#define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_sign CASADI_PREFIX(sign)
 #define casadi_sq CASADI_PREFIX(sq)
 
@@ -104,6 +106,7 @@ static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {1, 1, 1};
 static const casadi_int casadi_s2[3] = {0, 1, 1};
 static const casadi_int casadi_s3[3] = {3, 1, 1};
+static const casadi_int casadi_s4[3] = {2, 2, 1};
 
 /* planar2_wall_kern_ctc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2,K3,As1,As2,Ks1,Ks2,phi1,phi2,Kp_rc,Kd_rc,Kf_rc,Ki_rc,Kp_os,Kd_os,Kf_os,Ki_os,Kn_os,M_imp,D_imp,K_imp)->(u[2],xdot[0],x_next[0],sigma[0],rcond,F) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -3471,8 +3474,414 @@ int planar2_wall_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-/* planar2_wall_kern_grav:(q[2])->(g[2]) */
+/* planar2_wall_kern_plant_lin:(q[2],qdot[2],u[2],surface_shift,mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel)->(qddot[2],lam,W[2x2],v_scale) */
 static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
+  casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
+  casadi_real a0024, a0025, a0026, a0027, a0028, a0029, a0030, a0031, a0032, a0033, a0034, a0035;
+  casadi_real a0036, a0037, a0038, a0039, a0040, a0041, a0042, a0043, a0044, a0045, a0046, a0047;
+  casadi_real a0048, a0049, a0050, a0051, a0052, a0053, a0054, a0055, a0056, a0057, a0058, a0059;
+  casadi_real a0060, a0061, a0062, a0063, a0064, a0065, a0066, a0067, a0068, a0069, a0070, a0071;
+  casadi_real a0072, a0073, a0074, a0075, a0076, a0077, a0078, a0079, a0080, a0081, a0082, a0083;
+  casadi_real a0084, a0085, a0086, a0087, a0088, a0089, a0090, a0091, a0092, a0093, a0094, a0095;
+  casadi_real a0096, a0097, a0098, a0099, a0100, a0101, a0102, a0103, a0104, a0105, a0106, a0107;
+  casadi_real a0108, a0109, a0110, a0111, a0112, a0113, a0114, a0115, a0116, a0117, a0118, a0119;
+  casadi_real a0120, a0121, a0122, a0123, a0124, a0125, a0126, a0127, a0128, a0129, a0130, a0131;
+  casadi_real a0132, a0133, a0134, a0135, a0136, a0137, a0138, a0139, a0140, a0141, a0142, a0143;
+  casadi_real a0144, a0145, a0146, a0147, a0148, a0149, a0150, a0151, a0152, a0153, a0154, a0155;
+  casadi_real a0156, a0157, a0158, a0159, a0160, a0161, a0162, a0163, a0164, a0165, a0166, a0167;
+  casadi_real a0168, a0169, a0170, a0171, a0172, a0173, a0174, a0175, a0176, a0177, a0178, a0179;
+  casadi_real a0180, a0181, a0182, a0183, a0184, a0185, a0186, a0187, a0188, a0189, a0190, a0191;
+  casadi_real a0192, a0193, a0194, a0195, a0196, a0197, a0198, a0199, a0200, a0201, a0202, a0203;
+  casadi_real a0204, a0205, a0206, a0207, a0208, a0209, a0210, a0211, a0212, a0213, a0214, a0215;
+  casadi_real a0216, a0217, a0218, a0219, a0220, a0221, a0222, a0223, a0224, a0225, a0226, a0227;
+  casadi_real a0228, a0229, a0230, a0231, a0232, a0233, a0234, a0235, a0236, a0237, a0238, a0239;
+  casadi_real a0240, a0241, a0242, a0243, a0244, a0245, a0246, a0247, a0248, a0249, a0250, a0251;
+  casadi_real a0252, a0253, a0254;
+  a0000=arg[0]? arg[0][0] : 0;
+  a0001=arg[0]? arg[0][1] : 0;
+  a0002=arg[1]? arg[1][0] : 0;
+  a0003=arg[8]? arg[8][0] : 0;
+  a0004=arg[1]? arg[1][1] : 0;
+  a0005=arg[4]? arg[4][1] : 0;
+  a0006=arg[5]? arg[5][0] : 0;
+  a0007=5.0000000000000000e-01;
+  a0008=9.8100000000000005e+00;
+  a0009=3.3333333333333331e-01;
+  a0010=sin(a0000);
+  a0011=cos(a0000);
+  a0012=cos(a0001);
+  a0013=sin(a0001);
+  a0014=(a0002/a0003);
+  a0015=(a0004/a0003);
+  a0016=(a0007*a0005);
+  a0017=casadi_sq(a0002);
+  a0018=(a0009*a0005);
+  a0019=(a0002+a0004);
+  a0020=arg[4]? arg[4][0] : 0;
+  a0021=(a0005+a0006);
+  a0022=arg[6]? arg[6][0] : 0;
+  a0023=arg[7]? arg[7][0] : 0;
+  a0024=(a0016+a0006);
+  a0025=arg[2]? arg[2][0] : 0;
+  a0026=(a0018+a0006);
+  a0027=arg[6]? arg[6][1] : 0;
+  a0028=arg[7]? arg[7][1] : 0;
+  a0029=arg[2]? arg[2][1] : 0;
+  a0030=(a0019*a0024);
+  a0031=(a0009*a0020);
+  a0032=(a0007*a0020);
+  a0033=(a0022*a0002);
+  a0034=arg[9]? arg[9][0] : 0;
+  a0035=(a0002+a0019);
+  a0036=(a0027*a0004);
+  a0037=arg[10]? arg[10][0] : 0;
+  a0038=(a0019*a0030);
+  a0039=arg[3]? arg[3][0] : 0;
+  a0040=1.2000000000000000e+00;
+  a0041=arg[15]? arg[15][0] : 0;
+  a0042=tanh(a0014);
+  a0043=tanh(a0015);
+  a0044=(2.*a0034);
+  a0045=arg[13]? arg[13][0] : 0;
+  a0046=casadi_sq(a0037);
+  a0047=arg[11]? arg[11][0] : 0;
+  a0048=arg[12]? arg[12][0] : 0;
+  a0049=arg[14]? arg[14][0] : 0;
+  a0050=casadi_sq(a0041);
+  a0051=(a0023/a0003);
+  a0052=(a0028/a0003);
+  a0053=0.;
+  a0054=1.;
+  a0055=(a0053<a0047);
+  if (res[3]!=0) res[3][0]=a0003;
+  a0056=(!a0055);
+  a0057=(a0008*a0010);
+  a0058=(a0008*a0011);
+  a0059=(a0012*a0024);
+  a0060=(a0010*a0012);
+  a0061=(a0011*a0013);
+  a0062=(a0011*a0012);
+  a0063=(a0010*a0013);
+  a0064=(a0012*a0011);
+  a0065=(a0057-a0017);
+  a0066=(a0013*a0058);
+  a0067=(a0012*a0058);
+  a0068=(a0026+a0059);
+  a0069=(a0032*a0058);
+  a0070=(a0060+a0061);
+  a0071=(a0012*a0065);
+  a0072=(a0013*a0065);
+  a0073=(a0068+a0059);
+  a0074=(a0061+a0060);
+  a0075=(a0010+a0070);
+  a0076=(a0062-a0063);
+  a0077=(a0013*a0010);
+  a0078=(a0071+a0066);
+  a0079=(a0067-a0072);
+  a0080=(a0073+a0021);
+  a0081=(a0011+a0076);
+  a0082=(a0075*a0002);
+  a0083=(a0074*a0004);
+  a0084=(a0021*a0078);
+  a0085=(a0021*a0079);
+  a0086=(a0031+a0080);
+  a0087=(a0024*a0079);
+  a0088=(a0023*a0042);
+  a0089=(a0028*a0043);
+  a0090=(a0076*a0004);
+  a0091=(a0081*a0002);
+  a0092=(a0084-a0038);
+  a0093=(a0012*a0085);
+  a0094=(a0068/a0086);
+  a0095=(a0029-a0087);
+  a0096=(a0033+a0088);
+  a0097=(a0036+a0089);
+  a0098=(a0013*a0092);
+  a0099=(a0075/a0086);
+  a0100=(a0081-a0040);
+  a0101=(a0082+a0083);
+  a0102=(a0095-a0097);
+  a0103=(a0002*a0091);
+  a0104=(a0035*a0090);
+  a0105=(a0064-a0077);
+  a0106=(a0098+a0093);
+  a0107=(a0039-a0100);
+  a0108=(a0044*a0101);
+  a0109=(a0048*a0101);
+  a0110=(a0011+a0105);
+  a0111=casadi_sq(a0042);
+  a0112=(a0087+a0106);
+  a0113=(a0103+a0104);
+  a0114=(a0046*a0107);
+  a0115=(a0047*a0107);
+  a0116=(a0110*a0002);
+  a0117=(a0107<a0053);
+  a0118=(a0069+a0112);
+  a0119=(a0113+a0108);
+  a0120=(a0054-a0111);
+  a0121=casadi_sq(a0043);
+  a0122=casadi_sq(a0094);
+  a0123=(a0094*a0075);
+  a0124=(a0025-a0118);
+  a0125=(a0119+a0114);
+  a0126=(a0116+a0090);
+  a0127=(a0115+a0109);
+  a0128=(a0051*a0120);
+  a0129=(a0054-a0121);
+  a0130=(a0124-a0096);
+  a0131=(a0122*a0086);
+  a0132=(a0074-a0123);
+  a0133=casadi_sq(a0126);
+  a0134=(a0049*a0126);
+  a0135=(-a0127);
+  a0136=(a0094*a0130);
+  a0137=(a0130/a0086);
+  a0138=(a0026-a0131);
+  a0139=(a0022+a0128);
+  a0140=(a0133+a0050);
+  a0141=casadi_fmax(a0135,a0053);
+  a0142=(a0052*a0129);
+  a0143=(a0102-a0136);
+  a0144=(a0132/a0138);
+  a0145=sqrt(a0140);
+  a0146=(a0117?a0141:0);
+  a0147=(a0094*a0139);
+  a0148=(a0139/a0086);
+  a0149=(a0143/a0138);
+  a0150=(a0027+a0142);
+  a0151=casadi_fabs(a0146);
+  a0152=(a0075*a0141);
+  a0153=(a0045*a0151);
+  a0154=(a0074*a0141);
+  a0155=(a0147/a0138);
+  a0156=(a0150/a0138);
+  a0157=(a0055?a0146:0);
+  a0158=(a0117?a0152:0);
+  a0159=(a0153*a0126);
+  a0160=(a0117?a0154:0);
+  a0161=(a0130+a0158);
+  a0162=(a0102+a0160);
+  a0163=(a0094*a0144);
+  a0164=(a0074*a0144);
+  a0165=(a0094*a0149);
+  a0166=(a0074*a0149);
+  a0167=(a0099-a0163);
+  a0168=(a0159/a0145);
+  a0169=(a0094*a0155);
+  a0170=(a0094*a0156);
+  a0171=(a0137-a0165);
+  a0172=(a0075*a0167);
+  a0173=(a0074*a0155);
+  a0174=(a0074*a0156);
+  a0175=(-a0155);
+  a0176=(a0055?a0156:0);
+  a0177=(a0075*a0171);
+  a0178=(a0148+a0169);
+  a0179=(a0172+a0164);
+  a0180=(a0075*a0170);
+  a0181=(-a0170);
+  a0182=(a0055?a0175:0);
+  a0183=(a0075*a0178);
+  a0184=(a0055?a0178:0);
+  a0185=(a0177+a0166);
+  a0186=(a0174-a0180);
+  a0187=(a0055?a0181:0);
+  a0188=(a0125+a0185);
+  a0189=(a0183-a0173);
+  a0190=(a0186/a0179);
+  a0191=(a0168+a0134);
+  a0192=(a0188/a0179);
+  a0193=(a0189/a0179);
+  a0194=(a0110*a0191);
+  a0195=(a0076*a0191);
+  a0196=(a0161-a0194);
+  a0197=(a0162-a0195);
+  a0198=(a0094*a0196);
+  a0199=(a0196/a0086);
+  a0200=(a0167*a0190);
+  a0201=(a0144*a0190);
+  a0202=(a0197-a0198);
+  a0203=casadi_fabs(a0192);
+  a0204=(a0144*a0193);
+  a0205=(a0045*a0203);
+  a0206=(a0167*a0193);
+  a0207=(a0202/a0138);
+  a0208=(a0170+a0200);
+  a0209=(a0156-a0201);
+  a0210=(a0155+a0204);
+  a0211=(a0205*a0126);
+  a0212=(a0178-a0206);
+  a0213=(-a0208);
+  a0214=(a0056?a0209:0);
+  a0215=(-a0210);
+  a0216=(a0056?a0212:0);
+  a0217=(a0211/a0145);
+  a0218=(a0056?a0213:0);
+  a0219=(a0056?a0215:0);
+  a0220=(a0176+a0214);
+  a0221=(a0184+a0216);
+  a0222=(a0187+a0218);
+  a0223=(a0182+a0219);
+  if (res[2]!=0) res[2][3]=a0220;
+  if (res[2]!=0) res[2][0]=a0221;
+  if (res[2]!=0) res[2][2]=a0222;
+  a0224=(a0094*a0207);
+  a0225=(a0055?a0207:0);
+  if (res[2]!=0) res[2][1]=a0223;
+  a0226=(a0199-a0224);
+  a0227=(a0217+a0134);
+  a0228=(a0055?a0226:0);
+  a0229=(a0110*a0227);
+  a0230=(a0076*a0227);
+  a0231=(a0094*a0229);
+  a0232=(a0229/a0086);
+  a0233=(a0231-a0230);
+  a0234=(a0233/a0138);
+  a0235=(a0094*a0234);
+  a0236=(a0149+a0234);
+  a0237=(a0074*a0236);
+  a0238=(a0232+a0235);
+  a0239=(a0171-a0238);
+  a0240=(a0075*a0239);
+  a0241=(a0240+a0237);
+  a0242=(a0125+a0241);
+  a0243=(a0242/a0179);
+  a0244=(a0167*a0243);
+  a0245=(a0144*a0243);
+  a0246=(-a0243);
+  a0247=(a0239-a0244);
+  a0248=(a0236-a0245);
+  a0249=(a0056?a0246:0);
+  a0250=(a0056?a0247:0);
+  a0251=(a0056?a0248:0);
+  a0252=(a0157+a0249);
+  a0253=(a0228+a0250);
+  a0254=(a0225+a0251);
+  if (res[1]!=0) res[1][0]=a0252;
+  if (res[0]!=0) res[0][0]=a0253;
+  if (res[0]!=0) res[0][1]=a0254;
+  return 0;
+}
+
+int planar2_wall_kern_plant_lin(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f15(arg, res, iw, w, mem);
+}
+
+int planar2_wall_kern_plant_lin_checkout(void) {
+  return 0;
+}
+
+void planar2_wall_kern_plant_lin_release(int mem) {
+  (void)mem;
+}
+
+void planar2_wall_kern_plant_lin_incref(void) {
+}
+
+void planar2_wall_kern_plant_lin_decref(void) {
+}
+
+casadi_int planar2_wall_kern_plant_lin_n_in(void) { return 16;}
+
+casadi_int planar2_wall_kern_plant_lin_n_out(void) { return 4;}
+
+casadi_real planar2_wall_kern_plant_lin_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_plant_lin_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "u";
+    case 3: return "surface_shift";
+    case 4: return "mass_scale";
+    case 5: return "payload";
+    case 6: return "viscous";
+    case 7: return "coulomb";
+    case 8: return "coulomb_vel";
+    case 9: return "alpha";
+    case 10: return "beta";
+    case 11: return "contact_stiffness";
+    case 12: return "contact_damping";
+    case 13: return "surface_mu";
+    case 14: return "surface_viscous";
+    case 15: return "surface_slip_vel";
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_plant_lin_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "qddot";
+    case 1: return "lam";
+    case 2: return "W";
+    case 3: return "v_scale";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_plant_lin_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s1;
+    case 4: return casadi_s0;
+    case 5: return casadi_s1;
+    case 6: return casadi_s0;
+    case 7: return casadi_s0;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_plant_lin_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s4;
+    case 3: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar2_wall_kern_plant_lin_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 16;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar2_wall_kern_plant_lin_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar2_wall_kern_grav:(q[2])->(g[2]) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
   casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
@@ -3506,7 +3915,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar2_wall_kern_grav(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f16(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_grav_checkout(void) {
@@ -3585,7 +3994,7 @@ int planar2_wall_kern_grav_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 }
 
 /* planar2_wall_kern_fric:(q[2],qdot[2],lamd,mu_hat,mu_slip_vel)->(tau[2]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
   casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
@@ -3627,7 +4036,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar2_wall_kern_fric(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f17(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_fric_checkout(void) {

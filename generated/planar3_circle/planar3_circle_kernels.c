@@ -38,6 +38,7 @@ extern "C" {
 #define casadi_f14 CASADI_PREFIX(f14)
 #define casadi_f15 CASADI_PREFIX(f15)
 #define casadi_f16 CASADI_PREFIX(f16)
+#define casadi_f17 CASADI_PREFIX(f17)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -55,6 +56,7 @@ extern "C" {
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
+#define casadi_s6 CASADI_PREFIX(s6)
 #define casadi_sign CASADI_PREFIX(sign)
 #define casadi_sq CASADI_PREFIX(sq)
 
@@ -108,6 +110,7 @@ static const casadi_int casadi_s2[3] = {2, 1, 1};
 static const casadi_int casadi_s3[3] = {0, 1, 1};
 static const casadi_int casadi_s4[3] = {2, 2, 1};
 static const casadi_int casadi_s5[3] = {4, 1, 1};
+static const casadi_int casadi_s6[3] = {3, 3, 1};
 
 /* planar3_circle_kern_ctc:(q[3],qdot[3],lam,z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot,x[0],dt,K1[2],K2[2],K3,As1[2x2],As2,Ks1[2],Ks2,phi1[2],phi2,Kp_rc[2],Kd_rc[2],Kf_rc,Ki_rc,Kp_os[2],Kd_os[2],Kf_os,Ki_os,Kn_os[2],M_imp,D_imp,K_imp)->(u[3],xdot[0],x_next[0],sigma[0],rcond,F) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -5760,8 +5763,796 @@ int planar3_circle_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
   return 0;
 }
 
-/* planar3_circle_kern_grav:(q[3])->(g[3]) */
+/* planar3_circle_kern_plant_lin:(q[3],qdot[3],u[3],surface_shift,mass_scale[3],payload,viscous[3],coulomb[3],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel)->(qddot[3],lam,W[3x3],v_scale) */
 static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
+  casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
+  casadi_real a0024, a0025, a0026, a0027, a0028, a0029, a0030, a0031, a0032, a0033, a0034, a0035;
+  casadi_real a0036, a0037, a0038, a0039, a0040, a0041, a0042, a0043, a0044, a0045, a0046, a0047;
+  casadi_real a0048, a0049, a0050, a0051, a0052, a0053, a0054, a0055, a0056, a0057, a0058, a0059;
+  casadi_real a0060, a0061, a0062, a0063, a0064, a0065, a0066, a0067, a0068, a0069, a0070, a0071;
+  casadi_real a0072, a0073, a0074, a0075, a0076, a0077, a0078, a0079, a0080, a0081, a0082, a0083;
+  casadi_real a0084, a0085, a0086, a0087, a0088, a0089, a0090, a0091, a0092, a0093, a0094, a0095;
+  casadi_real a0096, a0097, a0098, a0099, a0100, a0101, a0102, a0103, a0104, a0105, a0106, a0107;
+  casadi_real a0108, a0109, a0110, a0111, a0112, a0113, a0114, a0115, a0116, a0117, a0118, a0119;
+  casadi_real a0120, a0121, a0122, a0123, a0124, a0125, a0126, a0127, a0128, a0129, a0130, a0131;
+  casadi_real a0132, a0133, a0134, a0135, a0136, a0137, a0138, a0139, a0140, a0141, a0142, a0143;
+  casadi_real a0144, a0145, a0146, a0147, a0148, a0149, a0150, a0151, a0152, a0153, a0154, a0155;
+  casadi_real a0156, a0157, a0158, a0159, a0160, a0161, a0162, a0163, a0164, a0165, a0166, a0167;
+  casadi_real a0168, a0169, a0170, a0171, a0172, a0173, a0174, a0175, a0176, a0177, a0178, a0179;
+  casadi_real a0180, a0181, a0182, a0183, a0184, a0185, a0186, a0187, a0188, a0189, a0190, a0191;
+  casadi_real a0192, a0193, a0194, a0195, a0196, a0197, a0198, a0199, a0200, a0201, a0202, a0203;
+  casadi_real a0204, a0205, a0206, a0207, a0208, a0209, a0210, a0211, a0212, a0213, a0214, a0215;
+  casadi_real a0216, a0217, a0218, a0219, a0220, a0221, a0222, a0223, a0224, a0225, a0226, a0227;
+  casadi_real a0228, a0229, a0230, a0231, a0232, a0233, a0234, a0235, a0236, a0237, a0238, a0239;
+  casadi_real a0240, a0241, a0242, a0243, a0244, a0245, a0246, a0247, a0248, a0249, a0250, a0251;
+  casadi_real a0252, a0253, a0254, a0255, a0256, a0257, a0258, a0259, a0260, a0261, a0262, a0263;
+  casadi_real a0264, a0265, a0266, a0267, a0268, a0269, a0270, a0271, a0272, a0273, a0274, a0275;
+  casadi_real a0276, a0277, a0278, a0279, a0280, a0281, a0282, a0283, a0284, a0285, a0286, a0287;
+  casadi_real a0288, a0289, a0290, a0291, a0292, a0293, a0294, a0295, a0296, a0297, a0298, a0299;
+  casadi_real a0300, a0301, a0302, a0303, a0304, a0305, a0306, a0307, a0308, a0309, a0310, a0311;
+  casadi_real a0312, a0313, a0314, a0315, a0316, a0317, a0318, a0319, a0320, a0321, a0322, a0323;
+  casadi_real a0324, a0325, a0326, a0327, a0328, a0329, a0330, a0331, a0332, a0333, a0334, a0335;
+  casadi_real a0336, a0337, a0338, a0339, a0340, a0341, a0342, a0343, a0344, a0345, a0346, a0347;
+  casadi_real a0348, a0349, a0350, a0351, a0352, a0353, a0354, a0355, a0356, a0357, a0358, a0359;
+  casadi_real a0360, a0361, a0362, a0363, a0364, a0365, a0366, a0367, a0368, a0369, a0370, a0371;
+  casadi_real a0372, a0373, a0374, a0375, a0376, a0377, a0378, a0379, a0380, a0381, a0382, a0383;
+  casadi_real a0384, a0385, a0386, a0387, a0388, a0389, a0390, a0391, a0392, a0393, a0394, a0395;
+  casadi_real a0396, a0397, a0398, a0399, a0400, a0401, a0402, a0403, a0404, a0405, a0406, a0407;
+  casadi_real a0408, a0409, a0410, a0411, a0412, a0413, a0414, a0415, a0416, a0417, a0418, a0419;
+  casadi_real a0420, a0421, a0422, a0423, a0424, a0425, a0426, a0427, a0428, a0429, a0430, a0431;
+  casadi_real a0432, a0433, a0434, a0435, a0436, a0437, a0438, a0439, a0440, a0441, a0442, a0443;
+  casadi_real a0444, a0445, a0446, a0447, a0448, a0449, a0450, a0451, a0452, a0453, a0454, a0455;
+  casadi_real a0456, a0457, a0458, a0459, a0460, a0461, a0462, a0463, a0464, a0465, a0466, a0467;
+  casadi_real a0468, a0469, a0470, a0471, a0472, a0473, a0474, a0475, a0476, a0477, a0478, a0479;
+  casadi_real a0480, a0481, a0482, a0483, a0484, a0485, a0486, a0487, a0488, a0489, a0490, a0491;
+  casadi_real a0492, a0493, a0494, a0495, a0496, a0497, a0498, a0499, a0500, a0501, a0502, a0503;
+  casadi_real a0504, a0505, a0506, a0507, a0508, a0509, a0510, a0511, a0512, a0513, a0514, a0515;
+  casadi_real a0516, a0517, a0518, a0519, a0520, a0521, a0522, a0523, a0524, a0525, a0526, a0527;
+  casadi_real a0528, a0529, a0530, a0531, a0532, a0533, a0534, a0535, a0536, a0537, a0538, a0539;
+  casadi_real a0540, a0541, a0542, a0543, a0544, a0545, a0546, a0547, a0548, a0549, a0550, a0551;
+  casadi_real a0552, a0553, a0554, a0555, a0556, a0557, a0558, a0559, a0560, a0561, a0562, a0563;
+  casadi_real a0564, a0565, a0566, a0567, a0568, a0569, a0570, a0571, a0572, a0573, a0574, a0575;
+  casadi_real a0576, a0577, a0578, a0579, a0580, a0581, a0582, a0583, a0584, a0585, a0586, a0587;
+  casadi_real a0588, a0589, a0590, a0591, a0592, a0593, a0594, a0595, a0596, a0597, a0598, a0599;
+  casadi_real a0600, a0601;
+  a0000=arg[0]? arg[0][2] : 0;
+  a0001=arg[0]? arg[0][0] : 0;
+  a0002=arg[0]? arg[0][1] : 0;
+  a0003=arg[4]? arg[4][2] : 0;
+  a0004=arg[5]? arg[5][0] : 0;
+  a0005=1.0000000000000001e-01;
+  a0006=4.0000000000000002e-01;
+  a0007=5.0000000000000000e-01;
+  a0008=arg[1]? arg[1][0] : 0;
+  a0009=arg[4]? arg[4][1] : 0;
+  a0010=cos(a0000);
+  a0011=sin(a0001);
+  a0012=sin(a0000);
+  a0013=cos(a0001);
+  a0014=cos(a0002);
+  a0015=sin(a0002);
+  a0016=(a0005*a0003);
+  a0017=(a0006*a0004);
+  a0018=(a0007*a0003);
+  a0019=5.9999999999999998e-01;
+  a0020=arg[8]? arg[8][0] : 0;
+  a0021=8.0000000000000004e-01;
+  a0022=(a0021*a0008);
+  a0023=2.6666666666666672e-02;
+  a0024=(a0016+a0017);
+  a0025=(a0023*a0003);
+  a0026=(a0018+a0004);
+  a0027=1.6000000000000003e-01;
+  a0028=(a0027*a0004);
+  a0029=2.9999999999999999e-01;
+  a0030=(a0029*a0009);
+  a0031=arg[1]? arg[1][1] : 0;
+  a0032=(a0019*a0026);
+  a0033=9.8100000000000005e+00;
+  a0034=(a0008*a0022);
+  a0035=(a0008/a0020);
+  a0036=-5.9999999999999998e-01;
+  a0037=(a0025+a0028);
+  a0038=arg[1]? arg[1][2] : 0;
+  a0039=-3.5999999999999999e-01;
+  a0040=(a0008+a0031);
+  a0041=(a0031/a0020);
+  a0042=(a0039*a0026);
+  a0043=1.2000000000000000e-01;
+  a0044=(a0043*a0009);
+  a0045=-8.0000000000000004e-01;
+  a0046=(a0019*a0040);
+  a0047=(a0009+a0026);
+  a0048=(a0038/a0020);
+  a0049=arg[4]? arg[4][0] : 0;
+  a0050=(a0040+a0038);
+  a0051=-6.4000000000000012e-01;
+  a0052=(a0051*a0047);
+  a0053=3.2000000000000006e-01;
+  a0054=(a0040*a0046);
+  a0055=(a0040*a0030);
+  a0056=(a0050*a0024);
+  a0057=6.0000000000000009e-01;
+  a0058=(a0053*a0049);
+  a0059=(a0057*a0049);
+  a0060=arg[6]? arg[6][0] : 0;
+  a0061=arg[7]? arg[7][0] : 0;
+  a0062=tanh(a0035);
+  a0063=(a0040*a0055);
+  a0064=(a0050*a0056);
+  a0065=arg[2]? arg[2][0] : 0;
+  a0066=1.3999999999999999e+00;
+  a0067=arg[6]? arg[6][1] : 0;
+  a0068=tanh(a0041);
+  a0069=arg[7]? arg[7][1] : 0;
+  a0070=(a0060*a0008);
+  a0071=3.3333333333333335e+00;
+  a0072=arg[2]? arg[2][1] : 0;
+  a0073=arg[6]? arg[6][2] : 0;
+  a0074=arg[7]? arg[7][2] : 0;
+  a0075=arg[2]? arg[2][2] : 0;
+  a0076=tanh(a0048);
+  a0077=(a0067*a0031);
+  a0078=(a0008+a0040);
+  a0079=8.9999999999999997e-02;
+  a0080=(a0040+a0050);
+  a0081=arg[9]? arg[9][0] : 0;
+  a0082=(a0073*a0038);
+  a0083=arg[10]? arg[10][0] : 0;
+  a0084=arg[3]? arg[3][0] : 0;
+  a0085=1.6666666666666667e+00;
+  a0086=arg[15]? arg[15][0] : 0;
+  a0087=arg[13]? arg[13][0] : 0;
+  a0088=arg[11]? arg[11][0] : 0;
+  a0089=arg[12]? arg[12][0] : 0;
+  a0090=(a0010*a0024);
+  a0091=(a0033*a0011);
+  a0092=(a0012*a0024);
+  a0093=(a0033*a0013);
+  a0094=(a0013*a0014);
+  a0095=(a0011*a0015);
+  a0096=(a0013*a0015);
+  a0097=(a0011*a0014);
+  a0098=(a0090+a0032);
+  a0099=(a0036*a0090);
+  a0100=(a0019*a0090);
+  a0101=(a0091-a0034);
+  a0102=(a0015*a0092);
+  a0103=(a0015*a0093);
+  a0104=(a0030+a0098);
+  a0105=(a0014*a0093);
+  a0106=(a0037-a0099);
+  a0107=(a0014*a0101);
+  a0108=(a0015*a0101);
+  a0109=(a0014*a0090);
+  a0110=(a0014*a0104);
+  a0111=(a0037+a0100);
+  a0112=(a0106+a0100);
+  a0113=(a0094-a0095);
+  a0114=(a0107+a0103);
+  a0115=(a0096+a0097);
+  a0116=(a0105-a0108);
+  a0117=(a0109-a0102);
+  a0118=(a0110-a0102);
+  a0119=(a0112-a0042);
+  a0120=(a0114-a0054);
+  a0121=(a0009*a0114);
+  a0122=(a0012*a0116);
+  a0123=(a0010*a0116);
+  a0124=(a0045*a0118);
+  a0125=(a0044+a0119);
+  a0126=(a0021*a0118);
+  a0127=(a0010*a0120);
+  a0128=(a0012*a0120);
+  a0129=(a0021*a0117);
+  a0130=(a0009*a0116);
+  a0131=(a0121-a0063);
+  a0132=(a0125-a0124);
+  a0133=(a0113*a0010);
+  a0134=(a0127+a0122);
+  a0135=(a0125+a0126);
+  a0136=(a0123-a0128);
+  a0137=(a0111+a0129);
+  a0138=(a0132+a0126);
+  a0139=(a0115*a0012);
+  a0140=(a0026*a0134);
+  a0141=(a0097+a0096);
+  a0142=(a0026*a0136);
+  a0143=(a0024*a0136);
+  a0144=(a0138-a0052);
+  a0145=(a0113*a0012);
+  a0146=(a0141*a0010);
+  a0147=(a0021*a0013);
+  a0148=(a0140-a0064);
+  a0149=(a0019*a0113);
+  a0150=(a0058+a0144);
+  a0151=(a0010*a0142);
+  a0152=(a0012*a0142);
+  a0153=(a0133-a0139);
+  a0154=(a0012*a0148);
+  a0155=(a0010*a0148);
+  a0156=(a0135/a0150);
+  a0157=(a0137/a0150);
+  a0158=(a0030*a0116);
+  a0159=(a0006*a0153);
+  a0160=(a0021*a0011);
+  a0161=(a0019*a0141);
+  a0162=(a0154+a0151);
+  a0163=(a0155-a0152);
+  a0164=(a0146+a0145);
+  a0165=(a0147+a0149);
+  a0166=(a0059*a0093);
+  a0167=(a0061*a0062);
+  a0168=(a0131+a0163);
+  a0169=(a0130+a0162);
+  a0170=(a0019*a0162);
+  a0171=(a0006*a0164);
+  a0172=(a0165+a0159);
+  a0173=(a0160+a0161);
+  a0174=(a0015*a0168);
+  a0175=(a0014*a0169);
+  a0176=(a0141*a0012);
+  a0177=(a0115*a0010);
+  a0178=(a0143+a0170);
+  a0179=(a0172-a0066);
+  a0180=(a0173+a0171);
+  a0181=(a0070+a0167);
+  a0182=(a0174+a0175);
+  a0183=(a0069*a0068);
+  a0184=casadi_sq(a0156);
+  a0185=(a0157*a0156);
+  a0186=(a0158+a0178);
+  a0187=(a0071*a0180);
+  a0188=(a0021*a0182);
+  a0189=(a0071*a0179);
+  a0190=(a0172-a0147);
+  a0191=(a0133-a0176);
+  a0192=(a0184*a0150);
+  a0193=(a0185*a0150);
+  a0194=(a0187*a0172);
+  a0195=(a0180-a0160);
+  a0196=(a0186+a0188);
+  a0197=(a0189*a0180);
+  a0198=(a0145+a0177);
+  a0199=(a0072-a0186);
+  a0200=(a0125-a0192);
+  a0201=(a0111-a0193);
+  a0202=(a0166+a0196);
+  a0203=(a0077+a0183);
+  a0204=(a0074*a0076);
+  a0205=(a0194-a0197);
+  a0206=(a0201/a0200);
+  a0207=(a0006*a0191);
+  a0208=(a0065-a0202);
+  a0209=(a0006*a0198);
+  a0210=casadi_sq(a0189);
+  a0211=casadi_sq(a0187);
+  a0212=(a0187*a0190);
+  a0213=(a0189*a0195);
+  a0214=(a0208-a0181);
+  a0215=casadi_sq(a0157);
+  a0216=(a0199-a0203);
+  a0217=(a0075-a0143);
+  a0218=(a0082+a0204);
+  a0219=(a0156*a0205);
+  a0220=(a0156*a0214);
+  a0221=(a0210+a0211);
+  a0222=(a0212-a0213);
+  a0223=(a0187*a0207);
+  a0224=(a0189*a0209);
+  a0225=(a0215*a0150);
+  a0226=(a0157*a0214);
+  a0227=(a0217-a0218);
+  a0228=(a0216-a0220);
+  a0229=sqrt(a0221);
+  a0230=(a0222-a0219);
+  a0231=(a0157*a0205);
+  a0232=(a0014*a0011);
+  a0233=(a0015*a0013);
+  a0234=casadi_sq(a0206);
+  a0235=(a0206*a0228);
+  a0236=(a0014*a0013);
+  a0237=(a0015*a0011);
+  a0238=(a0223-a0224);
+  a0239=(a0037-a0225);
+  a0240=(a0227-a0226);
+  a0241=(a0206*a0230);
+  a0242=(a0234*a0200);
+  a0243=(a0232+a0233);
+  a0244=(a0238-a0231);
+  a0245=(a0236-a0237);
+  a0246=(a0240-a0235);
+  a0247=(a0010*a0115);
+  a0248=(a0010*a0243);
+  a0249=(a0012*a0113);
+  a0250=(a0239-a0242);
+  a0251=(a0244-a0241);
+  a0252=(a0012*a0245);
+  a0253=(a0010*a0245);
+  a0254=(a0012*a0243);
+  a0255=(a0010*a0113);
+  a0256=(a0246/a0250);
+  a0257=(a0012*a0115);
+  a0258=(a0251/a0250);
+  a0259=(a0180*a0008);
+  a0260=(a0195*a0031);
+  a0261=(a0228/a0200);
+  a0262=(a0019*a0243);
+  a0263=(a0248+a0252);
+  a0264=(a0247+a0249);
+  a0265=(a0019*a0245);
+  a0266=(a0253-a0254);
+  a0267=(a0255-a0257);
+  a0268=casadi_sq(a0179);
+  a0269=casadi_sq(a0180);
+  a0270=(a0172*a0008);
+  a0271=(a0190*a0031);
+  a0272=(a0209*a0038);
+  a0273=(a0230/a0200);
+  a0274=(a0259+a0260);
+  a0275=(a0006*a0263);
+  a0276=(a0019*a0115);
+  a0277=(a0006*a0264);
+  a0278=(a0006*a0266);
+  a0279=(a0006*a0267);
+  a0280=(a0160+a0262);
+  a0281=(a0147+a0265);
+  a0282=(a0207*a0038);
+  a0283=(a0268+a0269);
+  a0284=(a0270+a0271);
+  a0285=(a0274+a0272);
+  a0286=(a0189/a0229);
+  a0287=(a0187/a0229);
+  a0288=(a0214/a0150);
+  a0289=(a0280+a0275);
+  a0290=(a0276+a0277);
+  a0291=(a0281+a0278);
+  a0292=(a0149+a0279);
+  a0293=(a0283-a0079);
+  a0294=(a0284+a0282);
+  a0295=(a0206*a0256);
+  a0296=(-a0285);
+  a0297=(a0205/a0150);
+  a0298=(a0289*a0008);
+  a0299=(a0290*a0031);
+  a0300=(a0291*a0008);
+  a0301=(a0292*a0031);
+  a0302=(a0008*a0270);
+  a0303=(a0078*a0271);
+  a0304=(a0008*a0259);
+  a0305=(a0078*a0260);
+  a0306=(a0293/a0019);
+  a0307=(2.*a0294);
+  a0308=(2.*a0296);
+  a0309=(a0206*a0258);
+  a0310=(a0261-a0295);
+  a0311=(a0080*a0282);
+  a0312=(a0080*a0272);
+  a0313=(a0298+a0299);
+  a0314=(a0300+a0301);
+  a0315=(a0302+a0303);
+  a0316=(a0304+a0305);
+  a0317=(a0156*a0310);
+  a0318=(a0294*a0307);
+  a0319=(a0285*a0308);
+  a0320=(a0273-a0309);
+  a0321=(a0313+a0272);
+  a0322=(a0314+a0282);
+  a0323=(a0315+a0311);
+  a0324=(a0316+a0312);
+  a0325=(a0187*a0294);
+  a0326=(a0189*a0285);
+  a0327=(a0157*a0256);
+  a0328=(a0156*a0320);
+  a0329=(a0287*a0322);
+  a0330=(a0286*a0321);
+  a0331=(a0288-a0317);
+  a0332=(a0318-a0319);
+  a0333=(a0189*a0323);
+  a0334=(a0187*a0324);
+  a0335=(2.*a0081);
+  a0336=(a0157*a0258);
+  a0337=(a0325-a0326);
+  a0338=(a0331-a0327);
+  a0339=(a0085*a0332);
+  a0340=(a0297-a0328);
+  a0341=(a0329-a0330);
+  a0342=(a0333+a0334);
+  a0343=casadi_sq(a0083);
+  a0344=(a0306+a0084);
+  a0345=(a0335*a0337);
+  a0346=(a0205*a0338);
+  a0347=(a0222*a0310);
+  a0348=(a0340-a0336);
+  a0349=(a0286*a0341);
+  a0350=(a0287*a0341);
+  a0351=(a0339-a0342);
+  a0352=(a0343*a0344);
+  a0353=(a0238*a0256);
+  a0354=(a0205*a0348);
+  a0355=(a0222*a0320);
+  a0356=(a0351+a0345);
+  a0357=(a0346+a0347);
+  a0358=(a0321+a0349);
+  a0359=(a0322-a0350);
+  a0360=(a0238*a0258);
+  a0361=casadi_sq(a0086);
+  a0362=(a0356+a0352);
+  a0363=(a0357+a0353);
+  a0364=(a0354+a0355);
+  a0365=casadi_sq(a0358);
+  a0366=casadi_sq(a0359);
+  a0367=arg[14]? arg[14][0] : 0;
+  a0368=(a0362+a0363);
+  a0369=(a0088*a0344);
+  a0370=(a0364+a0360);
+  a0371=(a0089*a0337);
+  a0372=(a0061/a0020);
+  a0373=casadi_sq(a0062);
+  a0374=(a0365+a0366);
+  a0375=0.;
+  a0376=(a0368/a0370);
+  a0377=(a0367*a0358);
+  a0378=(a0367*a0359);
+  a0379=(a0369+a0371);
+  a0380=(a0374+a0361);
+  a0381=(a0344<a0375);
+  a0382=(a0069/a0020);
+  a0383=1.;
+  a0384=(-a0379);
+  a0385=(a0383-a0373);
+  a0386=sqrt(a0380);
+  a0387=casadi_sq(a0068);
+  a0388=(a0074/a0020);
+  a0389=casadi_sq(a0076);
+  a0390=casadi_fmax(a0384,a0375);
+  a0391=(a0375<a0088);
+  if (res[3]!=0) res[3][0]=a0020;
+  a0392=(a0383-a0387);
+  a0393=(a0381?a0390:0);
+  a0394=(a0383-a0389);
+  a0395=(a0205*a0390);
+  a0396=(a0222*a0390);
+  a0397=(a0372*a0385);
+  a0398=(a0238*a0390);
+  a0399=casadi_fabs(a0393);
+  a0400=(!a0391);
+  a0401=casadi_fabs(a0376);
+  a0402=(a0087*a0399);
+  a0403=(a0087*a0401);
+  a0404=(a0381?a0395:0);
+  a0405=(a0060+a0397);
+  a0406=(a0381?a0396:0);
+  a0407=(a0382*a0392);
+  a0408=(a0381?a0398:0);
+  a0409=(a0402*a0358);
+  a0410=(a0402*a0359);
+  a0411=(a0403*a0358);
+  a0412=(a0403*a0359);
+  a0413=(a0156*a0405);
+  a0414=(a0157*a0405);
+  a0415=(a0067+a0407);
+  a0416=(a0388*a0394);
+  a0417=(a0405/a0150);
+  a0418=(a0214+a0404);
+  a0419=(a0411/a0386);
+  a0420=(a0412/a0386);
+  a0421=(a0409/a0386);
+  a0422=(a0410/a0386);
+  a0423=(a0206*a0413);
+  a0424=(a0206*a0415);
+  a0425=(a0073+a0416);
+  a0426=(a0413/a0200);
+  a0427=(a0415/a0200);
+  a0428=(a0216+a0406);
+  a0429=(a0227+a0408);
+  a0430=(a0391?a0393:0);
+  a0431=(a0423-a0414);
+  a0432=(a0424/a0250);
+  a0433=(a0425/a0250);
+  a0434=(a0431/a0250);
+  a0435=(a0419+a0377);
+  a0436=(a0420+a0378);
+  a0437=(a0421+a0377);
+  a0438=(a0422+a0378);
+  a0439=(a0289*a0435);
+  a0440=(a0291*a0436);
+  a0441=(a0290*a0435);
+  a0442=(a0292*a0436);
+  a0443=(a0209*a0435);
+  a0444=(a0207*a0436);
+  a0445=(a0289*a0437);
+  a0446=(a0291*a0438);
+  a0447=(a0439+a0440);
+  a0448=(a0290*a0437);
+  a0449=(a0441+a0442);
+  a0450=(a0292*a0438);
+  a0451=(a0443+a0444);
+  a0452=(a0206*a0434);
+  a0453=(a0156*a0447);
+  a0454=(a0157*a0447);
+  a0455=(a0447/a0150);
+  a0456=(a0445+a0446);
+  a0457=(a0206*a0432);
+  a0458=(a0448+a0450);
+  a0459=(a0209*a0437);
+  a0460=(a0207*a0438);
+  a0461=(a0453-a0449);
+  a0462=(a0454-a0451);
+  a0463=(a0418-a0456);
+  a0464=(a0426+a0452);
+  a0465=(a0206*a0433);
+  a0466=(a0428-a0458);
+  a0467=(a0206*a0461);
+  a0468=(a0461/a0200);
+  a0469=(a0156*a0463);
+  a0470=(a0156*a0464);
+  a0471=(a0427+a0457);
+  a0472=(a0459+a0460);
+  a0473=(a0157*a0463);
+  a0474=(a0157*a0434);
+  a0475=(a0462-a0467);
+  a0476=(a0157*a0432);
+  a0477=(a0466-a0469);
+  a0478=(a0156*a0471);
+  a0479=(a0156*a0465);
+  a0480=(a0157*a0433);
+  a0481=(a0475/a0250);
+  a0482=(a0429-a0472);
+  a0483=(a0417+a0470);
+  a0484=(a0206*a0477);
+  a0485=(a0476-a0478);
+  a0486=(a0222*a0464);
+  a0487=(a0482-a0473);
+  a0488=(a0479-a0480);
+  a0489=(a0483-a0474);
+  a0490=(a0222*a0471);
+  a0491=(a0205*a0485);
+  a0492=(a0222*a0465);
+  a0493=(a0487-a0484);
+  a0494=(a0205*a0488);
+  a0495=(a0205*a0489);
+  a0496=(a0238*a0434);
+  a0497=(a0238*a0432);
+  a0498=(a0238*a0433);
+  a0499=(a0493/a0250);
+  a0500=(a0491+a0490);
+  a0501=(a0494-a0492);
+  a0502=(a0477/a0200);
+  a0503=(a0495-a0486);
+  a0504=(a0463/a0150);
+  a0505=(a0500-a0497);
+  a0506=(-a0464);
+  a0507=(a0501+a0498);
+  a0508=(-a0432);
+  a0509=(a0206*a0481);
+  a0510=(a0157*a0481);
+  a0511=(a0256+a0481);
+  a0512=(a0503+a0496);
+  a0513=(a0505/a0370);
+  a0514=(a0507/a0370);
+  a0515=(-a0465);
+  a0516=(a0391?a0489:0);
+  a0517=(a0468-a0509);
+  a0518=(a0238*a0511);
+  a0519=(a0512/a0370);
+  a0520=(a0391?a0506:0);
+  a0521=(a0391?a0434:0);
+  a0522=(a0391?a0485:0);
+  a0523=(a0156*a0517);
+  a0524=(a0310+a0517);
+  a0525=(a0391?a0471:0);
+  a0526=(a0391?a0508:0);
+  a0527=(a0206*a0499);
+  a0528=(a0157*a0499);
+  a0529=(a0222*a0524);
+  a0530=(a0391?a0499:0);
+  a0531=(a0455+a0523);
+  a0532=(a0391?a0488:0);
+  a0533=(a0391?a0515:0);
+  a0534=(a0391?a0433:0);
+  a0535=(a0502-a0527);
+  a0536=(a0531+a0510);
+  a0537=(a0156*a0535);
+  a0538=(a0258*a0513);
+  a0539=(a0338-a0536);
+  a0540=(a0320*a0514);
+  a0541=(a0348*a0513);
+  a0542=(a0320*a0513);
+  a0543=(a0320*a0519);
+  a0544=(a0348*a0519);
+  a0545=(a0205*a0539);
+  a0546=(a0258*a0519);
+  a0547=(a0348*a0514);
+  a0548=(a0258*a0514);
+  a0549=(a0504-a0537);
+  a0550=(a0432+a0538);
+  a0551=(a0464+a0543);
+  a0552=(a0465+a0540);
+  a0553=(a0545+a0529);
+  a0554=(a0489-a0544);
+  a0555=(a0549-a0528);
+  a0556=(a0434-a0546);
+  a0557=(-a0551);
+  a0558=(a0485-a0541);
+  a0559=(a0553+a0518);
+  a0560=(a0471-a0542);
+  a0561=(-a0550);
+  a0562=(a0488-a0547);
+  a0563=(-a0552);
+  a0564=(a0433-a0548);
+  a0565=(a0362+a0559);
+  a0566=(a0391?a0555:0);
+  a0567=(a0391?a0535:0);
+  a0568=(a0400?a0554:0);
+  a0569=(a0400?a0557:0);
+  a0570=(a0400?a0556:0);
+  a0571=(a0565/a0370);
+  a0572=(a0400?a0558:0);
+  a0573=(a0400?a0560:0);
+  a0574=(a0400?a0561:0);
+  a0575=(a0400?a0562:0);
+  a0576=(a0400?a0563:0);
+  a0577=(a0400?a0564:0);
+  a0578=(a0516+a0568);
+  a0579=(a0520+a0569);
+  a0580=(a0521+a0570);
+  a0581=(a0522+a0572);
+  a0582=(a0525+a0573);
+  a0583=(a0526+a0574);
+  a0584=(a0532+a0575);
+  a0585=(a0533+a0576);
+  a0586=(a0534+a0577);
+  if (res[2]!=0) res[2][0]=a0578;
+  if (res[2]!=0) res[2][1]=a0579;
+  if (res[2]!=0) res[2][2]=a0580;
+  if (res[2]!=0) res[2][3]=a0581;
+  if (res[2]!=0) res[2][4]=a0582;
+  if (res[2]!=0) res[2][5]=a0583;
+  if (res[2]!=0) res[2][6]=a0584;
+  if (res[2]!=0) res[2][7]=a0585;
+  if (res[2]!=0) res[2][8]=a0586;
+  a0587=(a0348*a0571);
+  a0588=(a0320*a0571);
+  a0589=(a0258*a0571);
+  a0590=(-a0571);
+  a0591=(a0539-a0587);
+  a0592=(a0524-a0588);
+  a0593=(a0511-a0589);
+  a0594=(a0400?a0590:0);
+  a0595=(a0400?a0591:0);
+  a0596=(a0400?a0592:0);
+  a0597=(a0400?a0593:0);
+  a0598=(a0430+a0594);
+  a0599=(a0566+a0595);
+  a0600=(a0567+a0596);
+  a0601=(a0530+a0597);
+  if (res[1]!=0) res[1][0]=a0598;
+  if (res[0]!=0) res[0][0]=a0599;
+  if (res[0]!=0) res[0][1]=a0600;
+  if (res[0]!=0) res[0][2]=a0601;
+  return 0;
+}
+
+int planar3_circle_kern_plant_lin(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f15(arg, res, iw, w, mem);
+}
+
+int planar3_circle_kern_plant_lin_checkout(void) {
+  return 0;
+}
+
+void planar3_circle_kern_plant_lin_release(int mem) {
+  (void)mem;
+}
+
+void planar3_circle_kern_plant_lin_incref(void) {
+}
+
+void planar3_circle_kern_plant_lin_decref(void) {
+}
+
+casadi_int planar3_circle_kern_plant_lin_n_in(void) { return 16;}
+
+casadi_int planar3_circle_kern_plant_lin_n_out(void) { return 4;}
+
+casadi_real planar3_circle_kern_plant_lin_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_plant_lin_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "u";
+    case 3: return "surface_shift";
+    case 4: return "mass_scale";
+    case 5: return "payload";
+    case 6: return "viscous";
+    case 7: return "coulomb";
+    case 8: return "coulomb_vel";
+    case 9: return "alpha";
+    case 10: return "beta";
+    case 11: return "contact_stiffness";
+    case 12: return "contact_damping";
+    case 13: return "surface_mu";
+    case 14: return "surface_viscous";
+    case 15: return "surface_slip_vel";
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_plant_lin_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "qddot";
+    case 1: return "lam";
+    case 2: return "W";
+    case 3: return "v_scale";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_plant_lin_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s1;
+    case 4: return casadi_s0;
+    case 5: return casadi_s1;
+    case 6: return casadi_s0;
+    case 7: return casadi_s0;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_plant_lin_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s6;
+    case 3: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar3_circle_kern_plant_lin_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 16;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar3_circle_kern_plant_lin_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar3_circle_kern_grav:(q[3])->(g[3]) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
   casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
@@ -5827,7 +6618,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar3_circle_kern_grav(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f16(arg, res, iw, w, mem);
 }
 
 int planar3_circle_kern_grav_checkout(void) {
@@ -5906,7 +6697,7 @@ int planar3_circle_kern_grav_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 }
 
 /* planar3_circle_kern_fric:(q[3],qdot[3],lamd,mu_hat,mu_slip_vel)->(tau[3]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0000, a0001, a0002, a0003, a0004, a0005, a0006, a0007, a0008, a0009, a0010, a0011;
   casadi_real a0012, a0013, a0014, a0015, a0016, a0017, a0018, a0019, a0020, a0021, a0022, a0023;
@@ -6053,7 +6844,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar3_circle_kern_fric(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f17(arg, res, iw, w, mem);
 }
 
 int planar3_circle_kern_fric_checkout(void) {

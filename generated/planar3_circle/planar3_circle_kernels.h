@@ -287,6 +287,24 @@ int planar3_circle_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
 #define planar3_circle_kern_plant_SZ_RES 2
 #define planar3_circle_kern_plant_SZ_IW 0
 #define planar3_circle_kern_plant_SZ_W 0
+int planar3_circle_kern_plant_lin(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int planar3_circle_kern_plant_lin_checkout(void);
+void planar3_circle_kern_plant_lin_release(int mem);
+void planar3_circle_kern_plant_lin_incref(void);
+void planar3_circle_kern_plant_lin_decref(void);
+casadi_int planar3_circle_kern_plant_lin_n_in(void);
+casadi_int planar3_circle_kern_plant_lin_n_out(void);
+casadi_real planar3_circle_kern_plant_lin_default_in(casadi_int i);
+const char* planar3_circle_kern_plant_lin_name_in(casadi_int i);
+const char* planar3_circle_kern_plant_lin_name_out(casadi_int i);
+const casadi_int* planar3_circle_kern_plant_lin_sparsity_in(casadi_int i);
+const casadi_int* planar3_circle_kern_plant_lin_sparsity_out(casadi_int i);
+int planar3_circle_kern_plant_lin_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int planar3_circle_kern_plant_lin_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define planar3_circle_kern_plant_lin_SZ_ARG 16
+#define planar3_circle_kern_plant_lin_SZ_RES 4
+#define planar3_circle_kern_plant_lin_SZ_IW 0
+#define planar3_circle_kern_plant_lin_SZ_W 0
 int planar3_circle_kern_grav(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int planar3_circle_kern_grav_checkout(void);
 void planar3_circle_kern_grav_release(int mem);

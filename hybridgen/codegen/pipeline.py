@@ -159,6 +159,7 @@ def build_kernels(task, model=None, laws=None) -> tuple[GenerationContext, dict]
     ctx.add("coords", {"q": M.q, "qdot": M.qdot},
             dict(zip(interface.names(interface.COORDINATE_OUTPUTS), (M.s1, M.z1_dot, M.F))))
     ctx.add("plant", *plant_expressions(M))
+    ctx.add("plant_lin", *plant_expressions(M, jacobian=True))
     for name in interface.WRAPPER_KERNELS:
         ctx.add(name, *wrapper_expressions(M, name))
     return ctx, info

@@ -86,6 +86,7 @@ class Requirements:
     random_points: int = 32             # random vertices of the box (besides its uniform corners)
     tune_margin: float = 0.8            # the tuning sweeps hold the figures to this fraction of the bounds
     seed: int = 0
+    integrator: str = "rosenbrock"      # plant integrator of the validation sweeps (rk4 or rosenbrock)
 
 
 @dataclass
@@ -425,8 +426,13 @@ def design(task, *, box: dict | None = None, req: Requirements = Requirements(),
     wn = float(np.max(wn_c))
     pm, rho = zoh_phase_margin(wn, dt)
     K1, K2 = np.array([_round(2 * x) for x in wn_c]), np.array([_round(x * x) for x in wn_c])
-    steps_needed = int(math.ceil(dt * float(np.max(dist["stiff"])) / 2.5))
-    substeps = max(int(s.substeps), steps_needed)
+    from hybridgen.runtime.integrate import SUBSTEP_RATE, substeps_for
+    if req.integrator not in SUBSTEP_RATE:
+        raise TaskError(f"unknown plant integrator {req.integrator!r}; known: {', '.join(SUBSTEP_RATE)}",
+                        "--integrator")
+    steps_needed = substeps_for(float(np.max(dist["stiff"])), dt, req.integrator)
+    # RK4 keeps the task's substeps as a floor; the Rosenbrock step needs only its own rule
+    substeps = max(int(s.substeps), steps_needed) if req.integrator == "rk4" else steps_needed
 
     # ---- K3: force bandwidth below the sensor and contact bandwidths
     sensor = req.sensor_bandwidth or math.pi / dt
@@ -490,14 +496,17 @@ def design(task, *, box: dict | None = None, req: Requirements = Requirements(),
                              f"{_fmt((k3 + a + Ks2 / phi2) * dt)} < 1 (one-period force delay); >= 3 x noise/K3 = "
                              f"{phi2_noise:.3g}"),
     ]
-    rows.append(("plant", "", f"RK4 plant substeps {substeps} (task {s.substeps}): the fastest friction mode of the "
-                              f"box, {float(np.max(dist['stiff'])):.4g} 1/s, needs dt/substeps < 2.5/rate"))
+    limit = SUBSTEP_RATE[req.integrator]
+    rows.append(("plant", "", f"{'RK4' if req.integrator == 'rk4' else 'Rosenbrock'} plant substeps {substeps} (task "
+                              f"{s.substeps} for RK4): the fastest friction mode of the box, "
+                              f"{float(np.max(dist['stiff'])):.4g} 1/s, needs dt/substeps <= {limit:g}/rate"))
     ratio = np.maximum(u_traj, peak0) / umax
     j = int(np.argmax(ratio))
     rows.append(("torque", "", "no effort limits in the robot description" if not np.isfinite(umax).any() else f"design peak |u| / effort limit <= {ratio[j]:.3f} (joint {names[j]!r}: "
                                f"{max(u_traj[j], peak0[j]):.4g} of {umax[j]:.4g} N m) over the box, trajectory and start"))
     bounds = dict(d1=d1, d2=d2, dl=np.abs(dist["dl"]).max(axis=(0, 1)), u_traj=u_traj, u_start=peak0, umax=umax,
-                  wn=wn_c, wn_err=wn_err, d1_dot=d1dot, substeps=substeps, stiff=float(np.max(dist["stiff"])),
+                  wn=wn_c, wn_err=wn_err, d1_dot=d1dot, substeps=substeps, integrator=req.integrator,
+                  stiff=float(np.max(dist["stiff"])),
                   wn_zoh=wn_zoh, wn_torque=wn_torque, phase_margin=pm, rho=rho, lam1=lam1, lam2=lam2,
                   points=len(points), samples=int(traj["t"].size))
     from hybridgen.spec.gains import Gains
@@ -543,7 +552,7 @@ def tune(task_path: str, *, box: dict | None = None, req: Requirements = Require
     """
     from hybridgen.codegen import generate
     from hybridgen.codegen.reuse import is_reuse_possible, source_hash
-    from hybridgen.design.validate import validate
+    from hybridgen.design.validate import Runner, validate
     from hybridgen.runtime import load
     from hybridgen.symbolic.consistency import NumericTask
     from hybridgen.spec.task import find_task
@@ -564,34 +573,44 @@ def tune(task_path: str, *, box: dict | None = None, req: Requirements = Require
     pkg = load(folder)
     limits = d.bounds["umax"]
     history = []
-    for r in range(rounds):
-        say(f"{task.name}: round {r + 1}: validating on {n_tune} plants")
-        v = validate(pkg.folder, n_tune, d.gains, box=box, limits=limits, req=req, seed=1000 + r, law=law,
-                     executor=executor, substeps=d.bounds["substeps"])
-        history.append((r + 1, d, v))
-        fails = v.failures(margin=req.tune_margin)
-        if not fails:
-            break
-        if r == rounds - 1:
-            break
-        # iterate: what each failed bound asks for
-        if "failed" in fails or "torque_rate" in fails:
-            scale["motion_layer"] = scale.get("motion_layer", 1.0) * 0.5
-            scale["force_layer"] = scale.get("force_layer", 1.0) * 0.5
-        if "motion" in fails:
-            # the error inside the layer is about d / lambda1 filtered by the sliding surface (wn):
-            # a faster layer (up to lambda1 dt = 1) and a higher bandwidth (within the limits)
-            scale["motion_layer"] = min(scale.get("motion_layer", 1.0) * 1.5, 1.0 / req.motion_layer)
-            scale["wn"] = scale.get("wn", 1.0) * 1.5
-        if "force" in fails:
-            scale["Ks2"] = np.asarray(scale.get("Ks2", 1.0)) * 2.0
-        if "torque" in fails:
-            scale["wn"] = scale.get("wn", 1.0) * 0.7
-        d.notes.append(f"round {r + 1} missed {', '.join(fails)}: iterating")
-        notes = d.notes
-        d = design(task, box=box, req=req, nt=nt, cache=cache, scale=scale)
-        d.notes = notes + d.notes
-    say(f"{task.name}: final validation on {n} plants")
-    final = validate(pkg.folder, n, d.gains, box=box, limits=limits, req=req, seed=0, law=law, executor=executor,
-                     substeps=d.bounds["substeps"])
+    # one pool (or one scatter of the package) for every sweep of the design; sequential sweeps
+    # stop at the first plant that misses (hybridgen.design.validate, module docstring)
+    with Runner(pkg.folder, executor) as runner:
+        for r in range(rounds):
+            say(f"{task.name}: round {r + 1}: validating on {n_tune} plants")
+            v = validate(pkg.folder, n_tune, d.gains, box=box, limits=limits, req=req, seed=1000 + r, law=law,
+                         substeps=d.bounds["substeps"], integrator=d.bounds["integrator"], sequential=True,
+                         margin=req.tune_margin, runner=runner)
+            history.append((r + 1, d, v))
+            fails = v.failures(margin=req.tune_margin)
+            if not fails:
+                break
+            if r == rounds - 1:
+                break
+            # iterate: what each failed bound asks for
+            if "failed" in fails or "torque_rate" in fails:
+                scale["motion_layer"] = scale.get("motion_layer", 1.0) * 0.5
+                scale["force_layer"] = scale.get("force_layer", 1.0) * 0.5
+            if "motion" in fails:
+                # the error inside the layer is about d / lambda1 filtered by the sliding surface (wn):
+                # a faster layer (up to lambda1 dt = 1) and a higher bandwidth (within the limits)
+                scale["motion_layer"] = min(scale.get("motion_layer", 1.0) * 1.5, 1.0 / req.motion_layer)
+                scale["wn"] = scale.get("wn", 1.0) * 1.5
+            if "force" in fails:
+                scale["Ks2"] = np.asarray(scale.get("Ks2", 1.0)) * 2.0
+            if "torque" in fails:
+                scale["wn"] = scale.get("wn", 1.0) * 0.7
+            d.notes.append(f"round {r + 1} missed {', '.join(fails)}"
+                           f"{f' (stopped after {len(v.runs)} plants)' if v.stopped else ''}: iterating")
+            notes = d.notes
+            d = design(task, box=box, req=req, nt=nt, cache=cache, scale=scale)
+            d.notes = notes + d.notes
+        # the last round's plants count when that round met every bound (at the stricter tuning margin)
+        prior = history[-1][2] if history and history[-1][1] is d and not history[-1][2].failures(
+            margin=req.tune_margin) else None
+        say(f"{task.name}: final validation on {n} plants" +
+            (f" ({len(prior.runs)} of them from round {history[-1][0]})" if prior is not None else ""))
+        final = validate(pkg.folder, n, d.gains, box=box, limits=limits, req=req, seed=0, law=law,
+                         substeps=d.bounds["substeps"], integrator=d.bounds["integrator"], sequential=True,
+                         margin=1.0, prior=prior, runner=runner)
     return d, final, history

@@ -4,7 +4,20 @@ Each run is one C call (:meth:`Package.simulate`); its figures are taken per coo
 joint (the RMS motion error after 1 s of every task coordinate, the peak torque of every joint
 against its effort limit), which the norms of :attr:`SimResult.metrics` do not give.  The runs
 go to a local process pool or, with a :class:`~hybridgen.study.sweep.DaskExecutor`, to its
-cluster (the package folder scattered once, as :func:`hybridgen.study.sweep.sweep` does).
+cluster (the package folder scattered once, as :func:`hybridgen.study.sweep.sweep` does); a
+:class:`Runner` keeps that pool (or the scattered package) for every sweep of a design.
+
+Sequential sweeps (``sequential=True``): a plant *misses* when its run fails or one of its
+figures exceeds ``margin`` times its bound, and a sweep accepts the design only with zero misses
+(every plant meets every bound).  Zero misses among ``n`` independent plants of the box bound the
+miss rate ``p`` of the box by the one-sided Clopper-Pearson limit ``p < 1 - alpha^(1/n)`` at
+confidence ``1 - alpha`` (:func:`miss_rate_bound`; 95 %: 5.8 % for 50 plants, 1.5 % for 200).
+With an acceptance number of zero the first miss decides the sweep, so the runs stop there
+(curtailed sampling: the same decision as the full sweep, with fewer runs).  Runs are taken in
+chunks of :data:`CHUNK` plants in the order of the sample, so the stopping point, and with it the
+result, does not depend on the number of workers.  Plants of an earlier sweep of the same gains
+that met the bounds at a margin at most the new one (``prior``) count towards ``n``: they are
+independent draws of the same box.
 """
 
 from __future__ import annotations
@@ -16,9 +29,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hybridgen.runtime import load
+from hybridgen.interface import NOISE_SEEDS
 from hybridgen.study.sweep import sample_plants
 
-__all__ = ["Validation", "validate", "run_one", "FIGURES"]
+__all__ = ["Validation", "validate", "run_one", "FIGURES", "Runner", "misses", "miss_rate_bound", "CHUNK"]
+
+#: plants per job of a sequential sweep (fixed: the stopping point must not depend on the workers)
+CHUNK = 5
 
 #: per-run figures: name -> (label, unit)
 FIGURES = {
@@ -37,10 +54,13 @@ def _init(folder):
 
 
 def run_one(job, pkg=None) -> dict:
-    """One run ``(plant, law, duration, gains, limits, substeps)`` -> per-run figures, ``status``, per-channel arrays."""
-    plant, law, duration, gains, limits, substeps = job
+    """One run ``(plant, law, duration, gains, limits, substeps[, integrator])`` -> per-run figures, ``status``,
+    per-channel arrays."""
+    plant, law, duration, gains, limits, substeps = job[:6]
+    integrator = job[6] if len(job) > 6 else None
     pkg = pkg or _PKG
-    r = pkg.simulate(law, duration, plant=plant, params=pkg.params(**gains), substeps=substeps)
+    r = pkg.simulate(law, duration, plant=plant, params=pkg.params(**gains), substeps=substeps,
+                     integrator=integrator)
     m = r.metrics
     after = r.t >= 1.0 if r.t.size and r.t[-1] > 1.0 else np.ones(r.t.size, dtype=bool)
     e = r.e[after] if r.t.size else np.zeros((0, pkg.nz))
@@ -55,29 +75,118 @@ def run_one(job, pkg=None) -> dict:
             "torque_ratio": float(np.max(ratio)), "rms_coord": rms_c.tolist(), "peak_joint": peak_j.tolist()}
 
 
+def _chunk(jobs) -> list:
+    return [run_one(j) for j in jobs]
+
+
 def _dask_chunk(blob, jobs):
     from hybridgen.study.sweep import _remote_package
     pkg = _remote_package(blob)
     return [run_one(j, pkg) for j in jobs]
 
 
-def _run(folder: str, jobs: list, executor=None, workers: int | None = None) -> list:
-    client = getattr(executor, "client", None)
-    if client is not None:                                    # a DaskExecutor of hybridgen.study.sweep
-        from hybridgen.study.sweep import _package_blob
-        blob = client.scatter(_package_blob(folder), broadcast=True)
-        chunk = getattr(executor, "chunk", 50)
-        chunks = [jobs[k:k + chunk] for k in range(0, len(jobs), chunk)]
+def misses(run: dict, thresholds: dict, margin: float = 1.0) -> bool:
+    """True when a run failed or one of its figures exceeds ``margin`` times its bound."""
+    return run["status"] != 0 or any(not run[k] <= margin * b for k, b in thresholds.items())
+
+
+def miss_rate_bound(n: int, misses: int = 0, confidence: float = 0.95) -> float:
+    """One-sided Clopper-Pearson upper limit of the miss rate after ``misses`` in ``n`` plants.
+
+    For zero misses it is ``1 - (1 - confidence)^(1/n)`` (exact); otherwise the ``confidence``
+    quantile of ``Beta(misses + 1, n - misses)``, by bisection on the binomial tail.
+    """
+    if n <= 0:
+        return 1.0
+    alpha = 1.0 - confidence
+    if misses == 0:
+        return 1.0 - alpha ** (1.0 / n)
+    if misses >= n:
+        return 1.0
+    from math import comb
+
+    def tail(p):                              # P(X <= misses | p)
+        return sum(comb(n, k) * p ** k * (1 - p) ** (n - k) for k in range(misses + 1))
+    lo, hi = misses / n, 1.0
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if tail(mid) > alpha else (lo, mid)
+    return hi
+
+
+class Runner:
+    """The workers of every sweep of one package: a process pool started once (each worker loads
+    the package once), or a Dask client with the package folder scattered once.
+
+    ``run(jobs, stop)`` returns the results in the order of ``jobs``; with ``stop`` (a predicate
+    on a result) the runs end after the first chunk of :data:`CHUNK` jobs that holds a result
+    ``stop`` accepts, and only the results up to that chunk are returned.
+    """
+
+    def __init__(self, folder: str, executor=None, workers: int | None = None):
+        self.folder = folder
+        self.client = getattr(executor, "client", None)
+        self._pool = None
+        self._blob = None
+        if self.client is not None:                           # a DaskExecutor of hybridgen.study.sweep
+            from hybridgen.study.sweep import _package_blob
+            self._blob = self.client.scatter(_package_blob(folder), broadcast=True)
+            self.chunk = getattr(executor, "chunk", 50)
+            self.workers = len(self.client.scheduler_info().get("workers", {})) or 1
+        else:
+            self.workers = workers or getattr(executor, "workers", None) or os.cpu_count() or 1
+            self.chunk = None
+
+    def _local(self):
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(self.workers, initializer=_init, initargs=(self.folder,))
+        return self._pool
+
+    def run(self, jobs: list, stop=None) -> list:
+        """Results of ``jobs`` in order (up to the first chunk with a ``stop`` result)."""
+        if not jobs:
+            return []
+        if stop is None:
+            size = self.chunk or max(1, len(jobs) // (4 * self.workers))
+        else:
+            size = CHUNK
+        chunks = [jobs[k:k + size] for k in range(0, len(jobs), size)]
+        if self.client is not None:
+            futures = self.client.map(_dask_chunk, [self._blob] * len(chunks), chunks, pure=False)
+            cancel = self.client.cancel
+        elif self.workers > 1 and len(jobs) > 1:
+            ex = self._local()
+            futures = [ex.submit(_chunk, c) for c in chunks]
+            cancel = lambda fs: [f.cancel() for f in fs]          # noqa: E731
+        else:
+            _init(self.folder)
+            futures, cancel = None, None
         out = []
-        for part in client.gather(client.map(_dask_chunk, [blob] * len(chunks), chunks, pure=False)):
+        for i, c in enumerate(chunks):
+            part = futures[i].result() if futures is not None else _chunk(c)
             out.extend(part)
+            if stop is not None and any(stop(r) for r in part):
+                if futures is not None and i + 1 < len(futures):
+                    cancel(futures[i + 1:])
+                break
         return out
-    workers = workers or getattr(executor, "workers", None) or os.cpu_count() or 1
-    if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(workers, initializer=_init, initargs=(folder,)) as ex:
-            return list(ex.map(run_one, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
-    _init(folder)
-    return [run_one(j) for j in jobs]
+
+    def close(self) -> None:
+        """Shut the process pool down (a Dask client stays open: its executor owns it)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _run(folder: str, jobs: list, executor=None, workers: int | None = None) -> list:
+    with Runner(folder, executor, workers) as runner:
+        return runner.run(jobs)
 
 
 @dataclass
@@ -92,6 +201,16 @@ class Validation:
     coord_names: list = field(default_factory=list)
     joint_names: list = field(default_factory=list)
     substeps: int = 1
+    integrator: str = "rk4"
+    planned: int = 0                # plants the sweep was to run (0: len(runs))
+    reused: int = 0                 # runs of an earlier sweep of the same gains counted in (prior)
+    margin: float = 1.0             # the figures held to margin x bound when the sweep is sequential
+    sequential: bool = False
+
+    @property
+    def stopped(self) -> bool:
+        """True when a sequential sweep stopped at a miss before its planned plants."""
+        return self.sequential and len(self.runs) < (self.planned or len(self.runs))
 
     def values(self, name: str) -> np.ndarray:
         """Per-run values of figure ``name`` (NaN for failed runs)."""
@@ -113,6 +232,13 @@ class Validation:
                       "max": float(np.max(v)) if v.size else float("nan"), "limit": self.thresholds[k]}
         out["failed"] = self.failed
         out["n"] = len(self.runs)
+        out["planned"] = self.planned or len(self.runs)
+        out["reused"] = self.reused
+        out["stopped"] = self.stopped
+        out["integrator"] = self.integrator
+        out["substeps"] = self.substeps
+        out["misses"] = sum(1 for r in self.runs if misses(r, self.thresholds, self.margin))
+        out["miss_rate_bound_95"] = miss_rate_bound(len(self.runs), out["misses"])
         return out
 
     def failures(self, margin: float = 1.0) -> list:
@@ -142,8 +268,15 @@ class Validation:
         """Median, 95th percentile and maximum of every figure against its bound."""
         s = self.summary()
         head = f"{'figure':16s} {'median':>10s} {'95th pct':>10s} {'max':>10s} {'bound':>10s}  ok"
-        lines = [f"{self.task}: {self.law} on {len(self.runs)} random plants of the box (RK4 plant, {self.substeps} "
-                 f"substep{'s' if self.substeps > 1 else ''})", head, "-" * len(head)]
+        plant = f"{'RK4' if self.integrator == 'rk4' else self.integrator.capitalize()} plant, {self.substeps} " \
+            f"substep{'s' if self.substeps > 1 else ''}"
+        extra = f"; {self.reused} of them from the last tuning round" if self.reused else ""
+        if self.stopped:
+            extra += f"; stopped at the first miss, {len(self.runs)} of {self.planned} plants run"
+        elif not s["misses"]:
+            extra += f"; miss rate < {100 * s['miss_rate_bound_95']:.2g} % at 95 %"
+        lines = [f"{self.task}: {self.law} on {len(self.runs)} random plants of the box ({plant}{extra})", head,
+                 "-" * len(head)]
         for k in FIGURES:
             d = s[k]
             lines.append(f"{k:16s} {d['median']:10.3e} {d['p95']:10.3e} {d['max']:10.3e} {d['limit']:10.3e}  "
@@ -176,20 +309,37 @@ class Validation:
 
 def validate(folder: str, n: int, gains: dict, *, box: dict, limits, req, seed: int = 0, law: str = "vsc",
              duration: float | None = None, executor=None, workers: int | None = None,
-             substeps: int | None = None) -> Validation:
+             substeps: int | None = None, integrator: str | None = None, sequential: bool = False,
+             margin: float = 1.0, prior: Validation | None = None, runner: Runner | None = None) -> Validation:
     """Run ``law`` with ``gains`` on ``n`` random plants of ``box``; per-coordinate and per-joint figures.
 
     ``req`` gives the bounds (``motion_error``, ``force_error``, ``torque_rate``); ``limits`` the
-    joint effort limits (``inf``: none); ``substeps`` the RK4 plant steps per control period (default the task's).
+    joint effort limits (``inf``: none); ``substeps`` the plant steps per control period (default the
+    task's) and ``integrator`` the plant integrator (``rk4`` or ``rosenbrock``; default the plant's).
+    ``sequential``: stop at the first plant that misses ``margin`` times a bound (module docstring);
+    ``prior``: a sweep of the same gains whose runs count towards ``n`` when every one of them met the
+    bounds at a margin at most ``margin``; ``runner``: the :class:`Runner` to use (default: a new one).
     """
     pkg = load(folder)
     T = float(pkg.spec["duration"] if duration is None else duration)
-    plants = sample_plants(n, pkg.nq, seed, box)
-    g = {k: np.asarray(v, dtype=float) for k, v in gains.items()}
-    sub = int(pkg.spec["substeps"] if substeps is None else substeps)
-    jobs = [(p, law, T, g, list(np.asarray(limits, dtype=float)), sub) for p in plants]
-    runs = _run(pkg.folder, jobs, executor, workers)
     th = {"rms_motion": req.motion_error, "rms_force": req.force_error, "rms_torque_rate": req.torque_rate,
           "torque_ratio": 1.0}
+    old_plants, old_runs = [], []
+    if prior is not None and prior.margin <= margin and not any(misses(r, th, prior.margin) for r in prior.runs):
+        old_plants, old_runs = list(prior.plants[:n]), list(prior.runs[:n])
+    plants = sample_plants(n - len(old_runs), pkg.nq, seed, box)
+    for k, p in enumerate(plants):                           # noise seeds distinct from the prior plants'
+        p.update({name: len(old_runs) + k + 1 for name in NOISE_SEEDS})
+    g = {k: np.asarray(v, dtype=float) for k, v in gains.items()}
+    sub = int(pkg.spec["substeps"] if substeps is None else substeps)
+    jobs = [(p, law, T, g, list(np.asarray(limits, dtype=float)), sub, integrator) for p in plants]
+    stop = (lambda r: misses(r, th, margin)) if sequential else None
+    if runner is None:
+        with Runner(pkg.folder, executor, workers) as own:
+            runs = own.run(jobs, stop)
+    else:
+        runs = runner.run(jobs, stop)
     coords = [c.get("label", f"z1[{k}]") for k, c in enumerate(pkg.spec.get("coordinates", []))]
-    return Validation(pkg.prefix, law, plants, runs, th, coords, list(pkg.spec.get("joints", [])), sub)
+    return Validation(pkg.prefix, law, old_plants + plants[:len(runs)], old_runs + runs, th, coords,
+                      list(pkg.spec.get("joints", [])), sub, integrator or "rk4", planned=n, reused=len(old_runs),
+                      margin=margin, sequential=sequential)

@@ -194,7 +194,7 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = "vsc", duration: float | None
         ctrl.reset(q0, qdot0, lam_meas, sigma0)
     except RuntimeStatusError as exc:
         return SimResult(law=law, task=pkg.prefix, dt=dt, status=exc.code, message=f"reset failed: {exc}",
-                         steps=0, plant="mujoco", arrays={kk: v[:0] if kk != "t" else v[:0, 0]
+                         steps=0, plant="mujoco", integrator="mujoco", substeps=substeps, arrays={kk: v[:0] if kk != "t" else v[:0, 0]
                                                           for kk, v in arrays.items()},
                          status_log=status_log[:0])
     bad = mujoco.mjtWarning.mjWARN_BADQACC
@@ -242,4 +242,5 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = "vsc", duration: float | None
         k = steps
     out = {key: (v[:k, 0] if key == "t" else v[:k]) for key, v in arrays.items()}
     return SimResult(law=law, task=pkg.prefix, dt=dt, status=int(status), message=message, steps=k, plant="mujoco",
-                     status_log=status_log[:k].copy(), flags=flags_log[:k].copy(), arrays=out)
+                     status_log=status_log[:k].copy(), flags=flags_log[:k].copy(), arrays=out, integrator="mujoco",
+                     substeps=substeps)

@@ -285,16 +285,38 @@ class Package:
         return self.laws.index(law)
 
     # ---------------------------------------------------------------- simulation
+    def friction_rate(self, plant=None, q=None, eps: float = 1e-8) -> float:
+        """Fastest velocity mode of the plant at ``q`` (default ``q0``), at rest (1/s).
+
+        The largest real part of the eigenvalues of ``-dq''/dq'`` at ``q' = 0`` (central
+        differences of :meth:`plant` with step ``eps``): at rest the joint friction's slope is
+        its largest (the regularised Coulomb term's ``coulomb / coulomb_vel`` plus the viscous
+        term), so this is its fastest mode, ``max eig(G B)``, plus the slower velocity terms
+        (Baumgarte, contact damping).  What :func:`hybridgen.runtime.integrate.substeps_for`
+        turns into substeps.
+        """
+        pp = self.plant_params(plant)
+        q = self.q0 if q is None else np.asarray(q, dtype=float)
+        u = np.zeros(self.nq)
+        cols = [(self.plant(q, eps * e, u, pp)[0] - self.plant(q, -eps * e, u, pp)[0]) / (2 * eps)
+                for e in np.eye(self.nq)]
+        return float(max(0.0, np.max(np.linalg.eigvals(-np.column_stack(cols)).real)))
+
     def simulate(self, law: str = "ctc", duration: float | None = None, *, q0=None, qdot0=None, params=None,
-                 plant=None, sigma0=None, dt: float | None = None, substeps: int | None = None) -> "SimResult":
+                 plant=None, sigma0=None, dt: float | None = None, substeps: int | str | None = None,
+                 integrator: str | None = None) -> "SimResult":
         """Closed-loop simulation in one C call; returns a :class:`SimResult`.
 
         ``plant`` is a scenario name, a dict of plant parameters or a plant struct;
         ``sigma0`` offsets the VSC's initial switching functions (None: on the surface).
+        ``integrator`` is ``"rk4"`` or ``"rosenbrock"`` (None: the plant's integrator
+        parameter, :data:`hybridgen.interface.INTEGRATOR_PARAM`, RK4 by default); ``substeps`` the plant steps per period (None: the task's,
+        ``"auto"``: :func:`~hybridgen.runtime.integrate.substeps_for` of :meth:`friction_rate`).
+        The result records both.
         """
+        from hybridgen.runtime.integrate import INTEGRATOR_IDS, substeps_for
         dt = float(self.spec["period"] if dt is None else dt)
         duration = float(self.spec["duration"] if duration is None else duration)
-        substeps = int(self.spec["substeps"] if substeps is None else substeps)
         steps = int(round(duration / dt))
         if steps <= 0:
             raise HybridgenError(f"duration {duration} s is shorter than one control period {dt} s")
@@ -302,7 +324,20 @@ class Package:
         if isinstance(p, dict):
             p = self.params(**p)
         pp = self.plant_params(plant)
+        if integrator is not None:
+            if integrator not in INTEGRATOR_IDS:
+                raise HybridgenError(f"integrator: unknown plant integrator {integrator!r}; known: "
+                                     f"{', '.join(INTEGRATOR_IDS)}")
+            pp = self.Plant.from_buffer_copy(pp)
+            setattr(pp, interface.INTEGRATOR_PARAM, INTEGRATOR_IDS[integrator])
+        chosen = int(getattr(pp, interface.INTEGRATOR_PARAM))
+        name = {v: k for k, v in INTEGRATOR_IDS.items()}.get(chosen, str(chosen))
         q0 = self._arr(self.q0 if q0 is None else q0, self.nq, "q0")
+        if substeps == "auto":
+            substeps = substeps_for(self.friction_rate(pp, q0), dt, name) if name in INTEGRATOR_IDS else 1
+        elif isinstance(substeps, str):
+            raise HybridgenError(f"substeps: expected a positive integer or 'auto', got {substeps!r}")
+        substeps = int(self.spec["substeps"] if substeps is None else substeps)
         qdot0 = self._arr(self.qdot0 if qdot0 is None else qdot0, self.nq, "qdot0")
         s0 = None if sigma0 is None else self._arr(sigma0, self.nsigma, "sigma0")
         sizes = {k: f["size"] for k, f in self.log_fields.items()}
@@ -326,7 +361,8 @@ class Package:
             msg = f"{self.prefix}_simulate stopped at step {k} (t = {k * dt:g} s): {self.status_string(st)}"
         return SimResult(law=law, task=self.prefix, dt=dt, status=int(st), message=msg, steps=k,
                          plant=plant if isinstance(plant, str) else ("custom" if plant else "nominal"),
-                         status_log=status[:k].copy(), flags=flags[:k].copy(), arrays=out, meta=self.result_meta)
+                         status_log=status[:k].copy(), flags=flags[:k].copy(), arrays=out, meta=self.result_meta,
+                         integrator=name, substeps=substeps)
 
 
 class Reference(dict):
@@ -408,7 +444,8 @@ class Controller:
 class SimResult:
     """Result of :meth:`Package.simulate` (arrays have one row per control step).
 
-    ``status`` is 0 on success; ``message`` says where and why a run stopped.  The log
+    ``status`` is 0 on success; ``message`` says where and why a run stopped;
+    ``integrator`` and ``substeps`` the plant integration of the run.  The log
     arrays declared in :data:`hybridgen.interface.LOG_FIELDS` are in :attr:`arrays` and
     are also attributes (``res.q``, ``res.lam``...).  ``metrics`` (property) gives RMS
     motion and force errors after the first second, the largest constraint residual, a
@@ -426,6 +463,8 @@ class SimResult:
     status_log: np.ndarray = field(repr=False, default=None)
     flags: np.ndarray = field(repr=False, default=None)
     meta: dict = field(repr=False, default_factory=dict)
+    integrator: str = "rk4"
+    substeps: int = 1
 
     def __getattr__(self, name):
         arrays = self.__dict__.get("arrays", {})
@@ -522,7 +561,8 @@ class SimResult:
         """Write the run as JSON: law, task, plant, status, metrics, joint names and every column with its unit."""
         import json
         doc = {"task": self.task, "law": self.law, "plant": self.plant, "status": self.status,
-               "message": self.message, "dt": self.dt, "steps": self.steps, "metrics": self.metrics,
+               "message": self.message, "dt": self.dt, "steps": self.steps, "integrator": self.integrator,
+               "substeps": self.substeps, "metrics": self.metrics,
                "joints": self.meta.get("joints"),
                "columns": [{"name": n, "unit": u, "values": c.tolist()} for n, u, c in self.columns()]}
         with open(path, "w") as fh:
@@ -542,7 +582,8 @@ class SimResult:
         data = dict(self.arrays, status_log=self.status_log)
         data.update({f"metric_{k}": np.array(v) for k, v in self.metrics.items()})
         data.update(law=np.array(self.law), task=np.array(self.task), status=np.array(self.status),
-                    message=np.array(self.message), plant=np.array(self.plant), dt=np.array(self.dt))
+                    message=np.array(self.message), plant=np.array(self.plant), dt=np.array(self.dt),
+                    integrator=np.array(self.integrator), substeps=np.array(self.substeps))
         np.savez(path, **data)
         return path
 

@@ -7,11 +7,12 @@ Its parameters are declared in :data:`hybridgen.interface.PLANT_PARAMS`; the ker
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
-from hybridgen.interface import PLANT_KERNEL_PARAMS, PLANT_OUTPUTS, names, plant_param, size
+from hybridgen.interface import PLANT_KERNEL_PARAMS, PLANT_LIN_OUTPUTS, PLANT_OUTPUTS, names, plant_param, size
 from hybridgen.symbolic.linalg import ldl, ldl_solve, spd_solve
 
-__all__ = ["plant_expressions"]
+__all__ = ["plant_expressions", "joint_friction_slope"]
 
 
 #: constraint types whose equation is a contact with a surface (one-sided when compliant)
@@ -62,7 +63,17 @@ def friction_torque(rows, lam, qdot, mu, viscous, v_eps):
     return tau
 
 
-def plant_expressions(model) -> tuple[dict, dict]:
+def joint_friction_slope(qdot, viscous, coulomb, coulomb_vel):
+    """``d tau_f / d q'`` of the joint friction, per joint: ``viscous + coulomb / coulomb_vel sech^2(q' / coulomb_vel)``.
+
+    The diagonal ``B`` of the stiff part of the plant (docs/derivation.md section 12, the
+    Rosenbrock plant step); works on CasADi SX and on numpy arrays alike.
+    """
+    th = ca.tanh(qdot / coulomb_vel) if isinstance(qdot, (ca.SX, ca.MX, ca.DM)) else np.tanh(qdot / coulomb_vel)
+    return viscous + coulomb / coulomb_vel * (1 - th * th)
+
+
+def plant_expressions(model, jacobian: bool = False) -> tuple[dict, dict]:
     """Forward dynamics of the arm on its surface, rigid or compliant, with model mismatch.
 
     Rigid (``contact_stiffness = 0``, the default): the KKT system with Baumgarte
@@ -82,6 +93,13 @@ def plant_expressions(model) -> tuple[dict, dict]:
     ``tau_s`` is the surface friction of :func:`friction_torque` (``surface_mu``,
     ``surface_viscous``, ``surface_slip_vel``); in the rigid model its magnitude uses the
     frictionless multiplier and the constraint force is then solved with it.
+
+    With ``jacobian`` the outputs add ``W = G B``, minus the derivative of ``q''`` with
+    respect to ``q'`` through the joint friction: ``B = diag(d tau_f / d q')``
+    (:func:`joint_friction_slope`) and ``G`` the constrained inverse inertia, ``D^-1 - D^-1
+    J^T A^-1 J D^-1`` (rigid) or ``D^-1`` (compliant).  Its eigenvalues are the rates of the
+    plant's fast friction modes; the Rosenbrock plant step of ``<p>_simulate`` solves with
+    ``I + gamma h W``; ``v_scale`` (``coulomb_vel``) scales its error tolerance.
     """
     M = model
     n = M.n
@@ -130,4 +148,9 @@ def plant_expressions(model) -> tuple[dict, dict]:
     lam = ca.if_else(compliant, lam_c, lam_r)
     inputs = {"q": q, "qdot": qdot, "u": s["u"], "surface_shift": s["surface_shift"]}
     inputs.update({k: s[k] for k in PLANT_KERNEL_PARAMS})
-    return inputs, dict(zip(names(PLANT_OUTPUTS), (qddot, lam)))
+    if not jacobian:
+        return inputs, dict(zip(names(PLANT_OUTPUTS), (qddot, lam)))
+    X = ldl_solve(L, d, ca.diag(joint_friction_slope(qdot, s["viscous"], s["coulomb"], s["coulomb_vel"])))
+    W_r = X - ca.mtimes(DinvJT, spd_solve(A, ca.mtimes(M.J, X)))
+    W = ca.if_else(compliant, X, W_r)
+    return inputs, dict(zip(names(PLANT_LIN_OUTPUTS), (qddot, lam, W, s["coulomb_vel"])))
