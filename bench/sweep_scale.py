@@ -1,9 +1,16 @@
-"""Sweeps past one machine: a 10 000-plant Monte-Carlo sweep, local process pool vs a Dask LocalCluster.
+"""Sweep throughput and its scaling: the local process pool and a Dask LocalCluster of 1, 2, 4 workers.
 
-    python bench/sweep_scale.py [--n 10000] [--task planar2_wall] [--duration 3] [--address tcp://...]
+    python bench/sweep_scale.py [--n 2000] [--task planar2_wall] [--duration 3] [--workers 1,2,4]
+                                [--integrator rk4] [--address tcp://...]
 
-Prints plants per second for each executor (each plant: one C call per law) and checks that
-the Dask results equal the local ones for the same seed.  Needs ``hybridgen[cluster]``.
+Every row runs the same Monte-Carlo sweep (``--n`` plants of the standard box, each one C call per
+law) and reports the wall time, the throughput in plant-seconds simulated per wall second
+(``n x laws x duration / wall``) and the scaling efficiency (throughput / (workers x the
+1-worker throughput of the same executor)).  The Dask clusters are started by the bench itself,
+on the loopback interface only (``LocalCluster(host="127.0.0.1")``, one single-threaded worker
+process each, no dashboard); their start-up is timed apart.  Every Dask result is checked equal
+to the local pool's for the same seed.  ``--address`` adds a row for an existing scheduler.
+Needs ``hybridgen[cluster]``.
 """
 
 from __future__ import annotations
@@ -19,49 +26,78 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
+def _equal(a, b, laws) -> bool:
+    return all(np.array_equal(a.metrics[law][k], b.metrics[law][k]) for law in laws for k in a.metrics[law])
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--n", type=int, default=10_000, help="number of random plants (default 10000)")
+    p.add_argument("--n", type=int, default=2000, help="number of random plants (default 2000)")
     p.add_argument("--task", default="planar2_wall", help="task (default planar2_wall)")
     p.add_argument("--duration", type=float, default=3.0, help="seconds per run (default 3)")
     p.add_argument("--laws", default="ctc,vsc", help="laws, comma-separated (default ctc,vsc)")
-    p.add_argument("--address", default=None, help="a Dask scheduler instead of a new LocalCluster")
+    p.add_argument("--workers", default="1,2,4", help="worker counts, comma-separated (default 1,2,4)")
+    p.add_argument("--address", default=None, help="also run on this Dask scheduler")
     args = p.parse_args(argv)
+    from distributed import Client, LocalCluster
+
+    from hybridgen.bench import machine
     from hybridgen.codegen import generate
     from hybridgen.runtime import load
     from hybridgen.study.sweep import DaskExecutor, LocalExecutor, sweep
     from hybridgen.symbolic.task import load_task
-    from hybridgen.bench import machine
     laws = tuple(args.laws.split(","))
-    folder = os.path.join(tempfile.mkdtemp(prefix="sweep_scale_"), args.task)
+    counts = [int(w) for w in args.workers.split(",")]
+    folder = os.path.join(tempfile.mkdtemp(prefix="sweep_scale_"), os.path.basename(args.task).split(".")[0])
     generate(load_task(args.task), folder)
     load(folder)
-    cores = os.cpu_count() or 1
-    print(f"machine: {machine()}")
-    print(f"{args.task}: {args.n} plants x {len(laws)} laws ({', '.join(laws)}), {args.duration:g} s each")
-    rows = []
-    t0 = time.perf_counter()
-    local = sweep(folder, args.n, laws=laws, duration=args.duration, seed=0, executor=LocalExecutor(cores))
-    dt = time.perf_counter() - t0
-    rows.append((f"local process pool ({cores} workers)", dt))
-    t0 = time.perf_counter()
-    ex = DaskExecutor(args.address, workers=cores, chunk=100)
-    t_start = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    remote = sweep(folder, args.n, laws=laws, duration=args.duration, seed=0, executor=ex)
-    dt2 = time.perf_counter() - t0
-    ex.close()
-    rows.append((f"Dask {'cluster ' + args.address if args.address else f'LocalCluster ({cores} workers)'}", dt2))
-    equal = all(np.array_equal(local.metrics[law][k], remote.metrics[law][k]) for law in laws
-                for k in local.metrics[law])
-    head = f"{'executor':40s} {'wall (s)':>9s} {'plants/s':>9s} {'runs/s':>9s}"
+    work = args.n * len(laws) * args.duration                   # plant-seconds of one sweep
+    print(f"machine: {machine()}, {os.cpu_count()} cores")
+    print(f"{args.task}: {args.n} plants x {len(laws)} laws ({', '.join(laws)}), {args.duration:g} s each "
+          f"= {work:g} plant-seconds per sweep")
+    rows, local_ref, equal = [], None, True
+    for w in counts:
+        t0 = time.perf_counter()
+        res = sweep(folder, args.n, laws=laws, duration=args.duration, seed=0, executor=LocalExecutor(w))
+        rows.append(("local pool", w, time.perf_counter() - t0, None))
+        local_ref = local_ref or res
+        print(f"  local {w}: {rows[-1][2]:.1f} s", file=sys.stderr, flush=True)
+    for w in counts:
+        t0 = time.perf_counter()
+        cluster = LocalCluster(n_workers=w, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None)
+        client = Client(cluster)
+        start = time.perf_counter() - t0
+        ex = DaskExecutor(client=client, chunk=max(10, args.n // (8 * w)))
+        t0 = time.perf_counter()
+        res = sweep(folder, args.n, laws=laws, duration=args.duration, seed=0, executor=ex)
+        rows.append(("Dask LocalCluster", w, time.perf_counter() - t0, start))
+        equal &= _equal(local_ref, res, laws)
+        client.close()
+        cluster.close()
+        print(f"  dask {w}: {rows[-1][2]:.1f} s", file=sys.stderr, flush=True)
+    if args.address:
+        client = Client(args.address)
+        nw = len(client.scheduler_info().get("workers", {}))
+        t0 = time.perf_counter()
+        res = sweep(folder, args.n, laws=laws, duration=args.duration, seed=0, executor=DaskExecutor(client=client))
+        rows.append((f"Dask {args.address}", nw, time.perf_counter() - t0, None))
+        equal &= _equal(local_ref, res, laws)
+        client.close()
+    base = {}
+    for name, w, t, _ in rows:
+        if w == min(counts) and name not in base:
+            base[name] = work / t / w
+    head = (f"{'executor':22s} {'workers':>7s} {'wall (s)':>9s} {'plant-s / wall s':>16s} {'runs/s':>8s} "
+            f"{'efficiency':>10s} {'start-up (s)':>12s}")
     print(head)
     print("-" * len(head))
-    for name, t in rows:
-        print(f"{name:40s} {t:9.1f} {args.n / t:9.0f} {args.n * len(laws) / t:9.0f}")
-    print(f"Dask cluster start-up {t_start:.1f} s (not included); results equal to the local run: {equal}")
-    s = local.summary()
-    print("failed runs: " + ", ".join(f"{law} {s[law]['failed']}" for law in laws))
+    for name, w, t, start in rows:
+        thr = work / t
+        eff = thr / (w * base[name]) if name in base else float("nan")
+        print(f"{name:22s} {w:7d} {t:9.1f} {thr:16.0f} {args.n * len(laws) / t:8.0f} {eff:10.2f} "
+              f"{'' if start is None else f'{start:.1f}':>12s}")
+    print(f"Dask results equal to the local pool's: {equal}")
     return 0 if equal else 1
 
 

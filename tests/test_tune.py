@@ -103,6 +103,73 @@ def test_validation_sweep_meets_the_acceptance(planar_design):
     assert "rms_motion" in v.table()
 
 
+# --------------------------------------------------------------------------- sequential validation (issue 25)
+def test_miss_rate_bound_is_the_clopper_pearson_limit():
+    from math import comb
+    from hybridgen.design.validate import miss_rate_bound
+    # zero misses: the closed form, and the confidence it states: P(0 misses in n | p = bound) = alpha
+    for n in (1, 50, 200):
+        p = miss_rate_bound(n)
+        assert abs((1 - p) ** n - 0.05) < 1e-12
+    assert abs(miss_rate_bound(50) - 0.0582) < 1e-4 and abs(miss_rate_bound(200) - 0.0149) < 1e-4
+    # k misses: the binomial tail at the limit is alpha (the definition of the one-sided upper limit)
+    for n, k in ((50, 1), (200, 3), (20, 19)):
+        p = miss_rate_bound(n, k)
+        assert abs(sum(comb(n, j) * p ** j * (1 - p) ** (n - j) for j in range(k + 1)) - 0.05) < 1e-9
+    assert miss_rate_bound(10, 10) == 1.0 and miss_rate_bound(0) == 1.0
+
+
+def _strict(req, **kw):
+    from dataclasses import replace
+    return replace(req, **kw)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_sequential_sweep_stops_at_the_first_miss_with_the_full_sweeps_runs(planar_design, workers):
+    from hybridgen.design.validate import CHUNK, misses, validate
+    task, d = planar_design
+    folder = os.path.join(ROOT, "generated", "planar2_wall")
+    # a bound that some plants miss: the median RMS motion error of a full sweep
+    full = validate(folder, 20, d.gains, box=d.box, limits=d.bounds["umax"], req=d.requirements, seed=4, workers=1,
+                    integrator="rosenbrock")
+    bound = float(np.median(full.values("rms_motion")))
+    req = _strict(d.requirements, motion_error=bound)
+    first = next(k for k, r in enumerate(full.runs) if misses(r, {"rms_motion": bound}))
+    seq = validate(folder, 20, d.gains, box=d.box, limits=d.bounds["umax"], req=req, seed=4, workers=workers,
+                   integrator="rosenbrock", sequential=True)
+    # stops at the end of the chunk that holds the first miss, whatever the number of workers ...
+    assert len(seq.runs) == min(20, (first // CHUNK + 1) * CHUNK) < 20 and seq.stopped
+    # ... with exactly the runs of the full sweep up to there (same plants, same figures)
+    assert seq.plants == full.plants[:len(seq.runs)]
+    for a, b in zip(seq.runs, full.runs):
+        assert a["rms_motion"] == b["rms_motion"] and a["rms_force"] == b["rms_force"]
+    assert seq.failures() == ["motion"] and "stopped at the first miss" in seq.table()
+    # the decision is the full sweep's
+    assert validate(folder, 20, d.gains, box=d.box, limits=d.bounds["umax"], req=req, seed=4, workers=1,
+                    integrator="rosenbrock").failures() == ["motion"]
+
+
+def test_prior_runs_count_towards_the_final_sweep(planar_design):
+    from hybridgen.design.validate import validate
+    from hybridgen.interface import NOISE_SEEDS
+    task, d = planar_design
+    folder = os.path.join(ROOT, "generated", "planar2_wall")
+    kw = dict(box=d.box, limits=d.bounds["umax"], req=d.requirements, workers=1, integrator="rosenbrock")
+    rnd = validate(folder, 6, d.gains, seed=11, sequential=True, margin=0.8, **kw)
+    assert rnd.ok and not rnd.stopped
+    final = validate(folder, 10, d.gains, seed=0, sequential=True, margin=1.0, prior=rnd, **kw)
+    assert final.reused == 6 and len(final.runs) == 10 and final.runs[:6] == rnd.runs
+    assert final.plants[:6] == rnd.plants
+    # the new plants are fresh draws with their own noise seeds
+    seeds = [p[name] for p in final.plants for name in NOISE_SEEDS]
+    assert len(set(seeds)) == len(seeds)
+    # a prior held to a looser margin than the sweep's does not count
+    loose = validate(folder, 10, d.gains, seed=0, sequential=True, margin=0.5, prior=rnd, **kw)
+    assert loose.reused == 0
+    s = final.summary()
+    assert s["reused"] == 6 and s["misses"] == 0 and abs(s["miss_rate_bound_95"] - (1 - 0.05 ** 0.1)) < 1e-12
+
+
 # --------------------------------------------------------------------------- --write
 def test_rewrite_gains_keeps_the_rest():
     from hybridgen.design.taskfile import rewrite_gains

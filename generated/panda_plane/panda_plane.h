@@ -245,7 +245,9 @@ typedef struct {
   int* flags;   /* [steps] flags of each step: the controller's and the plant's (PANDA_PLANE_FLAG_*) */
 } panda_plane_log;
 
-/* Run `steps` control periods of dt with `substeps` RK4 steps each, from (q0, qdot0).
+/* Run `steps` control periods of dt with `substeps` plant steps each, from (q0, qdot0): RK4
+ * (plant_integrator = 0) or ROS2, linearly implicit in the joint friction, each step halved while
+ * its error estimate asks for it (plant_integrator = 1: light links with friction need few substeps).
  * The controller runs at t_k = k dt with zero-order hold.  Force sensor (plant parameters):
  * the sample of the previous period (the plant's lam at its end, or with sensor_average = 1
  * its average over the period; lamd(0) before the first), delayed by sensor_delay periods,
