@@ -52,7 +52,7 @@ def main(argv=None) -> int:
         dt = time.perf_counter() - t0
         s = v.summary()
         rows.append({"arm": arm, "task": d.task, "n": s["n"], "failed": s["failed"], "rounds": len(hist),
-                     "substeps": v.substeps, "time": dt, "ok": v.ok,
+                     "substeps": v.substeps, "integrator": v.integrator, "time": dt, "ok": v.ok,
                      **{k: s[k] for k in ("rms_motion", "rms_force", "rms_torque_rate", "torque_ratio")}})
         print(v.table(), file=sys.stderr)
     print(table(rows, markdown=args.markdown))
