@@ -37,6 +37,10 @@ The design works on the model (docs/derivation.md sections 5-7 and 12):
 :func:`tune` then generates the package and validates the design by a Monte-Carlo sweep over
 the box (:mod:`hybridgen.design.validate`), iterating (wider boundary layers if the torque
 rate or a failed run says so, larger switching gains or bandwidth if an error bound is missed).
+The sweeps run the Rosenbrock plant (``Requirements.integrator``; substeps from the fastest
+friction mode of the box, :func:`hybridgen.runtime.integrate.substeps_for`), sequentially: each
+stops at its first miss, and the plants of the round that accepts the gains count towards the
+final sweep (the statistic is in :mod:`hybridgen.design.validate`).
 """
 
 from __future__ import annotations
