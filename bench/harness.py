@@ -333,11 +333,9 @@ def cost_model(counts: dict, costs: dict) -> float:
 
 def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), log=print) -> dict:
     """All figures of one task; returns a JSON-able dict."""
-    from hybridgen.codegen import build_kernels, generate
+    from hybridgen.codegen import generate, written_functions
     from hybridgen.spec.gains import Gains
     from hybridgen.runtime.integrate import rk4_zoh
-    from hybridgen.symbolic.laws import LAWS
-    from hybridgen.symbolic.projection import TaskModel
     from hybridgen.runtime import build, load
     folder = os.path.join(out_root, task.name)
     t0 = time.perf_counter()
@@ -354,11 +352,8 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
     src_bytes = sum(os.path.getsize(os.path.join(folder, f)) for f in os.listdir(folder) if f.endswith((".c", ".h")))
     log(f"{task.name}: generate {t_gen:.2f} s, compile {t_cc:.2f} s")
     c_times = c_law_times(folder, spec, repeats=5 if quick else 15, calls=5000 if quick else 20000)
-    ctx, _ = build_kernels(task)
-    fns = {f.name()[len(task.name) + 6:]: f for f in ctx.functions}
-    # the CasADi VM runs each law as written (one graph), not the kernels that read the shared model
-    M = TaskModel(task)
-    fns.update({name: cls(M).functions()[name] for name, cls in LAWS.items()})
+    # the CasADi VM runs each function as written (one graph), not the kernels that read a shared model
+    fns = written_functions(task)
     ref = pkg.references(0.3)
     q, qdot = pkg.q0, pkg.qdot0
     lam = ref["lamd"]

@@ -11,10 +11,8 @@ import pytest
 
 from hybridgen import cli
 from hybridgen.interface import PLANT_KERNEL_PARAMS
-from hybridgen.codegen import build_kernels, generate
+from hybridgen.codegen import generate, written_functions
 from hybridgen.runtime.integrate import rk4_zoh
-from hybridgen.symbolic.laws import LAWS
-from hybridgen.symbolic.projection import TaskModel
 from hybridgen.runtime import load
 from hybridgen.symbolic.task import load_task, task_names
 from conftest import ROOT, relerr, bare
@@ -89,11 +87,7 @@ def kernels(name):
     is held to the laws themselves."""
     if name not in _kernels:
         task = load_task(name)
-        M = TaskModel(task)
-        ctx, info = build_kernels(task, M)
-        fns = {f.name()[len(name) + 6:]: f for f in ctx.functions}
-        for law, cls in LAWS.items():
-            fns.update(cls(M).functions())
+        fns = written_functions(task)
         _kernels[name] = (task, fns, load(os.path.join(GENERATED, name)))
     return _kernels[name]
 

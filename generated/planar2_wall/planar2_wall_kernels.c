@@ -38,6 +38,8 @@ extern "C" {
 #define casadi_f14 CASADI_PREFIX(f14)
 #define casadi_f15 CASADI_PREFIX(f15)
 #define casadi_f16 CASADI_PREFIX(f16)
+#define casadi_f17 CASADI_PREFIX(f17)
+#define casadi_f18 CASADI_PREFIX(f18)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -53,6 +55,8 @@ extern "C" {
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
+#define casadi_s4 CASADI_PREFIX(s4)
+#define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_sign CASADI_PREFIX(sign)
 #define casadi_sq CASADI_PREFIX(sq)
 
@@ -104,6 +108,8 @@ static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {1, 1, 1};
 static const casadi_int casadi_s2[3] = {0, 1, 1};
 static const casadi_int casadi_s3[3] = {3, 1, 1};
+static const casadi_int casadi_s4[3] = {15, 1, 1};
+static const casadi_int casadi_s5[3] = {2, 2, 1};
 
 /* planar2_wall_kern_ctc:(q[2],qdot[2],lam,z1d,z1d_dot,z1d_ddot,lamd,lamd_dot,x[0],dt,K1,K2)->(u[2],xdot[0],x_next[0],sigma[0],rcond,F) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -2668,12 +2674,12 @@ int planar2_wall_kern_coords_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
   return 0;
 }
 
-/* planar2_wall_kern_plant:(q[2],qdot[2],u[2],surface_shift,mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel)->(qddot[2],lam) */
+/* planar2_wall_kern_plant_model:(q[2],qdot[2],u[2],surface_shift,mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel)->(model[15]) */
 static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
   casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31;
-  casadi_real a32, a33, a34, a35, a36;
+  casadi_real a32, a33, a34, a35, a36, a37, a38, a39, a40, a41, a42, a43, a44;
   a0=5.0000000000000000e-01;
   a1=9.8100000000000005e+00;
   a2=3.3333333333333331e-01;
@@ -2720,173 +2726,307 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a24=arg[11]? arg[11][0] : 0;
   a25=(a23<a24);
   a26=(!a25);
-  a27=(a1*a4);
+  a27=arg[7]? arg[7][0] : 0;
+  a28=arg[2]? arg[2][0] : 0;
+  a29=arg[7]? arg[7][1] : 0;
+  a30=arg[2]? arg[2][1] : 0;
+  a31=arg[3]? arg[3][0] : 0;
+  a32=arg[13]? arg[13][0] : 0;
+  a33=arg[12]? arg[12][0] : 0;
+  a34=arg[14]? arg[14][0] : 0;
+  res[0][0]=a25;
+  res[0][8]=a26;
+  a35=(a1*a4);
   a1=(a1*a3);
-  a28=(a6*a12);
-  a29=(a4*a6);
-  a30=(a3*a5);
-  a31=(a3*a6);
-  a32=(a4*a5);
-  a33=(a6*a3);
-  a13=(a27-a13);
-  a27=(a5*a1);
-  a34=(a6*a1);
-  a35=(a14+a28);
+  a36=(a6*a12);
+  a37=(a4*a6);
+  a38=(a3*a5);
+  a39=(a3*a6);
+  a40=(a4*a5);
+  a41=(a6*a3);
+  a13=(a35-a13);
+  a35=(a5*a1);
+  a42=(a14+a36);
+  a43=(a6*a1);
   a0=(a0*a1);
-  a1=(a29+a30);
-  a36=(a6*a13);
+  a1=(a37+a38);
+  a44=(a6*a13);
   a13=(a5*a13);
-  a28=(a35+a28);
-  a29=(a30+a29);
+  a36=(a42+a36);
+  a37=(a38+a37);
   a1=(a4+a1);
-  a30=(a31-a32);
+  a38=(a39-a40);
   a4=(a5*a4);
-  a27=(a36+a27);
-  a13=(a34-a13);
-  a28=(a28+a11);
-  a31=(a3+a30);
-  a32=(a1*a7);
-  a34=(a29*a10);
-  a27=(a11*a27);
+  a35=(a44+a35);
+  a13=(a43-a13);
+  a36=(a36+a11);
+  a39=(a3+a38);
+  a40=(a1*a7);
+  a43=(a37*a10);
+  a35=(a11*a35);
   a11=(a11*a13);
-  a2=(a2+a28);
+  a2=(a2+a36);
   a12=(a12*a13);
-  a13=arg[7]? arg[7][0] : 0;
-  a9=(a13*a9);
-  a13=arg[7]? arg[7][1] : 0;
-  a8=(a13*a8);
-  a10=(a30*a10);
-  a13=(a31*a7);
-  a15=(a27-a15);
+  a13=(a27*a9);
+  a27=(a29*a8);
+  a10=(a38*a10);
+  a29=(a39*a7);
+  a15=(a35-a15);
   a6=(a6*a11);
-  a11=(a35/a2);
-  a27=arg[2]? arg[2][1] : 0;
-  a27=(a27-a12);
-  a9=(a17+a9);
-  a8=(a19+a8);
+  a11=(a42/a2);
+  a30=(a30-a12);
+  a13=(a17+a13);
+  a17=(a19+a27);
   a5=(a5*a15);
   a15=(a1/a2);
-  a16=(a31-a16);
-  a17=(a32+a34);
-  a8=(a27-a8);
-  a13=(a7*a13);
+  a16=(a39-a16);
+  a19=(a40+a43);
+  a17=(a30-a17);
+  a27=(a7*a29);
   a18=(a18*a10);
-  a4=(a33-a4);
+  a4=(a41-a4);
   a5=(a5+a6);
-  a6=arg[3]? arg[3][0] : 0;
-  a6=(a6-a16);
-  a16=(a20*a17);
-  a19=arg[12]? arg[12][0] : 0;
-  a17=(a19*a17);
+  a6=(a31-a16);
+  a16=(a20*a19);
+  a19=(a33*a19);
   a3=(a3+a4);
+  res[0][1]=a9;
   a4=(a12+a5);
-  a5=(a13+a18);
-  a12=(a21*a6);
-  a13=(a24*a6);
+  a5=(a27+a18);
+  a9=(a21*a6);
+  a12=(a24*a6);
   a7=(a3*a7);
   a6=(a6<a23);
   a0=(a0+a4);
   a4=(a5+a16);
+  res[0][2]=a1;
+  res[0][3]=a37;
   a5=casadi_sq(a11);
   a16=(a11*a1);
-  a18=arg[2]? arg[2][0] : 0;
-  a0=(a18-a0);
-  a4=(a4+a12);
+  a0=(a28-a0);
+  a4=(a4+a9);
   a7=(a7+a10);
-  a10=(a13+a17);
-  a0=(a0-a9);
+  a9=(a12+a19);
+  res[0][4]=a2;
+  res[0][5]=a11;
+  a0=(a0-a13);
   a5=(a5*a2);
-  a9=(a29-a16);
+  a10=(a37-a16);
   a12=casadi_sq(a7);
-  a13=arg[14]? arg[14][0] : 0;
-  a13=(a13*a7);
-  a10=(-a10);
+  a13=(a34*a7);
+  a9=(-a9);
   a16=(a11*a0);
-  a17=(a0/a2);
+  a18=(a0/a2);
   a5=(a14-a5);
-  a12=(a12+a22);
-  a10=casadi_fmax(a10,a23);
-  a14=(a8-a16);
-  a9=(a9/a5);
-  a12=sqrt(a12);
-  a16=(a6?a10:0);
-  a18=(a1*a10);
-  a10=(a29*a10);
-  a14=(a14/a5);
-  a19=casadi_fabs(a16);
-  a16=(a25?a16:0);
-  a20=arg[13]? arg[13][0] : 0;
-  a19=(a20*a19);
-  a18=(a6?a18:0);
-  a6=(a6?a10:0);
-  a10=(a19*a7);
-  a0=(a0+a18);
-  a6=(a8+a6);
-  a8=(a11*a9);
-  a18=(a29*a9);
-  a19=(a11*a14);
-  a21=(a29*a14);
-  a8=(a15-a8);
-  a10=(a10/a12);
-  a15=(a17-a19);
-  a17=(a1*a8);
-  a19=(a1*a15);
-  a17=(a17+a18);
-  a18=(a19+a21);
+  res[0][6]=a8;
+  a8=(a12+a22);
+  a9=casadi_fmax(a9,a23);
+  a12=(a17-a16);
+  a10=(a10/a5);
+  a8=sqrt(a8);
+  a14=(a6?a9:0);
+  a16=(a1*a9);
+  a9=(a37*a9);
+  a12=(a12/a5);
+  res[0][7]=a5;
+  a19=casadi_fabs(a14);
+  a14=(a25?a14:0);
+  a19=(a32*a19);
+  a16=(a6?a16:0);
+  a6=(a6?a9:0);
+  a9=(a19*a7);
+  a0=(a0+a16);
+  a6=(a17+a6);
+  a16=(a11*a10);
+  a17=(a37*a10);
+  res[0][9]=a10;
+  a19=(a11*a12);
+  a20=(a37*a12);
+  a15=(a15-a16);
+  a9=(a9/a8);
+  a16=(a18-a19);
+  a18=(a1*a15);
+  res[0][10]=a15;
+  a19=(a1*a16);
+  a17=(a18+a17);
+  a18=(a19+a20);
+  res[0][11]=a17;
   a18=(a4+a18);
-  a10=(a10+a13);
+  a9=(a9+a13);
   a18=(a18/a17);
-  a19=(a3*a10);
-  a10=(a30*a10);
+  a19=(a3*a9);
+  a9=(a38*a9);
   a0=(a0-a19);
-  a6=(a6-a10);
-  a10=(a11*a0);
+  a6=(a6-a9);
+  a9=(a11*a0);
   a0=(a0/a2);
-  a6=(a6-a10);
-  a10=casadi_fabs(a18);
-  a10=(a20*a10);
+  a6=(a6-a9);
+  a9=casadi_fabs(a18);
+  a9=(a32*a9);
   a6=(a6/a5);
-  a7=(a10*a7);
-  a7=(a7/a12);
-  a10=(a11*a6);
+  a7=(a9*a7);
+  a7=(a7/a8);
+  a8=(a11*a6);
   a6=(a25?a6:0);
-  a0=(a0-a10);
+  a0=(a0-a8);
   a7=(a7+a13);
   a0=(a25?a0:0);
   a3=(a3*a7);
-  a7=(a30*a7);
-  a10=(a11*a3);
+  a7=(a38*a7);
+  a8=(a11*a3);
   a2=(a3/a2);
-  a3=(a10-a7);
+  a3=(a8-a7);
   a3=(a3/a5);
   a5=(a11*a3);
-  a3=(a14+a3);
-  a7=(a29*a3);
+  a3=(a12+a3);
+  a7=(a37*a3);
   a2=(a2+a5);
-  a2=(a15-a2);
+  a2=(a16-a2);
   a1=(a1*a2);
   a1=(a1+a7);
   a1=(a4+a1);
   a1=(a1/a17);
-  a4=(a8*a1);
-  a5=(a9*a1);
+  a4=(a15*a1);
+  a5=(a10*a1);
   a1=(-a1);
   a2=(a2-a4);
   a3=(a3-a5);
   a1=(a26?a1:0);
   a2=(a26?a2:0);
   a3=(a26?a3:0);
-  a1=(a16+a1);
+  a1=(a14+a1);
   a0=(a0+a2);
   a2=(a6+a3);
-  if (res[1]!=0) res[1][0]=a1;
+  res[0][14]=a1;
+  res[0][12]=a0;
+  res[0][13]=a2;
+  return 0;
+}
+
+int planar2_wall_kern_plant_model(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f14(arg, res, iw, w, mem);
+}
+
+int planar2_wall_kern_plant_model_checkout(void) {
+  return 0;
+}
+
+void planar2_wall_kern_plant_model_release(int mem) {
+  (void)mem;
+}
+
+void planar2_wall_kern_plant_model_incref(void) {
+}
+
+void planar2_wall_kern_plant_model_decref(void) {
+}
+
+casadi_int planar2_wall_kern_plant_model_n_in(void) { return 16;}
+
+casadi_int planar2_wall_kern_plant_model_n_out(void) { return 1;}
+
+casadi_real planar2_wall_kern_plant_model_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_plant_model_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "u";
+    case 3: return "surface_shift";
+    case 4: return "mass_scale";
+    case 5: return "payload";
+    case 6: return "viscous";
+    case 7: return "coulomb";
+    case 8: return "coulomb_vel";
+    case 9: return "alpha";
+    case 10: return "beta";
+    case 11: return "contact_stiffness";
+    case 12: return "contact_damping";
+    case 13: return "surface_mu";
+    case 14: return "surface_viscous";
+    case 15: return "surface_slip_vel";
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_plant_model_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "model";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_plant_model_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s1;
+    case 4: return casadi_s0;
+    case 5: return casadi_s1;
+    case 6: return casadi_s0;
+    case 7: return casadi_s0;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_plant_model_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s4;
+    default: return 0;
+  }
+}
+
+int planar2_wall_kern_plant_model_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 16;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar2_wall_kern_plant_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar2_wall_kern_plant:(q[2],qdot[2],u[2],surface_shift,mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel,model[15])->(qddot[2],lam) */
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2;
+  a0=arg[16][12];
+  a1=arg[16][13];
+  a2=arg[16][14];
   if (res[0]!=0) res[0][0]=a0;
-  if (res[0]!=0) res[0][1]=a2;
+  if (res[0]!=0) res[0][1]=a1;
+  if (res[1]!=0) res[1][0]=a2;
   return 0;
 }
 
 int planar2_wall_kern_plant(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f14(arg, res, iw, w, mem);
+  return casadi_f15(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_plant_checkout(void) {
@@ -2903,7 +3043,7 @@ void planar2_wall_kern_plant_incref(void) {
 void planar2_wall_kern_plant_decref(void) {
 }
 
-casadi_int planar2_wall_kern_plant_n_in(void) { return 16;}
+casadi_int planar2_wall_kern_plant_n_in(void) { return 17;}
 
 casadi_int planar2_wall_kern_plant_n_out(void) { return 2;}
 
@@ -2933,6 +3073,7 @@ const char* planar2_wall_kern_plant_name_in(casadi_int i) {
     case 13: return "surface_mu";
     case 14: return "surface_viscous";
     case 15: return "surface_slip_vel";
+    case 16: return "model";
     default: return 0;
   }
 }
@@ -2965,6 +3106,7 @@ const casadi_int* planar2_wall_kern_plant_sparsity_in(casadi_int i) {
     case 13: return casadi_s1;
     case 14: return casadi_s1;
     case 15: return casadi_s1;
+    case 16: return casadi_s4;
     default: return 0;
   }
 }
@@ -2980,7 +3122,7 @@ const casadi_int* planar2_wall_kern_plant_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_plant_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 16;
+  if (sz_arg) *sz_arg = 17;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -2989,15 +3131,218 @@ int planar2_wall_kern_plant_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 
 int planar2_wall_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 17*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
+/* planar2_wall_kern_plant_lin:(q[2],qdot[2],u[2],surface_shift,mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel,model[15])->(qddot[2],lam,W[2x2],v_scale) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
+  casadi_real a16, a17, a18, a19;
+  a0=1.;
+  a1=arg[7]? arg[7][0] : 0;
+  a2=arg[8]? arg[8][0] : 0;
+  a1=(a1/a2);
+  a3=arg[16][1];
+  a3=casadi_sq(a3);
+  a4=arg[7]? arg[7][1] : 0;
+  a4=(a4/a2);
+  a5=arg[16][6];
+  a5=casadi_sq(a5);
+  a3=(a0-a3);
+  a0=(a0-a5);
+  a5=arg[6]? arg[6][0] : 0;
+  a6=arg[16][5];
+  a7=arg[16][7];
+  a8=arg[6]? arg[6][1] : 0;
+  a9=arg[16][4];
+  a10=arg[16][2];
+  a11=arg[16][3];
+  a12=arg[16][11];
+  a13=arg[16][10];
+  a14=arg[16][9];
+  a15=arg[16][0];
+  a16=arg[16][8];
+  a17=arg[16][12];
+  a18=arg[16][13];
+  a19=arg[16][14];
+  if (res[0]!=0) res[0][0]=a17;
+  if (res[0]!=0) res[0][1]=a18;
+  a1=(a1*a3);
+  if (res[1]!=0) res[1][0]=a19;
+  a0=(a4*a0);
+  if (res[3]!=0) res[3][0]=a2;
+  a1=(a5+a1);
+  a0=(a8+a0);
+  a2=(a6*a1);
+  a1=(a1/a9);
+  a0=(a0/a7);
+  a2=(a2/a7);
+  a3=(a6*a0);
+  a4=(a11*a0);
+  a5=(a15?a0:0);
+  a6=(a6*a2);
+  a7=(a11*a2);
+  a8=(a10*a3);
+  a9=(-a2);
+  a11=(-a3);
+  a1=(a1+a6);
+  a6=(a15?a9:0);
+  a4=(a4-a8);
+  a8=(a15?a11:0);
+  a9=(a10*a1);
+  a10=(a15?a1:0);
+  a4=(a4/a12);
+  a7=(a9-a7);
+  a7=(a7/a12);
+  a9=(a13*a4);
+  a4=(a14*a4);
+  a3=(a3+a9);
+  a0=(a0-a4);
+  a4=(a14*a7);
+  a7=(a13*a7);
+  a3=(-a3);
+  a0=(a16?a0:0);
+  a2=(a2+a4);
+  a1=(a1-a7);
+  a3=(a16?a3:0);
+  a0=(a5+a0);
+  a2=(-a2);
+  a1=(a16?a1:0);
+  a3=(a8+a3);
+  if (res[2]!=0) res[2][3]=a0;
+  a0=(a16?a2:0);
+  a1=(a10+a1);
+  if (res[2]!=0) res[2][2]=a3;
+  a0=(a6+a0);
+  if (res[2]!=0) res[2][0]=a1;
+  if (res[2]!=0) res[2][1]=a0;
+  return 0;
+}
+
+int planar2_wall_kern_plant_lin(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f16(arg, res, iw, w, mem);
+}
+
+int planar2_wall_kern_plant_lin_checkout(void) {
+  return 0;
+}
+
+void planar2_wall_kern_plant_lin_release(int mem) {
+  (void)mem;
+}
+
+void planar2_wall_kern_plant_lin_incref(void) {
+}
+
+void planar2_wall_kern_plant_lin_decref(void) {
+}
+
+casadi_int planar2_wall_kern_plant_lin_n_in(void) { return 17;}
+
+casadi_int planar2_wall_kern_plant_lin_n_out(void) { return 4;}
+
+casadi_real planar2_wall_kern_plant_lin_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_plant_lin_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "u";
+    case 3: return "surface_shift";
+    case 4: return "mass_scale";
+    case 5: return "payload";
+    case 6: return "viscous";
+    case 7: return "coulomb";
+    case 8: return "coulomb_vel";
+    case 9: return "alpha";
+    case 10: return "beta";
+    case 11: return "contact_stiffness";
+    case 12: return "contact_damping";
+    case 13: return "surface_mu";
+    case 14: return "surface_viscous";
+    case 15: return "surface_slip_vel";
+    case 16: return "model";
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_plant_lin_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "qddot";
+    case 1: return "lam";
+    case 2: return "W";
+    case 3: return "v_scale";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_plant_lin_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s1;
+    case 4: return casadi_s0;
+    case 5: return casadi_s1;
+    case 6: return casadi_s0;
+    case 7: return casadi_s0;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    case 16: return casadi_s4;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_plant_lin_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s5;
+    case 3: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar2_wall_kern_plant_lin_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 17;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar2_wall_kern_plant_lin_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 17*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
 /* planar2_wall_kern_grav:(q[2])->(g[2]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=9.8100000000000005e+00;
@@ -3030,7 +3375,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar2_wall_kern_grav(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f17(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_grav_checkout(void) {
@@ -3109,7 +3454,7 @@ int planar2_wall_kern_grav_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 }
 
 /* planar2_wall_kern_fric:(q[2],qdot[2],lamd,mu_hat,mu_slip_vel)->(tau[2]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=arg[0]? arg[0][0] : 0;
@@ -3149,7 +3494,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar2_wall_kern_fric(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f18(arg, res, iw, w, mem);
 }
 
 int planar2_wall_kern_fric_checkout(void) {

@@ -38,6 +38,8 @@ extern "C" {
 #define casadi_f14 CASADI_PREFIX(f14)
 #define casadi_f15 CASADI_PREFIX(f15)
 #define casadi_f16 CASADI_PREFIX(f16)
+#define casadi_f17 CASADI_PREFIX(f17)
+#define casadi_f18 CASADI_PREFIX(f18)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -55,6 +57,8 @@ extern "C" {
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
+#define casadi_s6 CASADI_PREFIX(s6)
+#define casadi_s7 CASADI_PREFIX(s7)
 #define casadi_sign CASADI_PREFIX(sign)
 #define casadi_sq CASADI_PREFIX(sq)
 
@@ -108,6 +112,8 @@ static const casadi_int casadi_s2[3] = {2, 1, 1};
 static const casadi_int casadi_s3[3] = {0, 1, 1};
 static const casadi_int casadi_s4[3] = {4, 1, 1};
 static const casadi_int casadi_s5[3] = {2, 2, 1};
+static const casadi_int casadi_s6[3] = {22, 1, 1};
+static const casadi_int casadi_s7[3] = {3, 3, 1};
 
 /* planar3_circle_kern_ctc:(q[3],qdot[3],lam,z1d[2],z1d_dot[2],z1d_ddot[2],lamd,lamd_dot,x[0],dt,K1[2],K2[2])->(u[3],xdot[0],x_next[0],sigma[0],rcond,F) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -4515,15 +4521,15 @@ int planar3_circle_kern_coords_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
   return 0;
 }
 
-/* planar3_circle_kern_plant:(q[3],qdot[3],u[3],surface_shift,mass_scale[3],payload,viscous[3],coulomb[3],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel)->(qddot[3],lam) */
+/* planar3_circle_kern_plant_model:(q[3],qdot[3],u[3],surface_shift,mass_scale[3],payload,viscous[3],coulomb[3],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel)->(model[22]) */
 static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
   casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31;
   casadi_real a32, a33, a34, a35, a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
   casadi_real a48, a49, a50, a51, a52;
-  a0=1.0000000000000001e-01;
-  a1=4.0000000000000002e-01;
+  a0=4.0000000000000002e-01;
+  a1=1.0000000000000001e-01;
   a2=5.0000000000000000e-01;
   a3=arg[0]? arg[0][2] : 0;
   a4=cos(a3);
@@ -4535,16 +4541,16 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a8=cos(a7);
   a7=sin(a7);
   a9=arg[4]? arg[4][2] : 0;
-  a0=(a0*a9);
+  a1=(a1*a9);
   a10=arg[5]? arg[5][0] : 0;
-  a11=(a1*a10);
+  a11=(a0*a10);
   a2=(a2*a9);
   a12=5.9999999999999998e-01;
   a13=8.0000000000000004e-01;
   a14=arg[1]? arg[1][0] : 0;
   a15=(a13*a14);
   a16=2.6666666666666672e-02;
-  a0=(a0+a11);
+  a1=(a1+a11);
   a9=(a16*a9);
   a2=(a2+a10);
   a11=1.6000000000000003e-01;
@@ -4553,16 +4559,16 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a16=arg[4]? arg[4][1] : 0;
   a11=(a11*a16);
   a17=(a12*a2);
-  a18=9.8100000000000005e+00;
+  a18=arg[8]? arg[8][0] : 0;
+  a19=(a14/a18);
+  a20=-5.9999999999999998e-01;
+  a21=9.8100000000000005e+00;
   a15=(a14*a15);
-  a19=arg[8]? arg[8][0] : 0;
-  a20=(a14/a19);
-  a21=-5.9999999999999998e-01;
   a9=(a9+a10);
   a10=-3.5999999999999999e-01;
   a22=arg[1]? arg[1][1] : 0;
   a23=(a14+a22);
-  a24=(a22/a19);
+  a24=(a22/a18);
   a10=(a10*a2);
   a25=1.2000000000000000e-01;
   a25=(a25*a16);
@@ -4570,19 +4576,19 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a27=(a12*a23);
   a28=(a16+a2);
   a29=arg[1]? arg[1][2] : 0;
-  a19=(a29/a19);
+  a18=(a29/a18);
   a30=(a23+a29);
   a31=-6.4000000000000012e-01;
   a28=(a31*a28);
   a31=3.2000000000000006e-01;
   a27=(a23*a27);
   a32=(a23*a11);
-  a33=(a30*a0);
+  a33=(a30*a1);
   a34=6.0000000000000009e-01;
   a35=arg[4]? arg[4][0] : 0;
   a31=(a31*a35);
   a34=(a34*a35);
-  a20=tanh(a20);
+  a19=tanh(a19);
   a32=(a23*a32);
   a33=(a30*a33);
   a35=1.3999999999999999e+00;
@@ -4590,7 +4596,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a36=arg[6]? arg[6][0] : 0;
   a36=(a36*a14);
   a37=3.3333333333333335e+00;
-  a19=tanh(a19);
+  a18=tanh(a18);
   a38=arg[6]? arg[6][1] : 0;
   a38=(a38*a22);
   a39=(a14+a23);
@@ -4599,429 +4605,571 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a30=arg[6]? arg[6][2] : 0;
   a30=(a30*a29);
   a41=1.6666666666666667e+00;
-  a42=(a4*a0);
-  a43=(a18*a6);
-  a44=(a3*a0);
-  a18=(a18*a5);
-  a45=(a5*a8);
-  a46=(a6*a7);
-  a47=(a5*a7);
-  a48=(a6*a8);
+  a42=(a4*a1);
+  a43=(a21*a6);
+  a44=(a3*a1);
+  a21=(a21*a5);
+  a45=(a6*a8);
+  a46=(a5*a7);
+  a47=(a5*a8);
+  a48=(a6*a7);
   a17=(a42+a17);
-  a21=(a21*a42);
+  a20=(a20*a42);
   a49=(a12*a42);
   a15=(a43-a15);
   a43=(a7*a44);
-  a44=(a7*a18);
+  a44=(a7*a21);
   a17=(a11+a17);
-  a50=(a8*a18);
-  a21=(a9-a21);
+  a50=(a8*a21);
+  a20=(a9-a20);
   a51=(a8*a15);
   a15=(a7*a15);
   a42=(a8*a42);
   a17=(a8*a17);
   a52=(a9+a49);
-  a21=(a21+a49);
-  a45=(a45-a46);
+  a20=(a20+a49);
+  a47=(a47-a48);
   a44=(a51+a44);
-  a46=(a47+a48);
+  a48=(a46+a45);
   a15=(a50-a15);
   a42=(a42-a43);
   a17=(a17-a43);
-  a10=(a21-a10);
-  a21=(a44-a27);
+  a10=(a20-a10);
+  a20=(a44-a27);
   a27=(a16*a44);
   a43=(a3*a15);
   a44=(a4*a15);
   a26=(a26*a17);
   a10=(a25+a10);
   a17=(a13*a17);
-  a25=(a4*a21);
-  a21=(a3*a21);
+  a25=(a4*a20);
+  a20=(a3*a20);
   a42=(a13*a42);
   a16=(a16*a15);
   a27=(a27-a32);
   a26=(a10-a26);
-  a32=(a45*a4);
+  a32=(a45+a46);
   a25=(a25+a43);
   a43=(a10+a17);
-  a21=(a44-a21);
+  a20=(a44-a20);
   a42=(a52+a42);
   a17=(a26+a17);
-  a26=(a46*a3);
+  a26=(a47*a4);
   a25=(a2*a25);
-  a44=(a48+a47);
-  a2=(a2*a21);
-  a0=(a0*a21);
+  a44=(a48*a3);
+  a2=(a2*a20);
+  a45=(a32*a4);
   a17=(a17-a28);
-  a21=(a45*a3);
-  a28=(a44*a4);
-  a47=(a13*a5);
+  a28=(a47*a3);
+  a1=(a1*a20);
+  a20=(a13*a5);
   a25=(a25-a33);
-  a33=(a12*a45);
+  a33=(a12*a47);
   a17=(a31+a17);
   a31=(a4*a2);
   a2=(a3*a2);
-  a26=(a32-a26);
-  a48=(a3*a25);
+  a44=(a26-a44);
+  a46=(a3*a25);
   a25=(a4*a25);
   a43=(a43/a17);
   a42=(a42/a17);
   a11=(a11*a15);
-  a15=(a1*a26);
-  a26=(a13*a6);
-  a49=(a12*a44);
-  a31=(a48+a31);
+  a15=(a13*a6);
+  a49=(a12*a32);
+  a45=(a45+a28);
+  a31=(a46+a31);
   a2=(a25-a2);
-  a25=(a28+a21);
-  a28=(a47+a33);
-  a18=(a34*a18);
-  a34=arg[7]? arg[7][0] : 0;
-  a20=(a34*a20);
+  a25=(a0*a44);
+  a44=(a20+a33);
+  a45=(a0*a45);
+  a21=(a34*a21);
   a2=(a27+a2);
   a16=(a16+a31);
   a27=(a12*a31);
-  a25=(a1*a25);
-  a15=(a28+a15);
-  a28=(a26+a49);
+  a31=(a15+a49);
+  a25=(a44+a25);
+  a34=arg[7]? arg[7][0] : 0;
+  a34=(a34*a19);
   a2=(a7*a2);
   a16=(a8*a16);
-  a31=(a44*a3);
-  a34=(a46*a4);
-  a27=(a0+a27);
-  a35=(a15-a35);
-  a25=(a28+a25);
-  a20=(a36+a20);
+  a31=(a31+a45);
+  a32=(a32*a3);
+  a27=(a1+a27);
+  a35=(a25-a35);
+  a44=(a48*a4);
+  a34=(a36+a34);
   a2=(a2+a16);
-  a16=arg[7]? arg[7][1] : 0;
-  a16=(a16*a24);
-  a24=casadi_sq(a43);
-  a28=(a42*a43);
+  a16=(a37*a31);
+  a36=casadi_sq(a43);
+  a45=(a42*a43);
   a11=(a11+a27);
-  a27=(a37*a25);
+  a27=(a37*a35);
   a2=(a13*a2);
-  a13=(a37*a35);
-  a36=(a15-a47);
-  a31=(a32-a31);
-  a24=(a24*a17);
-  a28=(a28*a17);
-  a32=(a27*a15);
-  a37=(a25-a26);
+  a13=arg[7]? arg[7][1] : 0;
+  a13=(a13*a24);
+  a37=(a16*a25);
+  a46=(a25-a20);
+  a36=(a36*a17);
+  a45=(a45*a17);
+  a49=(a27*a31);
+  a50=(a31-a15);
   a2=(a11+a2);
-  a44=(a13*a25);
-  a21=(a21+a34);
-  a34=arg[2]? arg[2][1] : 0;
-  a11=(a34-a11);
-  a10=(a10-a24);
-  a24=(a52-a28);
-  a2=(a18+a2);
-  a16=(a38+a16);
-  a18=arg[7]? arg[7][2] : 0;
-  a18=(a18*a19);
-  a19=(a32-a44);
-  a24=(a24/a10);
-  a28=(a1*a31);
-  a31=arg[2]? arg[2][0] : 0;
-  a2=(a31-a2);
-  a21=(a1*a21);
-  a31=casadi_sq(a13);
-  a32=casadi_sq(a27);
-  a34=(a27*a36);
-  a38=(a13*a37);
-  a2=(a2-a20);
-  a20=casadi_sq(a42);
-  a11=(a11-a16);
-  a16=arg[2]? arg[2][2] : 0;
-  a0=(a16-a0);
-  a16=(a30+a18);
-  a18=(a43*a19);
+  a26=(a26-a32);
+  a28=(a28+a44);
+  a32=arg[2]? arg[2][1] : 0;
+  a11=(a32-a11);
+  a10=(a10-a36);
+  a32=(a52-a45);
+  a2=(a21+a2);
+  a13=(a38+a13);
+  a21=arg[7]? arg[7][2] : 0;
+  a21=(a21*a18);
+  a36=(a37-a49);
+  a32=(a32/a10);
+  a37=(a16*a46);
+  a38=arg[2]? arg[2][0] : 0;
+  a2=(a38-a2);
+  a38=(a27*a50);
+  a26=(a0*a26);
+  a28=(a0*a28);
+  a44=casadi_sq(a42);
+  a45=casadi_sq(a27);
+  a2=(a2-a34);
+  a34=casadi_sq(a16);
+  a11=(a11-a13);
+  a13=arg[2]? arg[2][2] : 0;
+  a1=(a13-a1);
+  a13=(a30+a21);
+  a21=(a43*a36);
   a30=(a43*a2);
-  a31=(a31+a32);
-  a32=(a34-a38);
-  a34=(a27*a28);
-  a38=(a13*a21);
-  a20=(a20*a17);
-  a44=(a42*a2);
-  a0=(a0-a16);
-  a16=(a11-a30);
-  a30=sqrt(a31);
-  a18=(a32-a18);
-  a31=(a42*a19);
-  a48=(a8*a6);
-  a49=(a7*a5);
-  a50=casadi_sq(a24);
-  a51=(a24*a16);
+  a37=(a37-a38);
+  a38=(a16*a26);
+  a49=(a27*a28);
+  a44=(a44*a17);
+  a34=(a45+a34);
+  a45=(a42*a2);
+  a1=(a1-a13);
+  a13=(a11-a30);
+  a30=(a42*a36);
+  a21=(a37-a21);
+  a34=sqrt(a34);
+  a38=(a38-a49);
+  a9=(a9-a44);
+  a44=casadi_sq(a32);
+  a49=(a32*a13);
+  a51=(a8*a6);
+  a52=(a7*a5);
   a5=(a8*a5);
   a6=(a7*a6);
-  a7=(a34-a38);
-  a8=(a9-a20);
-  a9=(a0-a44);
-  a20=(a24*a18);
-  a34=(a50*a10);
-  a38=(a48+a49);
-  a31=(a7-a31);
+  a7=(a1-a45);
+  a8=(a32*a21);
+  a44=(a44*a10);
+  a30=(a38-a30);
+  a45=(a51+a52);
+  a51=(a4*a48);
+  a7=(a7-a49);
   a5=(a5-a6);
-  a6=(a9-a51);
-  a9=(a4*a46);
-  a44=(a4*a38);
-  a48=(a3*a45);
-  a8=(a8-a34);
-  a20=(a31-a20);
-  a31=(a3*a5);
-  a34=(a4*a5);
-  a49=(a3*a38);
-  a4=(a4*a45);
-  a6=(a6/a8);
-  a3=(a3*a46);
-  a20=(a20/a8);
-  a45=(a25*a14);
-  a37=(a37*a22);
-  a16=(a16/a10);
-  a38=(a12*a38);
-  a31=(a44+a31);
-  a9=(a9+a48);
+  a6=(a30-a8);
+  a8=(a3*a47);
+  a9=(a9-a44);
+  a30=(a4*a45);
+  a44=(a3*a5);
+  a49=(a4*a5);
+  a52=(a3*a45);
+  a4=(a4*a47);
+  a7=(a7/a9);
+  a3=(a3*a48);
+  a6=(a6/a9);
+  a47=(a31*a14);
+  a50=(a50*a22);
+  a13=(a13/a10);
+  a45=(a12*a45);
+  a30=(a30+a44);
+  a8=(a51+a8);
   a5=(a12*a5);
-  a34=(a34-a49);
+  a44=(a49-a52);
   a3=(a4-a3);
-  a4=casadi_sq(a35);
-  a25=casadi_sq(a25);
-  a15=(a15*a14);
-  a35=(a36*a22);
-  a36=(a21*a29);
-  a18=(a18/a10);
-  a44=(a45+a37);
-  a31=(a1*a31);
-  a46=(a12*a46);
-  a9=(a1*a9);
-  a34=(a1*a34);
-  a1=(a1*a3);
-  a3=(a26+a38);
-  a5=(a47+a5);
-  a26=(a28*a29);
-  a4=(a4+a25);
-  a25=(a15+a35);
-  a29=(a44+a36);
-  a38=(a13/a30);
-  a30=(a27/a30);
-  a44=(a2/a17);
-  a3=(a3+a31);
-  a9=(a46+a9);
-  a5=(a5+a34);
-  a1=(a33+a1);
-  a4=(a4-a40);
-  a25=(a25+a26);
-  a31=(a24*a6);
-  a33=(-a29);
-  a34=(a19/a17);
-  a40=(a3*a14);
-  a46=(a9*a22);
-  a47=(a5*a14);
-  a22=(a1*a22);
-  a15=(a14*a15);
+  a4=(a21/a10);
+  a21=casadi_sq(a35);
+  a31=casadi_sq(a31);
+  a25=(a25*a14);
+  a35=(a46*a22);
+  a46=(a28*a29);
+  a49=(a47+a50);
+  a30=(a0*a30);
+  a48=(a12*a48);
+  a8=(a0*a8);
+  a44=(a0*a44);
+  a0=(a0*a3);
+  a3=(a15+a45);
+  a5=(a20+a5);
+  a15=(a26*a29);
+  a20=(a21+a31);
+  a21=(a25+a35);
+  a29=(a49+a46);
+  a31=(a27/a34);
+  a34=(a16/a34);
+  a45=(a2/a17);
+  a3=(a3+a30);
+  a8=(a48+a8);
+  a5=(a5+a44);
+  a0=(a33+a0);
+  a30=(a36/a17);
+  a20=(a20-a40);
+  a21=(a21+a15);
+  a33=(a32*a7);
+  a40=(-a29);
+  a44=(a3*a14);
+  a48=(a8*a22);
+  a49=(a5*a14);
+  a22=(a0*a22);
+  a25=(a14*a25);
   a35=(a39*a35);
-  a14=(a14*a45);
-  a37=(a39*a37);
-  a4=(a4/a12);
-  a12=(2.*a25);
-  a33=(2.*a33);
-  a39=(a24*a20);
-  a16=(a16-a31);
-  a31=(a23*a26);
-  a23=(a23*a36);
-  a40=(a40+a46);
-  a22=(a47+a22);
-  a15=(a15+a35);
-  a14=(a14+a37);
-  a35=(a43*a16);
-  a12=(a25*a12);
-  a33=(a29*a33);
-  a18=(a18-a39);
-  a36=(a40+a36);
-  a22=(a22+a26);
-  a15=(a15+a31);
+  a14=(a14*a47);
+  a39=(a39*a50);
+  a47=(a32*a6);
+  a12=(a20/a12);
+  a20=(2.*a21);
+  a40=(2.*a40);
+  a13=(a13-a33);
+  a33=(a23*a15);
+  a23=(a23*a46);
+  a44=(a44+a48);
+  a22=(a49+a22);
+  a25=(a25+a35);
+  a14=(a14+a39);
+  a4=(a4-a47);
+  a35=(a43*a13);
+  a20=(a21*a20);
+  a39=(a29*a40);
+  a40=(a44+a46);
+  a15=(a22+a15);
+  a22=(a25+a33);
   a14=(a14+a23);
-  a23=(a27*a25);
-  a25=(a13*a29);
-  a26=(a42*a6);
-  a29=(a43*a18);
-  a31=(a30*a22);
-  a37=(a38*a36);
-  a35=(a44-a35);
-  a12=(a12-a33);
-  a13=(a13*a15);
-  a14=(a27*a14);
-  a15=arg[9]? arg[9][0] : 0;
-  a15=(2.*a15);
-  a27=(a42*a20);
-  a23=(a23-a25);
-  a25=(a35-a26);
-  a12=(a41*a12);
-  a26=(a34-a29);
-  a29=(a31-a37);
-  a13=(a13+a14);
-  a14=arg[10]? arg[10][0] : 0;
-  a14=casadi_sq(a14);
-  a31=arg[3]? arg[3][0] : 0;
-  a4=(a4+a31);
-  a15=(a15*a23);
-  a31=(a19*a25);
-  a33=(a32*a16);
-  a26=(a26-a27);
-  a27=(a38*a29);
-  a29=(a30*a29);
-  a12=(a12-a13);
-  a13=(a14*a4);
-  a14=(a7*a6);
-  a30=(a19*a26);
-  a34=(a32*a18);
-  a12=(a12+a15);
-  a15=(a31+a33);
-  a27=(a36+a27);
-  a22=(a22-a29);
-  a29=(a7*a20);
+  a23=(a43*a4);
+  a21=(a16*a21);
+  a25=(a27*a29);
+  a29=(a42*a7);
+  a33=(a34*a15);
+  a44=(a31*a40);
+  a35=(a45-a35);
+  a20=(a20-a39);
+  a22=(a27*a22);
+  a14=(a16*a14);
+  a16=(a42*a6);
+  a27=arg[9]? arg[9][0] : 0;
+  a27=(2.*a27);
+  a23=(a30-a23);
+  a21=(a21-a25);
+  a25=(a35-a29);
+  a20=(a41*a20);
+  a29=(a33-a44);
+  a14=(a22+a14);
+  a22=arg[10]? arg[10][0] : 0;
+  a22=casadi_sq(a22);
+  a16=(a23-a16);
+  a23=arg[3]? arg[3][0] : 0;
+  a12=(a12+a23);
+  a23=(a27*a21);
+  a27=(a36*a25);
+  a30=(a37*a13);
+  a31=(a31*a29);
+  a29=(a34*a29);
+  a14=(a20-a14);
+  a20=(a36*a16);
+  a33=(a37*a4);
+  a22=(a22*a12);
+  a34=(a38*a7);
+  a14=(a14+a23);
+  a23=(a27+a30);
+  a27=(a40+a31);
+  a15=(a15-a29);
+  a29=(a38*a6);
+  a20=(a20+a33);
+  a14=(a14+a22);
+  a22=(a23+a34);
+  a23=casadi_sq(a27);
+  a30=casadi_sq(a15);
   a31=arg[15]? arg[15][0] : 0;
   a31=casadi_sq(a31);
-  a12=(a12+a13);
-  a13=(a15+a14);
-  a14=(a30+a34);
-  a15=casadi_sq(a27);
-  a30=casadi_sq(a22);
-  a13=(a12+a13);
-  a33=arg[11]? arg[11][0] : 0;
-  a34=(a33*a4);
-  a14=(a14+a29);
-  a29=arg[12]? arg[12][0] : 0;
-  a23=(a29*a23);
-  a29=0.;
-  a15=(a15+a30);
-  a4=(a4<a29);
-  a13=(a13/a14);
-  a30=arg[14]? arg[14][0] : 0;
-  a35=(a30*a27);
-  a30=(a30*a22);
-  a23=(a34+a23);
-  a15=(a15+a31);
-  a31=(a29<a33);
-  a23=(-a23);
-  a15=sqrt(a15);
-  a33=(!a31);
-  a23=casadi_fmax(a23,a29);
-  a29=(a4?a23:0);
-  a34=(a19*a23);
-  a36=(a32*a23);
-  a23=(a7*a23);
-  a37=casadi_fabs(a29);
-  a29=(a31?a29:0);
-  a13=casadi_fabs(a13);
-  a38=arg[13]? arg[13][0] : 0;
-  a37=(a38*a37);
-  a13=(a38*a13);
-  a34=(a4?a34:0);
-  a36=(a4?a36:0);
-  a4=(a4?a23:0);
-  a23=(a37*a27);
-  a37=(a37*a22);
-  a27=(a13*a27);
-  a13=(a13*a22);
-  a2=(a2+a34);
-  a11=(a11+a36);
-  a0=(a0+a4);
-  a4=(a27/a15);
-  a13=(a13/a15);
-  a22=(a23/a15);
-  a15=(a37/a15);
-  a4=(a4+a35);
-  a13=(a13+a30);
-  a22=(a22+a35);
-  a15=(a15+a30);
-  a23=(a3*a4);
-  a27=(a5*a13);
-  a30=(a9*a4);
-  a34=(a1*a13);
-  a4=(a21*a4);
-  a13=(a28*a13);
-  a3=(a3*a22);
+  a20=(a20+a29);
+  a22=(a14+a22);
+  a29=arg[11]? arg[11][0] : 0;
+  a33=(a29*a12);
+  a34=arg[12]? arg[12][0] : 0;
+  a21=(a34*a21);
+  a23=(a23+a30);
+  a30=0.;
+  a22=(a22/a20);
+  a12=(a12<a30);
+  a34=arg[14]? arg[14][0] : 0;
+  a35=(a34*a27);
+  a34=(a34*a15);
+  a23=(a23+a31);
+  a21=(a33+a21);
+  a29=(a30<a29);
+  a31=arg[13]? arg[13][0] : 0;
+  res[0][1]=a19;
+  res[0][2]=a36;
+  res[0][3]=a17;
+  a19=sqrt(a23);
+  a21=(-a21);
+  a23=(!a29);
+  res[0][0]=a29;
+  res[0][4]=a43;
+  res[0][5]=a24;
+  a21=casadi_fmax(a21,a30);
+  res[0][6]=a37;
+  res[0][7]=a10;
+  res[0][8]=a42;
+  res[0][9]=a32;
+  res[0][10]=a18;
+  a18=(a12?a21:0);
+  a24=(a36*a21);
+  a30=(a37*a21);
+  a21=(a38*a21);
+  res[0][11]=a38;
+  res[0][12]=a9;
+  a22=casadi_fabs(a22);
+  a33=casadi_fabs(a18);
+  a22=(a31*a22);
+  a31=(a31*a33);
+  a24=(a12?a24:0);
+  a30=(a12?a30:0);
+  a12=(a12?a21:0);
+  a18=(a29?a18:0);
+  res[0][13]=a23;
+  res[0][14]=a6;
+  a21=(a22*a27);
+  a22=(a22*a15);
+  a27=(a31*a27);
+  a15=(a31*a15);
+  a2=(a2+a24);
+  a11=(a11+a30);
+  a1=(a1+a12);
+  res[0][15]=a4;
+  a12=(a21/a19);
+  a21=(a22/a19);
+  a22=(a27/a19);
+  a15=(a15/a19);
+  res[0][16]=a16;
+  res[0][17]=a20;
+  a12=(a12+a35);
+  a19=(a21+a34);
+  a21=(a22+a35);
+  a15=(a15+a34);
+  a22=(a3*a12);
+  a24=(a5*a19);
+  a27=(a8*a12);
+  a30=(a0*a19);
+  a12=(a28*a12);
+  a19=(a26*a19);
+  a3=(a3*a21);
   a5=(a5*a15);
-  a23=(a23+a27);
-  a9=(a9*a22);
-  a27=(a30+a34);
-  a1=(a1*a15);
-  a4=(a4+a13);
-  a13=(a21*a22);
-  a21=(a43*a23);
-  a22=(a42*a23);
-  a23=(a23/a17);
+  a22=(a22+a24);
+  a8=(a8*a21);
+  a24=(a27+a30);
+  a0=(a0*a15);
+  a12=(a12+a19);
+  a19=(a28*a21);
+  a21=(a43*a22);
+  a27=(a42*a22);
+  a22=(a22/a17);
   a3=(a3+a5);
-  a1=(a9+a1);
-  a5=(a28*a15);
-  a9=(a21-a27);
-  a4=(a22-a4);
+  a0=(a8+a0);
+  a5=(a26*a15);
+  a8=(a21-a24);
+  a12=(a27-a12);
   a2=(a2-a3);
-  a1=(a11-a1);
-  a3=(a13+a5);
-  a5=(a24*a9);
-  a9=(a9/a10);
+  a0=(a11-a0);
+  a3=(a19+a5);
+  a5=(a32*a8);
+  a8=(a8/a10);
   a11=(a43*a2);
-  a13=(a42*a2);
-  a0=(a0-a3);
+  a15=(a42*a2);
+  a1=(a1-a3);
   a2=(a2/a17);
-  a3=(a4-a5);
-  a1=(a1-a11);
-  a0=(a0-a13);
-  a3=(a3/a8);
-  a4=(a24*a1);
-  a1=(a1/a10);
-  a0=(a0-a4);
-  a0=(a0/a8);
-  a4=(a24*a3);
-  a5=(a42*a3);
-  a3=(a6+a3);
-  a4=(a9-a4);
-  a6=(a7*a3);
-  a7=(a43*a4);
-  a4=(a16+a4);
-  a8=(a24*a0);
-  a9=(a42*a0);
-  a0=(a31?a0:0);
-  a10=(a32*a4);
-  a7=(a23+a7);
-  a1=(a1-a8);
-  a5=(a7+a5);
-  a7=(a43*a1);
-  a1=(a31?a1:0);
-  a5=(a25-a5);
-  a2=(a2-a7);
-  a7=(a19*a5);
+  a3=(a12-a5);
+  a0=(a0-a11);
+  a1=(a1-a15);
+  a3=(a3/a9);
+  a5=(a32*a0);
+  a0=(a0/a10);
+  a1=(a1-a5);
+  a1=(a1/a9);
+  a5=(a32*a3);
+  a9=(a42*a3);
+  a3=(a7+a3);
+  a5=(a8-a5);
+  a7=(a38*a3);
+  a8=(a43*a5);
+  a5=(a13+a5);
+  a10=(a32*a1);
+  a11=(a42*a1);
+  a1=(a29?a1:0);
+  a12=(a37*a5);
+  a8=(a22+a8);
+  a0=(a0-a10);
+  a8=(a8+a9);
+  a9=(a43*a0);
+  a0=(a29?a0:0);
+  a8=(a25-a8);
   a2=(a2-a9);
-  a7=(a7+a10);
-  a2=(a31?a2:0);
-  a6=(a7+a6);
-  a6=(a12+a6);
-  a6=(a6/a14);
-  a7=(a26*a6);
-  a8=(a18*a6);
-  a9=(a20*a6);
-  a6=(-a6);
-  a5=(a5-a7);
-  a4=(a4-a8);
-  a3=(a3-a9);
-  a6=(a33?a6:0);
-  a5=(a33?a5:0);
-  a4=(a33?a4:0);
-  a3=(a33?a3:0);
-  a6=(a29+a6);
-  a2=(a2+a5);
-  a1=(a1+a4);
-  a0=(a0+a3);
-  if (res[1]!=0) res[1][0]=a6;
-  if (res[0]!=0) res[0][0]=a2;
+  a9=(a36*a8);
+  a2=(a2-a11);
+  a9=(a9+a12);
+  a2=(a29?a2:0);
+  a7=(a9+a7);
+  a7=(a14+a7);
+  a7=(a7/a20);
+  a9=(a16*a7);
+  a4=(a4*a7);
+  a6=(a6*a7);
+  a7=(-a7);
+  a8=(a8-a9);
+  a4=(a5-a4);
+  a3=(a3-a6);
+  a5=(a23?a7:0);
+  a6=(a23?a8:0);
+  a4=(a23?a4:0);
+  a3=(a23?a3:0);
+  a5=(a18+a5);
+  a2=(a2+a6);
+  a0=(a0+a4);
+  a1=(a1+a3);
+  res[0][21]=a5;
+  res[0][18]=a2;
+  res[0][19]=a0;
+  res[0][20]=a1;
+  return 0;
+}
+
+int planar3_circle_kern_plant_model(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f14(arg, res, iw, w, mem);
+}
+
+int planar3_circle_kern_plant_model_checkout(void) {
+  return 0;
+}
+
+void planar3_circle_kern_plant_model_release(int mem) {
+  (void)mem;
+}
+
+void planar3_circle_kern_plant_model_incref(void) {
+}
+
+void planar3_circle_kern_plant_model_decref(void) {
+}
+
+casadi_int planar3_circle_kern_plant_model_n_in(void) { return 16;}
+
+casadi_int planar3_circle_kern_plant_model_n_out(void) { return 1;}
+
+casadi_real planar3_circle_kern_plant_model_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_plant_model_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "u";
+    case 3: return "surface_shift";
+    case 4: return "mass_scale";
+    case 5: return "payload";
+    case 6: return "viscous";
+    case 7: return "coulomb";
+    case 8: return "coulomb_vel";
+    case 9: return "alpha";
+    case 10: return "beta";
+    case 11: return "contact_stiffness";
+    case 12: return "contact_damping";
+    case 13: return "surface_mu";
+    case 14: return "surface_viscous";
+    case 15: return "surface_slip_vel";
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_plant_model_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "model";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_plant_model_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s1;
+    case 4: return casadi_s0;
+    case 5: return casadi_s1;
+    case 6: return casadi_s0;
+    case 7: return casadi_s0;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_plant_model_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s6;
+    default: return 0;
+  }
+}
+
+int planar3_circle_kern_plant_model_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 16;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar3_circle_kern_plant_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar3_circle_kern_plant:(q[3],qdot[3],u[3],surface_shift,mass_scale[3],payload,viscous[3],coulomb[3],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel,model[22])->(qddot[3],lam) */
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3;
+  a0=arg[16][18];
+  a1=arg[16][19];
+  a2=arg[16][20];
+  a3=arg[16][21];
+  if (res[0]!=0) res[0][0]=a0;
   if (res[0]!=0) res[0][1]=a1;
-  if (res[0]!=0) res[0][2]=a0;
+  if (res[0]!=0) res[0][2]=a2;
+  if (res[1]!=0) res[1][0]=a3;
   return 0;
 }
 
 int planar3_circle_kern_plant(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f14(arg, res, iw, w, mem);
+  return casadi_f15(arg, res, iw, w, mem);
 }
 
 int planar3_circle_kern_plant_checkout(void) {
@@ -5038,7 +5186,7 @@ void planar3_circle_kern_plant_incref(void) {
 void planar3_circle_kern_plant_decref(void) {
 }
 
-casadi_int planar3_circle_kern_plant_n_in(void) { return 16;}
+casadi_int planar3_circle_kern_plant_n_in(void) { return 17;}
 
 casadi_int planar3_circle_kern_plant_n_out(void) { return 2;}
 
@@ -5068,6 +5216,7 @@ const char* planar3_circle_kern_plant_name_in(casadi_int i) {
     case 13: return "surface_mu";
     case 14: return "surface_viscous";
     case 15: return "surface_slip_vel";
+    case 16: return "model";
     default: return 0;
   }
 }
@@ -5100,6 +5249,7 @@ const casadi_int* planar3_circle_kern_plant_sparsity_in(casadi_int i) {
     case 13: return casadi_s1;
     case 14: return casadi_s1;
     case 15: return casadi_s1;
+    case 16: return casadi_s6;
     default: return 0;
   }
 }
@@ -5115,7 +5265,7 @@ const casadi_int* planar3_circle_kern_plant_sparsity_out(casadi_int i) {
 
 int planar3_circle_kern_plant_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 16;
+  if (sz_arg) *sz_arg = 17;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -5124,15 +5274,295 @@ int planar3_circle_kern_plant_work(casadi_int *sz_arg, casadi_int* sz_res, casad
 
 int planar3_circle_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 17*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
+/* planar3_circle_kern_plant_lin:(q[3],qdot[3],u[3],surface_shift,mass_scale[3],payload,viscous[3],coulomb[3],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel,model[22])->(qddot[3],lam,W[3x3],v_scale) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
+  casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31;
+  casadi_real a32;
+  a0=1.;
+  a1=arg[7]? arg[7][0] : 0;
+  a2=arg[8]? arg[8][0] : 0;
+  a1=(a1/a2);
+  a3=arg[16][1];
+  a3=casadi_sq(a3);
+  a4=arg[7]? arg[7][1] : 0;
+  a4=(a4/a2);
+  a5=arg[16][5];
+  a5=casadi_sq(a5);
+  a6=arg[7]? arg[7][2] : 0;
+  a6=(a6/a2);
+  a7=arg[16][10];
+  a7=casadi_sq(a7);
+  a3=(a0-a3);
+  a5=(a0-a5);
+  a0=(a0-a7);
+  a1=(a1*a3);
+  a3=(a4*a5);
+  a0=(a6*a0);
+  a4=arg[6]? arg[6][0] : 0;
+  a1=(a4+a1);
+  a4=arg[6]? arg[6][1] : 0;
+  a3=(a4+a3);
+  a4=arg[16][4];
+  a5=arg[16][9];
+  a6=arg[16][8];
+  a7=arg[16][12];
+  a8=arg[6]? arg[6][2] : 0;
+  a9=arg[16][7];
+  a10=arg[16][3];
+  a11=arg[16][2];
+  a12=arg[16][6];
+  a13=arg[16][11];
+  a14=arg[16][17];
+  a15=arg[16][15];
+  a16=arg[16][14];
+  a17=arg[16][16];
+  a18=arg[16][0];
+  a19=arg[16][13];
+  a20=arg[16][18];
+  a21=arg[16][19];
+  a22=arg[16][20];
+  a23=arg[16][21];
+  if (res[0]!=0) res[0][0]=a20;
+  if (res[0]!=0) res[0][1]=a21;
+  if (res[0]!=0) res[0][2]=a22;
+  a20=(a4*a1);
+  a21=(a6*a1);
+  a22=(a5*a3);
+  a0=(a8+a0);
+  a3=(a3/a9);
+  a1=(a1/a10);
+  if (res[1]!=0) res[1][0]=a23;
+  if (res[3]!=0) res[3][0]=a2;
+  a2=(a5*a20);
+  a8=(a20/a9);
+  a9=(a22/a7);
+  a0=(a0/a7);
+  a2=(a2-a21);
+  a2=(a2/a7);
+  a7=(a5*a9);
+  a10=(a5*a0);
+  a20=(a6*a9);
+  a21=(a6*a0);
+  a22=(a13*a9);
+  a23=(a13*a0);
+  a24=(-a9);
+  a25=(a18?a0:0);
+  a3=(a3+a7);
+  a7=(a4*a10);
+  a26=(a12*a10);
+  a27=(-a10);
+  a5=(a5*a2);
+  a6=(a6*a2);
+  a28=(a4*a3);
+  a29=(a12*a3);
+  a7=(a7-a21);
+  a13=(a13*a2);
+  a21=(a18?a2:0);
+  a30=(a18?a3:0);
+  a5=(a8+a5);
+  a8=(a18?a24:0);
+  a20=(a20-a28);
+  a24=(a11*a7);
+  a28=(a18?a7:0);
+  a27=(a18?a27:0);
+  a4=(a4*a5);
+  a12=(a12*a5);
+  a31=(a11*a20);
+  a32=(-a5);
+  a24=(a24-a26);
+  a26=(a18?a20:0);
+  a1=(a1+a4);
+  a4=(a18?a32:0);
+  a29=(a31+a29);
+  a23=(a24+a23);
+  a1=(a1-a6);
+  a6=(a29-a22);
+  a22=(a23/a14);
+  a11=(a11*a1);
+  a18=(a18?a1:0);
+  a6=(a6/a14);
+  a11=(a11-a12);
+  a11=(a11+a13);
+  a11=(a11/a14);
+  a12=(a15*a22);
+  a13=(a17*a22);
+  a14=(a16*a22);
+  a22=(a16*a6);
+  a23=(a17*a6);
+  a6=(a15*a6);
+  a10=(a10+a12);
+  a7=(a7-a13);
+  a0=(a0-a14);
+  a9=(a9+a22);
+  a12=(a20-a23);
+  a3=(a3-a6);
+  a6=(-a10);
+  a7=(a19?a7:0);
+  a0=(a19?a0:0);
+  a9=(-a9);
+  a10=(a19?a12:0);
+  a3=(a19?a3:0);
+  a6=(a19?a6:0);
+  a12=(a15*a11);
+  a13=(a17*a11);
+  a11=(a16*a11);
+  a9=(a19?a9:0);
+  a10=(a26+a10);
+  a3=(a30+a3);
+  a7=(a28+a7);
+  a6=(a27+a6);
+  a5=(a5+a12);
+  a1=(a1-a13);
+  a2=(a2-a11);
+  a8=(a8+a9);
+  a0=(a25+a0);
+  if (res[2]!=0) res[2][3]=a10;
+  a5=(-a5);
+  a1=(a19?a1:0);
+  a2=(a19?a2:0);
+  if (res[2]!=0) res[2][4]=a3;
+  if (res[2]!=0) res[2][5]=a8;
+  if (res[2]!=0) res[2][6]=a7;
+  a3=(a19?a5:0);
+  a1=(a18+a1);
+  a2=(a21+a2);
+  if (res[2]!=0) res[2][7]=a6;
+  if (res[2]!=0) res[2][8]=a0;
+  a0=(a4+a3);
+  if (res[2]!=0) res[2][0]=a1;
+  if (res[2]!=0) res[2][2]=a2;
+  if (res[2]!=0) res[2][1]=a0;
+  return 0;
+}
+
+int planar3_circle_kern_plant_lin(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f16(arg, res, iw, w, mem);
+}
+
+int planar3_circle_kern_plant_lin_checkout(void) {
+  return 0;
+}
+
+void planar3_circle_kern_plant_lin_release(int mem) {
+  (void)mem;
+}
+
+void planar3_circle_kern_plant_lin_incref(void) {
+}
+
+void planar3_circle_kern_plant_lin_decref(void) {
+}
+
+casadi_int planar3_circle_kern_plant_lin_n_in(void) { return 17;}
+
+casadi_int planar3_circle_kern_plant_lin_n_out(void) { return 4;}
+
+casadi_real planar3_circle_kern_plant_lin_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_plant_lin_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "u";
+    case 3: return "surface_shift";
+    case 4: return "mass_scale";
+    case 5: return "payload";
+    case 6: return "viscous";
+    case 7: return "coulomb";
+    case 8: return "coulomb_vel";
+    case 9: return "alpha";
+    case 10: return "beta";
+    case 11: return "contact_stiffness";
+    case 12: return "contact_damping";
+    case 13: return "surface_mu";
+    case 14: return "surface_viscous";
+    case 15: return "surface_slip_vel";
+    case 16: return "model";
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_plant_lin_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "qddot";
+    case 1: return "lam";
+    case 2: return "W";
+    case 3: return "v_scale";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_plant_lin_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s1;
+    case 4: return casadi_s0;
+    case 5: return casadi_s1;
+    case 6: return casadi_s0;
+    case 7: return casadi_s0;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    case 13: return casadi_s1;
+    case 14: return casadi_s1;
+    case 15: return casadi_s1;
+    case 16: return casadi_s6;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_plant_lin_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s7;
+    case 3: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar3_circle_kern_plant_lin_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 17;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar3_circle_kern_plant_lin_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 17*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
 /* planar3_circle_kern_grav:(q[3])->(g[3]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
   a0=9.8100000000000005e+00;
@@ -5194,7 +5624,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar3_circle_kern_grav(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f17(arg, res, iw, w, mem);
 }
 
 int planar3_circle_kern_grav_checkout(void) {
@@ -5273,7 +5703,7 @@ int planar3_circle_kern_grav_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 }
 
 /* planar3_circle_kern_fric:(q[3],qdot[3],lamd,mu_hat,mu_slip_vel)->(tau[3]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
   casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28;
@@ -5411,7 +5841,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 int planar3_circle_kern_fric(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f18(arg, res, iw, w, mem);
 }
 
 int planar3_circle_kern_fric_checkout(void) {

@@ -4,7 +4,8 @@ The pipeline verbs are re-exported lazily, so that :mod:`hybridgen.codegen.reuse
 (content-hash reuse checks) imports without CasADi.
 """
 
-_EXPORTS = ("GenerationContext", "build", "build_kernels", "generate", "spec_dict", "validate", "load")
+_EXPORTS = ("GenerationContext", "build", "build_kernels", "generate", "spec_dict", "validate", "load",
+            "written_functions")
 
 __all__ = list(_EXPORTS)
 

@@ -37,8 +37,8 @@ from hybridgen.symbolic.laws import LAWS
 from hybridgen.symbolic.plant import CONTACT_TYPES, plant_expressions
 from hybridgen.symbolic.wrapper import wrapper_expressions
 
-__all__ = ["GenerationContext", "generate", "validate", "build", "load", "build_kernels", "spec_dict",
-           "TEMPLATES_DIR"]
+__all__ = ["GenerationContext", "generate", "validate", "build", "load", "build_kernels", "written_functions",
+           "spec_dict", "TEMPLATES_DIR"]
 
 TEMPLATES_DIR = template_dir()
 
@@ -55,7 +55,7 @@ class GenerationContext:
     def __init__(self, prefix: str):
         self.prefix = prefix
         self.functions: list[ca.Function] = []
-        self.model_info = {"size": 0, "inputs": [], "users": {}, "wrapper_kernels": {}}
+        self.model_info = {"size": 0, "inputs": [], "users": {}, "wrapper_kernels": {}, "nplant_model": 0}
 
     def add(self, name: str, inputs: dict, outputs: dict) -> ca.Function:
         """Add ``<prefix>_kern_<name>`` with named SX inputs and outputs.
@@ -112,7 +112,8 @@ def _trust_model_pointers(text: str, prefix: str, users: dict) -> str:
     passed.  Only the bodies of those functions change.
     """
     impl = {name[len(kernel_name(prefix, "")):]: f for name, f in _EXPORT.findall(text)}
-    edits = {impl["model"]: lambda body: body.replace("if (res[0]!=0) res[0][", "res[0][")} if "model" in impl else {}
+    edits = {impl[k]: lambda body: body.replace("if (res[0]!=0) res[0][", "res[0][")
+             for k in ("model", "plant_model") if k in impl}
     for short, i in users.items():
         if short in impl:
             pat = re.compile(rf"arg\[{i}\]\? arg\[{i}\]\[(\d+)\] : 0")
@@ -222,7 +223,18 @@ def build_kernels(task, model=None, laws=None, share_model: bool = False) -> tup
     ctx.add("refs", {"t": t}, dict(zip(interface.names(interface.REFERENCE), refs)))
     ctx.add("coords", {"q": M.q, "qdot": M.qdot},
             dict(zip(interface.names(interface.COORDINATE_OUTPUTS), (M.s1, M.z1_dot, M.F))))
-    ctx.add("plant", *plant_expressions(M))
+    # the plant and its linearisation (the Rosenbrock step's): plant_lin is the plant plus W, so the
+    # plant is one kernel, plant_model, whose output plant (a copy) and plant_lin (W) read
+    plants = {}
+    for name, jac in (("plant", False), ("plant_lin", True)):
+        ins, outs = plant_expressions(M, jacobian=jac)
+        plants[name] = ca.Function(name, list(ins.values()), list(outs.values()), list(ins), list(outs))
+    psh = share(plants, shared_inputs=tuple(plants["plant"].name_in()), bases=False)
+    ctx.add_function(psh.model, "plant_model")
+    for name in plants:
+        ctx.add_function(psh.laws[name], name)
+        info_model["users"][name] = psh.laws[name].index_in("model")
+    info_model["nplant_model"] = psh.size
     for name in interface.WRAPPER_KERNELS:
         ctx.add_function(shared.users[name], name)
     info_model["wrapper_kernels"] = {k: {"inputs": list(shared.users[k].name_in()),
@@ -230,6 +242,40 @@ def build_kernels(task, model=None, laws=None, share_model: bool = False) -> tup
                                      for k in interface.WRAPPER_KERNELS}
     ctx.model_info = info_model
     return ctx, info
+
+
+def written_functions(task, model=None) -> dict:
+    """Every CasADi function of a task's package as written: one graph each, no shared model.
+
+    The generated kernels compute the same (``share`` splits the graphs, it does not change an
+    operation); these are the references the tests hold the C to: the laws and their initial
+    states, ``refs``, ``coords``, ``plant``, ``plant_lin``, ``grav`` and ``fric``, by short name.
+
+    Parameters
+    ----------
+    task : hybridgen.symbolic.task.Task
+    model : hybridgen.symbolic.projection.TaskModel, optional
+
+    Returns
+    -------
+    dict of str to casadi.Function
+    """
+    from hybridgen.symbolic.projection import TaskModel
+    M = model or TaskModel(task)
+    out = {}
+    for name, cls in LAWS.items():
+        out.update(cls(M).functions())
+    t = ca.SX.sym("t")
+    out["refs"] = ca.Function("refs", [t], list(task.references(t)), ["t"], list(interface.names(interface.REFERENCE)))
+    out["coords"] = ca.Function("coords", [M.q, M.qdot], [M.s1, M.z1_dot, M.F], ["q", "qdot"],
+                                list(interface.names(interface.COORDINATE_OUTPUTS)))
+    for name, jac in (("plant", False), ("plant_lin", True)):
+        ins, outs = plant_expressions(M, jacobian=jac)
+        out[name] = ca.Function(name, list(ins.values()), list(outs.values()), list(ins), list(outs))
+    for name in interface.WRAPPER_KERNELS:
+        ins, outs = wrapper_expressions(M, name)
+        out[name] = ca.Function(name, list(ins.values()), list(outs.values()), list(ins), list(outs))
+    return out
 
 
 def _depends(f: ca.Function, name: str) -> bool:
@@ -301,7 +347,8 @@ def spec_dict(task, ctx: GenerationContext, laws: dict, real: str) -> dict:
         "measured": _fields(interface.MEASURED, dims), "ref_fields": _fields(interface.REFERENCE, dims),
         "coord_fields": _fields(interface.COORDINATE_OUTPUTS, dims), "log_fields": _fields(interface.LOG_FIELDS, dims),
         "law_outputs": list(interface.names(interface.LAW_OUTPUTS)), "nmodel": ctx.model_info["size"],
-        "model_inputs": ctx.model_info["inputs"], "plant_kernel_params": list(interface.PLANT_KERNEL_PARAMS),
+        "model_inputs": ctx.model_info["inputs"], "nplant_model": ctx.model_info["nplant_model"],
+        "plant_kernel_params": list(interface.PLANT_KERNEL_PARAMS),
         "all_laws": [d.name for d in interface.LAWS],
         "status": [{"value": v, "name": nm, "message": msg} for v, nm, msg in interface.STATUS],
         "rcond_min": interface.RCOND_MIN[real], "period": task.settings.period,

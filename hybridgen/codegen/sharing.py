@@ -60,7 +60,8 @@ class Shared:
         self.model, self.laws, self.size, self.bases, self.users = model, laws, size, bases, users
 
 
-def share(functions: dict, shared_inputs: tuple = MODEL_INPUTS, users: dict | None = None) -> Shared:
+def share(functions: dict, shared_inputs: tuple = MODEL_INPUTS, users: dict | None = None,
+          bases: bool = True) -> Shared:
     """Split the common ``(q, q')``-only part off the law functions ``{name: casadi.Function}``.
 
     Parameters
@@ -74,6 +75,8 @@ def share(functions: dict, shared_inputs: tuple = MODEL_INPUTS, users: dict | No
         wrapper's kernels): they read the values the model has anyway and compute the rest
         themselves; they do not change the model.  Returned in ``Shared.users``, each with
         the input ``model`` inserted after its last shared input (or first, without one).
+    bases : bool
+        Let a law whose graph holds another law's outputs read them (input ``base``).
 
     Returns
     -------
@@ -198,7 +201,7 @@ def share(functions: dict, shared_inputs: tuple = MODEL_INPUTS, users: dict | No
     # term) runs that law's kernel first and reads its outputs, the "base"
     out_of = {nm: [(k, o, w) for k, o, w in out_slots if owner[o][0] == nm] for nm in everything}
     base_of = {}
-    for nm in names:
+    for nm in (names if bases else ()):
         cands = [a for a in names if a != nm and out_of[a] and
                  all(w in reach[nm] or op[w] == _CONST for _, _, w in out_of[a])]
         if cands:
