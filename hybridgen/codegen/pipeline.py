@@ -19,22 +19,21 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import re
 import shutil
 import tempfile
 
 import casadi as ca
 import jinja2
-import numpy as np
 
-from hybridgen import __version__, interface
+from hybridgen import interface
 from hybridgen.codegen.templates import template_dir
-from hybridgen.codegen.schedule import schedule_kernels
+from hybridgen.codegen.ctext import postprocess, trust_model_pointers
+from hybridgen.codegen.description import spec_dict
 from hybridgen.codegen.sharing import Shared, share
 from hybridgen.errors import ArgumentError, UnknownLawError
-from hybridgen.interface import ABI_VERSION, kernel_name
+from hybridgen.interface import kernel_name
 from hybridgen.symbolic.laws import LAWS
-from hybridgen.symbolic.plant import CONTACT_TYPES, plant_expressions
+from hybridgen.symbolic.plant import plant_expressions
 from hybridgen.symbolic.wrapper import wrapper_expressions
 
 __all__ = ["GenerationContext", "generate", "validate", "build", "load", "build_kernels", "written_functions",
@@ -92,86 +91,11 @@ class GenerationContext:
             with open(path) as fh:
                 text = fh.read()
             with open(path, "w") as fh:
-                text = _postprocess(text, real, schedule=schedule and ext == ".c")
+                text = postprocess(text, real, schedule=schedule and ext == ".c")
                 if ext == ".c":
-                    text = _trust_model_pointers(text, self.prefix, self.model_info["users"])
+                    text = trust_model_pointers(text, self.prefix, self.model_info["users"])
                 fh.write(text)
         return fname
-
-
-_EXPORT = re.compile(r"^(?:CASADI_SYMBOL_EXPORT )?int (\w+)\(const casadi_real\*\* arg.*\)\{\n  return (casadi_f\d+)\(",
-                     re.M)
-
-
-def _trust_model_pointers(text: str, prefix: str, users: dict) -> str:
-    """Drop CasADi's NULL tests on the shared model: the ``model`` kernel's output and the
-    ``model`` input of the kernels that read it (``users``: kernel short name -> input index).
-
-    The wrapper always passes the model buffer, and CasADi tests the pointer at every entry
-    (``arg[i]? arg[i][k] : 0``, ``if (res[0]!=0) ...``): a compare and a branch per value
-    passed.  Only the bodies of those functions change.
-    """
-    impl = {name[len(kernel_name(prefix, "")):]: f for name, f in _EXPORT.findall(text)}
-    edits = {impl[k]: lambda body: body.replace("if (res[0]!=0) res[0][", "res[0][")
-             for k in ("model", "plant_model") if k in impl}
-    for short, i in users.items():
-        if short in impl:
-            pat = re.compile(rf"arg\[{i}\]\? arg\[{i}\]\[(\d+)\] : 0")
-            edits[impl[short]] = lambda body, pat=pat, i=i: pat.sub(rf"arg[{i}][\1]", body)
-    out, cur = [], None
-    for line in text.splitlines(keepends=True):
-        m = re.match(r"^static int (casadi_f\d+)\(", line)
-        if m:
-            cur = m.group(1)
-        elif line.startswith("}"):
-            cur = None
-        out.append(edits[cur](line) if cur in edits else line)
-    return "".join(out)
-
-
-_FUNC_DEF = re.compile(r"^((?:static |CASADI_SYMBOL_EXPORT )?"
-                       r"(?:int|void|casadi_int|casadi_real|const char\*|const casadi_int\*)"
-                       r" \w+\()([^)]*)\) \{\s*$")
-
-
-_MATH = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp", "log", "sqrt",
-         "fabs", "fmin", "fmax", "pow", "floor", "ceil", "fmod", "erf")
-_MATH_CALL = re.compile(r"\b(" + "|".join(_MATH) + r")\(")
-
-
-def _postprocess(text: str, real: str = "double", schedule: bool = False) -> str:
-    """Make CasADi's output warning-free under ``-Wall -Wextra -pedantic``, and single precision for float.
-
-    With ``schedule``, the kernel bodies are first put in the order of
-    :func:`hybridgen.codegen.schedule.schedule_kernels`.
-
-    Adds ``(void)param;`` for every parameter of every function definition (CasADi
-    leaves ``iw``, ``w`` and ``mem`` unused) and drops trailing whitespace.  For
-    ``real = "float"`` the C99 math calls become their ``f`` versions (``sinf``...),
-    so that a single-precision FPU never falls back to software double.
-    """
-    if schedule:
-        text = schedule_kernels(text)
-    # CasADi's casadi_fmin/fmax call libm's fmin/fmax, which GCC does not inline without
-    # -ffinite-math-only: a call in the middle of straight-line code, and every live
-    # register spilled around it.  The same C99 semantics inline (the non-NaN operand if one
-    # is NaN; only the sign of an equal zero may differ, which C99 leaves open):
-    # bench/README.md, VSC 5-8 % faster.
-    text = text.replace("return fmin(x, y);", "return (x < y || y != y) ? x : y;")
-    text = text.replace("return fmax(x, y);", "return (x > y || y != y) ? x : y;")
-    if real == "float":
-        text = _MATH_CALL.sub(lambda m: m.group(1) + "f(", text)
-    # state the CasADi minor version only: pyproject pins the minor version, so the
-    # checked-in packages stay byte-identical across its patch releases
-    text = re.sub(r"generated by CasADi (\d+\.\d+)\.\d+\S*\.", r"generated by CasADi \1.", text, count=1)
-    out = []
-    for line in text.splitlines():
-        out.append(line.rstrip())
-        m = _FUNC_DEF.match(line)
-        if m and m.group(2).strip() not in ("", "void"):
-            names = [p.strip().split()[-1].lstrip("*") for p in m.group(2).split(",")]
-            out.append("  " + " ".join(f"(void){n};" for n in names))
-    return "\n".join(out) + "\n"
 
 
 # --------------------------------------------------------------------------- kernels
@@ -283,93 +207,6 @@ def _depends(f: ca.Function, name: str) -> bool:
     ins = [ca.SX.sym(f.name_in(k), f.sparsity_in(k)) for k in range(f.n_in())]
     outs = f.call(ins)
     return any(ca.depends_on(o, ins[i]) for o in outs if o.numel())
-
-
-# --------------------------------------------------------------------------- spec and templates
-def _fields(fields, dims: dict, defaults: dict | None = None) -> list:
-    """Declared fields resolved for one task: name, size, unit, rule, ctype, default (column-major)."""
-    out = []
-    for f in fields:
-        n = interface.size(f.shape, dims)
-        d = (defaults or {}).get(f.name, f.default)
-        if d is None:
-            default = None
-        elif f.matrix:
-            arr = np.asarray(d, dtype=float)
-            arr = arr * np.eye(dims[f.shape[0]]) if arr.ndim == 0 else arr
-            default = [float(v) for v in arr.reshape(-1, order="F")]
-        else:
-            default = [float(v) for v in np.broadcast_to(np.asarray(d, dtype=float), (n,))]
-        text = {"positive": "> 0", "nonnegative": ">= 0", "hurwitz": "Hurwitz"}.get(f.rule, "")
-        if f.maximum is not None:
-            text = (text + ", " if text else "") + f"<= {f.maximum:g}"
-        out.append({"name": f.name, "size": n, "shape": list(f.shape), "unit": f.unit, "doc": f.doc,
-                    "rule": f.rule, "ctype": f.ctype, "default": default, "maximum": f.maximum,
-                    "rule_text": text, "kernel": f.kernel})
-    return out
-
-
-def _joint_limits(robot) -> list:
-    """Per joint ``{"lower", "upper", "velocity"}`` from the URDF (None where it gives none)."""
-    lo, hi = robot.position_limits()
-    vel = robot.velocity_limits()
-    def num(v):
-        return float(v) if np.isfinite(v) else None
-    return [{"lower": num(a), "upper": num(b), "velocity": num(v)} for a, b, v in zip(lo, hi, vel)]
-
-
-def spec_dict(task, ctx: GenerationContext, laws: dict, real: str) -> dict:
-    """The one plain JSON-able dict every template is rendered from (``spec.json``).
-
-    Every list of names in it comes from :mod:`hybridgen.interface`, resolved for the task.
-    """
-    nz, m, n = task.nz, task.m, task.n
-    dims = interface.Dims(n, m, nx_max=max(1, max(v["nx"] for v in laws.values())))
-    g = task.gains
-    params = _fields(interface.GAINS, dims, {k: getattr(g, k) for k in interface.names(interface.GAINS)})
-    plant = _fields(interface.PLANT_PARAMS, dims, {f.name: task.setting(f.setting)
-                                                   for f in interface.PLANT_PARAMS if f.setting})
-    kernels = []
-    for f in ctx.functions:
-        kernels.append({"name": f.name(), "short": f.name()[len(kernel_name(ctx.prefix, "")):],
-                        "inputs": [{"name": f.name_in(i), "size": int(f.numel_in(i))} for i in range(f.n_in())],
-                        "outputs": [{"name": f.name_out(i), "size": int(f.numel_out(i))} for i in range(f.n_out())],
-                        "instructions": int(f.n_instructions())})
-    P = task.name
-    return {
-        "prefix": P, "PREFIX": P.upper(), "generator": f"hybridgen {__version__}", "abi": ABI_VERSION,
-        "casadi": ".".join(ca.__version__.split(".")[:2]), "real": real, "task": task.name,
-        "description": task.description,
-        "robot": task.robot.name, "frame": task.frame, "joints": task.robot.joint_names,
-        "joint_units": ["m" if j.kind == "prismatic" else "rad" for j in task.robot.joints],
-        "nq": n, "nz": nz, "nlam": m, "nsigma": nz + m, "nx_max": max(v["nx"] for v in laws.values()),
-        "laws": [laws[k] for k in laws], "params": params, "plant_params": plant, "kernels": kernels,
-        "measured": _fields(interface.MEASURED, dims), "ref_fields": _fields(interface.REFERENCE, dims),
-        "coord_fields": _fields(interface.COORDINATE_OUTPUTS, dims), "log_fields": _fields(interface.LOG_FIELDS, dims),
-        "law_outputs": list(interface.names(interface.LAW_OUTPUTS)), "nmodel": ctx.model_info["size"],
-        "model_inputs": ctx.model_info["inputs"], "nplant_model": ctx.model_info["nplant_model"],
-        "plant_kernel_params": list(interface.PLANT_KERNEL_PARAMS),
-        "all_laws": [d.name for d in interface.LAWS],
-        "status": [{"value": v, "name": nm, "message": msg} for v, nm, msg in interface.STATUS],
-        "rcond_min": interface.RCOND_MIN[real], "period": task.settings.period,
-        "substeps": task.settings.substeps, "duration": task.settings.duration,
-        "z1d": task.z1d, "lamd": task.lamd,
-        "coordinates": [{"label": c.label(task.robot), "unit": c.unit_for(task.robot)} for c in task.coordinates
-                        for _ in range(c.size)],
-        "constraints": [{"label": part.type if part.m == 1 else f"{part.type}[{i}]", "unit": part.force_unit}
-                        for part in task.constraint.parts for i in range(part.m)],
-        "q_guess": [float(v) for v in task.q_guess], "z1_offset": [float(v) for v in task.z1_offset],
-        "state_fields": _fields(interface.STATE_FIELDS, dims),
-        "flags": [{"value": v, "name": nm, "message": msg} for v, nm, msg in interface.FLAGS],
-        "warning_status": list(interface.WARNING_STATUS),
-        "contact_rows": [1 if part.type in CONTACT_TYPES else 0 for part in task.constraint.parts
-                         for _ in range(part.m)],
-        "joint_limits": _joint_limits(task.robot),
-        "wrapper_kernels": ctx.model_info["wrapper_kernels"],
-        "vsc_start": task.settings.vsc_start, "plant_scenario": task.settings.plant,
-        "ctc_feedforward": task.settings.ctc_feedforward,
-        "ctc_law_id": interface.law_id(interface.CTC_FUNCTION_LAWS[task.settings.ctc_feedforward]),
-    }
 
 
 def _env() -> jinja2.Environment:
