@@ -37,7 +37,8 @@ __all__ = ["ABI_VERSION", "Field", "Option", "LawDecl", "LAWS", "DEFAULT_LAW", "
            "INIT_COMMON_INPUTS", "COORDINATE_OUTPUTS", "PLANT_PARAMS", "LOG_FIELDS", "STATUS", "FLAGS",
            "WARNING_STATUS", "KERNEL_GAINS", "WRAPPER_KERNELS", "WRAPPER_OFF", "STATE_FIELDS", "NOISE_SEEDS", "flag",
            "RCOND_MIN", "SCENARIOS", "RULES", "UNCERTAINTY_BOX", "C_FUNCTIONS", "kernel_name", "size", "names", "gain",
-           "plant_param", "scenario", "status_code", "PLANT_LIN_OUTPUTS", "INTEGRATORS", "INTEGRATOR_PARAM"]
+           "plant_param", "scenario", "status_code", "PARAMS_TAIL", "LOG_TAIL", "PLANT_LIN_OUTPUTS",
+           "INTEGRATORS", "INTEGRATOR_PARAM"]
 
 #: Version of the generated C API and of ``spec.json``; checked by :func:`hybridgen.runtime.load`.
 ABI_VERSION = 5
@@ -333,6 +334,19 @@ LAW_OUTPUTS = (
     Field("sigma", ("nsigma",), "", "switching functions (VSC), empty otherwise"),
     Field("rcond", (), "1", "reciprocal condition estimate of S = [S1; J]"),
     Field("F", ("m",), "m", "constraint residual F(q) (contact supervision)"),
+)
+
+#: The fields after the gains in ``<p>_params`` (not gains): the copy of the gains that
+#: ``<p>_set_params`` validated (``ngain`` reals, every gain's entries in order) and its tag.
+PARAMS_TAIL = (
+    Field("validated", ("ngain",), "", "the gains validated by <p>_set_params / _default_params"),
+    Field("validated_tag", (), "", "set when the copy is valid", ctype="uint64"),
+)
+
+#: The fields after the log arrays in ``<p>_log``: one int per step each (NULL: not logged).
+LOG_TAIL = (
+    Field("status", ("steps",), "", "status of each step", ctype="int"),
+    Field("flags", ("steps",), "", "flags of each step: the controller's and the plant's (<P>_FLAG_*)", ctype="int"),
 )
 
 #: Names of the inputs every initial-state kernel ``<law>_init`` starts with (then the law's gains).

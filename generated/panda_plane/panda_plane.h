@@ -119,8 +119,8 @@ typedef struct {
   panda_plane_real mu_hat[1];   /* estimate of the surface friction coefficient compensated by the laws (0 = off) [1] (>= 0) */
   panda_plane_real mu_slip_vel[1];   /* slip velocity below which the friction compensation is regularised [m/s] (> 0) */
   /* not gains: the copy of the gains validated by panda_plane_set_params / _default_params */
-  panda_plane_real validated[121];
-  uint64_t validated_tag;
+  panda_plane_real validated[121];   /* the gains validated by panda_plane_set_params / _default_params */
+  uint64_t validated_tag;   /* set when the copy is valid */
 } panda_plane_params;
 
 /* Desired trajectory at one instant (from panda_plane_references or your own planner). */

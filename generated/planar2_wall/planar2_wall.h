@@ -119,8 +119,8 @@ typedef struct {
   planar2_wall_real mu_hat[1];   /* estimate of the surface friction coefficient compensated by the laws (0 = off) [1] (>= 0) */
   planar2_wall_real mu_slip_vel[1];   /* slip velocity below which the friction compensation is regularised [m/s] (> 0) */
   /* not gains: the copy of the gains validated by planar2_wall_set_params / _default_params */
-  planar2_wall_real validated[31];
-  uint64_t validated_tag;
+  planar2_wall_real validated[31];   /* the gains validated by planar2_wall_set_params / _default_params */
+  uint64_t validated_tag;   /* set when the copy is valid */
 } planar2_wall_params;
 
 /* Desired trajectory at one instant (from planar2_wall_references or your own planner). */

@@ -119,8 +119,8 @@ typedef struct {
   planar3_circle_real mu_hat[1];   /* estimate of the surface friction coefficient compensated by the laws (0 = off) [1] (>= 0) */
   planar3_circle_real mu_slip_vel[1];   /* slip velocity below which the friction compensation is regularised [m/s] (> 0) */
   /* not gains: the copy of the gains validated by planar3_circle_set_params / _default_params */
-  planar3_circle_real validated[45];
-  uint64_t validated_tag;
+  planar3_circle_real validated[45];   /* the gains validated by planar3_circle_set_params / _default_params */
+  uint64_t validated_tag;   /* set when the copy is valid */
 } planar3_circle_params;
 
 /* Desired trajectory at one instant (from planar3_circle_references or your own planner). */

@@ -119,8 +119,8 @@ typedef struct {
   ur5_table_real mu_hat[1];   /* estimate of the surface friction coefficient compensated by the laws (0 = off) [1] (>= 0) */
   ur5_table_real mu_slip_vel[1];   /* slip velocity below which the friction compensation is regularised [m/s] (> 0) */
   /* not gains: the copy of the gains validated by ur5_table_set_params / _default_params */
-  ur5_table_real validated[99];
-  uint64_t validated_tag;
+  ur5_table_real validated[99];   /* the gains validated by ur5_table_set_params / _default_params */
+  uint64_t validated_tag;   /* set when the copy is valid */
 } ur5_table_params;
 
 /* Desired trajectory at one instant (from ur5_table_references or your own planner). */

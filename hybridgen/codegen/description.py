@@ -91,6 +91,9 @@ def spec_dict(task, ctx, laws: dict, real: str) -> dict:
         "q_guess": [float(v) for v in task.q_guess], "z1_offset": [float(v) for v in task.z1_offset],
         "state_fields": fields(interface.STATE_FIELDS, dims),
         "flags": [{"value": v, "name": nm, "message": msg} for v, nm, msg in interface.FLAGS],
+        "params_tail": [{"name": f.name, "ctype": f.ctype, "doc": f.doc, "ngain": bool(f.shape)}
+                        for f in interface.PARAMS_TAIL],
+        "log_tail": [{"name": f.name, "ctype": f.ctype, "doc": f.doc} for f in interface.LOG_TAIL],
         "warning_status": list(interface.WARNING_STATUS),
         "contact_rows": [1 if part.type in CONTACT_TYPES else 0 for part in task.constraint.parts
                          for _ in range(part.m)],

@@ -61,10 +61,12 @@ class Package:
         self.dtype = np.float64 if spec["real"] == "double" else np.float32
         self.nq, self.nz, self.nlam, self.nsigma = spec["nq"], spec["nz"], spec["nlam"], spec["nsigma"]
         R = self.real
-        # the gains, then the copy of the validated gains written by <p>_set_params (api.h)
+        # the gains, then the tail (interface.PARAMS_TAIL): the copy of the validated gains and its tag
         gains = [(p["name"], R * max(p["size"], 1)) for p in spec["params"]]
-        self.Params = _struct(f"{P}_params", gains + [("validated", R * sum(t._length_ for _, t in gains)),
-                                                      ("validated_tag", C.c_uint64)])
+        ngain = sum(t._length_ for _, t in gains)
+        tail_type = {"real": R, "uint64": C.c_uint64}
+        self.Params = _struct(f"{P}_params", gains + [(f.name, tail_type[f.ctype] * ngain if f.shape else
+                                                       tail_type[f.ctype]) for f in interface.PARAMS_TAIL])
         self.Ref = _struct(f"{P}_ref", [(f["name"], R * max(f["size"], 1)) for f in spec["ref_fields"]])
         ctype = {"int": C.c_int, "real": R}
         self.State = _struct(f"{P}_state", [(f["name"], ctype[f["ctype"]] * max(f["size"], 1) if f["shape"] else
@@ -73,7 +75,7 @@ class Package:
                                                     for p in spec["plant_params"]])
         self.log_fields = {f["name"]: f for f in spec["log_fields"]}
         self.Log = _struct(f"{P}_log", [(f, C.POINTER(R)) for f in self.log_fields] +
-                           [("status", C.POINTER(C.c_int)), ("flags", C.POINTER(C.c_int))])
+                           [(f.name, C.POINTER(C.c_int)) for f in interface.LOG_TAIL])
         #: status codes that are not errors (the outputs are written): name -> value
         self.warnings = {name: interface.status_code(name) for name in spec["warning_status"]}
         self.flag_bits = {f["name"]: f["value"] for f in spec["flags"]}
