@@ -38,8 +38,8 @@ typedef double planar3_circle_real;
 
 /* Consistent initial state of the task (on the constraint, with its initial motion error)
  * and the joint names, as initialisers: planar3_circle_real q0[PLANAR3_CIRCLE_NQ] = PLANAR3_CIRCLE_Q0_INIT; */
-#define PLANAR3_CIRCLE_Q0_INIT { 0.81955654505167141, -2.1293348731045172, 1.2597783280528456 }
-#define PLANAR3_CIRCLE_QDOT0_INIT { -0.25715397781788335, 0.0029559857251500133, 0.40419799209273333 }
+#define PLANAR3_CIRCLE_Q0_INIT { 0.81955654505167153, -2.1293348731045176, 1.2597783280528461 }
+#define PLANAR3_CIRCLE_QDOT0_INIT { -0.25715397781788363, 0.0029559857251500749, 0.40419799209273349 }
 #define PLANAR3_CIRCLE_JOINT_NAMES_INIT { "joint1", "joint2", "joint3" }
 
 /* Status codes. */

@@ -38,7 +38,7 @@ typedef double ur5_table_normal_real;
 
 /* Consistent initial state of the task (on the constraint, with its initial motion error)
  * and the joint names, as initialisers: ur5_table_normal_real q0[UR5_TABLE_NORMAL_NQ] = UR5_TABLE_NORMAL_Q0_INIT; */
-#define UR5_TABLE_NORMAL_Q0_INIT { -0.03147169891834864, -1.2064491232135024, 1.6098039774923403, -1.9741511810737344, -1.5707963267948966, -0.031471698918348626 }
+#define UR5_TABLE_NORMAL_Q0_INIT { -0.03147169891834864, -1.2064491232135024, 1.6098039774923403, -1.9741511810737344, -1.5707963267948966, -0.031471698918348404 }
 #define UR5_TABLE_NORMAL_QDOT0_INIT { 0.16469943849598273, 0.032118910472504918, -0.045601743581571499, 0.013482833109066564, 2.7755575615628914e-17, 0.16469943849598273 }
 #define UR5_TABLE_NORMAL_JOINT_NAMES_INIT { "shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint" }
 

@@ -84,7 +84,8 @@ def spec_dict(task, ctx, laws: dict, real: str) -> dict:
         "rcond_min": interface.RCOND_MIN[real], "period": task.settings.period,
         "substeps": task.settings.substeps, "duration": task.settings.duration,
         "z1d": task.z1d, "lamd": task.lamd,
-        "coordinates": [{"label": c.label(task.robot), "unit": c.unit_for(task.robot)} for c in task.coordinates
+        "coordinates": [{"label": c.label(task.robot), "unit": c.unit_for(task.robot),
+                         "periodic": bool(c.periodic_for(task.robot))} for c in task.coordinates
                         for _ in range(c.size)],
         "constraints": [{"label": part.type if part.m == 1 else f"{part.type}[{i}]", "unit": part.force_unit}
                         for part in task.constraint.parts for i in range(part.m)],

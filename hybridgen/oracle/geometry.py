@@ -362,6 +362,25 @@ class TaskGeometry:
         #: True for the rows of ``s1`` that are joint-type (self-motion) coordinates.
         self.joint_coordinates = np.array([c.type == "joint" for c in task.coordinates for _ in range(c.size)],
                                           dtype=bool)
+        #: True for the rows of ``s1`` that are angles on the whole circle (error wrapped to (-pi, pi]).
+        self.periodic = np.array([bool(c.periodic_for(robot)) for c in task.coordinates for _ in range(c.size)],
+                                 dtype=bool)
+
+    def motion_error(self, s1, z1d) -> np.ndarray:
+        """``s1 - z1d`` with the angles' entries taken on the circle, in (-pi, pi].
+
+        Parameters
+        ----------
+        s1, z1d : array_like (nz,)
+            The coordinates and their reference (an angle's reference may lie anywhere on the real line).
+
+        Returns
+        -------
+        numpy.ndarray (nz,)
+            The motion error; an angle's entry is the argument of ``exp(i (s1 - z1d))``.
+        """
+        e = np.asarray(s1, dtype=float).reshape(-1) - np.asarray(z1d, dtype=float).reshape(-1)
+        return np.where(self.periodic, np.angle(np.exp(1j * e)), e)
 
     # ------------------------------------------------------------------ conversions
     def pin_q(self, q) -> np.ndarray:

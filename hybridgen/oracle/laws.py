@@ -59,7 +59,7 @@ def _outputs(ev, u, x, dt, xdot=_EMPTY, sigma=_EMPTY):
 def _motion_pd(ev, z1d, z1d_dot, z1d_ddot, Kd, Kp):
     """The motion command ``a = z1d'' - Kd (z1' - z1d') - Kp (z1 - z1d)``."""
     geo = ev.geo
-    return _vec(z1d_ddot) - Kd * (geo.S1 @ ev.qdot - _vec(z1d_dot)) - Kp * (geo.s1 - _vec(z1d))
+    return _vec(z1d_ddot) - Kd * (geo.S1 @ ev.qdot - _vec(z1d_dot)) - Kp * ev.owner.motion_error(geo.s1, z1d)
 
 
 def _accel(geo, a, a_force=None):
@@ -198,7 +198,7 @@ def vsc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, 
     ev = oracle.evaluate(q, qdot)
     geo = ev.geo
     z1_dot = geo.S1 @ ev.qdot
-    e, ed = geo.s1 - z1d, z1_dot - z1d_dot
+    e, ed = oracle.motion_error(geo.s1, z1d), z1_dot - z1d_dot
     sigma1 = z1_dot + y1
     sigma2 = -lam / K3 + y2
     y1_dot = K2 * e + K1 * ed - z1d_ddot
@@ -238,7 +238,7 @@ def rc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, K
     xi = _vec(x)
     ev = oracle.evaluate(q, qdot)
     geo = ev.geo
-    w1 = -Kp_rc * (geo.s1 - _vec(z1d)) - Kd_rc * (geo.S1 @ ev.qdot - _vec(z1d_dot))
+    w1 = -Kp_rc * oracle.motion_error(geo.s1, z1d) - Kd_rc * (geo.S1 @ ev.qdot - _vec(z1d_dot))
     lamc, xi_dot = _pi_force(_vec(lam), _vec(lamd), xi, Kf_rc, Ki_rc)
     u = ev.bias() + geo.S1.T @ w1 - geo.J.T @ lamc
     return _outputs(ev, u, xi, dt, xi_dot)

@@ -56,8 +56,13 @@ class SimResult:
 
     @property
     def e(self) -> np.ndarray:
-        """Motion error ``z1 - z1d`` (steps x nz)."""
-        return self.z1 - self.z1d
+        """Motion error ``z1 - z1d`` (steps x nz), an angle's entries wrapped to (-pi, pi]
+        (the coordinates ``spec.json`` marks ``periodic``; the laws see the same error)."""
+        e = self.z1 - self.z1d
+        mask = np.array([bool(c.get("periodic", False)) for c in self.meta.get("coordinates") or []], dtype=bool)
+        if mask.size == e.shape[-1] and mask.any():
+            e = np.where(mask, np.pi - np.mod(np.pi - e, 2.0 * np.pi), e)
+        return e
 
     @property
     def metrics(self) -> dict:

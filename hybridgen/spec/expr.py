@@ -31,7 +31,8 @@ from typing import Any, Callable, NoReturn
 
 from hybridgen.errors import ExpressionError
 
-__all__ = ["FUNCTIONS", "CONSTANTS", "MAX_LENGTH", "Backend", "Expression", "compile_expression", "names_used"]
+__all__ = ["FUNCTIONS", "CONSTANTS", "MAX_LENGTH", "Backend", "Expression", "compile_expression", "names_used",
+           "atan2_arguments"]
 
 #: Maximum accepted length of an expression text, in characters.
 MAX_LENGTH = 10_000
@@ -443,3 +444,27 @@ def names_used(text: str) -> set[str]:
         As :func:`compile_expression`.
     """
     return set(compile_expression(text).check().names)
+
+
+def atan2_arguments(text: str) -> tuple[str, str] | None:
+    """The two argument texts of an expression that is ``atan2(a, b)`` as a whole, else None.
+
+    Such an expression is an angle (its values live on the circle, with the branch cut at
+    ``+-pi``), and its chart is singular where ``a`` and ``b`` are both 0.
+
+    Parameters
+    ----------
+    text : str
+        An expression of the language (validated by :func:`compile_expression`).
+
+    Returns
+    -------
+    tuple of str or None
+        ``(a, b)`` as source texts, or None when the expression is not a top-level ``atan2``.
+    """
+    compile_expression(text).check()
+    tree = ast.parse(text.strip(), mode="eval").body
+    if (isinstance(tree, ast.Call) and isinstance(tree.func, ast.Name) and tree.func.id == "atan2"
+            and len(tree.args) == 2 and not tree.keywords):
+        return ast.unparse(tree.args[0]), ast.unparse(tree.args[1])
+    return None

@@ -193,7 +193,10 @@ COORDINATE_TYPES = {
         Key("joint", "joint", "joint name, or 0-based index among the robot's joints", "", "rad or m", 0,
             minimum=0),)),
     "expression": ("a user expression of x, y, z, p, r00..r22, q, q0..", (
-        Key("expression", "expression", "the coordinate", "", "", None, required=True),)),
+        Key("expression", "expression", "the coordinate", "", "", None, required=True),
+        Key("periodic", "boolean", "an angle on the whole circle: its motion error is taken in (-pi, pi], so a "
+            "reference may cross +-pi (default: true when the expression is atan2(a, b) as a whole)", "", "",
+            None))),
 }
 
 
@@ -518,6 +521,31 @@ def _row(path: str, k: Key) -> str:
     return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
 
 
+#: The guide of docs/task-format.md to angle coordinates: holding a tool normal and a heading.
+ANGLES_GUIDE = [
+    "### Angles, a tool normal and a heading", "",
+    "`r00..r22` are the entries of the frame's rotation `R` (world from frame): column `j` is the frame's axis "
+    "`j` in world coordinates, so `r02, r12, r22` is the tool's z axis and `r00, r10, r20` its x axis.", "",
+    "**A tool normal to a surface.** Hold two components of the tool axis: for a tool z axis along the world "
+    "vertical (a table of normal +z), the coordinates `r02` and `r12` with references `0` and `0` (the third "
+    "component follows, `r22 = -1` for a tool pointing down). For a surface of unit normal `n`, hold the tool "
+    "axis along `-n` by two components of it that are not small there (for a tilted plane rising along x, "
+    "`r00` and `r10` of an approach axis x, references `-n_x` and `-n_y`; `examples/tasks/z1_tilted_plane.toml`). "
+    "Two components are the two rotational degrees of freedom of a direction; never hold all three.", "",
+    "**A heading** (the rotation about the tool axis) is an angle: `type = \"orientation\"`, `angle = \"yaw\"` "
+    "(`atan2(r10, r00)`, the heading of the tool x axis for a vertical tool), or an expression "
+    "`atan2(a, b)` of two rotation entries that are not both small along the task, e.g. `atan2(r01, r11)` for an "
+    "approach axis x.", "",
+    "**Angles live on the circle.** A coordinate that is an angle (orientation roll and yaw, sphere azimuth, "
+    "cylinder angle, a continuous joint, an expression that is `atan2(a, b)` as a whole, or any expression "
+    "with `periodic = true`) has its motion error taken in (-pi, pi], in the generated laws, the inverse "
+    "kinematics, `check` and every reported error. A reference may therefore be at or cross pi (`\"pi + "
+    "0.3*sin(t)\"`, `\"-pi/2 + t\"`): the tool turns through 180 degrees without a 2 pi jump in the error. "
+    "An angle's chart is singular where both arguments of its `atan2` vanish (a yaw when the tool x axis is "
+    "vertical, an azimuth on the axis through the centre): `check` warns where the trajectory comes closer "
+    "to that than 0.1 (rotation entries) or 0.01 m (positions); choose entries that stay large.", ""]
+
+
 def markdown() -> str:
     """``docs/task-format.md``."""
     head = "| key | type | shape | unit | default | allowed | meaning |\n|---|---|---|---|---|---|---|"
@@ -553,6 +581,7 @@ def markdown() -> str:
             out += [f"### type = \"{name}\"{m}", "", doc + ".", "", head]
             out += [_row(f"{key}[k].{p.name}", p) for p in params]
             out.append("")
+    out += ANGLES_GUIDE
     for section in ("reference", "initial", "gains", "control", "simulation"):
         out += ["", f"## [{section}]", ""]
         if section == "reference":

@@ -25,7 +25,13 @@ from hybridgen.errors import ConstraintError
 from hybridgen.symbolic import exact
 
 __all__ = ["Coordinate", "Position", "Orientation", "SphereAngle", "CylinderCoordinate", "JointCoordinate",
-           "ExpressionCoordinate", "COORDINATES", "make_coordinate"]
+           "ExpressionCoordinate", "COORDINATES", "make_coordinate", "periodic_mask", "wrap_error",
+           "CHART_RADIUS_WARN"]
+
+#: ``check`` warns where the arguments of an angle's ``atan2(a, b)`` come closer to (0, 0) than this
+#: radius ``hypot(a, b)``: 0.1 for rotation entries (the axis within 6 degrees of the chart's pole),
+#: 0.01 m for positions (the frame within 1 cm of the axis or centre the angle is measured about).
+CHART_RADIUS_WARN = {"1": 0.1, "m": 0.01}
 
 _AXIS_NAMES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
@@ -53,6 +59,15 @@ class Coordinate:
     def unit_for(self, robot) -> str:
         """SI unit of the coordinate on ``robot`` (a joint coordinate depends on the joint's type)."""
         return self.unit
+
+    def periodic_for(self, robot) -> bool:
+        """Whether the coordinate is an angle on the whole circle: its motion error is wrapped to (-pi, pi]."""
+        return False
+
+    def chart(self, kin):
+        """``(radius, unit)`` of the angle's chart, ``radius = hypot(a, b)`` of its ``atan2(a, b)``
+        (SX; the chart is singular where it is 0), or None for a coordinate without one."""
+        return None
 
 
 @dataclass
@@ -104,6 +119,17 @@ class Orientation(Coordinate):
             return ca.atan2(-R[2, 0], ca.sqrt(R[0, 0] ** 2 + R[1, 0] ** 2))
         return ca.atan2(R[2, 1], R[2, 2])
 
+    def periodic_for(self, robot) -> bool:
+        """Roll and yaw cover the circle; pitch stays in [-pi/2, pi/2]."""
+        return self.angle != "pitch"
+
+    def chart(self, kin):
+        """Yaw and pitch: ``hypot(r00, r10) = cos(pitch)``; roll: ``hypot(r21, r22)`` (also ``cos(pitch)``)."""
+        R, _ = kin.placement(self.frame)
+        if self.angle == "roll":
+            return ca.sqrt(R[2, 1] ** 2 + R[2, 2] ** 2), "1"
+        return ca.sqrt(R[0, 0] ** 2 + R[1, 0] ** 2), "1"
+
     def label(self, robot=None) -> str:
         """``orientation roll|pitch|yaw``."""
         return f"orientation {self.angle}"
@@ -130,6 +156,16 @@ class SphereAngle(Coordinate):
         if self.angle == "azimuth":
             return ca.atan2(d[1], d[0])
         return ca.atan2(d[2], ca.sqrt(d[0] ** 2 + d[1] ** 2))
+
+    def periodic_for(self, robot) -> bool:
+        """The azimuth covers the circle; the elevation stays in [-pi/2, pi/2]."""
+        return self.angle == "azimuth"
+
+    def chart(self, kin):
+        """The distance of the frame from the vertical through the centre (both angles are singular there)."""
+        _, p = kin.placement(self.frame)
+        d = p - ca.SX(self.c)
+        return ca.sqrt(d[0] ** 2 + d[1] ** 2), "m"
 
     def label(self, robot=None) -> str:
         """``sphere azimuth|elevation``."""
@@ -174,6 +210,19 @@ class CylinderCoordinate(Coordinate):
             return ca.dot(ca.SX(self.a), d)
         return ca.atan2(ca.dot(ca.SX(self.basis[1]), d), ca.dot(ca.SX(self.basis[0]), d))
 
+    def periodic_for(self, robot) -> bool:
+        """The angle covers the circle."""
+        return self.which == "angle"
+
+    def chart(self, kin):
+        """The angle: the distance of the frame from the axis."""
+        if self.which != "angle":
+            return None
+        _, p = kin.placement(self.frame)
+        d = p - ca.SX(self.c)
+        a, b = ca.dot(ca.SX(self.basis[1]), d), ca.dot(ca.SX(self.basis[0]), d)
+        return ca.sqrt(a ** 2 + b ** 2), "m"
+
     def label(self, robot=None) -> str:
         """``cylinder angle|height``."""
         return f"cylinder {self.which}"
@@ -213,6 +262,10 @@ class JointCoordinate(Coordinate):
         """``joint <name>``."""
         return f"joint {robot.joint_names[self.index(robot.joint_names)] if robot is not None else self.joint}"
 
+    def periodic_for(self, robot) -> bool:
+        """A continuous (unlimited revolute) joint covers the circle."""
+        return bool(robot.joints[self.index(robot.joint_names)].continuous)
+
     def unit_for(self, robot) -> str:
         """``rad`` for a revolute or continuous joint, ``m`` for a prismatic one."""
         j = robot.joints[self.index(robot.joint_names)]
@@ -226,6 +279,32 @@ class ExpressionCoordinate(Coordinate):
     type = "expression"
 
     expression: str = ""
+    #: an angle on the circle (motion error wrapped to (-pi, pi]); None: when the expression is atan2(a, b)
+    periodic: object = None
+
+    def __post_init__(self):
+        if self.periodic is not None and not isinstance(self.periodic, bool):
+            raise ConstraintError(f"coordinate expression: periodic must be true or false, got {self.periodic!r}")
+
+    def periodic_for(self, robot) -> bool:
+        """``periodic`` as given, else whether the expression is ``atan2(a, b)`` as a whole."""
+        if self.periodic is not None:
+            return self.periodic
+        from hybridgen.spec.expr import atan2_arguments
+        return atan2_arguments(self.expression) is not None
+
+    def chart(self, kin):
+        """For ``atan2(a, b)``: ``hypot(a, b)``, unit ``1`` when ``a`` and ``b`` use only rotation entries."""
+        from hybridgen.spec.expr import atan2_arguments, names_used
+        from hybridgen.symbolic.expression import parse
+        args = atan2_arguments(self.expression)
+        if args is None:
+            return None
+        names = kin.names(self.frame)
+        a, b = (parse(x, names, what="coordinate expression") for x in args)
+        used = names_used(args[0]) | names_used(args[1])
+        unit = "1" if used and all(u.startswith("r") for u in used) else "m"
+        return ca.sqrt(a ** 2 + b ** 2), unit
 
     def expr(self, kin):
         from hybridgen.symbolic.expression import parse
@@ -247,3 +326,23 @@ COORDINATES = {"position": Position, "orientation": Orientation, "sphere": Spher
 def make_coordinate(kind: str, **params) -> Coordinate:
     """Build a coordinate from its registry name and parameters (raises on unknown keys)."""
     return make_from_registry(COORDINATES, "coordinate", kind, params)
+
+
+def periodic_mask(coordinates, robot) -> list:
+    """One bool per scalar task coordinate: whether it is an angle whose error lives on the circle."""
+    return [bool(c.periodic_for(robot)) for c in coordinates for _ in range(c.size)]
+
+
+def wrap_error(e, mask):
+    """The motion error ``e`` (SX, nz x 1) with its periodic entries wrapped to (-pi, pi].
+
+    ``e - 2 pi ceil((e - pi) / (2 pi))``: the same value where ``|e| < pi``, so a reference that
+    crosses the branch cut of an ``atan2`` coordinate sees no 2 pi jump.
+    """
+    if not any(mask):
+        return e
+    rows = []
+    for i, periodic in enumerate(mask):
+        x = e[i]
+        rows.append(x - 2 * np.pi * ca.ceil((x - np.pi) / (2 * np.pi)) if periodic else x)
+    return ca.vertcat(*rows)

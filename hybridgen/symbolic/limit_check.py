@@ -284,7 +284,7 @@ def _follow(p: _Pass, q_start):
         qq, done = guess.copy(), False
         for _ in range(8):
             r, Sk = (np.array(v) for v in sS(qq))
-            r = r.reshape(-1) - target
+            r = nt.residual(r, target)
             if not (np.all(np.isfinite(r)) and np.all(np.isfinite(Sk))):
                 break
             if np.linalg.norm(r) < tol:

@@ -48,11 +48,14 @@ class NumericTask:
         self.J = ca.Function("J", [q], [M.J])
         self.A = ca.Function("A", [q], [M.A])
         self.Q1 = ca.Function("Q1", [q], [M.Q1])
+        #: per entry of ``[s1; F]``: an angle on the circle (its residual is wrapped to (-pi, pi])
+        self.periodic = np.array(list(M.periodic) + [False] * task.m, dtype=bool)
         t = ca.SX.sym("t")
         self.refs = ca.Function("refs", [t], list(task.references(t)))
         self._traj = None
         self._sS = None
         self._start = None
+        self._charts = None
 
     def trajectory_functions(self):
         """``(drift, torque)``: ``[S1dot q'; Jdot q'](q, q')`` and ``u = D q'' + c - J^T lam`` (q, q', q'', lam)."""
@@ -69,6 +72,45 @@ class NumericTask:
             M = self.model
             self._sS = ca.Function("sS", [M.q], [ca.vertcat(M.s1, M.F), M.S])
         return self._sS
+
+    def charts(self):
+        """``(radii, rows)``: a Function ``q -> radius`` of every coordinate with an ``atan2`` chart
+        (:meth:`hybridgen.symbolic.coordinates.Coordinate.chart`; None when there is none), and per
+        output ``(row of s1, label, unit of the radius)`` (cached)."""
+        if self._charts is None:
+            from hybridgen.symbolic.constraint import FrameKinematics
+            task = self.task
+            kin = FrameKinematics(task.robot, self.model.q, task.frame)
+            exprs, rows, row = [], [], 0
+            for c in task.coordinates:
+                ch = c.chart(kin)
+                if ch is not None:
+                    exprs.append(ch[0])
+                    rows.append((row, c.label(task.robot), ch[1]))
+                row += c.size
+            fn = ca.Function("charts", [self.model.q], [ca.vertcat(*exprs)]) if exprs else None
+            self._charts = (fn, rows)
+        return self._charts
+
+    def residual(self, s_value, target) -> np.ndarray:
+        """``[s1; F] - target`` with the angles' entries wrapped to (-pi, pi] (the reference unwrapped).
+
+        Parameters
+        ----------
+        s_value : array_like
+            ``[s1; F](q)`` (nz + m,).
+        target : array_like
+            ``[z1; 0]`` (nz + m,); an angle's target may lie anywhere on the real line.
+
+        Returns
+        -------
+        numpy.ndarray
+            The residual, whose angle entries are the shortest signed distance on the circle.
+        """
+        r = np.asarray(s_value, dtype=float).reshape(-1) - np.asarray(target, dtype=float).reshape(-1)
+        if self.periodic.any():
+            r = np.where(self.periodic, np.pi - np.mod(np.pi - r, 2.0 * np.pi), r)
+        return r
 
     def references(self, t: float):
         """``[z1d, z1d', z1d'', lamd, lamd']`` at time ``t`` as flat arrays."""
@@ -90,7 +132,7 @@ def project(nt: NumericTask, target_z1, q_guess, *, tol: float = 1e-12, max_iter
     q = np.asarray(q_guess, dtype=float).reshape(-1).copy()
 
     def resid(qq):
-        r = np.array(nt.s(qq)).reshape(-1) - target
+        r = nt.residual(nt.s(qq), target)
         return r, exact.norm(r)
 
     r, nr = resid(q)
@@ -215,7 +257,7 @@ def ik(nt: NumericTask, target_z1, *, prefer=None, margin: float = LIMIT_MARGIN,
         q = np.array(q, dtype=float)
         mu = 1e-2
         for _ in range(max_iter):
-            r = np.array(nt.s(q)).reshape(-1) - target
+            r = nt.residual(nt.s(q), target)
             nr = exact.norm(r)
             if not np.isfinite(nr):
                 break
@@ -227,7 +269,7 @@ def ik(nt: NumericTask, target_z1, *, prefer=None, margin: float = LIMIT_MARGIN,
             while mu < 1e8:
                 dq = exact.gram_solve(S, r, mu)
                 qn = np.clip(q - dq, lo, hi)
-                rn = exact.norm(np.array(nt.s(qn)).reshape(-1) - target)
+                rn = exact.norm(nt.residual(nt.s(qn), target))
                 if rn < nr:
                     q, mu = qn, max(mu / 5.0, 1e-12)
                     break

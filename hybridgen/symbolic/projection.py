@@ -36,6 +36,7 @@ from __future__ import annotations
 import casadi as ca
 
 from hybridgen.symbolic.constraint import FrameKinematics, FrameSymbols
+from hybridgen.symbolic.coordinates import periodic_mask
 from hybridgen.symbolic.dynamics import skew
 from hybridgen.symbolic.linalg import qr_solve, spd_solve
 
@@ -74,6 +75,8 @@ class TaskModel:
             (self.F, self.J, self.Jdot_qdot, self.Jqdot, self.s1, self.S1, self.S1dot_qdot,
              self.z1_dot) = self._chain_rule(task)
         self.S = ca.vertcat(self.S1, self.J)
+        #: per task coordinate: an angle on the circle (its motion error is wrapped to (-pi, pi])
+        self.periodic = periodic_mask(task.coordinates, task.robot)
         self._cache = {}
 
     def _chain_rule(self, task):

@@ -20,8 +20,9 @@ from hybridgen.errors import ConstraintError, ConvergenceError, SingularityError
 from hybridgen.symbolic import manifold
 from hybridgen.symbolic.limit_check import LimitReport, check_limits
 from hybridgen.symbolic.manifold import COND_LIMIT, LIMIT_MARGIN, NumericTask, project, start_configuration
+from hybridgen.symbolic.coordinates import CHART_RADIUS_WARN
 
-__all__ = ["check_references", "check_task", "CheckReport", "REFERENCE_SAMPLES"]
+__all__ = ["check_references", "check_task", "CheckReport", "REFERENCE_SAMPLES", "chart_warnings"]
 
 #: Most reference evaluations of :func:`check_references` (the control period, or finer than it
 #: never; coarser only when duration / period exceeds it).
@@ -63,6 +64,47 @@ def check_references(task, *, samples: int | None = None, duration: float | None
 
 
 
+def chart_warnings(nt: NumericTask, times, qs) -> list:
+    """Where an angle coordinate's chart comes close to singular along the sampled trajectory.
+
+    An angle ``atan2(a, b)`` (orientation, sphere, cylinder angle, an ``atan2`` expression) is
+    singular where ``a = b = 0``: near it the angle turns fast for small motions and ``S`` loses
+    conditioning.  A warning names the coordinate, the instant of the smallest radius
+    ``hypot(a, b)`` and the radius, when it is below
+    :data:`hybridgen.symbolic.coordinates.CHART_RADIUS_WARN` (0.1 for rotation entries, 0.01 m
+    for positions).
+
+    Parameters
+    ----------
+    nt : NumericTask
+        The task.
+    times : array_like
+        The sampled instants.
+    qs : sequence of numpy.ndarray
+        The configurations on the manifold at those instants.
+
+    Returns
+    -------
+    list of str
+        One line per coordinate whose chart comes too close to singular.
+    """
+    fn, rows = nt.charts()
+    if fn is None or not len(qs):
+        return []
+    radii = np.array([np.array(fn(q)).reshape(-1) for q in qs])
+    out = []
+    for j, (row, label, unit) in enumerate(rows):
+        k = int(np.argmin(radii[:, j]))
+        limit = CHART_RADIUS_WARN[unit]
+        if radii[k, j] < limit:
+            u = "" if unit == "1" else " m"
+            out.append(f"coordinate {row + 1} ({label}): its atan2 chart is close to singular at t = {times[k]:g} s "
+                       f"(hypot of the atan2 arguments {radii[k, j]:.3g}{u}, below {limit:g}{u}): the angle turns "
+                       f"fast for small motions there and is undefined where the radius is 0; choose another "
+                       f"chart (e.g. atan2 of other rotation entries, or another reference direction)")
+    return out
+
+
 @dataclass
 class CheckReport:
     """Result of :func:`check_task`: per-sample conditioning along the desired trajectory."""
@@ -78,6 +120,8 @@ class CheckReport:
     message: str
     q: np.ndarray = field(repr=False, default=None)
     limits: LimitReport | None = field(repr=False, default=None)
+    #: warnings that do not fail the check (e.g. a coordinate's chart close to singular)
+    warnings: list = field(default_factory=list)
 
     def summary(self) -> str:
         """The report as text: rank and conditioning of J, A, S along the trajectory, and the verdict."""
@@ -89,6 +133,7 @@ class CheckReport:
                  f"  rank S  min {int(self.rank_S.min())}   cond S  max {self.cond_S.max():.3e}"]
         if self.limits is not None and len(self.limits.times):
             lines += self.limits.lines()
+        lines += [f"  WARNING: {w}" for w in self.warnings]
         lines.append(f"  {'OK' if self.ok else 'FAIL'}: {self.message}")
         return "\n".join(lines)
 
@@ -181,7 +226,7 @@ def check_task(task, *, samples: int = 101, duration: float | None = None, cond_
                               f"workspace singularity)")
             err = SingularityError
     rep = CheckReport(task.name, times, np.array(cJ), np.array(cA), np.array(cS), np.array(rJ), np.array(rS),
-                      ok, msg, np.array(qs))
+                      ok, msg, np.array(qs), warnings=chart_warnings(nt, times, qs))
     if ok and limits:
         lim = check_limits(task, nt=nt, duration=T, margin=margin, cond_limit=cond_limit, raise_on_fail=False)
         rep.limits = lim

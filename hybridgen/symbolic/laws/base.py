@@ -32,6 +32,7 @@ import casadi as ca
 from hybridgen import interface
 from hybridgen.errors import UnknownLawError
 from hybridgen.interface import GAINS, MEASURED, REFERENCE, names
+from hybridgen.symbolic.coordinates import wrap_error
 
 __all__ = ["Law", "LAWS", "LAW_OUTPUTS", "GAIN_NAMES", "register", "get_law", "switch", "ForcePILaw"]
 
@@ -121,9 +122,11 @@ class Law:
         return {self.name: f, f"{self.name}_init": g}
 
     def tracking_error(self):
-        """``(e, e_dot)`` motion error in task coordinates."""
+        """``(e, e_dot)`` motion error in task coordinates; an angle's error wrapped to (-pi, pi]
+        (:func:`hybridgen.symbolic.coordinates.wrap_error`), so a reference across the branch cut of
+        an ``atan2`` coordinate sees no 2 pi jump."""
         M = self.model
-        return M.s1 - self.sym["z1d"], M.z1_dot - self.sym["z1d_dot"]
+        return wrap_error(M.s1 - self.sym["z1d"], M.periodic), M.z1_dot - self.sym["z1d_dot"]
 
     def motion_command(self, kd: str, kp: str):
         """The commanded task acceleration of a PD law with feed-forward, ``z1d'' - Kd e' - Kp e``,
