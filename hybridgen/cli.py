@@ -201,7 +201,11 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--n-tune", type=_positive_int, default=50,
                     help="plants of each validation sweep while iterating (default 50)")
     tu.add_argument("--write", action="store_true",
-                    help="rewrite the task file's [gains] table with the design (only when the validation passes)")
+                    help="rewrite the task file's [gains] table with the design and its [simulation] integrator and "
+                    "substeps with those of the validation (only when the validation passes)")
+    tu.add_argument("--time-budget", type=_positive_float, default=240.0, metavar="SECONDS",
+                    help="wall-clock budget of the whole tune (default 240 s); when it is spent tune stops and "
+                    "fails naming the stage and what the rounds missed")
     tu.add_argument("--out", default=os.path.join("out", "tune"), help="folder for the figure and JSON "
                     "(default out/tune)")
     tu.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
@@ -567,7 +571,9 @@ def _cmd_sweep(args) -> int:
               f"{os.cpu_count()} cores")
     executor = _executor(args)
     try:
-        res = sweep(pkg.folder, args.n, duration=args.duration, seed=args.seed, executor=executor)
+        from hybridgen.study.progress import Progress
+        res = sweep(pkg.folder, args.n, duration=args.duration, seed=args.seed, executor=executor,
+                    progress=Progress(f"{pkg.prefix}: sweep", args.n, _progress))
     finally:
         if executor is not None:
             executor.close()
@@ -606,7 +612,7 @@ def _cmd_tune(args) -> int:
     executor = _executor(args)
     try:
         d, final, history = tune(path, box=box, req=req, n_tune=args.n_tune, n=args.n, build_dir=args.build_dir,
-                                 executor=executor, progress=_progress)
+                                 executor=executor, progress=_progress, time_budget=args.time_budget)
     finally:
         if executor is not None:
             executor.close()
@@ -626,9 +632,10 @@ def _cmd_tune(args) -> int:
         raise SystemExit(_fail(f"tune: the design misses {', '.join(final.failures())} on the {args.n}-plant "
                                f"sweep{'; the task file is left as it is' if args.write else ''}", 1))
     if args.write:
-        from hybridgen.design.taskfile import write_gains
-        write_gains(path, gains_for_file(d.gains), comment="designed by hybridgen tune (see README, Tuning)")
-        print(f"wrote the [gains] of {path}")
+        from hybridgen.design.taskfile import write_tuned
+        sim = {"integrator": d.bounds["integrator"], "substeps": int(d.bounds["substeps"])}
+        write_tuned(path, gains_for_file(d.gains), sim, comment="designed by hybridgen tune (see README, Tuning)")
+        print(f"wrote the [gains] and the [simulation] integrator and substeps of {path}")
     return 0
 
 
@@ -711,7 +718,7 @@ def _cmd_compare(args) -> int:
                 costs[(pkg.prefix, law)] = v["median"]
     _progress(f"comparing {', '.join(laws or ['every law'])} on {', '.join(folders)}: {', '.join(scenarios)}")
     res = compare(folders, laws=laws, scenarios=scenarios, duration=args.duration, mc_runs=args.mc,
-                  mujoco_models=models, friction=args.friction, costs=costs)
+                  mujoco_models=models, friction=args.friction, costs=costs, progress=_progress)
     os.makedirs(args.out, exist_ok=True)
     print(res.table())
     md = os.path.join(args.out, "compare.md")

@@ -123,3 +123,8 @@ class RuntimeStatusError(HybridgenError, RuntimeError):
 
 class UnknownLawError(UnknownNameError):
     """A law name that is not declared in :data:`hybridgen.interface.LAWS` (or not in a package)."""
+
+
+# --- issue 21b: time budgets of the long commands ----------------------------------------------
+class BudgetError(HybridgenError, TimeoutError):
+    """A command's time budget (``tune --time-budget``) is spent before it finished."""

@@ -133,7 +133,7 @@ def test_task_defaults():
     assert t.spec is not None and t.spec.constraints[0].type == "plane" and t.spec.nz == 1
     assert np.array_equal(t.q_guess, [0.0, 0.0]) and np.array_equal(t.z1_offset, [0.0])
     assert t.settings.period == 1e-3 and t.settings.ctc_feedforward == "measured"
-    assert t.settings.duration == 5.0 and t.settings.substeps == 1
+    assert t.settings.duration == 5.0 and t.settings.substeps == "auto" and t.settings.integrator == "rk4"
     assert t.gains.K1.tolist() == [20.0] and t.gains.As1.tolist() == [[-30.0]]
 
 

@@ -1,6 +1,7 @@
 """hybridgen tune (issue 11.3): the uncertainty box, the designed gains against their bounds,
 a small validation sweep and the --write round trip."""
 
+import json
 import os
 import shutil
 import tomllib
@@ -10,6 +11,7 @@ import pytest
 
 from conftest import ROOT
 from hybridgen.errors import TaskError
+from hybridgen import interface
 from hybridgen.interface import UNCERTAINTY_BOX
 
 TASK = os.path.join(ROOT, "hybridgen", "tasks", "planar2_wall.toml")
@@ -196,8 +198,11 @@ def test_tune_write_round_trip(tmp_path, capsys):
     before = open(path).read()
     rc = main(["tune", path, "--n", "8", "--n-tune", "8", "--write", "--out", str(tmp_path / "out"),
                "--build-dir", str(tmp_path / "pk"), "--uncertainty", "mass=0.9..1.3,payload=0..0.5"])
-    out = capsys.readouterr().out
+    captured = capsys.readouterr()
+    out = captured.out
     assert rc == 0, out
+    # a progress line with the runs done for every sweep (stderr)
+    assert "planar2_wall: round 1: 8/8 runs (100 %)" in captured.err
     assert "Ks1" in out and "phi1" in out and "> K dt/(2 - |As| dt)" in out and "failed runs" in out
     assert os.path.isfile(tmp_path / "out" / "planar2_wall_tune.png")
     after = open(path).read()
@@ -206,10 +211,23 @@ def test_tune_write_round_trip(tmp_path, capsys):
     from hybridgen.design.tune import design
     from hybridgen.symbolic.task import load_task
     assert set(design(load_task(path)).gains) <= set(written)
+    # every law's gains are designed (the baselines' too: compare on a new arm is fair)
+    assert {g for d in interface.LAWS for g in d.gains} <= set(written)
     assert np.all(np.asarray(spec.gains.phi1) > 0)
-    # everything outside [gains] is kept byte for byte
+    # the plant integration the validation ran is written too (so the task meets its bound as simulated)
+    report = json.load(open(tmp_path / "out" / "planar2_wall_tune.json"))["validation"]
+    sim = tomllib.loads(after)["simulation"]
+    assert sim["integrator"] == report["integrator"] == "rosenbrock"
+    assert sim["substeps"] == report["substeps"] == spec.settings.substeps
+    assert spec.settings.integrator == "rosenbrock"
+    # everything outside [gains] and those two keys is kept byte for byte
+    drop = ('# designed by hybridgen tune (see README, Tuning)\n', 'integrator = "rosenbrock"\n',
+            f'substeps = {sim["substeps"]}\n')
     strip = lambda s: s[:s.index("[gains]")] + s[s.index("[control]"):]  # noqa: E731
-    assert strip(after) == strip(before)
+    tail = strip(after)
+    for line in drop:
+        tail = tail.replace(line, "", 1)
+    assert tail == strip(before)
 
 
 def test_tune_argument_errors(capsys):
@@ -220,3 +238,34 @@ def test_tune_argument_errors(capsys):
     assert main(["tune", os.path.join(ROOT, "generated", "planar2_wall")]) == 2
     assert "give the task, not a package folder" in capsys.readouterr().err
     assert main(["tune", TASK, "--n", "0"]) == 2
+
+
+# --------------------------------------------------------------------------- progress and time budget
+def test_progress_line_has_an_eta_and_the_budget_names_the_stage():
+    from hybridgen.errors import BudgetError
+    from hybridgen.study.progress import Budget, Progress
+    now = [0.0]
+    lines = []
+    p = Progress("t: sweep", 10, lines.append, every=2.0, clock=lambda: now[0])
+    for k in range(1, 11):
+        now[0] = 1.0 * k
+        p(k)
+    # at most one line every 2 s, and always the last
+    assert lines[0] == "t: sweep: 1/10 runs (10 %), 1 s elapsed, ETA 9 s"
+    assert lines[-1] == "t: sweep: 10/10 runs (100 %), 10 s elapsed"
+    assert len(lines) == 6
+    b = Budget(5.0, clock=lambda: now[0])
+    now[0] += 4.0
+    b.check("round 1")
+    now[0] += 2.0
+    with pytest.raises(BudgetError, match=r"time budget of 5 s is spent \(round 2, after 6 s\)"):
+        b.check("round 2")
+
+
+def test_tune_out_of_time_fails_in_one_line(tmp_path, capsys):
+    from hybridgen.cli import main
+    rc = main(["tune", TASK, "--n", "8", "--n-tune", "8", "--time-budget", "0.01", "--out", str(tmp_path / "o"),
+               "--build-dir", str(tmp_path / "pk")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1
+    assert "time budget of 0 s is spent (before round 1" in err[-1] and "raise --time-budget" in err[-1]

@@ -82,7 +82,8 @@ def spec_dict(task, ctx, laws: dict, real: str) -> dict:
         "all_laws": [d.name for d in interface.LAWS],
         "status": [{"value": v, "name": nm, "message": msg} for v, nm, msg in interface.STATUS],
         "rcond_min": interface.RCOND_MIN[real], "period": task.settings.period,
-        "substeps": task.settings.substeps, "duration": task.settings.duration,
+        "substeps": task.settings.substeps, "integrator": task.settings.integrator,
+        "duration": task.settings.duration,
         "z1d": task.z1d, "lamd": task.lamd,
         "coordinates": [{"label": c.label(task.robot), "unit": c.unit_for(task.robot),
                          "periodic": bool(c.periodic_for(task.robot))} for c in task.coordinates

@@ -1,10 +1,12 @@
-"""``hybridgen tune --write``: rewrite only the ``[gains]`` table of a task file.
+"""``hybridgen tune --write``: rewrite the ``[gains]`` and ``[simulation]`` tables of a task file.
 
 Everything else of the file (comments, order, formatting of the other tables) is kept byte for
-byte.  In ``[gains]`` the lines of the written gains are replaced (multi-line values
-included); other gains and comments stay.  Without a ``[gains]`` table one is inserted before
-the first of ``[control]`` / ``[simulation]`` (or appended).  The result is read back with
-tomllib and must give the written values.
+byte.  In a rewritten table the lines of the written keys are replaced (multi-line values
+included); other keys and comments stay.  Without a ``[gains]`` table one is inserted before
+the first of ``[control]`` / ``[simulation]`` (or appended); without a ``[simulation]`` table one
+is appended.  The result is read back with tomllib and must give the written values.
+:func:`write_tuned` writes what ``tune`` validated with: the gains and the plant integration
+(``[simulation] integrator`` and ``substeps``), in one atomic replacement of the file.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import tomllib
 
 from hybridgen.errors import TaskError
 
-__all__ = ["format_value", "rewrite_gains", "write_gains"]
+__all__ = ["format_value", "rewrite_gains", "rewrite_table", "write_gains", "write_tuned"]
 
 _HEADER = re.compile(r"^\s*\[\s*([A-Za-z0-9_.\-\" ]+?)\s*\]\s*(#.*)?$")
 _ARRAY_HEADER = re.compile(r"^\s*\[\[")
@@ -24,7 +26,9 @@ _KEY = re.compile(r"^\s*([A-Za-z0-9_\-]+)\s*=")
 
 
 def format_value(v) -> str:
-    """TOML text of a number, a list of numbers or a list of lists."""
+    """TOML text of a number, a string, a list of numbers or a list of lists."""
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(format_value(x) for x in v) + "]"
     x = float(v)
@@ -50,13 +54,38 @@ def _value_end(lines: list, k: int) -> int:
 
 def rewrite_gains(text: str, gains: dict, comment: str | None = None) -> str:
     """``text`` of a task file with ``gains`` (name -> number / list) written into its ``[gains]`` table."""
+    return rewrite_table(text, "gains", gains, comment, before=("control", "simulation"))
+
+
+def rewrite_table(text: str, table: str, values: dict, comment: str | None = None, before=()) -> str:
+    """``text`` of a task file with ``values`` (key -> number / string / list) written into ``[table]``.
+
+    Parameters
+    ----------
+    text : str
+        The task file.
+    table : str
+        The top-level table (``gains``, ``simulation``).
+    values : dict
+        The keys to write; the table's other keys and comments stay.
+    comment : str, optional
+        A comment line written above the keys (an older copy of it is dropped).
+    before : tuple of str
+        Where a missing table is inserted: before the first of these tables (else appended).
+
+    Returns
+    -------
+    str
+        The new text, checked to read back the written values.
+    """
+    gains = values
     lines = text.splitlines(keepends=True)
     if lines and not lines[-1].endswith("\n"):
         lines[-1] += "\n"
     start = None
     for k, line in enumerate(lines):
         m = _HEADER.match(line)
-        if m and not _ARRAY_HEADER.match(line) and m.group(1).strip() == "gains":
+        if m and not _ARRAY_HEADER.match(line) and m.group(1).strip() == table:
             start = k
             break
     new = [f"{name} = {format_value(v)}\n" for name, v in gains.items()]
@@ -64,16 +93,16 @@ def rewrite_gains(text: str, gains: dict, comment: str | None = None) -> str:
         new = [f"# {comment}\n"] + new
     if start is None:
         data = tomllib.loads(text)
-        if "gains" in data:
-            raise TaskError("the gains are not in a [gains] table (dotted or inline keys); move them into one "
-                            "to use --write", "gains")
+        if table in data:
+            raise TaskError(f"the {table} are not in a [{table}] table (dotted or inline keys); move them into one "
+                            "to use --write", table)
         at = len(lines)
         for k, line in enumerate(lines):
             m = _HEADER.match(line)
-            if (m and m.group(1).strip() in ("control", "simulation")) and not _ARRAY_HEADER.match(line):
+            if (m and m.group(1).strip() in before) and not _ARRAY_HEADER.match(line):
                 at = k
                 break
-        block = ["[gains]\n"] + new + ["\n"]
+        block = [f"[{table}]\n"] + new + ["\n"]
         if at == len(lines) and lines and lines[-1].strip():
             block = ["\n"] + block[:-1]
         out = lines[:at] + block + lines[at:]
@@ -98,12 +127,12 @@ def rewrite_gains(text: str, gains: dict, comment: str | None = None) -> str:
         out = lines[:start + 1] + new + body + lines[end:]
     result = "".join(out)
     try:
-        back = tomllib.loads(result).get("gains", {})
+        back = tomllib.loads(result).get(table, {})
     except tomllib.TOMLDecodeError as exc:  # pragma: no cover - the formatter writes valid TOML
         raise TaskError(f"the rewritten task file does not parse: {exc}", "--write") from None
     for name, v in gains.items():
         if back.get(name) != v and not _close(back.get(name), v):
-            raise TaskError(f"the rewritten [gains] reads {name} = {back.get(name)!r}, not {v!r}", "--write")
+            raise TaskError(f"the rewritten [{table}] reads {name} = {back.get(name)!r}, not {v!r}", "--write")
     return result
 
 
@@ -118,12 +147,36 @@ def _close(a, b) -> bool:
 
 def write_gains(path: str, gains: dict, comment: str | None = None) -> str:
     """Rewrite the ``[gains]`` table of the task file ``path`` in place (atomically); returns ``path``."""
+    return write_tuned(path, gains, None, comment)
+
+
+def write_tuned(path: str, gains: dict, simulation: dict | None, comment: str | None = None) -> str:
+    """Rewrite ``[gains]`` and, with ``simulation``, keys of ``[simulation]`` of the task file ``path``.
+
+    Parameters
+    ----------
+    path : str
+        The task file, replaced atomically (both tables or neither).
+    gains : dict
+        Gain name -> number / list.
+    simulation : dict or None
+        ``[simulation]`` key -> value (e.g. ``integrator``, ``substeps``: what tune validated with).
+    comment : str, optional
+        A comment line above the written keys of each table.
+
+    Returns
+    -------
+    str
+        ``path``.
+    """
     try:
         with open(path, encoding="utf-8") as fh:
             text = fh.read()
     except OSError as exc:
         raise TaskError(f"cannot read {path}: {exc.strerror or exc}", "--write") from None
     result = rewrite_gains(text, gains, comment)
+    if simulation:
+        result = rewrite_table(result, "simulation", simulation, comment)
     tmp = f"{path}.tmp-{os.getpid()}"
     try:
         with open(tmp, "w", encoding="utf-8") as fh:

@@ -437,7 +437,8 @@ def design(task, *, box: dict | None = None, req: Requirements = Requirements(),
                         "--integrator")
     steps_needed = substeps_for(float(np.max(dist["stiff"])), dt, req.integrator)
     # RK4 keeps the task's substeps as a floor; the Rosenbrock step needs only its own rule
-    substeps = max(int(s.substeps), steps_needed) if req.integrator == "rk4" else steps_needed
+    floor = 1 if s.substeps == "auto" else int(s.substeps)
+    substeps = max(floor, steps_needed) if req.integrator == "rk4" else steps_needed
 
     # ---- K3: force bandwidth below the sensor and contact bandwidths
     sensor = req.sensor_bandwidth or math.pi / dt
@@ -515,10 +516,82 @@ def design(task, *, box: dict | None = None, req: Requirements = Requirements(),
                   stiff=float(np.max(dist["stiff"])),
                   wn_zoh=wn_zoh, wn_torque=wn_torque, phase_margin=pm, rho=rho, lam1=lam1, lam2=lam2,
                   points=len(points), samples=int(traj["t"].size))
+    base_gains, base_rows = baseline_gains(nt, traj, K1, K2)
+    gains.update(base_gains)
+    rows += base_rows
     from hybridgen.spec.gains import Gains
     Gains(**{k: gains.get(k, np.asarray(getattr(task.gains, k))) for k in Gains.DEFAULTS}).validate(
         "tune", period=dt)
     return Design(task.name, gains, rows, bounds, box, req, notes, dt)
+
+
+#: Bandwidth (rad/s) and damping ratio of the Raibert-Craig motion loop the baseline design asks for
+#: (docs/baselines.md: Kp_rc ~ 100 diag(Lambda_z), Kd_rc ~ 20 diag(Lambda_z)).
+RC_BANDWIDTH, RC_DAMPING = 10.0, 1.0
+#: The impedance law's target mass over the largest contact-direction inertia A^-1 along the trajectory
+#: (stable for 0 < A^-1 / M_imp < 2 on the true plant: docs/baselines.md).
+IMP_MASS_MARGIN = 1.25
+
+
+def baseline_gains(nt, traj, K1, K2) -> tuple[dict, list]:
+    """The gains of the baseline laws of :data:`hybridgen.interface.LAWS` from the task's model.
+
+    * ``rc``: ``Kp_rc = wn^2 diag(Lambda_z)``, ``Kd_rc = 2 zeta wn diag(Lambda_z)`` with the
+      task-space inertia ``Lambda_z = Q1^T D Q1``, its largest diagonal over the trajectory samples
+      (wn = :data:`RC_BANDWIDTH`, zeta = :data:`RC_DAMPING`): the Jacobian-transpose loop is not
+      inertia-normalised, so its gains scale with each coordinate's inertia;
+    * ``osc``: the motion loop of the design, ``Kp_os = K2``, ``Kd_os = K1`` (the same
+      ``e'' + K1 e' + K2 e = 0`` as ``ctc``, ``imp`` and the VSC's sliding surface);
+    * ``imp``: ``M_imp`` = :data:`IMP_MASS_MARGIN` times the largest contact-direction inertia
+      ``A^-1`` along the trajectory, ``D_imp = 2 sqrt(K_imp M_imp)`` (critically damped target);
+    * the force PI gains (``Kf_rc Ki_rc Kf_os Ki_os``), ``K_imp`` and ``Kn_os``: the interface
+      defaults (docs/baselines.md: stable on a stiff contact with one period of delay).
+
+    Parameters
+    ----------
+    nt : hybridgen.symbolic.consistency.NumericTask
+        The task.
+    traj : dict
+        The design's trajectory samples (``Q``: configurations).
+    K1, K2 : numpy.ndarray
+        The designed motion gains (nz,).
+
+    Returns
+    -------
+    gains : dict
+        Name -> array of every baseline gain.
+    rows : list
+        ``(gain, value text, rule text)`` rows of the printed design.
+    """
+    M = nt.model
+    task = nt.task
+    nz, m = task.nz, task.m
+    lam_z = ca.Function("lambda_z", [M.q], [ca.diag(ca.mtimes([M.Q1.T, M.D, M.Q1]))])
+    Q = np.asarray(traj["Q"], dtype=float)
+    diag_l = np.max([np.array(lam_z(q)).reshape(-1) for q in Q], axis=0)
+    a_inv = np.max([np.diag(np.linalg.inv(np.array(nt.A(q)))) for q in Q], axis=0)
+    wn, zeta = RC_BANDWIDTH, RC_DAMPING
+    defaults = {f.name: np.full(nz if f.shape == ("nz",) else m, float(f.default)) for f in interface.GAINS
+                if f.name in ("Kf_rc", "Ki_rc", "Kf_os", "Ki_os", "Kn_os", "K_imp")}
+    M_imp = np.array([_round(IMP_MASS_MARGIN * x) for x in a_inv])
+    out = {"Kp_rc": np.array([_round(wn * wn * x) for x in diag_l]),
+           "Kd_rc": np.array([_round(2 * zeta * wn * x) for x in diag_l]),
+           "Kp_os": np.asarray(K2, dtype=float).copy(), "Kd_os": np.asarray(K1, dtype=float).copy(),
+           "M_imp": M_imp, "D_imp": np.array([_round(2 * math.sqrt(k * mm)) for k, mm in
+                                              zip(defaults["K_imp"], M_imp)]), **defaults}
+    rows = [
+        ("Kp_rc", _fmt(out["Kp_rc"]), f"rc: = wn^2 diag(Lambda_z), wn = {wn:g} rad/s, Lambda_z = Q1^T D Q1 up to "
+                                      f"{_fmt(diag_l)} along the trajectory"),
+        ("Kd_rc", _fmt(out["Kd_rc"]), f"rc: = 2 zeta wn diag(Lambda_z), zeta = {zeta:g}"),
+        ("Kp_os", _fmt(out["Kp_os"]), "osc: = K2 (the design's motion loop e'' + K1 e' + K2 e = 0)"),
+        ("Kd_os", _fmt(out["Kd_os"]), "osc: = K1"),
+        ("M_imp", _fmt(M_imp), f"imp: = {IMP_MASS_MARGIN:g} x the contact-direction inertia A^-1 <= {_fmt(a_inv)} "
+                               f"along the trajectory (stable for A^-1 / M_imp < 2)"),
+        ("D_imp", _fmt(out["D_imp"]), "imp: = 2 sqrt(K_imp M_imp) (critically damped target impedance)"),
+    ]
+    rows += [(k, _fmt(v), f"{interface.gain(k).doc.split(':')[0]}: the interface default (docs/baselines.md)")
+             for k, v in defaults.items()]
+    return out, rows
 
 
 def format_design(d: Design) -> str:
@@ -550,12 +623,19 @@ def gains_for_file(gains: dict) -> dict:
 # --------------------------------------------------------------------------- design + validation loop
 def tune(task_path: str, *, box: dict | None = None, req: Requirements = Requirements(), n_tune: int = 50,
          n: int = 200, build_dir: str = os.path.join("out", "packages"), executor=None, rounds: int = 4,
-         progress=None, law: str = interface.DESIGN_LAW):
+         progress=None, law: str = interface.DESIGN_LAW, time_budget: float | None = None):
     """Design, generate, validate on ``n_tune`` plants and iterate; then validate on ``n`` plants.
 
     Returns ``(design, validation)`` (:class:`Design`, :class:`hybridgen.design.validate.Validation`)
-    and the list of ``(round, design, validation)`` of the iteration.
+    and the list of ``(round, design, validation)`` of the iteration.  ``progress`` (a callable
+    taking a line) gets the stages and, during every sweep, a line with the runs done and an ETA;
+    ``time_budget`` (s, None: unlimited) bounds the whole call: when it is spent (checked after
+    every chunk of runs) :class:`hybridgen.errors.BudgetError` names the stage and what the rounds
+    so far missed.
     """
+    from hybridgen.errors import BudgetError
+    from hybridgen.study.progress import Budget, Progress
+    budget = Budget(time_budget)
     from hybridgen.codegen import generate
     from hybridgen.codegen.reuse import is_reuse_possible, source_hash
     from hybridgen.design.validate import Runner, validate
@@ -582,11 +662,22 @@ def tune(task_path: str, *, box: dict | None = None, req: Requirements = Require
     # one pool (or one scatter of the package) for every sweep of the design; sequential sweeps
     # stop at the first plant that misses (hybridgen.design.validate, module docstring)
     with Runner(pkg.folder, executor) as runner:
+        def missed():
+            return "; ".join(f"round {k} missed {', '.join(v.failures(req.tune_margin)) or 'nothing'}"
+                             for k, _, v in history) or "no round finished"
+
         for r in range(rounds):
             say(f"{task.name}: round {r + 1}: validating on {n_tune} plants")
-            v = validate(pkg.folder, n_tune, d.gains, box=box, limits=limits, req=req, seed=1000 + r, law=law,
-                         substeps=d.bounds["substeps"], integrator=d.bounds["integrator"], sequential=True,
-                         margin=req.tune_margin, runner=runner)
+            try:
+                budget.check(f"before round {r + 1}")
+                v = validate(pkg.folder, n_tune, d.gains, box=box, limits=limits, req=req, seed=1000 + r, law=law,
+                             substeps=d.bounds["substeps"], integrator=d.bounds["integrator"], sequential=True,
+                             margin=req.tune_margin, runner=runner, budget=budget,
+                             progress=Progress(f"{task.name}: round {r + 1}", n_tune, progress))
+            except BudgetError as exc:
+                raise BudgetError(f"tune {task.name}: {exc} in round {r + 1}: the design did not converge in "
+                                  f"time ({missed()}); raise --time-budget, lower --n-tune or widen the "
+                                  f"bounds") from None
             history.append((r + 1, d, v))
             fails = v.failures(margin=req.tune_margin)
             if not fails:
@@ -616,7 +707,14 @@ def tune(task_path: str, *, box: dict | None = None, req: Requirements = Require
             margin=req.tune_margin) else None
         say(f"{task.name}: final validation on {n} plants" +
             (f" ({len(prior.runs)} of them from round {history[-1][0]})" if prior is not None else ""))
-        final = validate(pkg.folder, n, d.gains, box=box, limits=limits, req=req, seed=0, law=law,
-                         substeps=d.bounds["substeps"], integrator=d.bounds["integrator"], sequential=True,
-                         margin=1.0, prior=prior, runner=runner)
+        try:
+            budget.check("before the final validation")
+            final = validate(pkg.folder, n, d.gains, box=box, limits=limits, req=req, seed=0, law=law,
+                             substeps=d.bounds["substeps"], integrator=d.bounds["integrator"], sequential=True,
+                             margin=1.0, prior=prior, runner=runner, budget=budget,
+                             progress=Progress(f"{task.name}: final validation", n - (len(prior.runs) if prior
+                                                                                      else 0), progress))
+        except BudgetError as exc:
+            raise BudgetError(f"tune {task.name}: {exc} in the final validation on {n} plants ({missed()}); "
+                              f"raise --time-budget or lower --n") from None
     return d, final, history

@@ -73,7 +73,8 @@ def run_one(job, pkg=None) -> dict:
     ok = r.status == 0 and full and all(np.isfinite(v) for v in (m["rms_force"], m["rms_torque_rate"]))
     return {"status": 0 if ok else (r.status or -1), "rms_motion": float(np.max(rms_c)) if rms_c.size else 0.0,
             "rms_force": m["rms_force"], "rms_torque_rate": m["rms_torque_rate"],
-            "torque_ratio": float(np.max(ratio)), "rms_coord": rms_c.tolist(), "peak_joint": peak_j.tolist()}
+            "torque_ratio": float(np.max(ratio)), "rms_coord": rms_c.tolist(), "peak_joint": peak_j.tolist(),
+            "substeps": int(r.substeps)}
 
 
 def _chunk(jobs) -> list:
@@ -143,8 +144,14 @@ class Runner:
             self._pool = ProcessPoolExecutor(self.workers, initializer=_init, initargs=(self.folder,))
         return self._pool
 
-    def run(self, jobs: list, stop=None) -> list:
-        """Results of ``jobs`` in order (up to the first chunk with a ``stop`` result)."""
+    def run(self, jobs: list, stop=None, progress=None, budget=None) -> list:
+        """Results of ``jobs`` in order (up to the first chunk with a ``stop`` result).
+
+        ``progress`` (a :class:`hybridgen.study.progress.Progress`) is called with the number of
+        results after every chunk; ``budget`` (a :class:`hybridgen.study.progress.Budget`) is checked
+        after every chunk: when it is spent the other runs are cancelled and
+        :class:`~hybridgen.errors.BudgetError` is raised.
+        """
         if not jobs:
             return []
         if stop is None:
@@ -166,10 +173,16 @@ class Runner:
         for i, c in enumerate(chunks):
             part = futures[i].result() if futures is not None else _chunk(c)
             out.extend(part)
+            if progress is not None:
+                progress(len(out))
             if stop is not None and any(stop(r) for r in part):
                 if futures is not None and i + 1 < len(futures):
                     cancel(futures[i + 1:])
                 break
+            if budget is not None and budget.expired and i + 1 < len(chunks):
+                if futures is not None:
+                    cancel(futures[i + 1:])
+                budget.check(f"{len(out)} of {len(jobs)} runs of a sweep done")
         return out
 
     def close(self) -> None:
@@ -201,12 +214,21 @@ class Validation:
     thresholds: dict
     coord_names: list = field(default_factory=list)
     joint_names: list = field(default_factory=list)
-    substeps: int = 1
+    substeps: int | str = 1         # plant substeps per period ('auto': chosen per plant, see used_substeps)
     integrator: str = "rk4"
     planned: int = 0                # plants the sweep was to run (0: len(runs))
     reused: int = 0                 # runs of an earlier sweep of the same gains counted in (prior)
     margin: float = 1.0             # the figures held to margin x bound when the sweep is sequential
     sequential: bool = False
+
+    @property
+    def used_substeps(self) -> tuple:
+        """``(fewest, most)`` plant substeps the runs used (``substeps`` where the runs do not say)."""
+        got = [int(r["substeps"]) for r in self.runs if "substeps" in r]
+        if not got:
+            k = 1 if self.substeps == "auto" else int(self.substeps)
+            return k, k
+        return min(got), max(got)
 
     @property
     def stopped(self) -> bool:
@@ -238,6 +260,7 @@ class Validation:
         out["stopped"] = self.stopped
         out["integrator"] = self.integrator
         out["substeps"] = self.substeps
+        out["substeps_used"] = list(self.used_substeps)
         out["misses"] = sum(1 for r in self.runs if misses(r, self.thresholds, self.margin))
         out["miss_rate_bound_95"] = miss_rate_bound(len(self.runs), out["misses"])
         return out
@@ -269,8 +292,10 @@ class Validation:
         """Median, 95th percentile and maximum of every figure against its bound."""
         s = self.summary()
         head = f"{'figure':16s} {'median':>10s} {'95th pct':>10s} {'max':>10s} {'bound':>10s}  ok"
-        plant = f"{'RK4' if self.integrator == 'rk4' else self.integrator.capitalize()} plant, {self.substeps} " \
-            f"substep{'s' if self.substeps > 1 else ''}"
+        used = self.used_substeps
+        count = f"{used[0]}" if used[0] == used[1] else f"{used[0]}-{used[1]}"
+        plant = f"{'RK4' if self.integrator == 'rk4' else self.integrator.capitalize()} plant, " \
+            f"{'auto ' if self.substeps == 'auto' else ''}{count} substep{'s' if used[1] > 1 else ''}"
         extra = f"; {self.reused} of them from the last tuning round" if self.reused else ""
         if self.stopped:
             extra += f"; stopped at the first miss, {len(self.runs)} of {self.planned} plants run"
@@ -313,7 +338,8 @@ def validate(folder: str, n: int, gains: dict, *, box: dict, limits, req, seed: 
              law: str = interface.DESIGN_LAW,
              duration: float | None = None, executor=None, workers: int | None = None,
              substeps: int | None = None, integrator: str | None = None, sequential: bool = False,
-             margin: float = 1.0, prior: Validation | None = None, runner: Runner | None = None) -> Validation:
+             margin: float = 1.0, prior: Validation | None = None, runner: Runner | None = None,
+             progress=None, budget=None) -> Validation:
     """Run ``law`` with ``gains`` on ``n`` random plants of ``box``; per-coordinate and per-joint figures.
 
     ``req`` gives the bounds (``motion_error``, ``force_error``, ``torque_rate``); ``limits`` the
@@ -321,7 +347,8 @@ def validate(folder: str, n: int, gains: dict, *, box: dict, limits, req, seed: 
     task's) and ``integrator`` the plant integrator (``rk4`` or ``rosenbrock``; default the plant's).
     ``sequential``: stop at the first plant that misses ``margin`` times a bound (module docstring);
     ``prior``: a sweep of the same gains whose runs count towards ``n`` when every one of them met the
-    bounds at a margin at most ``margin``; ``runner``: the :class:`Runner` to use (default: a new one).
+    bounds at a margin at most ``margin``; ``runner``: the :class:`Runner` to use (default: a new one);
+    ``progress`` and ``budget``: as :meth:`Runner.run` (``progress`` counts the new runs).
     """
     pkg = load(folder)
     T = float(pkg.spec["duration"] if duration is None else duration)
@@ -334,14 +361,16 @@ def validate(folder: str, n: int, gains: dict, *, box: dict, limits, req, seed: 
     for k, p in enumerate(plants):                           # noise seeds distinct from the prior plants'
         p.update({name: len(old_runs) + k + 1 for name in NOISE_SEEDS})
     g = {k: np.asarray(v, dtype=float) for k, v in gains.items()}
-    sub = int(pkg.spec["substeps"] if substeps is None else substeps)
+    sub = pkg.spec.get("substeps", 1) if substeps is None else substeps
+    sub = sub if sub == "auto" else int(sub)
+    integrator = integrator or pkg.spec.get("integrator")
     jobs = [(p, law, T, g, list(np.asarray(limits, dtype=float)), sub, integrator) for p in plants]
     stop = (lambda r: misses(r, th, margin)) if sequential else None
     if runner is None:
         with Runner(pkg.folder, executor, workers) as own:
-            runs = own.run(jobs, stop)
+            runs = own.run(jobs, stop, progress, budget)
     else:
-        runs = runner.run(jobs, stop)
+        runs = runner.run(jobs, stop, progress, budget)
     coords = [c.get("label", f"z1[{k}]") for k, c in enumerate(pkg.spec.get("coordinates", []))]
     return Validation(pkg.prefix, law, old_plants + plants[:len(runs)], old_runs + runs, th, coords,
                       list(pkg.spec.get("joints", [])), sub, integrator or "rk4", planned=n, reused=len(old_runs),

@@ -198,7 +198,7 @@ def render(folder: str, law: str, board: str, out: str, steps: int = STEPS_MIN) 
                              undefined=jinja2.StrictUndefined)
     dt = float(spec["period"])
     ctx = dict(prefix=spec["prefix"], P=spec["prefix"].upper(), law=law, real=spec["real"], steps=int(steps),
-               substeps=int(spec["substeps"]), dt=f"{dt:g}", dt_literal=repr(dt), board=b, stack_size=STACK_SIZE)
+               substeps=_substeps(spec), dt=f"{dt:g}", dt_literal=repr(dt), board=b, stack_size=STACK_SIZE)
     paths = {}
     for name, tpl in (("main", "main.c.j2"), ("link", "link.ld.j2")):
         path = os.path.join(out, tpl[:-3])
@@ -604,3 +604,8 @@ def firmware(folder: str, law: str, board: str, *, run: bool = False, steps: int
                 "stack_bytes": target["law_stack"], "image_stack_bytes": target["image_stack"],
                 "statuses": sorted(set(target["status"]))})
     return out
+
+
+def _substeps(spec) -> int:
+    """The package's plant substeps as a number (``'auto'``: 1, the nominal plant's rule at 1 kHz)."""
+    return 1 if spec["substeps"] == "auto" else int(spec["substeps"])

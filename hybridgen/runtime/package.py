@@ -252,10 +252,11 @@ class Package:
 
         ``plant`` is a scenario name, a dict of plant parameters or a plant struct;
         ``sigma0`` offsets the VSC's initial switching functions (None: on the surface).
-        ``integrator`` is ``"rk4"`` or ``"rosenbrock"`` (None: the plant's integrator
-        parameter, :data:`hybridgen.interface.INTEGRATOR_PARAM`, RK4 by default); ``substeps`` the
-        plant steps per period (None: the task's,
-        ``"auto"``: :func:`~hybridgen.runtime.integrate.substeps_for` of :meth:`friction_rate`).
+        ``integrator`` is ``"rk4"`` or ``"rosenbrock"`` (None: the task's ``[simulation] integrator``,
+        unless ``plant`` is a plant struct or a dict that sets :data:`hybridgen.interface.INTEGRATOR_PARAM`);
+        ``substeps`` the plant steps per period (None: the task's ``[simulation] substeps``, ``"auto"`` by
+        default; ``"auto"``: :func:`~hybridgen.runtime.integrate.substeps_for` of :meth:`friction_rate` of
+        the simulated plant).
         The result records both.
         """
         from hybridgen.runtime.integrate import INTEGRATOR_IDS, substeps_for
@@ -268,6 +269,9 @@ class Package:
         if isinstance(p, dict):
             p = self.params(**p)
         pp = self.plant_params(plant)
+        if integrator is None and not isinstance(plant, self.Plant) and not (
+                isinstance(plant, dict) and interface.INTEGRATOR_PARAM in plant):
+            integrator = self.spec.get("integrator")      # the task's [simulation] integrator
         if integrator is not None:
             if integrator not in INTEGRATOR_IDS:
                 raise UnknownNameError(f"integrator: unknown plant integrator {integrator!r}; known: "
@@ -277,11 +281,13 @@ class Package:
         chosen = int(getattr(pp, interface.INTEGRATOR_PARAM))
         name = {v: k for k, v in INTEGRATOR_IDS.items()}.get(chosen, str(chosen))
         q0 = self._arr(self.q0 if q0 is None else q0, self.nq, "q0")
+        if substeps is None:
+            substeps = self.spec.get("substeps", 1)      # the task's [simulation] substeps ('auto' by default)
         if substeps == "auto":
             substeps = substeps_for(self.friction_rate(pp, q0), dt, name) if name in INTEGRATOR_IDS else 1
         elif isinstance(substeps, str):
             raise ArgumentError(f"substeps: expected a positive integer or 'auto', got {substeps!r}")
-        substeps = int(self.spec["substeps"] if substeps is None else substeps)
+        substeps = int(substeps)
         qdot0 = self._arr(self.qdot0 if qdot0 is None else qdot0, self.nq, "qdot0")
         s0 = None if sigma0 is None else self._arr(sigma0, self.nsigma, "sigma0")
         sizes = {k: f["size"] for k, f in self.log_fields.items()}

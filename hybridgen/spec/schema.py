@@ -269,8 +269,13 @@ SECTIONS = {
     "simulation": (
         Key("duration", "number", f"simulated time (duration / period <= {MAX_STEPS:,} steps)", "", "s", 5.0,
             minimum=0.0, exclusive_minimum=True),
-        Key("substeps", "integer", "RK4 plant substeps per control period", "", "1", 1, minimum=1,
+        Key("substeps", "substeps", "plant substeps per control period: 'auto' picks them per run from the "
+            "simulated plant's fastest mode (max(1, ceil(dt rate / limit)), limit 2.5 for rk4 and 100 for rosenbrock; "
+            "docs/derivation.md section 12); an integer fixes them", "", "1", "auto", minimum=1,
             maximum=MAX_SUBSTEPS),
+        Key("integrator", "choice", "plant integrator of simulations: 'rk4' (explicit) or 'rosenbrock' (linearly "
+            "implicit in the joint friction: a light wrist needs few substeps)", "", "", "rk4",
+            choices=("rk4", "rosenbrock")),
         Key("baumgarte_alpha", "number", "Baumgarte velocity gain of the plant's constraint stabilisation", "",
             "1/s", 20.0, minimum=0.0, maximum=1e6),
         Key("baumgarte_beta", "number", "Baumgarte position gain", "", "1/s", 20.0, minimum=0.0, maximum=1e6),
@@ -420,6 +425,12 @@ def check_value(v, key: str, spec: Key, dims: dict | None = None):
         return float(check_number(v, key, spec))
     if kind == "integer":
         return int(check_number(v, key, spec, integer=True))
+    if kind == "substeps":
+        if v == "auto":
+            return v
+        if isinstance(v, str):
+            raise TaskError(f"must be 'auto' or an integer {spec.range}, got {_show(v)}", key)
+        return int(check_number(v, key, spec, integer=True))
     if kind == "boolean":
         if not isinstance(v, bool):
             raise TaskError(f"must be a boolean (true or false), got {_show(v)} ({_type_name(v)})", key)
@@ -508,7 +519,8 @@ def _default_text(k: Key) -> str:
 
 _KIND_TEXT = {
     "table": "table", "tables": "array of tables", "name": "string (C-safe name)", "string": "string",
-    "number": "number", "integer": "integer", "boolean": "boolean", "choice": "string", "vector": "list of numbers",
+    "number": "number", "integer": "integer", "substeps": "integer or 'auto'",
+    "boolean": "boolean", "choice": "string", "vector": "list of numbers",
     "numbers": "number or list of numbers", "direction": "3 numbers, non-zero", "axis": "string or 3 numbers",
     "expression": "expression string", "expressions": "list of expression strings", "strings": "list of strings",
     "joint": "string or integer", "lock": "list of strings or table", "gain": "number, list or matrix",
@@ -616,6 +628,8 @@ def _json_value(k: Key, dims_free: bool = True) -> dict:
         out = num
     elif kind == "integer":
         out = dict(num, type="integer")
+    elif kind == "substeps":
+        out = {"oneOf": [dict(num, type="integer"), {"const": "auto"}]}
     elif kind == "boolean":
         out = {"type": "boolean"}
     elif kind == "choice":

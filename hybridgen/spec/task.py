@@ -59,14 +59,16 @@ def find_task(source: str) -> str:
 class Settings:
     """Control and simulation settings of a task (defaults in brackets).
 
-    period [1e-3] s, ctc_feedforward ['measured'], duration [5.0] s, substeps [1],
-    baumgarte_alpha [20], baumgarte_beta [20], plant ['nominal'], vsc_start ['surface'].
+    period [1e-3] s, ctc_feedforward ['measured'], duration [5.0] s, substeps ['auto': from the
+    simulated plant's fastest mode, or an integer], integrator ['rk4'], baumgarte_alpha [20],
+    baumgarte_beta [20], plant ['nominal'], vsc_start ['surface'].
     """
 
     period: float = 1e-3
     ctc_feedforward: str = "measured"
     duration: float = 5.0
-    substeps: int = 1
+    substeps: int | str = "auto"
+    integrator: str = "rk4"
     baumgarte_alpha: float = 20.0
     baumgarte_beta: float = 20.0
     plant: str = "nominal"

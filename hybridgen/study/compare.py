@@ -158,7 +158,7 @@ class Comparison:
 
 def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 3.0, mc_runs: int = 20,
             seed: int = 0, mujoco_models: dict | None = None, friction: float = 0.3, costs: dict | None = None,
-            workers: int | None = None) -> Comparison:
+            workers: int | None = None, progress=None) -> Comparison:
     """Run every law of every package on every scenario.
 
     Parameters
@@ -183,6 +183,8 @@ def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 
         ``(task, law) -> ns per call`` of the C law.
     workers : int, optional
         Processes of the Monte-Carlo sweep (default all cores).
+    progress : callable, optional
+        Where a progress line with an ETA goes after every (task, scenario) cell (the CLI's stderr).
 
     Returns
     -------
@@ -193,6 +195,9 @@ def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 
         raise ValueError(f"unknown scenario(s) {sorted(unknown)}; known: {', '.join(SCENARIOS)}")
     out = Comparison()
     costs = costs or {}
+    from hybridgen.study.progress import Progress
+    tick = Progress("compare", len(folders) * len(scenarios), progress, unit="task x scenario cells")
+    cells = 0
     for task, folder in folders.items():
         pkg = load(folder)
         names = [law for law in (laws or pkg.laws) if law in pkg.laws]
@@ -206,10 +211,14 @@ def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 
                            "cost_ns": costs.get((task, law))}
                     row.update({key: float(np.median(ms[key])) if key in ms else None for key, _, _ in METRICS})
                     out.rows.append(row)
+                cells += 1
+                tick(cells)
                 continue
             if scenario == "mujoco":
                 model = (mujoco_models or {}).get(task)
                 if model is None:
+                    cells += 1
+                    tick(cells)
                     continue
                 from hybridgen.mujoco.plant import simulate_mujoco
                 run = lambda law: simulate_mujoco(pkg, model, law, duration, friction=friction)  # noqa: E731
@@ -225,4 +234,6 @@ def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 
                 row.update({key: r.metrics[key] for key, _, _ in METRICS})
                 out.rows.append(row)
             out.runs[(task, scenario)] = results
+            cells += 1
+            tick(cells)
     return out

@@ -56,6 +56,7 @@ def _run_one(job, pkg=None):
         r = pkg.simulate(law, duration, plant=plant, params=pkg.params(**p) if isinstance(p, dict) else p)
         m = r.metrics
         m["status"] = r.status
+        m["substeps"] = r.substeps          # what the plant integration used ('auto': chosen per plant)
         out[law] = m
     return out
 
@@ -69,13 +70,21 @@ class LocalExecutor:
     def __init__(self, workers: int | None = None):
         self.workers = workers or os.cpu_count() or 1
 
-    def map(self, folder: str, jobs: list) -> list:
-        """Results of ``jobs`` on the package in ``folder``, in order."""
+    def map(self, folder: str, jobs: list, progress=None) -> list:
+        """Results of ``jobs`` on the package in ``folder``, in order (``progress(done)`` as they come)."""
+        tick = progress or (lambda done: None)
+        out = []
         if self.workers > 1 and len(jobs) > 1:
             with ProcessPoolExecutor(self.workers, initializer=_init_worker, initargs=(folder,)) as ex:
-                return list(ex.map(_run_one, jobs, chunksize=max(1, len(jobs) // (4 * self.workers))))
+                for r in ex.map(_run_one, jobs, chunksize=max(1, len(jobs) // (4 * self.workers))):
+                    out.append(r)
+                    tick(len(out))
+            return out
         _init_worker(folder)
-        return [_run_one(j) for j in jobs]
+        for j in jobs:
+            out.append(_run_one(j))
+            tick(len(out))
+        return out
 
     def close(self) -> None:
         """Nothing to release."""
@@ -169,14 +178,16 @@ class DaskExecutor:
         self.client = client
         self.chunk = max(1, int(chunk))
 
-    def map(self, folder: str, jobs: list) -> list:
-        """Results of ``jobs`` on the package in ``folder``, in order."""
+    def map(self, folder: str, jobs: list, progress=None) -> list:
+        """Results of ``jobs`` on the package in ``folder``, in order (``progress(done)`` per chunk)."""
         blob = self.client.scatter(package_blob(folder), broadcast=True)
         chunks = [jobs[k:k + self.chunk] for k in range(0, len(jobs), self.chunk)]
         futures = self.client.map(_dask_chunk, [blob] * len(chunks), chunks, pure=False)
         out = []
-        for part in self.client.gather(futures):
-            out.extend(part)
+        for f in futures:
+            out.extend(f.result())
+            if progress is not None:
+                progress(len(out))
         return out
 
     def close(self) -> None:
@@ -199,10 +210,13 @@ def make_executor(spec=None, *, workers: int | None = None):
     return DaskExecutor(str(spec))
 
 
-def run_jobs(folder: str, jobs: list, executor=None, workers: int | None = None) -> list:
-    """Run ``jobs`` (``(plant, laws, duration[, params])``) on ``executor`` (default: local pool)."""
+def run_jobs(folder: str, jobs: list, executor=None, workers: int | None = None, progress=None) -> list:
+    """Run ``jobs`` (``(plant, laws, duration[, params])``) on ``executor`` (default: local pool);
+    ``progress`` (e.g. a :class:`hybridgen.study.progress.Progress`) is called with the runs done."""
     ex = make_executor(executor, workers=workers)
     try:
+        if progress is not None and isinstance(ex, (LocalExecutor, DaskExecutor)):
+            return ex.map(folder, jobs, progress=progress)
         return ex.map(folder, jobs)
     finally:
         if ex is not executor:
@@ -250,7 +264,10 @@ class SweepResult:
         """Median and 95th percentile of every metric, per law, as a text table."""
         s = self.summary()
         head = f"{'law':5s} {'metric':12s} {'median':>11s} {'95th pct':>11s}"
-        lines = [f"{self.task}: {len(self.plants)} random plants", head, "-" * len(head)]
+        sub = [int(v) for ms in self.metrics.values() for v in np.atleast_1d(ms.get("substeps", []))]
+        used = f" (plant substeps {min(sub)}-{max(sub)})" if sub and min(sub) != max(sub) else (
+            f" (plant substeps {sub[0]})" if sub else "")
+        lines = [f"{self.task}: {len(self.plants)} random plants{used}", head, "-" * len(head)]
         for law, d in s.items():
             for name in METRICS:
                 lines.append(f"{law:5s} {name:12s} {d[name]['median']:11.3e} {d[name]['p95']:11.3e}")
@@ -277,20 +294,21 @@ class SweepResult:
 
 def sweep(folder: str, n: int = 200, *, laws=None, duration: float = 3.0, seed: int = 0,
           ranges: dict | None = None, workers: int | None = None, executor=None,
-          params: dict | None = None) -> SweepResult:
+          params: dict | None = None, progress=None) -> SweepResult:
     """Monte-Carlo robustness sweep over random plants, in parallel over all cores (or on ``executor``).
 
     ``executor``: None / ``"local"`` (process pool of ``workers``), ``"dask"``, a Dask scheduler
     address, or an executor object (:func:`make_executor`); the results are equal for the
     same ``seed`` whichever runs them.  ``params``: run-time gains for every run (a dict of
     gain values, or ``{law: {gain: value}}``).  ``laws``: default the paper's laws
-    (``LawDecl.paper`` of :data:`hybridgen.interface.LAWS`).
+    (``LawDecl.paper`` of :data:`hybridgen.interface.LAWS`).  ``progress``: called with the
+    plants done (a :class:`hybridgen.study.progress.Progress` writes a line with an ETA).
     """
     pkg = load(folder)
     laws = tuple(laws) if laws else tuple(d.name for d in interface.LAWS if d.paper and d.name in pkg.laws)
     plants = sample_plants(n, pkg.nq, seed, ranges)
     jobs = [(p, tuple(laws), duration, params) for p in plants]
-    results = run_jobs(pkg.folder, jobs, executor, workers)
+    results = run_jobs(pkg.folder, jobs, executor, workers, progress)
     metrics = {law: {name: np.array([r[law][name] for r in results]) for name in results[0][law]}
                for law in laws}
     return SweepResult(pkg.prefix, plants, metrics, dict(SWEEP_RANGES, **(ranges or {})))
