@@ -629,8 +629,9 @@ def _cmd_tune(args) -> int:
                    "validation": final.summary()}, fh, indent=1)
     print(f"wrote {png} and {js}")
     if not final.ok:
-        raise SystemExit(_fail(f"tune: the design misses {', '.join(final.failures())} on the {args.n}-plant "
-                               f"sweep{'; the task file is left as it is' if args.write else ''}", 1))
+        from hybridgen.design.tune import failure_reason
+        raise SystemExit(_fail(f"tune: {failure_reason(d, final, args.n)}"
+                               f"{'; the task file is left as it is' if args.write else ''}", 1))
     if args.write:
         from hybridgen.design.taskfile import write_tuned
         sim = {"integrator": d.bounds["integrator"], "substeps": int(d.bounds["substeps"])}

@@ -57,7 +57,8 @@ from hybridgen.errors import TaskError
 from hybridgen.interface import PLANT_PARAMS, UNCERTAINTY_BOX, plant_param
 
 __all__ = ["Requirements", "Design", "parse_uncertainty", "box_points", "zoh_phase_margin", "max_bandwidth",
-           "disturbance", "design", "tune", "format_design", "gains_for_file", "ALIASES"]
+           "disturbance", "design", "tune", "format_design", "gains_for_file", "ALIASES", "failure_reason",
+           "baseline_gains"]
 
 #: Short names accepted by ``--uncertainty`` (besides the plant parameter names).
 ALIASES = {"mass": "mass_scale", "noise": "lam_noise", "force_noise": "lam_noise"}
@@ -594,6 +595,46 @@ def baseline_gains(nt, traj, K1, K2) -> tuple[dict, list]:
     return out, rows
 
 
+def failure_reason(d: Design, final, n: int) -> str:
+    """One line: which bounds the final sweep misses, by how much, what limited the design, what to change.
+
+    Parameters
+    ----------
+    d : Design
+        The final design.
+    final : hybridgen.design.validate.Validation
+        Its final sweep.
+    n : int
+        The plants the final sweep was to run.
+
+    Returns
+    -------
+    str
+        The reason, e.g. ``misses motion on the 200-plant sweep (worst atan2(r11, r01) 2.96e-03 > 2e-03) ...``.
+    """
+    fails = final.failures()
+    s = final.summary()
+    parts = []
+    if "motion" in fails:
+        rc = np.array([r["rms_coord"] for r in final.runs if r["status"] == 0])
+        if rc.size:
+            worst = np.nanmax(rc, axis=0)
+            j = int(np.argmax(worst))
+            name = final.coord_names[j] if j < len(final.coord_names) else f"z1[{j}]"
+            parts.append(f"worst coordinate {name}: {worst[j]:.3g} > {d.requirements.motion_error:g}")
+    for key, tag in (("rms_force", "force"), ("rms_torque_rate", "torque_rate"), ("torque_ratio", "torque")):
+        if tag in fails:
+            parts.append(f"{key} {s[key]['max']:.3g} > {s[key]['limit']:g}")
+    if "failed" in fails:
+        bad = [r for r in final.runs if r["status"] != 0]
+        parts.append(f"{len(bad)} run(s) failed (status {bad[0]['status']})")
+    capped = [x for x in d.notes if x.startswith("motion bandwidth capped")]
+    limit = f"; {capped[-1]}" if capped else ""
+    return (f"the design misses {', '.join(fails)} on the {n}-plant sweep ({'; '.join(parts)}{limit}); "
+            f"relax the bound (--motion-error, --force-error, --torque-rate), narrow --uncertainty or shorten "
+            f"[control] period")
+
+
 def format_design(d: Design) -> str:
     """The design printed gain by gain with the bound each satisfies."""
     head = f"{d.task}: gains designed at dt = {d.period:g} s over the box " + \
@@ -700,8 +741,16 @@ def tune(task_path: str, *, box: dict | None = None, req: Requirements = Require
             d.notes.append(f"round {r + 1} missed {', '.join(fails)}"
                            f"{f' (stopped after {len(v.runs)} plants)' if v.stopped else ''}: iterating")
             notes = d.notes
+            previous = d
             d = design(task, box=box, req=req, nt=nt, cache=cache, scale=scale)
             d.notes = notes + d.notes
+            if all(np.array_equal(np.asarray(previous.gains[k]), np.asarray(d.gains[k])) for k in d.gains):
+                # every iteration factor is at its cap (bandwidth, layers): another round would rerun the
+                # same gains; stop, and say what limits the design
+                d = previous
+                d.notes.append(f"round {r + 1}: the iteration cannot change the design any more (the bandwidth and "
+                               f"the boundary layers are at their limits at dt = {d.period:g} s): stopped")
+                break
         # the last round's plants count when that round met every bound (at the stricter tuning margin)
         prior = history[-1][2] if history and history[-1][1] is d and not history[-1][2].failures(
             margin=req.tune_margin) else None
