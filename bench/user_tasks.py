@@ -8,14 +8,20 @@ For each task (default: the three new examples and the two test-only tasks of is
 2. ``hybridgen tune TASK --write`` on a copy of the task (``--write``: on the task itself), timed,
    with its progress lines on stderr (the default time budget, 240 s, is part of the run);
 3. the tuned variable-structure law, 5 s, on the ``standard-mismatch`` plant (the task's
-   ``[simulation]`` integrator and substeps, as tune wrote them) and on MuJoCo with surface friction
-   0.3 (``--plant mujoco --friction 0.3``), each held to tune's bounds: RMS motion error after 1 s
-   per coordinate 2e-3 (m or rad), RMS force error after 1 s 0.5 N, RMS torque rate 1e3 N m/s, the
-   peak torque of every joint within its effort limit, the run complete.
+   ``[simulation]`` integrator and substeps, as tune wrote them), held to tune's bounds: RMS motion
+   error after 1 s per coordinate 2e-3 (m or rad), RMS force error after 1 s 0.5 N, RMS torque rate
+   1e3 N m/s, the peak torque of every joint within its effort limit, the run complete;
+4. the same on MuJoCo with surface friction 0.3 (``--plant mujoco --friction 0.3``: a stiff contact,
+   the controller fed the period average of the contact force), held to the same motion, torque and
+   completion bounds (no contact lost) and to the force bounds of ``bench/real_contact.py``: the
+   mean force error after 1 s within tune's 0.5 N and the RMS of its 10 ms moving average below
+   2 N.  MuJoCo's contact micro-bounces while the tool slides (README, "On a real contact"), so the
+   raw RMS force error and the torque rate there are reported, not held to tune's bounds.
 
 Prints one row per task and plant: the tune time, every figure against its bound, PASS or FAIL
-(with the figures that failed).  The MuJoCo force error is the RMS error of the force the
-controller is fed (the period average of the contact force).
+(with the figures that failed).
+
+``--no-tune`` skips step 2 and runs the tasks' current gains (e.g. after a ``--write`` run).
 """
 
 from __future__ import annotations
@@ -52,9 +58,14 @@ def _cli(*args, stream=False):
     return p.returncode, p.stdout, p.stderr or "", time.perf_counter() - t0
 
 
+#: MuJoCo: the force bounds of bench/real_contact.py (mean error, RMS of the 10 ms average)
+MUJOCO_BOUNDS = {"rms_motion": 2e-3, "mean_force": 0.5, "force_10ms": 2.0, "torque_ratio": 1.0}
+
+
 def figures(res, limits) -> dict:
     """Tune's figures of one run: worst coordinate's RMS motion error, RMS force error, RMS torque
-    rate, peak torque over the effort limit (after 1 s where the figures are RMS)."""
+    rate, peak torque over the effort limit (after 1 s where the figures are RMS), and the mean force
+    error and the RMS of its 10 ms moving average after 1 s (worst constraint)."""
     import numpy as np
     after = res.t >= 1.0
     e = res.e[after]
@@ -62,22 +73,28 @@ def figures(res, limits) -> dict:
     lim = np.asarray(limits, dtype=float)
     peak = np.max(np.abs(res.u), axis=0) if res.u.size else np.zeros(lim.size)
     full = res.steps == int(round(5.0 / res.dt))
+    err = res.lam - res.lamd
+    w = max(1, int(round(0.010 / res.dt)))
+    ma = [np.convolve(err[:, j], np.ones(w) / w, mode="valid")[res.t[w - 1:] >= 1.0] for j in range(err.shape[1])]
+    mean = err[after].mean(axis=0) if after.any() else np.full(err.shape[1], np.nan)
     return {"rms_motion": float(np.max(np.sqrt(np.mean(e ** 2, axis=0)))) if e.size else float("nan"),
             "rms_force": m["rms_force"], "rms_torque_rate": m["rms_torque_rate"],
             "torque_ratio": float(np.max(np.where(np.isfinite(lim), peak / lim, 0.0))),
+            "mean_force": float(np.max(np.abs(mean))),
+            "force_10ms": float(max(np.sqrt(np.mean(c ** 2)) if c.size else np.nan for c in ma)),
             "complete": bool(full and res.status == 0), "status": res.message,
             "substeps": res.substeps, "integrator": res.integrator}
 
 
-def verdict(f) -> tuple[bool, list]:
+def verdict(f, bounds) -> tuple[bool, list]:
     """(PASS, names of the failed criteria)."""
-    bad = [k for k, b in BOUNDS.items() if not f[k] <= b]
+    bad = [k for k, b in bounds.items() if not f[k] <= b]
     if not f["complete"]:
         bad.append("incomplete: " + f["status"])
     return not bad, bad
 
 
-def run_task(path: str, write: bool, work: str) -> dict:
+def run_task(path: str, write: bool, work: str, do_tune: bool = True) -> dict:
     """check, tune --write (timed), then the tuned VSC on the mismatched plant and on MuJoCo."""
     from hybridgen.codegen import generate
     from hybridgen.mujoco.mjcf import build_mjcf
@@ -94,12 +111,15 @@ def run_task(path: str, write: bool, work: str) -> dict:
     if rc != 0:
         return row
     name = os.path.splitext(os.path.basename(target))[0]
-    print(f"== {name}: tune --write", file=sys.stderr, flush=True)
-    rc, out, err, secs = _cli("tune", target, "--write", "--out", os.path.join(work, "tune"),
-                              "--build-dir", os.path.join(work, "pk"), stream=True)
-    row.update(tune_s=secs, tune_rc=rc, tune_tail=out.strip().splitlines()[-1] if out.strip() else "")
-    if rc != 0:
-        return row
+    if do_tune:
+        print(f"== {name}: tune --write", file=sys.stderr, flush=True)
+        rc, out, err, secs = _cli("tune", target, "--write", "--out", os.path.join(work, "tune"),
+                                  "--build-dir", os.path.join(work, "pk"), stream=True)
+        row.update(tune_s=secs, tune_rc=rc, tune_tail=out.strip().splitlines()[-1] if out.strip() else "")
+        if rc != 0:
+            return row
+    else:
+        row.update(tune_s=float("nan"), tune_rc=0)
     task = load_task(target)
     folder = os.path.join(work, "tuned", task.name)
     generate(task, folder)
@@ -111,28 +131,32 @@ def run_task(path: str, write: bool, work: str) -> dict:
     xml = build_mjcf(task, friction=0.3)
     r = simulate_mujoco(pkg, xml, "vsc", 5.0)
     runs["mujoco, friction 0.3"] = figures(r, limits)
-    for f in runs.values():
-        f["pass"], f["failed"] = verdict(f)
+    for plant, f in runs.items():
+        f["pass"], f["failed"] = verdict(f, MUJOCO_BOUNDS if plant.startswith("mujoco") else BOUNDS)
     row["runs"] = runs
     return row
 
 
 def table(rows, markdown: bool) -> str:
     """The acceptance table (text or Markdown)."""
-    head = ["task", "check", "tune (s)", "plant", "substeps", "RMS motion (worst coord.) / 2e-3",
-            "RMS force / 0.5 N", "RMS torque rate / 1e3 N m/s", "peak torque / limit", "verdict"]
+    head = ["task", "check", "tune (s)", "plant", "substeps", "RMS motion, worst coord. (m or rad) / 2e-3",
+            "RMS force error (N) / 0.5", "mean force error (N) / 0.5", "10 ms force RMS (N) / 2",
+            "RMS torque rate (N m/s) / 1e3", "peak torque / limit", "verdict"]
     lines = []
     for row in rows:
         base = [row["task"], row["check"] if row["check"] == "pass" else "FAIL: " + row["check"]]
         if "runs" not in row:
             why = row.get("tune_tail", "") if "tune_s" in row else ""
-            lines.append(base + [f"{row.get('tune_s', float('nan')):.0f}", "-", "-", "-", "-", "-", "-",
-                                 f"FAIL ({'tune: ' + why if why else 'check'})"])
+            lines.append(base + [f"{row.get('tune_s', float('nan')):.0f}"] + ["-"] * 8 +
+                         [f"FAIL ({'tune: ' + why if why else 'check'})"])
             continue
         for plant, f in row["runs"].items():
             sub = f"{f['integrator']} {f['substeps']}"
-            lines.append(base + [f"{row['tune_s']:.0f}", plant, sub, f"{f['rms_motion']:.2e}", f"{f['rms_force']:.2e}",
-                                 f"{f['rms_torque_rate']:.2e}", f"{f['torque_ratio']:.2f}",
+            note = " (reported)" if plant.startswith("mujoco") else ""
+            lines.append(base + [f"{row['tune_s']:.0f}", plant, sub, f"{f['rms_motion']:.2e}",
+                                 f"{f['rms_force']:.2e}{note}", f"{f['mean_force']:.2e}",
+                                 f"{f['force_10ms']:.2e}", f"{f['rms_torque_rate']:.2e}{note}",
+                                 f"{f['torque_ratio']:.2f}",
                                  "PASS" if f["pass"] else "FAIL (" + ", ".join(f["failed"]) + ")"])
     if markdown:
         out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -148,6 +172,7 @@ def main(argv=None) -> int:
     ap.add_argument("tasks", nargs="*", help="task files (default: the five of issue 21)")
     ap.add_argument("--write", action="store_true", help="tune --write the task files themselves (not copies)")
     ap.add_argument("--markdown", action="store_true", help="print the table as Markdown")
+    ap.add_argument("--no-tune", action="store_true", help="run the tasks' current gains (no tune)")
     ap.add_argument("--json", default=None, help="write the rows as JSON")
     args = ap.parse_args(argv)
     paths = args.tasks or [p for _, p in TASKS]
@@ -155,7 +180,7 @@ def main(argv=None) -> int:
     rows = []
     try:
         for p in paths:
-            rows.append(run_task(p, args.write, work))
+            rows.append(run_task(p, args.write, work, do_tune=not args.no_tune))
             print(table(rows[-1:], False), file=sys.stderr, flush=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -599,9 +599,10 @@ def test_example_robots_load(name):
 
 def test_example_robot_sizes():
     sizes = {n: Robot.from_example(n).nq for n in ("ur3", "ur5", "ur10", "kinova", "xarm", "z1", "so_arm",
-                                                    "double_pendulum")}
+                                                    "double_pendulum", "tiago")}
     assert sizes == {"ur3": 6, "ur5": 6, "ur10": 6, "kinova": 6, "xarm": 7, "z1": 6, "so_arm": 5,
-                     "double_pendulum": 2}
+                     "double_pendulum": 2, "tiago": 7}
+    assert Robot.from_example("tiago").joint_names == [f"arm_{i}_joint" for i in range(1, 8)]
     assert Robot.from_example("so101").name == "so_arm"  # alias
     kinova = Robot.from_example("kinova")
     assert sum(j.continuous for j in kinova.joints) == 3 and kinova.model.nq == 9

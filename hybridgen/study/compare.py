@@ -230,7 +230,8 @@ def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 
                 r = run(law)
                 results.append(r)
                 row = {"task": task, "scenario": scenario, "law": law, "status": "ok" if r.success else
-                       f"stopped at {r.t[-1] if r.t.size else 0:.2f} s", "cost_ns": costs.get((task, law))}
+                       f"stopped at {r.t[-1] if r.t.size else 0:.2f} s", "cost_ns": costs.get((task, law)),
+                       "integrator": r.integrator, "substeps": r.substeps}
                 row.update({key: r.metrics[key] for key, _, _ in METRICS})
                 out.rows.append(row)
             out.runs[(task, scenario)] = results

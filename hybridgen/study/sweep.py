@@ -258,6 +258,8 @@ class SweepResult:
             out[law] = {name: {"median": float(np.median(ms[name])), "p95": float(np.percentile(ms[name], 95))}
                         for name in METRICS}
             out[law]["failed"] = int(np.sum(np.asarray(ms["status"]) != 0))
+            if "substeps" in ms:           # the plant substeps the runs used (fewest, most)
+                out[law]["substeps"] = [int(np.min(ms["substeps"])), int(np.max(ms["substeps"]))]
         return out
 
     def table(self) -> str:

@@ -67,9 +67,11 @@ EXAMPLE_ROBOTS: dict[str, ExampleRobot] = {
     "so_arm": ExampleRobot("so_arm_description/urdf/so101.urdf", ("gripper",), "gripper_frame_link",
                            "SO-ARM101, 5 DoF (gripper locked)"),
     "xarm": ExampleRobot("xarm_description/urdf/xarm7.urdf", (), "link_eef", "UFactory xArm7, 7 DoF"),
-    # issue 21b: a light-wrist arm (keep its arm with [robot] joints = ["arm_1_joint", ...])
-    "tiago": ExampleRobot("tiago_description/robots/tiago_no_hand.urdf", (), "wrist_ft_tool_link",
-                          "PAL TIAGo (no hand): torso lift, 7-DoF arm, head, wheels"),
+    # issue 21b: a light-wrist arm
+    "tiago": ExampleRobot("tiago_description/robots/tiago_no_hand.urdf",
+                          ("torso_lift_joint", "head_1_joint", "head_2_joint", "wheel_left_joint",
+                           "wheel_right_joint"), "wrist_ft_tool_link",
+                          "PAL TIAGo arm, 7 DoF (torso lift, head and wheels locked; light wrist)"),
     "double_pendulum": ExampleRobot("double_pendulum_description/urdf/double_pendulum_continuous.urdf",
                                     (), "link2", "double pendulum with continuous joints"),
 }
