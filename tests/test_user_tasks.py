@@ -1,7 +1,8 @@
 """The user tasks of issue 21 (examples/tasks/ and tests/tasks/), cheaply: what bench/user_tasks.py
 runs in full (tune --write, the mismatched plant and MuJoCo for 5 s) is measured there.
 
-* every task passes ``check`` (one clear line otherwise: the CLI's own tests hold that);
+* every task passes ``check`` (the examples through ``generate``, which checks first; one clear line
+  otherwise: the CLI's own tests hold that);
 * the examples carry the gains and the plant integration ``tune --write`` wrote: the baseline laws'
   gains among them, and ``[simulation] integrator``/``substeps`` that a simulation uses as written;
 * ``substeps = "auto"`` (the default) picks the substeps per run from the simulated plant's fastest
@@ -38,7 +39,7 @@ def package(path, tmp_path_factory):
     return _packages[path]
 
 
-@pytest.mark.parametrize("path", EXAMPLES + TEST_TASKS)
+@pytest.mark.parametrize("path", TEST_TASKS)      # the examples: generate() checks them (package())
 def test_user_task_passes_check(path):
     rep = check_task(load_task(os.path.join(ROOT, path)), samples=41, raise_on_fail=False)
     assert rep.ok, rep.message
