@@ -177,7 +177,7 @@ def job_project(task, law, plant, duration, gains=None, substeps=None, sigma0=No
     params = dict(plant) if isinstance(plant, dict) else interface.scenario(plant, pkg.spec["robot"])
     m = normal_inertia(task)
     k, c = params.get("contact_stiffness", 0.0), params.get("contact_damping", 0.0)
-    n_sub = substeps or (substeps_for(k, c, m, pkg.spec["period"]) if k > 0 else int(pkg.spec["substeps"]))
+    n_sub = substeps or (substeps_for(k, c, m, pkg.spec["period"]) if k > 0 else pkg.plant_substeps(plant))
     res = pkg.simulate(law, duration, plant=plant, params=pkg.params(**(gains or {})), substeps=n_sub,
                        sigma0=sigma0)
     rms = motion_rms(res)

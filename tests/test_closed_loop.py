@@ -288,7 +288,7 @@ def run_preloaded(pkg, params, dlam, duration):
     it measures at t = 0 (and so its commanded force lamc(0)) is the preload.  Returns t, the
     measured force, lamd and e per step."""
     dt = float(pkg.spec["period"])
-    assert int(pkg.spec["substeps"]) == 1
+    assert pkg.plant_substeps() == 1
     pp = pkg.plant_params()
     q, v = pkg.q0.copy(), pkg.qdot0.copy()
     ctl = pkg.controller("vsc", params)

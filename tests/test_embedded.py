@@ -482,7 +482,7 @@ def simulation_input(pkg, path, law, steps, plant="standard-mismatch"):
     fields = pkg.spec["plant_params"]
     vals = [float(x) for f in fields if f["ctype"] == "real" for x in getattr(pp, f["name"])]
     vals += [float(getattr(pp, f["name"])) for f in fields if f["ctype"] == "ulong"]
-    row = [pkg.law_id(law), steps, pkg.spec["period"], pkg.spec["substeps"], *pkg.q0, *pkg.qdot0, 0,
+    row = [pkg.law_id(law), steps, pkg.spec["period"], pkg.plant_substeps(plant), *pkg.q0, *pkg.qdot0, 0,
            *np.zeros(pkg.nsigma), *vals]
     with open(path, "w") as fh:
         fh.write(" ".join("%d" % v if isinstance(v, int) else "%.17g" % v for v in row) + "\n")

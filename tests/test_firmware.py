@@ -122,7 +122,7 @@ def test_host_loop_equals_an_independent_loop(fwdir):
     pkg = load(DOUBLE)
     exe = fw.build_host(DOUBLE, "vsc", os.path.join(fwdir, "host-indep"), steps=300)
     host = fw.run_host(exe, "double")
-    dt, n = pkg.spec["period"], pkg.spec["substeps"]
+    dt, n = pkg.spec["period"], pkg.plant_substeps("nominal")
     h = dt / n
     pp = pkg.plant_params("nominal")
     q, qdot = pkg.q0.copy(), pkg.qdot0.copy()

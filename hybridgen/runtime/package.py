@@ -245,6 +245,20 @@ class Package:
                 for e in np.eye(self.nq)]
         return float(max(0.0, np.max(np.linalg.eigvals(-np.column_stack(cols)).real)))
 
+    def plant_substeps(self, plant=None, integrator: str | None = None) -> int:
+        """The plant substeps per period :meth:`simulate` uses by default on ``plant``.
+
+        The task's ``[simulation] substeps`` when it is a number; for ``"auto"`` (the default)
+        :func:`~hybridgen.runtime.integrate.substeps_for` of :meth:`friction_rate` on ``plant`` with
+        ``integrator`` (None: the task's ``[simulation] integrator``, else RK4).
+        """
+        from hybridgen.runtime.integrate import substeps_for
+        sub = self.spec.get("substeps", 1)
+        if sub != "auto":
+            return int(sub)
+        name = integrator or self.spec.get("integrator") or "rk4"
+        return substeps_for(self.friction_rate(plant), float(self.spec["period"]), name)
+
     def simulate(self, law: str = interface.DEFAULT_LAW, duration: float | None = None, *, q0=None, qdot0=None,
                  params=None, plant=None, sigma0=None, dt: float | None = None, substeps: int | str | None = None,
                  integrator: str | None = None) -> "SimResult":
