@@ -1,7 +1,7 @@
 """Command-line interface: ``hybridgen COMMAND ...`` (same as ``python cli.py COMMAND ...``).
 
 Exit code 0 on success; on failure one clear line on stderr and a non-zero code
-(2 for bad input, 1 for other failures).
+(2 for bad input, 3 when a run FAILs its verdict, 1 for other failures).
 """
 
 from __future__ import annotations
@@ -20,17 +20,28 @@ def _cmd_check(args) -> int:
     from hybridgen.symbolic.task import load_task
     task = load_task(args.task)
     rep = check_task(task, samples=args.samples, raise_on_fail=False, limits=True, margin=args.margin)
-    print(rep.summary())
     if not rep.ok:
+        lines = [line for line in rep.summary().splitlines() if rep.message not in line]
+        if len(lines) > 1 or (lines and "FAIL" not in lines[0]):
+            print("\n".join(lines))                      # the figures; the failure once, on stderr
         raise SystemExit(_fail(f"check failed: {rep.message}", 1))
+    print(rep.summary())
     return 0
 
 
 def _cmd_tasks(args) -> int:
-    from hybridgen.symbolic.task import load_task, task_names
-    for name in task_names():
-        t = load_task(name)
-        print(f"{name:20s} n={t.n} m={t.m}  {t.description}")
+    from hybridgen.spec.task import example_names, load_spec
+    from hybridgen.symbolic.task import task_names
+    for kind, names in (("shipped", task_names()), ("example", example_names())):
+        for name in names:
+            t = load_spec(name)
+            print(f"{name:20s} {kind:8s} n={t.nz + t.m} m={t.m}  {t.description}")
+    return 0
+
+
+def _cmd_robots(args) -> int:
+    from hybridgen.symbolic.robot import describe_robots
+    print(describe_robots(args.robots or None))
     return 0
 
 
@@ -111,8 +122,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="margin kept from the joint position limits, rad or m (default 0.02); the control-period "
                    "pass also checks velocity and effort limits")
     c.set_defaults(func=_cmd_check)
-    t = sub.add_parser("tasks", help="list the shipped example tasks")
+    t = sub.add_parser("tasks", help="list the shipped tasks and the example tasks (examples/tasks)")
     t.set_defaults(func=_cmd_tasks)
+    ro = sub.add_parser("robots", help="list the shipped robots with their joints, limits and frames")
+    ro.add_argument("robots", nargs="*", help="robots to describe (default every shipped robot)")
+    ro.set_defaults(func=_cmd_robots)
     d = sub.add_parser("demo", help="generate, build and simulate the default task " + DEFAULT_TASK +
                        " with both laws on the nominal and the mismatched plant")
     d.add_argument("--task", default=DEFAULT_TASK, help=_TASK_HELP + f" (default {DEFAULT_TASK})")
@@ -146,19 +160,21 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plant", default=None, help=f"plant: a scenario of the project's plant ({plants}; default "
                    "the task's) or 'mujoco' (MuJoCo with compliant frictional contact; needs the mujoco extra "
                    "and a task, not a package folder)")
-    s.add_argument("--friction", type=_nonnegative_float, default=0.0,
+    s.add_argument("--friction", type=_nonnegative_float, default=None,
                    help="--plant mujoco: Coulomb friction coefficient of the surface (default 0)")
-    s.add_argument("--contact-time", type=_positive_float, default=0.002,
+    s.add_argument("--contact-time", type=_positive_float, default=None,
                    help="--plant mujoco: contact time constant in s (MuJoCo solref; default 0.002 = stiff)")
-    s.add_argument("--sampling", choices=("average", "instantaneous"), default="average",
+    s.add_argument("--sampling", choices=("average", "instantaneous"), default=None,
                    help="--plant mujoco: force fed to the controller, the period average (default) or the "
                    "instantaneous contact force")
     s.add_argument("--duration", type=_positive_float, default=None, help="seconds (default: the task's)")
     s.add_argument("--out", default=None, help="output .npz, .csv or .json (joint names and units in the file); "
                    "a .png is written beside it (default <task>_<law>.npz)")
     s.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
-    s.add_argument("--set", action="append", default=[], metavar="GAIN=VALUE",
-                   help="override a run-time gain, e.g. --set Ks1=[2,2,5,2,40] --set phi1=0.05 (no regeneration)")
+    s.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a run-time gain or a plant parameter (hybridgen.interface.PLANT_PARAMS), e.g. "
+                   "--set Ks1=[2,2,5,2,40] --set phi1=0.05 --set surface_mu=0.3 (no regeneration)")
+    _require_option(s)
     s.set_defaults(func=_cmd_simulate)
     sw = sub.add_parser("sweep", help="Monte-Carlo robustness sweep over random plant mismatches (all cores)")
     sw.add_argument("task", help=_PKG_HELP)
@@ -168,6 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", default=os.path.join("out", "sweep"), help="folder for the figure and JSON")
     sw.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
     _executor_options(sw)
+    _require_option(sw)
     sw.set_defaults(func=_cmd_sweep)
     tu = sub.add_parser("tune", help="design every run-time gain from requirements and an uncertainty box, "
                         "validated by a Monte-Carlo sweep (--write updates the task file's [gains])")
@@ -188,12 +205,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="contact bandwidth, rad/s (default: a rigid contact)")
     tu.add_argument("--phase-margin", type=_positive_float, default=60.0,
                     help="phase margin of the sampled motion loop, degrees (default 60)")
-    tu.add_argument("--motion-error", type=_positive_float, default=2e-3,
-                    help="bound on the RMS motion error after 1 s of every coordinate, m or rad (default 2e-3)")
-    tu.add_argument("--force-error", type=_positive_float, default=0.5,
-                    help="bound on the RMS force error after 1 s, N (default 0.5)")
-    tu.add_argument("--torque-rate", type=_positive_float, default=1e3,
-                    help="bound on the RMS torque rate, N m/s (default 1e3)")
+    tu.add_argument("--motion-error", type=_positive_float, default=None,
+                    help="bound on the RMS motion error after 1 s of every coordinate, m or rad (default: the task's "
+                    "[requirements] motion_error, else 2e-3)")
+    tu.add_argument("--force-error", type=_positive_float, default=None,
+                    help="bound on the RMS force error after 1 s, N (default: [requirements] force_error, else 0.5)")
+    tu.add_argument("--torque-rate", type=_positive_float, default=None,
+                    help="bound on the RMS torque rate, N m/s (default: [requirements] torque_rate, else 1e3)")
     tu.add_argument("--integrator", choices=("rosenbrock", "rk4"), default="rosenbrock",
                     help="plant integrator of the validation sweeps (default rosenbrock: linearly implicit in the "
                     "joint friction, substeps from the fastest friction mode)")
@@ -206,6 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default out/tune)")
     tu.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
     _executor_options(tu)
+    _require_option(tu)
     tu.set_defaults(func=_cmd_tune)
     ch = sub.add_parser("chattering", help="VSC chattering vs tracking: boundary layers and the As/K trade-off")
     ch.add_argument("task", help=_PKG_HELP)
@@ -227,6 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--no-cost", action="store_true", help="skip timing the C laws (cost per call)")
     cp.add_argument("--out", default=os.path.join("out", "compare"), help="folder for the figures and the table")
     cp.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
+    _require_option(cp)
     cp.set_defaults(func=_cmd_compare)
     rp = sub.add_parser("report", help="regenerate the README's study figures and table")
     rp.add_argument("tasks", nargs="*", default=list(COMPARE_TASKS), help="tasks (default "
@@ -236,6 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--mc", type=_positive_int, default=50, help="random plants of the monte-carlo scenario")
     rp.add_argument("--friction", type=_nonnegative_float, default=0.3, help="surface friction of the mujoco scenario")
     rp.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
+    _require_option(rp)
     rp.set_defaults(func=_cmd_report)
     fw = sub.add_parser("firmware", help="bare-metal Cortex-M image of one law; --run boots it on qemu-system-arm, "
                         "compares every period with the host and counts instructions per law step")
@@ -261,6 +282,31 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--build-dir", default=os.path.join("out", "bench"), help="folder for the timed packages")
     be.set_defaults(func=_cmd_bench)
     return p
+
+
+def _require_option(parser) -> None:
+    """``--require NAME=VALUE`` of the commands that judge their runs (hybridgen.study.verdict)."""
+    names = ", ".join(f.name for f in _interface().REQUIREMENTS)
+    parser.add_argument("--require", action="append", default=[], metavar="NAME=VALUE",
+                        help=f"a bound of the runs' verdict over the task's [requirements] and the defaults: {names} "
+                        "(docs/task-format.md, [requirements]); e.g. --require motion_error=1e-3 --require "
+                        "force_error=2; any run that FAILs makes the exit status 3")
+
+
+def _requirements(args) -> dict:
+    """The ``--require`` bounds (validated before any work)."""
+    from hybridgen.study.verdict import parse_requirements
+    return parse_requirements(getattr(args, "require", []))
+
+
+def _verdict_exit(failed: int, what: str, detail: str = "") -> int:
+    """0, or the verdict failure: one line on stderr and exit status 3."""
+    from hybridgen.study.verdict import EXIT_FAIL
+    if failed:
+        raise SystemExit(_fail(f"{what}: " + (detail or f"FAIL: {failed} run{'s' if failed > 1 else ''} "
+                               f"{'fail' if failed > 1 else 'fails'} {'their' if failed > 1 else 'its'} verdict "
+                               "(the lines above say which criterion)"), EXIT_FAIL))
+    return 0
 
 
 # --------------------------------------------------------------------------- argument checks (before any work)
@@ -337,6 +383,12 @@ def _cmd_generate(args) -> int:
     task = load_task(path)
     out = args.out or os.path.join("generated", task.name)
     _output_dir(out, "--out")
+    from hybridgen.errors import TaskError
+    from hybridgen.symbolic.consistency import check_task
+    _progress(f"{task.name}: checking (as hybridgen check does)")
+    rep = check_task(task, raise_on_fail=False, limits=True)
+    if not rep.ok:       # the task `check` refuses is not generated
+        raise TaskError(f"check failed: {rep.message}; nothing generated (hybridgen check {args.task})", "task")
     options = {"laws": args.laws, "kernel_order": args.kernel_order, "share_model": args.share_model}
     generate(task, out, real=args.real, progress=_progress, source_hash=source_hash(path, args.real, options),
              schedule=args.kernel_order == "scheduled", laws=args.laws, share_model=args.share_model)
@@ -407,34 +459,89 @@ def _cmd_simulate(args) -> int:
         raise TaskError(f"{args.out}: use a .npz, .csv or .json file name", "--out")
     _output_dir(args.build_dir, "--build-dir")
     _check_plant(args.plant, mujoco=True)
+    from hybridgen.errors import TaskError
     if args.plant == "mujoco" and os.path.isdir(args.task):
-        from hybridgen.errors import TaskError
         raise TaskError("the MuJoCo plant is built from the task (its robot and surfaces): give the task, "
                         "not a package folder", "--plant")
+    for flag, value in (("--friction", args.friction), ("--contact-time", args.contact_time),
+                        ("--sampling", args.sampling)):
+        if value is not None and args.plant != "mujoco":
+            raise TaskError("applies to the MuJoCo plant only: add --plant mujoco (the project's plant takes "
+                            "--set surface_mu=..., sensor_average=... instead)", flag)
+    req = _requirements(args)
     pkg = _package_for(args.task, args.build_dir, law=args.law)
     _check_run(pkg, args.law, args.duration)
     plant = args.plant or pkg.spec["plant_scenario"]
-    params = pkg.params(**_gain_overrides(pkg, args.set)) if args.set else None
-    _progress(f"{pkg.prefix}: simulating {args.law} on the {plant} plant")
+    gains, plant_set = _split_set(pkg, args.set)
+    if plant_set and plant == "mujoco":
+        raise TaskError(f"{', '.join(plant_set)}: plant parameters of the project's plant do not apply to the MuJoCo "
+                        f"plant (it takes --friction, --contact-time, --sampling)", "--set")
+    params = pkg.params(**_gain_overrides(pkg, gains)) if gains else None
+    _progress(f"{pkg.prefix}: simulating {args.law} on the {plant} plant"
+              + (f" with {', '.join(f'{k}={v}' for k, v in plant_set.items())}" if plant_set else ""))
     if plant == "mujoco":
         from hybridgen.mujoco.mjcf import build_mjcf
         from hybridgen.mujoco.plant import simulate_mujoco
         from hybridgen.symbolic.task import load_task
-        xml = build_mjcf(load_task(_task_path(args.task)), friction=args.friction, solref=(args.contact_time, 1.0))
-        res = simulate_mujoco(pkg, xml, args.law, args.duration, sampling=args.sampling, params=params,
-                              sigma0=_sigma0(pkg, args.law))
+        friction = args.friction or 0.0
+        xml = build_mjcf(load_task(_task_path(args.task)), friction=friction,
+                         solref=(args.contact_time or 0.002, 1.0))
+        res = simulate_mujoco(pkg, xml, args.law, args.duration, sampling=args.sampling or "average",
+                              params=params, sigma0=_sigma0(pkg, args.law))
+        res.provenance.update(mujoco_friction=friction, mujoco_contact_time=args.contact_time or 0.002)
     else:
-        res = pkg.simulate(args.law, args.duration, plant=plant, sigma0=_sigma0(pkg, args.law), params=params)
+        pp = dict(_interface().scenario(plant, pkg.spec["robot"]), **plant_set) if plant_set else plant
+        res = pkg.simulate(args.law, args.duration, plant=pp, sigma0=_sigma0(pkg, args.law), params=params)
+        res.plant = plant + ("+" + ",".join(plant_set) if plant_set else "")
+    from hybridgen.study.verdict import judge
+    verdict = judge(res, req)
+    res.verdict = verdict.as_dict()
     out = out or _output_file(f"{pkg.prefix}_{args.law}.npz")
     res.export(out)
     png = os.path.splitext(out)[0] + ".png"
     from hybridgen.study.plots import plot_result
     plot_result(res, png)
     print(_table([res]))
+    print(f"verdict: {verdict.line(limit=20)}")
     print(f"wrote {out} and {png}")
-    if not res.success:
-        raise SystemExit(_fail(res.message, 1))
-    return 0
+    return _verdict_exit(0 if verdict.passed else 1, f"simulate {pkg.prefix} {args.law} on the {res.plant} plant",
+                         verdict.line())
+
+
+def _split_set(pkg, items) -> tuple:
+    """``--set NAME=VALUE`` items split into gain items and plant-parameter overrides (validated)."""
+    import json
+
+    import numpy as np
+
+    from hybridgen.errors import TaskError
+    plant_fields = {f.name: f for f in _interface().PLANT_PARAMS}
+    gains, plant = [], {}
+    for item in items:
+        name, sep, text = (t.strip() for t in item.partition("="))
+        if not sep or name not in plant_fields:
+            gains.append(item)
+            continue
+        f = plant_fields[name]
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            raise TaskError(f"{name}: {text!r} is not a number or a JSON list", "--set") from None
+        arr = np.asarray(value, dtype=float) if isinstance(value, (int, float, list)) and not isinstance(
+            value, bool) else None
+        size = _interface().size(f.shape, {"n": pkg.nq, "m": pkg.nlam, "nz": pkg.nz})
+        ok = arr is not None and arr.ndim <= 1 and arr.size in (1, size) and np.all(np.isfinite(arr))
+        ok = ok and not (f.rule == "nonnegative" and np.any(arr < 0)) and not (f.rule == "positive" and
+                                                                               np.any(arr <= 0))
+        ok = ok and (f.maximum is None or np.all(arr <= f.maximum))
+        ok = ok and (f.ctype != "ulong" or np.all(arr == np.round(arr)))
+        if not ok:
+            rule = _interface().RULES[f.rule] + (f", <= {f.maximum:g}" if f.maximum is not None else "") + (
+                ", an integer" if f.ctype == "ulong" else "")
+            raise TaskError(f"plant parameter {name} ({f.unit}): expected {rule}"
+                            f"{f' (a number or {size} numbers)' if size > 1 else ''}, got {text!r}", "--set")
+        plant[name] = int(value) if f.ctype == "ulong" else value
+    return gains, plant
 
 
 def _gain_overrides(pkg, items) -> dict:
@@ -481,13 +588,16 @@ def _sigma0(pkg, law):
 
 
 def _table(results) -> str:
-    head = f"{'task':18s} {'law':12s} {'plant':18s} {'rms e (after 1 s)':>18s} {'rms lam-lamd':>13s} " \
-           f"{'max |F|':>9s} {'chatter':>9s} {'peak |u|':>9s}  status"
+    head = f"{'task':18s} {'law':12s} {'plant':18s} {'rms e after 1 s (m, rad)':>24s} {'rms lam-lamd (N)':>16s} " \
+           f"{'max |F| (m)':>11s} {'chatter (N m/s)':>15s} {'peak |u| (N m)':>14s}  status; verdict"
     lines = [head, "-" * len(head)]
     for r in results:
         m = r.metrics
-        lines.append(f"{r.task:18s} {r.law:12s} {r.plant:18s} {m['rms_motion']:18.3e} {m['rms_force']:13.3e} "
-                     f"{m['max_F']:9.1e} {m['chattering']:9.2e} {m['peak_torque']:9.2f}  {r.message}")
+        v = "" if r.verdict is None else ("; PASS" if r.verdict["passed"] else
+                                           "; FAIL: " + ", ".join(r.verdict["failed"]))
+        lines.append(f"{r.task:18s} {r.law:12s} {r.plant:18s} {m['rms_motion']:24.3e} {m['rms_force']:16.3e} "
+                     f"{m['max_F']:11.1e} {m['chattering']:15.2e} {m['peak_torque']:14.2f}  "
+                     f"{r.message if r.status else 'completed'}{v}")
     return "\n".join(lines)
 
 
@@ -560,6 +670,7 @@ def _cmd_sweep(args) -> int:
     _output_dir(args.out, "--out")
     _output_dir(args.build_dir, "--build-dir")
     _check_executor(args)
+    req = _requirements(args)
     pkg = _package_for(args.task, args.build_dir)
     design = _interface().DESIGN_LAW
     _check_run(pkg, design if design in pkg.laws else pkg.laws[0], args.duration)
@@ -567,18 +678,27 @@ def _cmd_sweep(args) -> int:
               f"{os.cpu_count()} cores")
     executor = _executor(args)
     try:
-        res = sweep(pkg.folder, args.n, duration=args.duration, seed=args.seed, executor=executor)
+        res = sweep(pkg.folder, args.n, duration=args.duration, seed=args.seed, executor=executor,
+                    requirements=req)
     finally:
         if executor is not None:
             executor.close()
     print(res.table())
+    for line in res.verdict_lines():
+        print(line)
     os.makedirs(args.out, exist_ok=True)
     png = res.plot(os.path.join(args.out, f"{pkg.prefix}_sweep.png"))
     js = os.path.join(args.out, f"{pkg.prefix}_sweep.json")
+    from hybridgen.study.verdict import thresholds
     with open(js, "w") as fh:
-        json.dump({"task": pkg.prefix, "n": args.n, "ranges": res.ranges, "summary": res.summary()}, fh, indent=1)
+        json.dump({"task": pkg.prefix, "n": args.n, "ranges": res.ranges, "summary": res.summary(),
+                   "verdict": {"passed": res.passed, "lines": res.verdict_lines(),
+                               "requirements": thresholds(pkg.spec.get("requirements"), req),
+                               "runs": {law: [{"passed": bool(p), "failed": list(c)} for p, c in zip(
+                                   ms["verdict"], ms["failed_criteria"])] for law, ms in res.metrics.items()}},
+                   "provenance": dict(pkg.provenance, duration=args.duration, seed=args.seed)}, fh, indent=1)
     print(f"wrote {png} and {js}")
-    return 0
+    return _verdict_exit(sum(res.failed(law) for law in res.metrics), f"sweep {pkg.prefix}")
 
 
 def _cmd_tune(args) -> int:
@@ -597,11 +717,18 @@ def _cmd_tune(args) -> int:
     _output_dir(args.out, "--out")
     _output_dir(args.build_dir, "--build-dir")
     _check_executor(args)
+    from hybridgen.spec.task import load_spec
+    from hybridgen.study.verdict import thresholds
+    bounds = thresholds(dict(load_spec(path).requirements), _requirements(args),
+                        {k: v for k, v in (("motion_error", args.motion_error), ("force_error", args.force_error),
+                                           ("torque_rate", args.torque_rate)) if v is not None})
+    motion = bounds["motion_error"]
     req = Requirements(motion_bandwidth=args.motion_bandwidth, force_bandwidth=args.force_bandwidth,
                        reaching_bandwidth=args.reaching_bandwidth, sensor_bandwidth=args.sensor_bandwidth,
                        contact_bandwidth=args.contact_bandwidth, phase_margin=args.phase_margin,
-                       motion_error=args.motion_error, force_error=args.force_error, torque_rate=args.torque_rate,
-                       integrator=args.integrator)
+                       motion_error=float(min(motion)) if isinstance(motion, (list, tuple)) else float(motion),
+                       force_error=float(bounds["force_error"]), torque_rate=float(bounds["torque_rate"]),
+                       integrator=args.integrator, verdict=bounds)
     from hybridgen.design.tune import format_design, gains_for_file, tune
     executor = _executor(args)
     try:
@@ -615,21 +742,34 @@ def _cmd_tune(args) -> int:
                                 f"misses {', '.join(v.failures(req.tune_margin))} (bounds x {req.tune_margin:g})"))
     print(format_design(d))
     print(final.table())
+    print(f"verdict: {final.verdict_line()}")
     os.makedirs(args.out, exist_ok=True)
     png = final.plot(os.path.join(args.out, f"{d.task}_tune.png"))
     js = os.path.join(args.out, f"{d.task}_tune.json")
     with open(js, "w") as fh:
         json.dump({"task": d.task, "box": d.box, "gains": gains_for_file(d.gains), "rows": d.rows, "notes": d.notes,
-                   "validation": final.summary()}, fh, indent=1)
+                   "validation": final.summary(), "requirements": bounds,
+                   "verdict": {"passed": final.ok and not final.verdict_failed, "line": final.verdict_line()},
+                   "provenance": {"task_file": os.path.abspath(path), "substeps": final.substeps,
+                                  "integrator": final.integrator, "version": _version()}}, fh, indent=1)
     print(f"wrote {png} and {js}")
+    from hybridgen.study.verdict import EXIT_FAIL
     if not final.ok:
-        raise SystemExit(_fail(f"tune: the design misses {', '.join(final.failures())} on the {args.n}-plant "
-                               f"sweep{'; the task file is left as it is' if args.write else ''}", 1))
+        raise SystemExit(_fail(f"tune: FAIL: the design misses {', '.join(final.failures())} on the {args.n}-plant "
+                               f"sweep{'; the task file is left as it is' if args.write else ''}", EXIT_FAIL))
+    if final.verdict_failed:
+        raise SystemExit(_fail(f"tune: {final.verdict_line()} on the {args.n}-plant sweep"
+                               f"{'; the task file is left as it is' if args.write else ''}", EXIT_FAIL))
     if args.write:
         from hybridgen.design.taskfile import write_gains
         write_gains(path, gains_for_file(d.gains), comment="designed by hybridgen tune (see README, Tuning)")
         print(f"wrote the [gains] of {path}")
     return 0
+
+
+def _version() -> str:
+    from hybridgen import __version__
+    return f"hybridgen {__version__}"
 
 
 def _executor_options(parser) -> None:
@@ -689,6 +829,7 @@ def _cmd_compare(args) -> int:
         if not os.path.isdir(name):
             _task_path(name)
     laws = [s.strip() for s in args.laws.split(",")] if args.laws else None
+    req = _requirements(args)
     folders, models, costs = {}, {}, {}
     for name in args.tasks:
         pkg = _package_for(name, args.build_dir)
@@ -711,9 +852,15 @@ def _cmd_compare(args) -> int:
                 costs[(pkg.prefix, law)] = v["median"]
     _progress(f"comparing {', '.join(laws or ['every law'])} on {', '.join(folders)}: {', '.join(scenarios)}")
     res = compare(folders, laws=laws, scenarios=scenarios, duration=args.duration, mc_runs=args.mc,
-                  mujoco_models=models, friction=args.friction, costs=costs)
+                  mujoco_models=models, friction=args.friction, costs=costs, requirements=req)
     os.makedirs(args.out, exist_ok=True)
     print(res.table())
+    for line in res.verdict_lines():
+        print(line)
+    import json
+    with open(os.path.join(args.out, "compare.json"), "w") as fh:
+        json.dump({"rows": res.rows, "requirements": req, "duration": args.duration, "mc": args.mc,
+                   "friction": args.friction}, fh, indent=1, default=str)
     md = os.path.join(args.out, "compare.md")
     with open(md, "w") as fh:
         fh.write(res.table(markdown=True) + "\n")
@@ -721,8 +868,8 @@ def _cmd_compare(args) -> int:
         fh.write("cells: RMS motion error after 1 s (m, rad) / RMS force error after 1 s (N) / RMS torque "
                  "rate (N m/s); bold: the best of the row\n\n" + res.pivot() + "\n")
     paths = res.plot(args.out)
-    print(f"wrote {md} and {len(paths)} figures in {args.out}")
-    return 0
+    print(f"wrote {md}, compare.json and {len(paths)} figures in {args.out}")
+    return _verdict_exit(sum(not r.get("passed", True) for r in res.rows), "compare")
 
 
 def _package_dir(arg: str, out_root: str, real: str) -> str:

@@ -38,7 +38,8 @@ __all__ = ["ABI_VERSION", "Field", "Option", "LawDecl", "LAWS", "DEFAULT_LAW", "
            "WARNING_STATUS", "KERNEL_GAINS", "WRAPPER_KERNELS", "WRAPPER_OFF", "STATE_FIELDS", "NOISE_SEEDS", "flag",
            "RCOND_MIN", "SCENARIOS", "RULES", "UNCERTAINTY_BOX", "C_FUNCTIONS", "kernel_name", "size", "names", "gain",
            "plant_param", "scenario", "status_code", "PARAMS_TAIL", "LOG_TAIL", "PLANT_LIN_OUTPUTS",
-           "INTEGRATORS", "INTEGRATOR_PARAM"]
+           "INTEGRATORS", "INTEGRATOR_PARAM", "SAFE_DEFAULTS",
+           "REQUIREMENTS", "FORCE_WINDOW"]
 
 #: Version of the generated C API and of ``spec.json``; checked by :func:`hybridgen.runtime.load`.
 ABI_VERSION = 5
@@ -134,11 +135,13 @@ GAINS = (
           1000.0, "positive"),
     # applied by the C wrapper around every law (docs/real-contact.md), not inputs of the kernels
     Field("lam_cutoff", ("m",), "Hz", "cut-off of the first-order low-pass filter of the measured force "
-          "(0 = pass-through)", 0.0, "nonnegative", kernel=False),
+          "(0 = pass-through); default: the task's (SAFE_DEFAULTS)", None, "nonnegative", kernel=False,
+          setting="safe_lam_cutoff"),
     Field("lost_ratio", ("m",), "1", "contact supervision: contact lost when the filtered force of a contact stays "
-          "below lost_ratio * lamd for lost_window (0 = off)", 0.0, "nonnegative", kernel=False),
-    Field("lost_window", (), "s", "contact supervision: how long the force may stay low", 0.01, "nonnegative",
-          kernel=False),
+          "below lost_ratio * lamd for lost_window (0 = off); default: the task's (SAFE_DEFAULTS)", None, "nonnegative",
+          kernel=False, setting="safe_lost_ratio"),
+    Field("lost_window", (), "s", "contact supervision: how long the force may stay low; default: the task's "
+          "(SAFE_DEFAULTS)", None, "nonnegative", kernel=False, setting="safe_lost_window"),
     Field("lost_residual", ("m",), "m", "contact supervision: contact lost when |F(q)| exceeds this (0 = off)", 0.0,
           "nonnegative", kernel=False),
     Field("safe_damping", ("n",), "N m s/rad or N s/m", "joint damping of the safe output after a contact loss, "
@@ -151,6 +154,24 @@ GAINS = (
     Field("mu_slip_vel", (), "m/s", "slip velocity below which the friction compensation is regularised", 1e-3,
           "positive", kernel=False),
 )
+
+# ----------------------------------------------------------------------------- safe defaults (issue 21)
+#: The wrapper's safety stages are on for every task unless its ``[gains]`` switch them off
+#: explicitly (value 0): gain -> (task setting of :attr:`Field.setting`, the rule that derives the
+#: default from the task).  :func:`hybridgen.symbolic.task.task_setting` computes them;
+#: ``u_max`` (the URDF effort limits, setting ``effort_limits``) is the fourth safe default.
+SAFE_DEFAULTS = {
+    "lam_cutoff": ("safe_lam_cutoff", "30 Hz on every row, at most a twentieth of the control rate, "
+                   "1 / (20 period)"),
+    "lost_ratio": ("safe_lost_ratio", "0.3 on every contact row (plane, sphere, cylinder) whose desired force "
+                   "lamd(t) stays > 0 over the simulated duration; 0 elsewhere (a force that reaches 0 or pulls "
+                   "cannot be supervised by a ratio)"),
+    "lost_window": ("safe_lost_window", "10 ms, at least 10 control periods"),
+    "u_max": ("effort_limits", "the URDF effort limits (0 where the URDF gives none)"),
+}
+#: Values of the safe defaults' rule (SAFE_DEFAULTS): the force filter's cut-off (Hz), its cap as a fraction
+#: of the control rate, the supervision ratio, the window (s) and its least number of periods.
+SAFE_LAM_CUTOFF, SAFE_CUTOFF_RATE, SAFE_LOST_RATIO, SAFE_LOST_WINDOW, SAFE_WINDOW_PERIODS = 30.0, 0.05, 0.3, 0.01, 10
 
 #: Values of the wrapper's gains that switch its stages off (no filter, no supervision, no
 #: saturation, no friction compensation): the wrapper is then the identity around the laws.
@@ -645,3 +666,37 @@ def gain(name: str) -> Field:
 def plant_param(name: str) -> Field:
     """The :class:`Field` of plant parameter ``name``."""
     return {f.name: f for f in PLANT_PARAMS}[name]
+
+
+# ----------------------------------------------------------------------------- run requirements (issue 21)
+#: The requirements every run is judged against (``hybridgen.study.verdict``: PASS or FAIL per run).
+#: Defaults: the acceptance bounds of ``hybridgen tune`` (``hybridgen.design.tune.Requirements``) and
+#: the safety limits below; a task's ``[requirements]`` table and the commands' ``--require NAME=VALUE``
+#: override them.  Each is an upper bound on a figure measured from the run's log (``shape ("nz",)``: one
+#: bound per task coordinate, a scalar for all of them).  Errors are taken after the first second of a run
+#: longer than that (the transient of the initial error); the other figures over the whole run.
+REQUIREMENTS = (
+    Field("motion_error", ("nz",), "m or rad", "RMS motion error z1 - z1d after 1 s, per coordinate", 2e-3,
+          "positive"),
+    Field("peak_motion_error", ("nz",), "m or rad", "peak |z1 - z1d| after 1 s, per coordinate", 1e-2, "positive"),
+    Field("force_error", (), "N", "RMS force error |lam - lamd| after 1 s, of its 10 ms moving average", 0.5,
+          "positive"),
+    Field("peak_force_error", (), "N", "peak force error |lam - lamd| after 1 s, of its 10 ms moving average",
+          5.0, "positive"),
+    Field("torque_rate", (), "N m/s", "RMS torque rate |u'|", 1e3, "positive"),
+    Field("peak_torque_rate", (), "N m/s", "peak torque rate max |u_j'| over joints and steps, of the 10 ms moving "
+          "average of u", 1e4, "positive"),
+    Field("torque_ratio", (), "1", "peak |u_j| / effort limit of joint j (joints with a limit)", 1.0, "positive"),
+    Field("saturated_time", (), "1", "fraction of the steps with a torque clipped (SATURATED or PLANT_SATURATED)",
+          0.1, "nonnegative"),
+    Field("gap", (), "m", "largest constraint residual |F(q)|: the tool off (lift-off, bounce) or into the "
+          "surface", 1e-3, "positive"),
+    Field("lift_off", (), "1", "fraction of the steps in which a contact whose desired force presses (lamd > 0) "
+          "carries no force (lam <= 0)", 0.05, "nonnegative"),
+    Field("stopped", (), "1", "the run did not complete with status OK (divergence, a non-finite value, a "
+          "singularity, a contact loss): 1, else 0", 0.0, "nonnegative"),
+)
+
+#: Length of the moving average of the force errors and the torque rate of :data:`REQUIREMENTS`, s
+#: (a stiff frictional contact's micro-bounces average out; one period or less: no averaging).
+FORCE_WINDOW = 0.01

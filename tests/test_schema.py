@@ -26,7 +26,17 @@ def test_gains_section_derives_from_interface():
     keys = schema.SECTIONS["gains"]
     assert [k.name for k in keys] == [f.name for f in interface.GAINS]
     for k, f in zip(keys, interface.GAINS):
-        assert (k.default, k.unit, k.doc) == (f.default, f.unit, f.doc)
+        # a safe default derived from the task is documented by its rule (interface.SAFE_DEFAULTS)
+        default = f"from the task: {interface.SAFE_DEFAULTS[f.name][1]}" if f.name in interface.SAFE_DEFAULTS \
+            else f.default
+        assert (k.default, k.unit, k.doc) == (default, f.unit, f.doc)
+
+
+def test_requirements_section_derives_from_interface():
+    keys = schema.SECTIONS["requirements"]
+    assert [k.name for k in keys] == [f.name for f in interface.REQUIREMENTS]
+    for k, f in zip(keys, interface.REQUIREMENTS):
+        assert (k.default, k.unit, k.kind) == (f.default, f.unit, "numbers" if f.shape else "number")
 
 
 @pytest.mark.parametrize("types, registry, size", [(schema.CONSTRAINT_TYPES, CONSTRAINTS, "m"),

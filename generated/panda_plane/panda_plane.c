@@ -840,6 +840,27 @@ static int friction_compensation(const panda_plane_params* p, const real* q, con
   return PANDA_PLANE_OK;
 }
 
+/* Flags of the joints beyond their URDF position or velocity limits. */
+static int limit_flags(const real* q, const real* qdot) {
+  int flags = 0;
+  (void)q; (void)qdot;
+  if (q[0] < -2.8973 || q[0] > 2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
+  if (fabs(qdot[0]) > 2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
+  if (q[1] < -1.7627999999999999 || q[1] > 1.7627999999999999) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
+  if (fabs(qdot[1]) > 2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
+  if (q[2] < -2.8973 || q[2] > 2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
+  if (fabs(qdot[2]) > 2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
+  if (q[3] < -3.0718000000000001 || q[3] > -0.069800000000000001) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
+  if (fabs(qdot[3]) > 2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
+  if (q[4] < -2.8973 || q[4] > 2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
+  if (fabs(qdot[4]) > 2.6099999999999999) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
+  if (q[5] < -0.017500000000000002 || q[5] > 3.7524999999999999) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
+  if (fabs(qdot[5]) > 2.6099999999999999) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
+  if (q[6] < -2.8973 || q[6] > 2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
+  if (fabs(qdot[6]) > 2.6099999999999999) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
+  return flags;
+}
+
 int panda_plane_law_step(const panda_plane_params* p, panda_plane_state* s, const real* q, const real* qdot,
                 const real* lam, const panda_plane_ref* ref, real dt, real* u, real* sigma) {
   real u_[NQ], x_[NXMAX], sig_[NSIGMA + 1], lf[NLAM], F_[NLAM], model[NMODEL];
@@ -858,6 +879,7 @@ int panda_plane_law_step(const panda_plane_params* p, panda_plane_state* s, cons
   st = model_eval(q, qdot, model);
   if (st) return st;
   flags = s->flags & (PANDA_PLANE_FLAG_CONTACT_LOST | PANDA_PLANE_FLAG_CONTACT_ARMED);
+  flags |= limit_flags(q, qdot);    /* the joints beyond their URDF position / velocity limits */
   if (flags & PANDA_PLANE_FLAG_CONTACT_LOST) {
     st = safe_output(p, q, qdot, model, u_);
     if (st) return st;
@@ -1207,26 +1229,6 @@ static double rng_normal(uint64_t* s) {
 #define LOGROW(field, k, src, n) do { if (log && log->field) { int i_; for (i_ = 0; i_ < (n); ++i_) log->field[(k) * (n) + i_] = (src)[i_]; } } while (0)
 #define SENSOR_BUF 17
 
-/* Flags of the joints beyond their URDF position or velocity limits. */
-static int limit_flags(const real* q, const real* qdot) {
-  int flags = 0;
-  (void)q; (void)qdot;
-  if (q[0] < -2.8973 || q[0] > 2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[0]) > 2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
-  if (q[1] < -1.7627999999999999 || q[1] > 1.7627999999999999) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[1]) > 2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
-  if (q[2] < -2.8973 || q[2] > 2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[2]) > 2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
-  if (q[3] < -3.0718000000000001 || q[3] > -0.069800000000000001) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[3]) > 2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
-  if (q[4] < -2.8973 || q[4] > 2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[4]) > 2.6099999999999999) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
-  if (q[5] < -0.017500000000000002 || q[5] > 3.7524999999999999) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[5]) > 2.6099999999999999) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
-  if (q[6] < -2.8973 || q[6] > 2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[6]) > 2.6099999999999999) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
-  return flags;
-}
 
 int panda_plane_simulate(int law, const panda_plane_params* p, const panda_plane_plant_params* pp,
                 const real* q0, const real* qdot0, const real* sigma0, real dt, int substeps, int steps,

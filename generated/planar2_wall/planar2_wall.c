@@ -730,6 +730,13 @@ static int friction_compensation(const planar2_wall_params* p, const real* q, co
   return PLANAR2_WALL_OK;
 }
 
+/* Flags of the joints beyond their URDF position or velocity limits. */
+static int limit_flags(const real* q, const real* qdot) {
+  int flags = 0;
+  (void)q; (void)qdot;
+  return flags;
+}
+
 int planar2_wall_law_step(const planar2_wall_params* p, planar2_wall_state* s, const real* q, const real* qdot,
                 const real* lam, const planar2_wall_ref* ref, real dt, real* u, real* sigma) {
   real u_[NQ], x_[NXMAX], sig_[NSIGMA + 1], lf[NLAM], F_[NLAM], model[NMODEL];
@@ -748,6 +755,7 @@ int planar2_wall_law_step(const planar2_wall_params* p, planar2_wall_state* s, c
   st = model_eval(q, qdot, model);
   if (st) return st;
   flags = s->flags & (PLANAR2_WALL_FLAG_CONTACT_LOST | PLANAR2_WALL_FLAG_CONTACT_ARMED);
+  flags |= limit_flags(q, qdot);    /* the joints beyond their URDF position / velocity limits */
   if (flags & PLANAR2_WALL_FLAG_CONTACT_LOST) {
     st = safe_output(p, q, qdot, model, u_);
     if (st) return st;
@@ -1097,12 +1105,6 @@ static double rng_normal(uint64_t* s) {
 #define LOGROW(field, k, src, n) do { if (log && log->field) { int i_; for (i_ = 0; i_ < (n); ++i_) log->field[(k) * (n) + i_] = (src)[i_]; } } while (0)
 #define SENSOR_BUF 17
 
-/* Flags of the joints beyond their URDF position or velocity limits. */
-static int limit_flags(const real* q, const real* qdot) {
-  int flags = 0;
-  (void)q; (void)qdot;
-  return flags;
-}
 
 int planar2_wall_simulate(int law, const planar2_wall_params* p, const planar2_wall_plant_params* pp,
                 const real* q0, const real* qdot0, const real* sigma0, real dt, int substeps, int steps,

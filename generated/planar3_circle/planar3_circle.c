@@ -748,6 +748,13 @@ static int friction_compensation(const planar3_circle_params* p, const real* q, 
   return PLANAR3_CIRCLE_OK;
 }
 
+/* Flags of the joints beyond their URDF position or velocity limits. */
+static int limit_flags(const real* q, const real* qdot) {
+  int flags = 0;
+  (void)q; (void)qdot;
+  return flags;
+}
+
 int planar3_circle_law_step(const planar3_circle_params* p, planar3_circle_state* s, const real* q, const real* qdot,
                 const real* lam, const planar3_circle_ref* ref, real dt, real* u, real* sigma) {
   real u_[NQ], x_[NXMAX], sig_[NSIGMA + 1], lf[NLAM], F_[NLAM], model[NMODEL];
@@ -766,6 +773,7 @@ int planar3_circle_law_step(const planar3_circle_params* p, planar3_circle_state
   st = model_eval(q, qdot, model);
   if (st) return st;
   flags = s->flags & (PLANAR3_CIRCLE_FLAG_CONTACT_LOST | PLANAR3_CIRCLE_FLAG_CONTACT_ARMED);
+  flags |= limit_flags(q, qdot);    /* the joints beyond their URDF position / velocity limits */
   if (flags & PLANAR3_CIRCLE_FLAG_CONTACT_LOST) {
     st = safe_output(p, q, qdot, model, u_);
     if (st) return st;
@@ -1115,12 +1123,6 @@ static double rng_normal(uint64_t* s) {
 #define LOGROW(field, k, src, n) do { if (log && log->field) { int i_; for (i_ = 0; i_ < (n); ++i_) log->field[(k) * (n) + i_] = (src)[i_]; } } while (0)
 #define SENSOR_BUF 17
 
-/* Flags of the joints beyond their URDF position or velocity limits. */
-static int limit_flags(const real* q, const real* qdot) {
-  int flags = 0;
-  (void)q; (void)qdot;
-  return flags;
-}
 
 int planar3_circle_simulate(int law, const planar3_circle_params* p, const planar3_circle_plant_params* pp,
                 const real* q0, const real* qdot0, const real* sigma0, real dt, int substeps, int steps,

@@ -814,6 +814,25 @@ static int friction_compensation(const ur5_table_params* p, const real* q, const
   return UR5_TABLE_OK;
 }
 
+/* Flags of the joints beyond their URDF position or velocity limits. */
+static int limit_flags(const real* q, const real* qdot) {
+  int flags = 0;
+  (void)q; (void)qdot;
+  if (q[0] < -6.2831853071800001 || q[0] > 6.2831853071800001) flags |= UR5_TABLE_FLAG_POSITION_LIMIT;
+  if (fabs(qdot[0]) > 3.1499999999999999) flags |= UR5_TABLE_FLAG_VELOCITY_LIMIT;
+  if (q[1] < -6.2831853071800001 || q[1] > 6.2831853071800001) flags |= UR5_TABLE_FLAG_POSITION_LIMIT;
+  if (fabs(qdot[1]) > 3.1499999999999999) flags |= UR5_TABLE_FLAG_VELOCITY_LIMIT;
+  if (q[2] < -3.1415926535900001 || q[2] > 3.1415926535900001) flags |= UR5_TABLE_FLAG_POSITION_LIMIT;
+  if (fabs(qdot[2]) > 3.1499999999999999) flags |= UR5_TABLE_FLAG_VELOCITY_LIMIT;
+  if (q[3] < -6.2831853071800001 || q[3] > 6.2831853071800001) flags |= UR5_TABLE_FLAG_POSITION_LIMIT;
+  if (fabs(qdot[3]) > 3.2000000000000002) flags |= UR5_TABLE_FLAG_VELOCITY_LIMIT;
+  if (q[4] < -6.2831853071800001 || q[4] > 6.2831853071800001) flags |= UR5_TABLE_FLAG_POSITION_LIMIT;
+  if (fabs(qdot[4]) > 3.2000000000000002) flags |= UR5_TABLE_FLAG_VELOCITY_LIMIT;
+  if (q[5] < -6.2831853071800001 || q[5] > 6.2831853071800001) flags |= UR5_TABLE_FLAG_POSITION_LIMIT;
+  if (fabs(qdot[5]) > 3.2000000000000002) flags |= UR5_TABLE_FLAG_VELOCITY_LIMIT;
+  return flags;
+}
+
 int ur5_table_law_step(const ur5_table_params* p, ur5_table_state* s, const real* q, const real* qdot,
                 const real* lam, const ur5_table_ref* ref, real dt, real* u, real* sigma) {
   real u_[NQ], x_[NXMAX], sig_[NSIGMA + 1], lf[NLAM], F_[NLAM], model[NMODEL];
@@ -832,6 +851,7 @@ int ur5_table_law_step(const ur5_table_params* p, ur5_table_state* s, const real
   st = model_eval(q, qdot, model);
   if (st) return st;
   flags = s->flags & (UR5_TABLE_FLAG_CONTACT_LOST | UR5_TABLE_FLAG_CONTACT_ARMED);
+  flags |= limit_flags(q, qdot);    /* the joints beyond their URDF position / velocity limits */
   if (flags & UR5_TABLE_FLAG_CONTACT_LOST) {
     st = safe_output(p, q, qdot, model, u_);
     if (st) return st;
@@ -1181,24 +1201,6 @@ static double rng_normal(uint64_t* s) {
 #define LOGROW(field, k, src, n) do { if (log && log->field) { int i_; for (i_ = 0; i_ < (n); ++i_) log->field[(k) * (n) + i_] = (src)[i_]; } } while (0)
 #define SENSOR_BUF 17
 
-/* Flags of the joints beyond their URDF position or velocity limits. */
-static int limit_flags(const real* q, const real* qdot) {
-  int flags = 0;
-  (void)q; (void)qdot;
-  if (q[0] < -6.2831853071800001 || q[0] > 6.2831853071800001) flags |= UR5_TABLE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[0]) > 3.1499999999999999) flags |= UR5_TABLE_FLAG_VELOCITY_LIMIT;
-  if (q[1] < -6.2831853071800001 || q[1] > 6.2831853071800001) flags |= UR5_TABLE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[1]) > 3.1499999999999999) flags |= UR5_TABLE_FLAG_VELOCITY_LIMIT;
-  if (q[2] < -3.1415926535900001 || q[2] > 3.1415926535900001) flags |= UR5_TABLE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[2]) > 3.1499999999999999) flags |= UR5_TABLE_FLAG_VELOCITY_LIMIT;
-  if (q[3] < -6.2831853071800001 || q[3] > 6.2831853071800001) flags |= UR5_TABLE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[3]) > 3.2000000000000002) flags |= UR5_TABLE_FLAG_VELOCITY_LIMIT;
-  if (q[4] < -6.2831853071800001 || q[4] > 6.2831853071800001) flags |= UR5_TABLE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[4]) > 3.2000000000000002) flags |= UR5_TABLE_FLAG_VELOCITY_LIMIT;
-  if (q[5] < -6.2831853071800001 || q[5] > 6.2831853071800001) flags |= UR5_TABLE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[5]) > 3.2000000000000002) flags |= UR5_TABLE_FLAG_VELOCITY_LIMIT;
-  return flags;
-}
 
 int ur5_table_simulate(int law, const ur5_table_params* p, const ur5_table_plant_params* pp,
                 const real* q0, const real* qdot0, const real* sigma0, real dt, int substeps, int steps,

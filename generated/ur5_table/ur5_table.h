@@ -110,9 +110,9 @@ typedef struct {
   ur5_table_real M_imp[1];   /* imp: target mass (> half the contact-direction inertia A^-1) [kg or kg m^2] (> 0) */
   ur5_table_real D_imp[1];   /* imp: target damping [N s/m or N m s/rad] (> 0) */
   ur5_table_real K_imp[1];   /* imp: target stiffness; set-point offset lamd / K_imp into the surface [N/m or N m/rad] (> 0) */
-  ur5_table_real lam_cutoff[1];   /* cut-off of the first-order low-pass filter of the measured force (0 = pass-through) [Hz] (>= 0) */
-  ur5_table_real lost_ratio[1];   /* contact supervision: contact lost when the filtered force of a contact stays below lost_ratio * lamd for lost_window (0 = off) [1] (>= 0) */
-  ur5_table_real lost_window[1];   /* contact supervision: how long the force may stay low [s] (>= 0) */
+  ur5_table_real lam_cutoff[1];   /* cut-off of the first-order low-pass filter of the measured force (0 = pass-through); default: the task's (SAFE_DEFAULTS) [Hz] (>= 0) */
+  ur5_table_real lost_ratio[1];   /* contact supervision: contact lost when the filtered force of a contact stays below lost_ratio * lamd for lost_window (0 = off); default: the task's (SAFE_DEFAULTS) [1] (>= 0) */
+  ur5_table_real lost_window[1];   /* contact supervision: how long the force may stay low; default: the task's (SAFE_DEFAULTS) [s] (>= 0) */
   ur5_table_real lost_residual[1];   /* contact supervision: contact lost when |F(q)| exceeds this (0 = off) [m] (>= 0) */
   ur5_table_real safe_damping[6];   /* joint damping of the safe output after a contact loss, u = g(q) - safe_damping q' [N m s/rad or N s/m] (>= 0) */
   ur5_table_real u_max[6];   /* torque limit of the laws: |u| clipped, law state frozen while clipped (anti-windup); default: the URDF effort limits (0 = none) [N m or N] (>= 0) */
@@ -214,6 +214,8 @@ int ur5_table_law_reset(int law, const ur5_table_params* p, ur5_table_state* s,
  *     or |F(q)| > lost_residual (> 0), is a contact loss;
  *  4. saturation: |u_i| <= u_max_i (> 0); while clipped the law state is not advanced
  *     (anti-windup) and the flag SATURATED is set.
+ * Every step also sets the flags POSITION_LIMIT / VELOCITY_LIMIT when a joint of (q, qdot)
+ * is beyond its URDF position or velocity limit.
  * After a contact loss, this step and every later one until law_reset returns
  * UR5_TABLE_CONTACT_LOST with the safe output u = g(q) - safe_damping q' (clipped at
  * u_max) written to u; the law state is kept.  This is the only non-zero status that

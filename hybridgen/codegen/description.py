@@ -101,5 +101,8 @@ def spec_dict(task, ctx, laws: dict, real: str) -> dict:
         "wrapper_kernels": ctx.model_info["wrapper_kernels"],
         "vsc_start": task.settings.vsc_start, "plant_scenario": task.settings.plant,
         "ctc_feedforward": task.settings.ctc_feedforward,
+        # the task's [requirements] (issue 21): the bounds the verdict of every run uses over the defaults
+        "requirements": {k: (list(v) if isinstance(v, tuple) else v)
+                         for k, v in (task.spec.requirements if task.spec is not None else {}).items()},
         "ctc_law_id": interface.law_id(interface.CTC_FUNCTION_LAWS[task.settings.ctc_feedforward]),
     }

@@ -92,6 +92,7 @@ class Requirements:
     tune_margin: float = 0.8            # the tuning sweeps hold the figures to this fraction of the bounds
     seed: int = 0
     integrator: str = "rosenbrock"      # plant integrator of the validation sweeps (rk4 or rosenbrock)
+    verdict: dict | None = None         # further bounds of every run's verdict (hybridgen.study.verdict)
 
 
 @dataclass

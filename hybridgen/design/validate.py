@@ -55,10 +55,13 @@ def _init(folder):
 
 
 def run_one(job, pkg=None) -> dict:
-    """One run ``(plant, law, duration, gains, limits, substeps[, integrator])`` -> per-run figures, ``status``,
-    per-channel arrays."""
+    """One run ``(plant, law, duration, gains, limits, substeps[, integrator[, requirements]])`` -> per-run
+    figures, ``status``, per-channel arrays, and the run's verdict (``verdict`` True for PASS,
+    ``failed_criteria``: :func:`hybridgen.study.verdict.judge` with ``requirements``)."""
+    from hybridgen.study.verdict import judge
     plant, law, duration, gains, limits, substeps = job[:6]
     integrator = job[6] if len(job) > 6 else None
+    requirements = job[7] if len(job) > 7 else None
     pkg = pkg or _PKG
     r = pkg.simulate(law, duration, plant=plant, params=pkg.params(**gains), substeps=substeps,
                      integrator=integrator)
@@ -71,9 +74,11 @@ def run_one(job, pkg=None) -> dict:
     ratio = np.where(np.isfinite(lim), peak_j / lim, 0.0)
     full = r.steps == int(round(duration / r.dt))
     ok = r.status == 0 and full and all(np.isfinite(v) for v in (m["rms_force"], m["rms_torque_rate"]))
+    v = judge(r, requirements)
     return {"status": 0 if ok else (r.status or -1), "rms_motion": float(np.max(rms_c)) if rms_c.size else 0.0,
             "rms_force": m["rms_force"], "rms_torque_rate": m["rms_torque_rate"],
-            "torque_ratio": float(np.max(ratio)), "rms_coord": rms_c.tolist(), "peak_joint": peak_j.tolist()}
+            "torque_ratio": float(np.max(ratio)), "rms_coord": rms_c.tolist(), "peak_joint": peak_j.tolist(),
+            "verdict": v.passed, "failed_criteria": v.failed_criteria}
 
 
 def _chunk(jobs) -> list:
@@ -222,6 +227,28 @@ class Validation:
         """Number of runs that did not complete with status 0."""
         return sum(1 for r in self.runs if r["status"] != 0)
 
+    @property
+    def verdict_failed(self) -> int:
+        """Runs that FAIL their verdict (:mod:`hybridgen.study.verdict`; every criterion, not only the bounds of
+        the design)."""
+        return sum(1 for r in self.runs if not r.get("verdict", r["status"] == 0))
+
+    def verdict_criteria(self) -> dict:
+        """Criterion -> number of runs that fail it."""
+        out = {}
+        for r in self.runs:
+            for c in r.get("failed_criteria", []):
+                out[c] = out.get(c, 0) + 1
+        return out
+
+    def verdict_line(self) -> str:
+        """``PASS`` (every run passes its verdict) or ``FAIL: k of n runs fail (criterion in j, ...)``."""
+        bad = self.verdict_failed
+        if not bad:
+            return f"PASS: every one of the {len(self.runs)} runs passes its verdict"
+        crit = ", ".join(f"{k} in {v}" for k, v in self.verdict_criteria().items())
+        return f"FAIL: {bad} of {len(self.runs)} runs fail their verdict ({crit})"
+
     def summary(self) -> dict:
         """Median, 95th percentile and maximum of every figure; failed runs."""
         out = {}
@@ -232,6 +259,8 @@ class Validation:
                       "p95": float(np.percentile(v, 95)) if v.size else float("nan"),
                       "max": float(np.max(v)) if v.size else float("nan"), "limit": self.thresholds[k]}
         out["failed"] = self.failed
+        out["verdict_failed"] = self.verdict_failed
+        out["verdict_criteria"] = self.verdict_criteria()
         out["n"] = len(self.runs)
         out["planned"] = self.planned or len(self.runs)
         out["reused"] = self.reused
@@ -335,7 +364,9 @@ def validate(folder: str, n: int, gains: dict, *, box: dict, limits, req, seed: 
         p.update({name: len(old_runs) + k + 1 for name in NOISE_SEEDS})
     g = {k: np.asarray(v, dtype=float) for k, v in gains.items()}
     sub = int(pkg.spec["substeps"] if substeps is None else substeps)
-    jobs = [(p, law, T, g, list(np.asarray(limits, dtype=float)), sub, integrator) for p in plants]
+    verdict = dict(getattr(req, "verdict", None) or {}, motion_error=req.motion_error, force_error=req.force_error,
+                   torque_rate=req.torque_rate)
+    jobs = [(p, law, T, g, list(np.asarray(limits, dtype=float)), sub, integrator, verdict) for p in plants]
     stop = (lambda r: misses(r, th, margin)) if sequential else None
     if runner is None:
         with Runner(pkg.folder, executor, workers) as own:

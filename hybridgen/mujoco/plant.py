@@ -198,7 +198,7 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
         return SimResult(law=law, task=pkg.prefix, dt=dt, status=exc.code, message=f"reset failed: {exc}",
                          steps=0, plant="mujoco", integrator="mujoco", substeps=substeps,
                          arrays={kk: v[:0] if kk != "t" else v[:0, 0] for kk, v in arrays.items()},
-                         status_log=status_log[:0])
+                         status_log=status_log[:0], meta=pkg.result_meta)
     bad = mujoco.mjtWarning.mjWARN_BADQACC
     for k in range(steps):
         t = k * dt
@@ -245,4 +245,7 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
     out = {key: (v[:k, 0] if key == "t" else v[:k]) for key, v in arrays.items()}
     return SimResult(law=law, task=pkg.prefix, dt=dt, status=int(status), message=message, steps=k, plant="mujoco",
                      status_log=status_log[:k].copy(), flags=flags_log[:k].copy(), arrays=out, integrator="mujoco",
-                     substeps=substeps)
+                     substeps=substeps, meta=pkg.result_meta,
+                     provenance=pkg.run_provenance(law, ctrl.params, pkg.plant_params(), integrator="mujoco",
+                                                   substeps=substeps, duration=steps * dt, dt=dt, sampling=sampling,
+                                                   mujoco_friction=friction))

@@ -105,6 +105,16 @@ class Package:
         #: what a SimResult needs to label its columns (joint names, coordinate labels, units)
         self.result_meta = {k: spec.get(k) for k in ("joints", "joint_units", "coordinates", "constraints",
                                                       "log_fields")}
+        # what the verdict of a run needs (hybridgen.study.verdict): effort limits, contact rows, the task's
+        # [requirements]; and the provenance every output carries
+        limit_param = next(f.name for f in interface.PLANT_PARAMS if f.setting == "effort_limits")
+        limits = next((p["default"] for p in spec["plant_params"] if p["name"] == limit_param), None)
+        self.result_meta.update(effort_limits=limits, contact_rows=spec.get("contact_rows"),
+                                requirements=spec.get("requirements") or {})
+        from hybridgen import __version__
+        self.provenance = {"task": spec["prefix"], "source_hash": spec.get("source_hash"),
+                           "generator": spec.get("generator"), "runtime": f"hybridgen {__version__}",
+                           "real": spec["real"], "period": spec["period"], "folder": folder}
         self.q0 = np.array(spec.get("q0", spec["q_guess"]), dtype=float)
         self.qdot0 = np.array(spec.get("qdot0", np.zeros(self.nq)), dtype=float)
 
@@ -306,7 +316,21 @@ class Package:
         return SimResult(law=law, task=self.prefix, dt=dt, status=int(st), message=msg, steps=k,
                          plant=plant if isinstance(plant, str) else ("custom" if plant else "nominal"),
                          status_log=status[:k].copy(), flags=flags[:k].copy(), arrays=out, meta=self.result_meta,
-                         integrator=name, substeps=substeps)
+                         integrator=name, substeps=substeps,
+                         provenance=self.run_provenance(law, p, pp, integrator=name, substeps=substeps,
+                                                        duration=duration, dt=dt))
+
+    def run_provenance(self, law: str, params, plant, **extra) -> dict:
+        """Provenance of a run: the package's (task, source hash, versions), the law, every gain and plant
+        parameter of the run (``params``, ``plant``: the C structs), and ``extra`` (integrator, substeps...)."""
+        def values(struct, names):
+            out = {}
+            for n in names:
+                v = getattr(struct, n)
+                out[n] = int(v) if isinstance(v, int) else [float(x) for x in v]
+            return out
+        return dict(self.provenance, law=law, gains=values(params, [q["name"] for q in self.spec["params"]]),
+                    plant_params=values(plant, [q["name"] for q in self.spec["plant_params"]]), **extra)
 
 
 class Reference(dict):

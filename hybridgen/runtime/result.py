@@ -42,6 +42,11 @@ class SimResult:
     meta: dict = field(repr=False, default_factory=dict)
     integrator: str = "rk4"
     substeps: int = 1
+    #: where the run comes from: task, source hash, generator and runtime versions, gains, plant
+    #: parameters, integrator and substeps (JSON-able)
+    provenance: dict = field(repr=False, default_factory=dict)
+    #: the run's verdict (:meth:`hybridgen.study.verdict.Verdict.as_dict`) once judged, else None
+    verdict: dict | None = field(repr=False, default=None)
 
     def __getattr__(self, name):
         arrays = self.__dict__.get("arrays", {})
@@ -123,11 +128,22 @@ class SimResult:
                 cols.append((f["name"] if not f["shape"] else f"{f['name']}:{label}", unit, a[:, j]))
         return cols
 
+    def header(self) -> dict:
+        """What every output carries besides the log: task, law, plant, status, provenance and the verdict."""
+        return {"task": self.task, "law": self.law, "plant": self.plant, "status": self.status,
+                "message": self.message, "dt": self.dt, "steps": self.steps, "integrator": self.integrator,
+                "substeps": self.substeps, "provenance": self.provenance, "verdict": self.verdict}
+
     def to_csv(self, path: str) -> str:
-        """Write the log as CSV: a header row ``name [unit]``, then one row per control step."""
+        """Write the log as CSV: ``#`` comment lines (provenance and verdict as JSON), a header row
+        ``name [unit]``, then one row per control step."""
         import csv
         cols = self.columns()
         with open(path, "w", newline="") as fh:
+            head = self.header()
+            fh.write("# hybridgen run: " + json.dumps({k: v for k, v in head.items() if k != "verdict"},
+                                                      default=_jsonable) + "\n")
+            fh.write("# verdict: " + json.dumps(head["verdict"], default=_jsonable) + "\n")
             w = csv.writer(fh)
             w.writerow([f"{name} [{unit}]" for name, unit, _ in cols])
             for k in range(self.steps):
@@ -136,13 +152,10 @@ class SimResult:
 
     def to_json(self, path: str) -> str:
         """Write the run as JSON: law, task, plant, status, metrics, joint names and every column with its unit."""
-        doc = {"task": self.task, "law": self.law, "plant": self.plant, "status": self.status,
-               "message": self.message, "dt": self.dt, "steps": self.steps, "integrator": self.integrator,
-               "substeps": self.substeps, "metrics": self.metrics,
-               "joints": self.meta.get("joints"),
-               "columns": [{"name": n, "unit": u, "values": c.tolist()} for n, u, c in self.columns()]}
+        doc = dict(self.header(), metrics=self.metrics, joints=self.meta.get("joints"),
+                   columns=[{"name": n, "unit": u, "values": c.tolist()} for n, u, c in self.columns()])
         with open(path, "w") as fh:
-            json.dump(doc, fh)
+            json.dump(doc, fh, default=_jsonable)
         return path
 
     def export(self, path: str) -> str:
@@ -154,11 +167,25 @@ class SimResult:
         return writers[ext](path)
 
     def save(self, path: str) -> str:
-        """Write all arrays, the status and the metrics (``metric_<name>``) to ``.npz``."""
+        """Write all arrays, the status, the metrics (``metric_<name>``), the provenance and the verdict
+        (JSON strings ``provenance``, ``verdict``; ``verdict_passed``) to ``.npz``."""
         data = dict(self.arrays, status_log=self.status_log)
         data.update({f"metric_{k}": np.array(v) for k, v in self.metrics.items()})
         data.update(law=np.array(self.law), task=np.array(self.task), status=np.array(self.status),
                     message=np.array(self.message), plant=np.array(self.plant), dt=np.array(self.dt),
-                    integrator=np.array(self.integrator), substeps=np.array(self.substeps))
+                    integrator=np.array(self.integrator), substeps=np.array(self.substeps),
+                    provenance=np.array(json.dumps(self.provenance, default=_jsonable)),
+                    verdict=np.array(json.dumps(self.verdict, default=_jsonable)))
+        if self.verdict is not None:
+            data["verdict_passed"] = np.array(bool(self.verdict.get("passed")))
         np.savez(path, **data)
         return path
+
+
+def _jsonable(value):
+    """numpy scalars and arrays for :func:`json.dumps`."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON-able: {type(value).__name__}")

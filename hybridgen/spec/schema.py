@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from hybridgen.errors import TaskError
-from hybridgen.interface import GAINS, LAWS, RULES, SCENARIOS
+from hybridgen.interface import FORCE_WINDOW, GAINS, LAWS, REQUIREMENTS, RULES, SAFE_DEFAULTS, SCENARIOS
 
 __all__ = ["Key", "TOP", "SECTIONS", "ROBOT", "CONSTRAINT_TYPES", "COORDINATE_TYPES", "MAX_STEPS", "MAX_SUBSTEPS",
            "NAME_MAX", "check_task_name", "check_value", "check_table", "markdown", "json_schema", "write", "main"]
@@ -233,12 +233,20 @@ _URDF_KEYS = ("name", "urdf", "lock", "joints", "tool_frame")
 _SHIPPED_KEYS = ("name", "lock", "joints")
 
 _GAIN_KEYS = tuple(
-    Key(f.name, "gain", f.doc, "x".join(f.shape), f.unit, f.default,
+    Key(f.name, "gain", f.doc, "x".join(f.shape), f.unit,
+        f"from the task: {SAFE_DEFAULTS[f.name][1]}" if f.name in SAFE_DEFAULTS else f.default,
         minimum=0.0 if f.rule in ("positive", "nonnegative") else None, exclusive_minimum=f.rule == "positive")
     for f in GAINS)
 _GAIN_RULES = {f.name: f.rule for f in GAINS}
 
+# [requirements] (issue 21): the bounds every run is judged against (hybridgen.interface.REQUIREMENTS)
+_REQUIREMENT_KEYS = tuple(
+    Key(f.name, "numbers" if f.shape else "number", f.doc + " (upper bound)", "x".join(f.shape), f.unit, f.default,
+        minimum=0.0, exclusive_minimum=f.rule == "positive")
+    for f in REQUIREMENTS)
+
 SECTIONS = {
+    "requirements": _REQUIREMENT_KEYS,
     "reference": (
         Key("z1d", "expressions", "desired task coordinates, expressions of t (derivatives are symbolic)", "nz",
             "m or rad", None, required=True),
@@ -291,6 +299,8 @@ TOP = (
     Key("gains", "table", "defaults of the run-time gains (hybridgen.interface.GAINS)", keys=SECTIONS["gains"]),
     Key("control", "table", "controller settings", keys=SECTIONS["control"]),
     Key("simulation", "table", "simulation settings", keys=SECTIONS["simulation"]),
+    Key("requirements", "table", "bounds every run of the task is judged against (PASS / FAIL, "
+        "hybridgen.interface.REQUIREMENTS)", keys=SECTIONS["requirements"]),
 )
 
 
@@ -553,7 +563,7 @@ def markdown() -> str:
             out += [f"### type = \"{name}\"{m}", "", doc + ".", "", head]
             out += [_row(f"{key}[k].{p.name}", p) for p in params]
             out.append("")
-    for section in ("reference", "initial", "gains", "control", "simulation"):
+    for section in ("reference", "initial", "gains", "control", "simulation", "requirements"):
         out += ["", f"## [{section}]", ""]
         if section == "reference":
             out += ["Expressions of `t` in the language of README.md (numbers, `+ - * / **`, whitelisted "
@@ -563,6 +573,24 @@ def markdown() -> str:
             out += ["From `hybridgen.interface.GAINS`; a number means that value on every channel (times the "
                     "identity for the matrices `As1`, `As2`), a list gives every channel, a list of lists a full "
                     "matrix.  Rules: " + "; ".join(f"`{g.name}` {RULES[g.rule]}" for g in GAINS) + ".", ""]
+            out += ["**Safe by default.** The force filter (`lam_cutoff`), the contact supervision (`lost_ratio`, "
+                    "`lost_window`) and the torque saturation (`u_max`) around every law are on for every task; "
+                    "their defaults come from the task (control period, desired force, constraint types, the "
+                    "robot's effort limits): " + "; ".join(f"`{k}`: {rule}" for k, (_, rule) in SAFE_DEFAULTS.items())
+                    + ".  Switch a stage off explicitly with the value 0 in `[gains]` (e.g. `lam_cutoff = 0`, "
+                    "`lost_ratio = 0`, `u_max = 0`) or `--set lam_cutoff=0` at run time.", ""]
+        if section == "requirements":
+            out += ["`simulate`, `compare`, `sweep`, `report` and `tune` judge every run against these upper "
+                    "bounds and print PASS or FAIL per run with the criterion that failed, its measured value and "
+                    "its bound; any FAIL makes the command exit with status 3 (README, Commands).  Defaults: "
+                    "`hybridgen tune`'s acceptance bounds and the safety limits below; a key here overrides its "
+                    "default for every run of the task, and `--require NAME=VALUE` overrides both.  Errors are "
+                    "measured after the first second (a run of at most 1 s is not judged on them); force errors "
+                    f"and the peak torque rate over a moving average of {FORCE_WINDOW * 1e3:g} ms (a stiff "
+                    "frictional contact micro-bounces); `torque_ratio` only on joints with an effort limit, "
+                    "`lift_off` only on contact rows (plane, sphere, cylinder) while `lamd > 0`.  Example:", "",
+                    "```toml", "[requirements]", "motion_error = [1e-3, 1e-3, 5e-3]   # per coordinate, m or rad",
+                    "force_error = 1.0", "torque_rate = 5e3", "```", ""]
         if section == "simulation":
             out += [f"`duration / period` may not exceed {MAX_STEPS:,} control steps: the closed-loop log holds "
                     f"one row per step (448 bytes for a 7-DoF arm with m = 1, so at most about 0.5 GB).", ""]

@@ -26,10 +26,16 @@ from hybridgen.spec import schema
 from hybridgen.spec.gains import Gains
 from hybridgen.spec.schema import check_table, check_value
 
-__all__ = ["TASKS_DIR", "task_names", "find_task", "Settings", "RobotSpec", "ItemSpec", "TaskSpec", "load_spec",
+__all__ = ["TASKS_DIR", "EXAMPLES_DIR", "task_names", "example_names", "find_task",
+           "Settings", "RobotSpec", "ItemSpec", "TaskSpec", "load_spec",
            "MAX_FILE_BYTES"]
 
 TASKS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tasks")
+
+_PACKAGE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+#: The example tasks (``examples/tasks/`` of the repository; in a wheel the data package ``hybridgen.examples``).
+EXAMPLES_DIR = (os.path.join(_PACKAGE, "examples") if os.path.isdir(os.path.join(_PACKAGE, "examples")) else
+                os.path.join(os.path.dirname(_PACKAGE), "examples", "tasks"))
 
 #: Largest task file read, in bytes.
 MAX_FILE_BYTES = 1 << 20
@@ -40,6 +46,11 @@ def task_names() -> list[str]:
     return sorted(os.path.splitext(os.path.basename(p))[0] for p in glob.glob(os.path.join(TASKS_DIR, "*.toml")))
 
 
+def example_names() -> list[str]:
+    """Names of the example tasks (:data:`EXAMPLES_DIR`; ``hybridgen tasks`` lists them after the shipped ones)."""
+    return sorted(os.path.splitext(os.path.basename(p))[0] for p in glob.glob(os.path.join(EXAMPLES_DIR, "*.toml")))
+
+
 def find_task(source: str) -> str:
     """Path of a task file given as a path or as the name of a shipped task."""
     if not isinstance(source, (str, os.PathLike)):
@@ -48,11 +59,12 @@ def find_task(source: str) -> str:
     if os.path.isfile(source):
         return source
     if source.isidentifier():
-        path = os.path.join(TASKS_DIR, f"{source}.toml")
-        if os.path.isfile(path):
-            return path
+        for folder in (TASKS_DIR, EXAMPLES_DIR):
+            path = os.path.join(folder, f"{source}.toml")
+            if os.path.isfile(path):
+                return path
     raise TaskError(f"no task file {source!r}: give a path to a .toml file or one of the shipped tasks "
-                    f"({', '.join(task_names())})")
+                    f"({', '.join(task_names())}) or examples ({', '.join(example_names())})")
 
 
 @dataclass(frozen=True)
@@ -159,6 +171,9 @@ class TaskSpec:
         ``initial.ik``: ``auto``, ``newton`` or ``limits`` (how the start configuration is found).
     z1_start : tuple of float or None
         ``initial.z1``: start pose in task coordinates (None: ``z1d(0) + z1_offset``).
+    requirements : mapping
+        ``[requirements]``: the bounds the task sets (name -> number, or a tuple per coordinate); the
+        others keep their defaults (:data:`hybridgen.interface.REQUIREMENTS`).
     """
 
     name: str
@@ -177,6 +192,7 @@ class TaskSpec:
     base: str = ""
     ik: str = "auto"
     z1_start: tuple | None = None
+    requirements: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
 
     @property
     def m(self) -> int:
@@ -390,6 +406,11 @@ def load_spec(source: str | os.PathLike | dict, *, name: str | None = None) -> T
 
     settings = _settings(data)
     gains = _gains(data, nz, m, settings.period)
+    req_tbl = _section(data, "requirements")
+    rkeys = {k.name: k for k in schema.SECTIONS["requirements"]}
+    requirements = MappingProxyType({k: check_value(v, f"requirements.{k}", rkeys[k], dims)
+                                     for k, v in req_tbl.items()})
     return TaskSpec(name=name, description=description, frame=frame, robot=robot, constraints=constraints,
-                    coordinates=coordinates, z1d=z1d, lamd=lamd, q_guess=q_guess, z1_offset=z1_offset, gains=gains,
+                    requirements=requirements, coordinates=coordinates, z1d=z1d, lamd=lamd, q_guess=q_guess,
+                    z1_offset=z1_offset, gains=gains,
                     ik=ik, z1_start=z1_start, settings=settings, source=path, base=base)

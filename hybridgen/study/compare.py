@@ -27,6 +27,7 @@ import numpy as np
 from hybridgen.runtime import load
 from hybridgen.study.plots import figure, plot_comparison
 from hybridgen.study.sweep import sweep
+from hybridgen.study.verdict import judge
 
 __all__ = ["SCENARIOS", "METRICS", "compare", "Comparison"]
 
@@ -37,10 +38,10 @@ SCENARIOS = ("nominal", "standard-mismatch", "monte-carlo", "compliant-friction"
 SUBSTEPS = {"compliant-friction": 4}
 
 #: Metrics shown in the comparison table: (key, heading, format).
-METRICS = (("rms_motion", "rms e", "{:.2e}"), ("peak_motion", "peak e", "{:.2e}"),
-           ("settling_motion", "settle s", "{:.2f}"), ("rms_force", "rms f", "{:.2e}"),
-           ("peak_force", "peak f", "{:.2e}"), ("rms_torque_rate", "du/dt rms", "{:.2e}"),
-           ("peak_torque", "peak u", "{:.1f}"))
+METRICS = (("rms_motion", "rms e (m, rad)", "{:.2e}"), ("peak_motion", "peak e (m, rad)", "{:.2e}"),
+           ("settling_motion", "settle (s)", "{:.2f}"), ("rms_force", "rms f (N)", "{:.2e}"),
+           ("peak_force", "peak f (N)", "{:.2e}"), ("rms_torque_rate", "du/dt rms (N m/s)", "{:.2e}"),
+           ("peak_torque", "peak u (N m)", "{:.1f}"))
 
 
 @dataclass
@@ -50,8 +51,9 @@ class Comparison:
     Attributes
     ----------
     rows : list of dict
-        ``task``, ``scenario``, ``law``, ``status`` (failed runs for Monte-Carlo), the
-        metrics of :data:`METRICS` and ``cost_ns`` (None when not measured).
+        ``task``, ``scenario``, ``law``, ``status`` (PASS, FAIL and the criteria, or where the run
+        stopped; verdict failures for Monte-Carlo), ``passed``, ``verdict`` (the verdict line),
+        ``completed``, the metrics of :data:`METRICS` and ``cost_ns`` (None when not measured).
     runs : dict
         ``(task, scenario) -> [SimResult, ...]`` of the single-run scenarios.
     """
@@ -61,7 +63,7 @@ class Comparison:
 
     def table(self, markdown: bool = False) -> str:
         """The rows as a text table (or a Markdown table)."""
-        heads = ["task", "scenario", "law"] + [h for _, h, _ in METRICS] + ["C ns", "status"]
+        heads = ["task", "scenario", "law"] + [h for _, h, _ in METRICS] + ["C (ns)", "verdict"]
         lines = []
         for r in self.rows:
             cells = [r["task"], r["scenario"], r["law"]]
@@ -80,6 +82,15 @@ class Comparison:
         out = [fmt.format(*heads), "-" * (sum(widths) + 2 * (len(widths) - 1))]
         out += [fmt.format(*c) for c in lines]
         return "\n".join(out)
+
+    @property
+    def passed(self) -> bool:
+        """True when every row passes its verdict."""
+        return all(r.get("passed", True) for r in self.rows)
+
+    def verdict_lines(self) -> list:
+        """``task scenario law: PASS`` or ``...: FAIL: <criterion> = <value> > <bound>`` per row."""
+        return [f"{r['task']} {r['scenario']} {r['law']}: {r['verdict']}" for r in self.rows]
 
     def pivot(self, keys=("rms_motion", "rms_force", "rms_torque_rate")) -> str:
         """Compact Markdown table: one row per task and scenario, one column per law, cells ``a / b / c``.
@@ -104,14 +115,15 @@ class Comparison:
                     v = r.get(k)
                     s = "-" if v is None or not np.isfinite(v) else f"{v:.1e}"
                     parts.append(f"**{s}**" if best.get(k) == law else s)
-                cells.append(" / ".join(parts) + ("" if r["status"] in ("ok", "0 failed") else f" ({r['status']})"))
+                cells.append(" / ".join(parts) + ("" if r["status"] in ("PASS", "0 failed") else f" ({r['status']})"))
             out.append(f"| {task} | {scenario} | " + " | ".join(cells) + " |")
         return "\n".join(out)
 
     def best(self, task: str, scenario: str, key: str) -> str:
-        """The law with the smallest ``key`` on a task and scenario (among runs that did not fail)."""
+        """The law with the smallest ``key`` on a task and scenario (among runs that completed)."""
         rows = [r for r in self.rows if r["task"] == task and r["scenario"] == scenario
-                and r["status"] in ("ok", "0 failed") and r.get(key) is not None and not math.isnan(r[key])]
+                and r.get("completed", r["status"] in ("ok", "0 failed")) and r.get(key) is not None
+                and not math.isnan(r[key])]
         return min(rows, key=lambda r: r[key])["law"] if rows else ""
 
     def plot(self, folder: str) -> list:
@@ -158,7 +170,7 @@ class Comparison:
 
 def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 3.0, mc_runs: int = 20,
             seed: int = 0, mujoco_models: dict | None = None, friction: float = 0.3, costs: dict | None = None,
-            workers: int | None = None) -> Comparison:
+            workers: int | None = None, requirements: dict | None = None) -> Comparison:
     """Run every law of every package on every scenario.
 
     Parameters
@@ -183,6 +195,8 @@ def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 
         ``(task, law) -> ns per call`` of the C law.
     workers : int, optional
         Processes of the Monte-Carlo sweep (default all cores).
+    requirements : dict, optional
+        Bounds of every run's verdict over each package's (:func:`hybridgen.study.verdict.judge`).
 
     Returns
     -------
@@ -198,12 +212,17 @@ def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 
         names = [law for law in (laws or pkg.laws) if law in pkg.laws]
         for scenario in scenarios:
             if scenario == "monte-carlo":
-                res = sweep(folder, mc_runs, laws=tuple(names), duration=duration, seed=seed, workers=workers)
+                res = sweep(folder, mc_runs, laws=tuple(names), duration=duration, seed=seed, workers=workers,
+                            requirements=requirements)
                 for law in names:
                     ms = res.metrics[law]
-                    failed = int(np.sum(np.asarray(ms["status"]) != 0))
+                    failed = res.failed(law)
+                    crit = res.failed_criteria(law)
                     row = {"task": task, "scenario": scenario, "law": law, "status": f"{failed} failed",
-                           "cost_ns": costs.get((task, law))}
+                           "cost_ns": costs.get((task, law)), "completed": not np.any(np.asarray(ms["status"])),
+                           "passed": failed == 0,
+                           "verdict": "PASS" if not failed else f"FAIL: {failed} of {mc_runs} runs fail ("
+                           + ", ".join(f"{k} in {v}" for k, v in crit.items()) + ")"}
                     row.update({key: float(np.median(ms[key])) if key in ms else None for key, _, _ in METRICS})
                     out.rows.append(row)
                 continue
@@ -219,9 +238,14 @@ def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 
             results = []
             for law in names:
                 r = run(law)
+                v = judge(r, requirements)
+                r.verdict = v.as_dict()
                 results.append(r)
-                row = {"task": task, "scenario": scenario, "law": law, "status": "ok" if r.success else
-                       f"stopped at {r.t[-1] if r.t.size else 0:.2f} s", "cost_ns": costs.get((task, law))}
+                row = {"task": task, "scenario": scenario, "law": law, "status": ("PASS" if v.passed else
+                       "FAIL: " + ", ".join(v.failed_criteria)) if r.success else
+                       f"stopped at {r.t[-1] if r.t.size else 0:.2f} s", "cost_ns": costs.get((task, law)),
+                       "completed": r.success, "passed": v.passed, "verdict": v.line(),
+                       "checks": v.as_dict()["checks"], "provenance": r.provenance}
                 row.update({key: r.metrics[key] for key, _, _ in METRICS})
                 out.rows.append(row)
             out.runs[(task, scenario)] = results

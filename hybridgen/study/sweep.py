@@ -46,9 +46,13 @@ def _init_worker(folder):
 
 
 def _run_one(job, pkg=None):
-    """One job: ``(plant, laws, duration[, params])`` -> ``{law: metrics + status}`` (one C call per law)."""
+    """One job: ``(plant, laws, duration[, params[, requirements]])`` -> ``{law: metrics + status + verdict}``
+    (one C call per law; ``verdict`` True for PASS, ``failed_criteria`` the criteria it fails,
+    :func:`hybridgen.study.verdict.judge`)."""
+    from hybridgen.study.verdict import judge
     plant, laws, duration = job[:3]
     params = job[3] if len(job) > 3 else None
+    requirements = job[4] if len(job) > 4 else None
     pkg = pkg or _worker_pkg
     out = {}
     for law in laws:
@@ -56,6 +60,9 @@ def _run_one(job, pkg=None):
         r = pkg.simulate(law, duration, plant=plant, params=pkg.params(**p) if isinstance(p, dict) else p)
         m = r.metrics
         m["status"] = r.status
+        v = judge(r, requirements)
+        m["verdict"] = v.passed
+        m["failed_criteria"] = v.failed_criteria
         out[law] = m
     return out
 
@@ -243,8 +250,40 @@ class SweepResult:
         for law, ms in self.metrics.items():
             out[law] = {name: {"median": float(np.median(ms[name])), "p95": float(np.percentile(ms[name], 95))}
                         for name in METRICS}
-            out[law]["failed"] = int(np.sum(np.asarray(ms["status"]) != 0))
+            out[law]["stopped"] = int(np.sum(np.asarray(ms["status"]) != 0))
+            out[law]["failed"] = self.failed(law)
+            out[law]["failed_criteria"] = self.failed_criteria(law)
         return out
+
+    def failed(self, law: str) -> int:
+        """Runs of ``law`` that FAIL their verdict (:mod:`hybridgen.study.verdict`; a stopped run fails)."""
+        ms = self.metrics[law]
+        if "verdict" not in ms:
+            return int(np.sum(np.asarray(ms["status"]) != 0))
+        return int(np.sum(~np.asarray(ms["verdict"], dtype=bool)))
+
+    def failed_criteria(self, law: str) -> dict:
+        """Criterion -> number of runs of ``law`` that fail it."""
+        out = {}
+        for crit in self.metrics[law].get("failed_criteria", []):
+            for c in crit:
+                out[c] = out.get(c, 0) + 1
+        return out
+
+    def verdict_lines(self) -> list:
+        """One line per law: ``PASS`` (every run passes) or ``FAIL`` with the runs and criteria that fail."""
+        lines = []
+        for law in self.metrics:
+            n, bad = len(self.plants), self.failed(law)
+            crit = ", ".join(f"{k} in {v}" for k, v in self.failed_criteria(law).items())
+            lines.append(f"{self.task} {law} on {n} random plants: " + (
+                "PASS" if not bad else f"FAIL: {bad} of {n} runs fail" + (f" ({crit})" if crit else "")))
+        return lines
+
+    @property
+    def passed(self) -> bool:
+        """True when every run of every law passes its verdict."""
+        return all(self.failed(law) == 0 for law in self.metrics)
 
     def table(self) -> str:
         """Median and 95th percentile of every metric, per law, as a text table."""
@@ -254,7 +293,7 @@ class SweepResult:
         for law, d in s.items():
             for name in METRICS:
                 lines.append(f"{law:5s} {name:12s} {d[name]['median']:11.3e} {d[name]['p95']:11.3e}")
-            lines.append(f"{law:5s} {'failed runs':12s} {d['failed']:11d}")
+            lines.append(f"{law:5s} {'failed runs':12s} {d['failed']:11d}  (verdict FAIL; {d['stopped']} stopped)")
         return "\n".join(lines)
 
     def plot(self, path: str) -> str:
@@ -277,21 +316,23 @@ class SweepResult:
 
 def sweep(folder: str, n: int = 200, *, laws=None, duration: float = 3.0, seed: int = 0,
           ranges: dict | None = None, workers: int | None = None, executor=None,
-          params: dict | None = None) -> SweepResult:
+          params: dict | None = None, requirements: dict | None = None) -> SweepResult:
     """Monte-Carlo robustness sweep over random plants, in parallel over all cores (or on ``executor``).
 
     ``executor``: None / ``"local"`` (process pool of ``workers``), ``"dask"``, a Dask scheduler
     address, or an executor object (:func:`make_executor`); the results are equal for the
     same ``seed`` whichever runs them.  ``params``: run-time gains for every run (a dict of
-    gain values, or ``{law: {gain: value}}``).  ``laws``: default the paper's laws
+    gain values, or ``{law: {gain: value}}``); ``requirements``: bounds of the runs' verdicts over the
+    package's (:func:`hybridgen.study.verdict.judge`).  ``laws``: default the paper's laws
     (``LawDecl.paper`` of :data:`hybridgen.interface.LAWS`).
     """
     pkg = load(folder)
     laws = tuple(laws) if laws else tuple(d.name for d in interface.LAWS if d.paper and d.name in pkg.laws)
     plants = sample_plants(n, pkg.nq, seed, ranges)
-    jobs = [(p, tuple(laws), duration, params) for p in plants]
+    jobs = [(p, tuple(laws), duration, params, requirements) for p in plants]
     results = run_jobs(pkg.folder, jobs, executor, workers)
-    metrics = {law: {name: np.array([r[law][name] for r in results]) for name in results[0][law]}
+    metrics = {law: {name: (np.array([r[law][name] for r in results]) if name != "failed_criteria" else
+                            [r[law][name] for r in results]) for name in results[0][law]}
                for law in laws}
     return SweepResult(pkg.prefix, plants, metrics, dict(SWEEP_RANGES, **(ranges or {})))
 

@@ -27,7 +27,8 @@ from hybridgen.errors import FrameError, RobotError, UnsupportedJointError
 from hybridgen.symbolic import exact
 from hybridgen.symbolic.linalg import snap as _snap, snap_rotation as _snap_rotation
 
-__all__ = ["Robot", "JointInfo", "EXAMPLE_ROBOTS", "example_robots_dir", "load_robot", "planar_arm", "snap_model"]
+__all__ = ["Robot", "JointInfo", "EXAMPLE_ROBOTS", "example_robots_dir", "load_robot", "planar_arm", "snap_model",
+           "describe_robots"]
 
 # Joint kinds hybridgen supports: Pinocchio short name -> (kind, axis or None, continuous)
 _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
@@ -568,3 +569,37 @@ def load_robot(spec) -> Robot:
     if "name" not in spec:
         raise RobotError("robot table needs 'name' (a shipped robot or 'planar') or 'urdf'")
     return Robot.from_example(spec["name"], lock=lock, joints=joints)
+
+
+def describe_robots(names=None) -> str:
+    """The shipped robots (:data:`EXAMPLE_ROBOTS`) with their joints, limits and frames (``hybridgen robots``).
+
+    Parameters
+    ----------
+    names : sequence of str, optional
+        Robots to describe (default every shipped robot); an unknown name raises RobotError.
+
+    Returns
+    -------
+    str
+        Per robot: its name, description, default lock and tool frame; a table of the joints (kind,
+        position limits, velocity and effort limits, ``-`` where the URDF gives none) and its frames.
+    """
+    out = []
+    for name in names or sorted(EXAMPLE_ROBOTS):
+        r = Robot.from_example(name)
+        ex = EXAMPLE_ROBOTS[EXAMPLE_ALIASES.get(name, name)]
+        lo, hi = r.position_limits()
+        vel, eff = r.velocity_limits(), r.effort_limits()
+        out.append(f"{r.name}: {ex.description}; n = {r.nq}; tool frame {r.tool_frame}"
+                   + (f"; locked by default: {', '.join(ex.lock)}" if ex.lock else ""))
+
+        def num(v, unit):
+            return f"{v:.4g} {unit}" if np.isfinite(v) else "-"
+        out.append(f"  {'joint':28s} {'kind':10s} {'lower':>12s} {'upper':>12s} {'velocity':>14s} {'effort':>10s}")
+        for j, a, b, v, e in zip(r.joints, lo, hi, vel, eff):
+            u = "m" if j.kind == "prismatic" else "rad"
+            out.append(f"  {j.name:28s} {j.kind:10s} {num(a, u):>12s} {num(b, u):>12s} {num(v, u + '/s'):>14s} "
+                       f"{num(e, 'N' if u == 'm' else 'N m'):>10s}")
+        out.append("  frames: " + ", ".join(dict.fromkeys(f for f in r.frame_names if f != "universe")))
+    return "\n".join(out)

@@ -130,6 +130,48 @@ def robot_setting(robot, name: str) -> np.ndarray:
     raise KeyError(name)
 
 
+def task_setting(robot, spec, constraint, name: str) -> np.ndarray:
+    """A gain default derived from the task (:data:`hybridgen.interface.SAFE_DEFAULTS`).
+
+    Parameters
+    ----------
+    robot : hybridgen.symbolic.robot.Robot
+    spec : hybridgen.spec.task.TaskSpec
+        The validated task (period, duration, desired forces).
+    constraint : hybridgen.symbolic.constraint.Stack
+        The task's constraints (which rows are contacts).
+    name : str
+        ``effort_limits`` (:func:`robot_setting`), ``safe_lam_cutoff``, ``safe_lost_ratio`` or
+        ``safe_lost_window``.
+
+    Returns
+    -------
+    ndarray
+        The full-size default (one entry per constraint row, or a 0-d array for a scalar).
+    """
+    from hybridgen import interface
+    from hybridgen.symbolic.plant import CONTACT_TYPES
+    if name in ROBOT_SETTINGS:
+        return robot_setting(robot, name)
+    dt = spec.settings.period
+    rows = np.array([part.type in CONTACT_TYPES for part in constraint.parts for _ in range(part.m)], dtype=bool)
+    if name == "safe_lam_cutoff":
+        fc = min(interface.SAFE_LAM_CUTOFF, interface.SAFE_CUTOFF_RATE / dt)
+        return np.full(rows.size, fc)
+    if name == "safe_lost_ratio":
+        from hybridgen.symbolic.expression import parse
+        t = ca.SX.sym("t")
+        lamd = ca.Function("lamd", [t], [ca.vertcat(*[parse(e, {"t": t}, what=f"reference.lamd[{k}]")
+                                                       for k, e in enumerate(spec.lamd)])])
+        ts = np.linspace(0.0, spec.settings.duration, 201)
+        values = np.array(lamd.map(ts.size)(ts.reshape(1, -1)), dtype=float).reshape(rows.size, -1)
+        pressing = np.all(np.isfinite(values) & (values > 0), axis=1)
+        return np.where(rows & pressing, interface.SAFE_LOST_RATIO, 0.0)
+    if name == "safe_lost_window":
+        return np.asarray(max(interface.SAFE_LOST_WINDOW, interface.SAFE_WINDOW_PERIODS * dt))
+    raise KeyError(name)
+
+
 # --------------------------------------------------------------------------- loading
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
@@ -172,15 +214,17 @@ def build_task(spec: TaskSpec) -> Task:
     if spec.q_guess is not None and len(spec.q_guess) != n:
         raise TaskError(f"must have {n} entries (one per joint), got {len(spec.q_guess)}", "initial.q_guess")
     q_guess = np.array(spec.q_guess, dtype=float) if spec.q_guess is not None else np.zeros(n)
-    gains = spec.gains.resolve({f.name: robot_setting(robot, f.setting) for f in GAINS if f.setting})
     task = Task(name=spec.name, robot=robot, frame=frame, constraint=constraint, coordinates=coordinates,
-                z1d=list(spec.z1d), lamd=list(spec.lamd), gains=gains, settings=spec.settings,
+                z1d=list(spec.z1d), lamd=list(spec.lamd), gains=spec.gains, settings=spec.settings,
                 q_guess=q_guess, z1_offset=np.array(spec.z1_offset, dtype=float), description=spec.description,
                 source=spec.source, spec=spec)
     _check_expressions(task)
     from hybridgen.symbolic.consistency import check_references
     check_references(task)
-    return task
+    import dataclasses
+    gains = spec.gains.resolve({f.name: task_setting(robot, spec, constraint, f.setting) for f in GAINS
+                                if f.setting})
+    return dataclasses.replace(task, gains=gains)
 
 
 def _item(robot, item, make):

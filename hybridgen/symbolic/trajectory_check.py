@@ -130,8 +130,15 @@ def check_task(task, *, samples: int = 101, duration: float | None = None, cond_
     cJ, cA, cS, rJ, rS, qs, dets = [], [], [], [], [], [], []
     try:
         q = start_configuration(nt)
-    except (SingularityError, ConvergenceError, ConstraintError):
-        q = task.q_guess  # the first sample reports the failure with its time
+    except (SingularityError, ConvergenceError, ConstraintError) as exc:
+        # no start configuration (the IK's or the projection's own message, not a later symptom of it)
+        msg = f"no start configuration on s(q) = [z1d(0); 0]: {exc}"
+        if raise_on_fail:
+            if isinstance(exc, ConvergenceError):
+                raise ConvergenceError(msg, residual=exc.residual) from exc
+            raise type(exc)(msg) from exc
+        empty = np.array([])
+        return CheckReport(task.name, empty, empty, empty, empty, empty, empty, False, msg, empty)
     ok, msg = True, "J full rank and S well conditioned along the whole desired trajectory"
     err = None
     for t in times:
