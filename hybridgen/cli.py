@@ -597,7 +597,7 @@ def _table(results) -> str:
                                            "; FAIL: " + ", ".join(r.verdict["failed"]))
         lines.append(f"{r.task:18s} {r.law:12s} {r.plant:18s} {m['rms_motion']:24.3e} {m['rms_force']:16.3e} "
                      f"{m['max_F']:11.1e} {m['chattering']:15.2e} {m['peak_torque']:14.2f}  "
-                     f"{r.message if r.status else 'completed'}{v}")
+                     f"{r.message}{v}")
     return "\n".join(lines)
 
 
@@ -611,6 +611,8 @@ def _cmd_demo(args) -> int:
         for law in (d.name for d in _interface().LAWS if d.paper):
             _progress(f"{pkg.prefix}: simulating {law} on the {plant} plant ({pkg.spec['duration']:g} s)")
             r = pkg.simulate(law, plant=plant)
+            from hybridgen.study.verdict import judge
+            r.verdict = judge(r).as_dict()       # shown in the table (the demo's point: CTC FAILs under mismatch)
             r.save(os.path.join(args.out, f"{pkg.prefix}_{law}_{plant}.npz"))
             results.append(r)
     print(_table(results))

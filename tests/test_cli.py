@@ -1,5 +1,6 @@
 """The command-line interface end to end (generate, build, simulate, sweep, chattering)."""
 
+import json
 import os
 
 import pytest
@@ -8,6 +9,8 @@ import numpy as np
 
 from hybridgen import cli
 from conftest import ROOT
+
+PLANAR_PKG = os.path.join(ROOT, "generated", "planar2_wall")
 
 
 def test_generate_build_simulate(tmp_path, capsys):
@@ -39,9 +42,15 @@ def test_bad_law_and_plant_fail_with_one_line(tmp_path, capsys):
 def test_sweep_and_chattering(tmp_path, capsys):
     rc = cli.main(["sweep", "planar2_wall", "--n", "6", "--duration", "1.5", "--out", str(tmp_path / "s"),
                    "--build-dir", str(tmp_path / "b")])
-    assert rc == 0 and (tmp_path / "s" / "planar2_wall_sweep.png").exists()
+    # the CTC misses the default requirements on random plants (its verdict FAILs: exit 3), the VSC passes
+    assert rc == 3 and (tmp_path / "s" / "planar2_wall_sweep.png").exists()
     out = capsys.readouterr().out
     assert "vsc   rms_motion" in out and "95th pct" in out
+    assert "planar2_wall vsc on 6 random plants: PASS" in out
+    assert "planar2_wall ctc on 6 random plants: FAIL: 6 of 6 runs fail (motion_error in 6" in out
+    doc = json.loads((tmp_path / "s" / "planar2_wall_sweep.json").read_text())
+    assert doc["summary"]["ctc"]["failed"] == 6 and doc["summary"]["vsc"]["failed"] == 0
+    assert not doc["verdict"]["passed"] and all(r["passed"] for r in doc["verdict"]["runs"]["vsc"])
     assert cli.main(["chattering", "planar2_wall", "--duration", "1.5", "--build-dir", str(tmp_path / "b")]) == 0
     out = capsys.readouterr().out
     assert "boundary layer" in out and "As/K" in out
@@ -51,7 +60,9 @@ def test_sweep_vsc_beats_ctc_on_random_plants():
     from hybridgen.study.sweep import sweep
     res = sweep(os.path.join(ROOT, "generated", "planar2_wall"), 8, duration=2.0, workers=2)
     s = res.summary()
-    assert s["ctc"]["failed"] == 0 and s["vsc"]["failed"] == 0
+    # every run completes; the CTC's runs FAIL their verdict (the motion error of the mismatch), the VSC's pass
+    assert s["ctc"]["stopped"] == 0 and s["vsc"]["stopped"] == 0
+    assert s["ctc"]["failed"] == 8 and s["vsc"]["failed"] == 0 and s["ctc"]["failed_criteria"]["motion_error"] == 8
     assert s["vsc"]["rms_motion"]["median"] * 10 < s["ctc"]["rms_motion"]["median"]
 
 
@@ -71,11 +82,19 @@ def test_simulate_with_runtime_gain_overrides(tmp_path, capsys):
 def test_simulate_on_the_mujoco_plant(tmp_path, capsys):
     pytest.importorskip("mujoco")
     out = tmp_path / "m.npz"
-    assert cli.main(["simulate", "planar2_wall", "--law", "vsc", "--plant", "mujoco", "--friction", "0.3",
-                     "--duration", "1", "--build-dir", str(tmp_path / "b"), "--out", str(out)]) == 0
+    args = ["simulate", "planar2_wall", "--law", "vsc", "--plant", "mujoco", "--friction", "0.3", "--duration", "1",
+            "--build-dir", str(tmp_path / "b"), "--out", str(out)]
+    # the switching law's torque rate on MuJoCo's micro-bouncing frictional contact is above tune's 1e3 N m/s
+    assert cli.main(args) == 3
+    assert "FAIL: torque_rate" in capsys.readouterr().out
+    assert cli.main(args + ["--require", "torque_rate=5e3"]) == 0
     import numpy as np
     data = np.load(out)
     assert str(data["plant"]) == "mujoco" and int(data["status"]) == 0 and data["q"].shape[0] == 1000
+    verdict = json.loads(str(data["verdict"]))
+    assert bool(data["verdict_passed"]) and verdict["verdict"] == "PASS"
+    assert {c["criterion"]: c["threshold"] for c in verdict["checks"]}["torque_rate"] == 5e3
+    assert json.loads(str(data["provenance"]))["mujoco_friction"] == 0.3
     capsys.readouterr()
     pkg = tmp_path / "b" / "planar2_wall"
     assert cli.main(["simulate", str(pkg), "--plant", "mujoco"]) == 2          # needs the task, not a package
@@ -91,7 +110,13 @@ def test_runs_export_as_csv_and_json_with_joint_names_and_units(tmp_path):
         assert cli.main(["simulate", "ur5_table", "--law", "vsc", "--duration", "0.2", "--build-dir", build,
                          "--out", str(tmp_path / f"r.{ext}")]) == 0
     spec = json.loads(open(os.path.join(build, "ur5_table", "spec.json")).read())
-    rows = list(csv.reader(open(tmp_path / "r.csv")))
+    lines = open(tmp_path / "r.csv").read().splitlines()
+    assert lines[0].startswith("# hybridgen run: ") and lines[1].startswith("# verdict: ")
+    run = json.loads(lines[0][len("# hybridgen run: "):])
+    assert run["provenance"]["source_hash"] == spec["source_hash"] and run["provenance"]["substeps"] == 1
+    assert run["provenance"]["gains"]["lam_cutoff"] == [30.0] and "surface_mu" in run["provenance"]["plant_params"]
+    assert json.loads(lines[1][len("# verdict: "):])["verdict"] == "PASS"
+    rows = list(csv.reader(line for line in lines if not line.startswith("#")))
     head = rows[0]
     assert len(rows) == 201 and head[0] == "t [s]"
     for j in spec["joints"]:
@@ -99,6 +124,8 @@ def test_runs_export_as_csv_and_json_with_joint_names_and_units(tmp_path):
     assert "z1:position x [m]" in head and "lam:plane [N]" in head and "lamd:plane [N]" in head
     doc = json.loads((tmp_path / "r.json").read_text())
     assert doc["joints"] == spec["joints"] and doc["status"] == 0 and doc["metrics"]["rms_force"] >= 0
+    assert doc["verdict"]["passed"] and doc["verdict"]["verdict"] == "PASS"
+    assert doc["provenance"]["runtime"].startswith("hybridgen ") and doc["provenance"]["law"] == "vsc"
     cols = {c["name"]: c for c in doc["columns"]}
     assert cols["t"]["unit"] == "s" and len(cols["t"]["values"]) == 200
     assert [float(r[head.index("lam:plane [N]")]) for r in rows[1:4]] == cols["lam:plane"]["values"][:3]
@@ -107,10 +134,15 @@ def test_runs_export_as_csv_and_json_with_joint_names_and_units(tmp_path):
 
 def test_compare_every_law_on_the_scenarios(tmp_path, capsys):
     out = tmp_path / "c"
+    # the laws that miss the default requirements under the mismatch FAIL their verdict: exit 3
     assert cli.main(["compare", "planar2_wall", "--scenarios", "nominal,standard-mismatch,monte-carlo",
-                     "--mc", "4", "--duration", "1.5", "--build-dir", str(tmp_path / "b"), "--out", str(out)]) == 0
+                     "--mc", "4", "--duration", "1.5", "--build-dir", str(tmp_path / "b"), "--out", str(out)]) == 3
     text = capsys.readouterr().out
-    import json
+    assert "planar2_wall nominal vsc: PASS" in text and "planar2_wall standard-mismatch vsc: PASS" in text
+    assert "planar2_wall standard-mismatch ctc: FAIL: motion_error[position y] = " in text
+    assert "planar2_wall monte-carlo ctc: FAIL: 4 of 4 runs fail" in text
+    rows = json.loads((out / "compare.json").read_text())["rows"]
+    assert {(r["scenario"], r["law"]): r["passed"] for r in rows}[("standard-mismatch", "ctc")] is False
     laws = [law["name"] for law in json.loads((tmp_path / "b" / "planar2_wall" / "spec.json").read_text())["laws"]]
     md = (out / "compare.md").read_text().splitlines()
     assert len(md) == 2 + 3 * len(laws)                     # header + one row per scenario and law
@@ -119,3 +151,64 @@ def test_compare_every_law_on_the_scenarios(tmp_path, capsys):
     assert (out / "planar2_wall_standard-mismatch_laws.png").is_file()
     assert (out / "planar2_wall_laws_summary.png").is_file()
     assert cli.main(["compare", "planar2_wall", "--scenarios", "nominal,windy", "--out", str(out)]) == 2
+
+
+def test_mujoco_options_without_the_mujoco_plant_are_refused(tmp_path, capsys):
+    for flag, value in (("--friction", "0.3"), ("--contact-time", "0.01"), ("--sampling", "instantaneous")):
+        rc = cli.main(["simulate", "planar2_wall", flag, value, "--build-dir", str(tmp_path)])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and err[0].startswith(f"hybridgen: error: {flag}: applies to the MuJoCo")
+
+
+def test_set_reaches_the_plant_parameters(tmp_path, capsys):
+    """--set surface_mu=0.3 (a plant parameter, README) changes the plant: the same run as the plant dict."""
+    out = tmp_path / "r.npz"
+    args = ["simulate", PLANAR_PKG, "--law", "vsc", "--duration", "1.2", "--out", str(out), "--set", "phi1=0.05"]
+    assert cli.main(args + ["--set", "contact_stiffness=1e5", "--set", "contact_damping=1e3",
+                            "--set", "surface_mu=0.3"]) == 0
+    data = np.load(out)
+    plant = json.loads(str(data["provenance"]))["plant_params"]
+    assert plant["surface_mu"] == [0.3] and plant["contact_stiffness"] == [1e5]
+    from hybridgen.runtime import load
+    pkg = load(PLANAR_PKG)
+    ref = pkg.simulate("vsc", 1.2, plant={"contact_stiffness": 1e5, "contact_damping": 1e3, "surface_mu": 0.3},
+                       params=pkg.params(phi1=0.05))
+    np.testing.assert_array_equal(data["u"], ref.u)
+    capsys.readouterr()
+    for bad in ("surface_mu=-1", "sensor_delay=99", "mass_scale=[1,2,3]", "seed=1.5"):
+        assert cli.main(["simulate", PLANAR_PKG, "--duration", "0.1", "--set", bad, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert "--set: plant parameter" in err and bad.split("=")[0] in err
+
+
+def test_tasks_lists_the_examples_and_robots_lists_joints_and_limits(capsys):
+    from hybridgen.spec.task import example_names
+    assert cli.main(["tasks"]) == 0
+    out = capsys.readouterr().out
+    assert example_names() and all(f"{n} " in out for n in example_names())
+    assert "planar2_wall" in out and "example" in out
+    assert cli.main(["robots", "ur5"]) == 0
+    out = capsys.readouterr().out
+    from hybridgen.symbolic.robot import Robot
+    r = Robot.from_example("ur5")
+    for j, e in zip(r.joint_names, r.effort_limits()):
+        assert j in out and f"{e:.4g} N m" in out
+    assert "tool0" in out
+    assert cli.main(["robots", "no_such_arm"]) == 2
+
+
+def test_check_and_generate_say_the_ik_found_no_configuration(tmp_path, capsys):
+    text = open(os.path.join(ROOT, "hybridgen", "tasks", "ur5_table.toml")).read()
+    text = text.replace('"0.5 + 0.1*cos(t)"', '"3.0"').replace("q_guess = [0.0, -1.2, 1.6, -1.97, -1.5708, 0.0]",
+                                                              'ik = "limits"')
+    path = tmp_path / "far.toml"
+    path.write_text(text)
+    assert cli.main(["check", str(path)]) == 1
+    out, err = capsys.readouterr()
+    lines = [ln for ln in (out + err).splitlines() if ln.strip()]
+    assert len(lines) == 1 and "the inverse kinematics found no configuration" in lines[0]
+    assert "singular" not in lines[0]
+    assert cli.main(["generate", str(path), "--out", str(tmp_path / "pkg")]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("hybridgen: error")]
+    assert len(err) == 1 and "inverse kinematics found no configuration" in err[0]
+    assert not (tmp_path / "pkg").exists()

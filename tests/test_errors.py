@@ -682,7 +682,7 @@ def test_cli_check_fails_on_sampling(tmp_path, capsys):
     rc = cli.main(["check", write(tmp_path, text), "--samples", "3"])
     assert rc == 1
     out, err = capsys.readouterr()
-    assert "FAIL" in out
+    assert "rank J" in out and "FAIL" not in out             # the figures on stdout; the failure once, on stderr
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("hybridgen: error: check failed:") and "rank" in lines[0]
 

@@ -142,6 +142,8 @@ def test_wheel_contains_every_package_templates_tasks_and_license(dist):
     for f in os.listdir(os.path.join(ROOT, "hybridgen", "tasks")):
         if f.endswith(".toml"):
             assert f"hybridgen/tasks/{f}" in names
+    examples = [f for f in os.listdir(os.path.join(ROOT, "examples", "tasks")) if f.endswith(".toml")]
+    assert examples and all(f"hybridgen/examples/{f}" in names for f in examples), examples
     missing = [p for p in _tracked_packages() if f"{p.replace('.', '/')}/__init__.py" not in names]
     assert not missing, f"packages missing from the wheel (add them to [tool.setuptools] packages): {missing}"
     assert f"hybridgen-{VERSION}.dist-info/licenses/LICENSE" in names
@@ -161,6 +163,10 @@ def test_installed_cli_generates_and_simulates_outside_the_repository(dist):
 
     v = _run([str(vbin / "hybridgen"), "--version"], cwd=work, env=env)
     assert v.stdout.strip() == f"hybridgen {VERSION}"
+    listed = _run([str(vbin / "hybridgen"), "tasks"], cwd=work, env=env).stdout
+    for f in os.listdir(os.path.join(ROOT, "examples", "tasks")):          # the examples ship and are listed
+        if f.endswith(".toml"):
+            assert f"{f[:-5]} " in listed and "example" in listed, listed
 
     _run([str(vbin / "hybridgen"), "generate", "planar2_wall", "--out", "pkg"], cwd=work, env=env)
     for f in ("planar2_wall.h", "planar2_wall.c", "planar2_wall_kernels.c", "Makefile", "CMakeLists.txt",

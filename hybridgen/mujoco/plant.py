@@ -191,7 +191,7 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
 
     ctrl = pkg.controller(law, pkg.params(**params) if isinstance(params, dict) else params)
     lam_meas = pkg.references(0.0)["lamd"]
-    status, message, k = 0, "ok", 0
+    status, message, k = 0, "completed", 0
     try:
         ctrl.reset(q0, qdot0, lam_meas, sigma0)
     except RuntimeStatusError as exc:

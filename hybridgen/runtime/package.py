@@ -307,7 +307,7 @@ class Package:
         k = done.value
         out = {key: (v[:k, 0] if key == "t" else v[:k]).astype(float) for key, v in arrays.items()}
         if st == 0:
-            msg = "ok"
+            msg = "completed"   # not "ok": whether the run meets its requirements is its verdict
         elif st in self.warnings.values():
             first = int(np.argmax(status[:k] == st))
             msg = f"{self.status_string(st)} (from step {first}, t = {first * dt:g} s)"
