@@ -297,7 +297,7 @@ class Validation:
     def table(self) -> str:
         """Median, 95th percentile and maximum of every figure against its bound."""
         s = self.summary()
-        head = f"{'figure':16s} {'median':>10s} {'95th pct':>10s} {'max':>10s} {'bound':>10s}  ok"
+        head = f"{'figure (unit)':30s} {'median':>10s} {'95th pct':>10s} {'max':>10s} {'bound':>10s}  met"
         plant = f"{'RK4' if self.integrator == 'rk4' else self.integrator.capitalize()} plant, {self.substeps} " \
             f"substep{'s' if self.substeps > 1 else ''}"
         extra = f"; {self.reused} of them from the last tuning round" if self.reused else ""
@@ -309,9 +309,10 @@ class Validation:
                  "-" * len(head)]
         for k in FIGURES:
             d = s[k]
-            lines.append(f"{k:16s} {d['median']:10.3e} {d['p95']:10.3e} {d['max']:10.3e} {d['limit']:10.3e}  "
+            label = f"{k} ({FIGURES[k][1]})"
+            lines.append(f"{label:30s} {d['median']:10.3e} {d['p95']:10.3e} {d['max']:10.3e} {d['limit']:10.3e}  "
                          f"{'yes' if d['max'] <= d['limit'] else 'NO'}")
-        lines.append(f"{'failed runs':16s} {s['failed']:10d} {'':10s} {'':10s} {0:10d}  "
+        lines.append(f"{'failed runs':30s} {s['failed']:10d} {'':10s} {'':10s} {0:10d}  "
                      f"{'yes' if not s['failed'] else 'NO'}")
         rc = np.array([r["rms_coord"] for r in self.runs if r["status"] == 0])
         if rc.size and self.coord_names:

@@ -99,7 +99,8 @@ class SimResult:
         """``(column name, unit, 1-D array)`` of every logged quantity, one column per entry.
 
         Joint quantities are named by joint (``q:panda_joint1``), task coordinates and
-        forces by their labels (``z1:position x``, ``lam:plane``), with SI units.
+        forces by their labels (``z1:position x``, ``lam:plane``), with SI units; then the
+        per-step ``status`` and ``flags`` (bits of :data:`hybridgen.interface.FLAGS`).
         """
         meta = self.meta
         entries = {"n": list(zip(meta.get("joints") or [], meta.get("joint_units") or [])),
@@ -126,6 +127,10 @@ class SimResult:
                 else:
                     unit = unit_of(f["name"], unit)
                 cols.append((f["name"] if not f["shape"] else f"{f['name']}:{label}", unit, a[:, j]))
+        # per step: the status and the flags (bits of hybridgen.interface.FLAGS)
+        for name, a in (("status", self.status_log), ("flags", self.flags)):
+            if a is not None and len(a) == self.steps:
+                cols.append((name, "1", np.asarray(a)))
         return cols
 
     def header(self) -> dict:
@@ -170,6 +175,8 @@ class SimResult:
         """Write all arrays, the status, the metrics (``metric_<name>``), the provenance and the verdict
         (JSON strings ``provenance``, ``verdict``; ``verdict_passed``) to ``.npz``."""
         data = dict(self.arrays, status_log=self.status_log)
+        if self.flags is not None:
+            data["flags"] = self.flags
         data.update({f"metric_{k}": np.array(v) for k, v in self.metrics.items()})
         data.update(law=np.array(self.law), task=np.array(self.task), status=np.array(self.status),
                     message=np.array(self.message), plant=np.array(self.plant), dt=np.array(self.dt),

@@ -36,6 +36,8 @@ __all__ = ["SWEEP_RANGES", "sweep", "SweepResult", "chattering_study", "LocalExe
 #: plant parameter -> (low, high): the standard uncertainty box of the declaration
 SWEEP_RANGES = UNCERTAINTY_BOX
 METRICS = ("rms_motion", "rms_force", "chattering", "peak_torque")
+#: units of :data:`METRICS` (table headers)
+METRIC_UNITS = {"rms_motion": "m, rad", "rms_force": "N", "chattering": "N m/s", "peak_torque": "N m"}
 
 _worker_pkg = None
 
@@ -288,12 +290,13 @@ class SweepResult:
     def table(self) -> str:
         """Median and 95th percentile of every metric, per law, as a text table."""
         s = self.summary()
-        head = f"{'law':5s} {'metric':12s} {'median':>11s} {'95th pct':>11s}"
+        head = f"{'law':5s} {'metric (unit)':24s} {'median':>11s} {'95th pct':>11s}"
         lines = [f"{self.task}: {len(self.plants)} random plants", head, "-" * len(head)]
         for law, d in s.items():
             for name in METRICS:
-                lines.append(f"{law:5s} {name:12s} {d[name]['median']:11.3e} {d[name]['p95']:11.3e}")
-            lines.append(f"{law:5s} {'failed runs':12s} {d['failed']:11d}  (verdict FAIL; {d['stopped']} stopped)")
+                label = f"{name} ({METRIC_UNITS[name]})"
+                lines.append(f"{law:5s} {label:24s} {d[name]['median']:11.3e} {d[name]['p95']:11.3e}")
+            lines.append(f"{law:5s} {'failed runs':24s} {d['failed']:11d}  (verdict FAIL; {d['stopped']} stopped)")
         return "\n".join(lines)
 
     def plot(self, path: str) -> str:
