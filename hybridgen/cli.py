@@ -871,7 +871,9 @@ def _cmd_compare(args) -> int:
                  "rate (N m/s); bold: the best of the row\n\n" + res.pivot() + "\n")
     paths = res.plot(args.out)
     print(f"wrote {md}, compare.json and {len(paths)} figures in {args.out}")
-    return _verdict_exit(sum(not r.get("passed", True) for r in res.rows), "compare")
+    bad = sum(not r.get("passed", True) for r in res.rows)
+    return _verdict_exit(bad, "compare", f"FAIL: {bad} of {len(res.rows)} rows (a run, or a Monte-Carlo set) fail "
+                                         f"their verdict (the lines above say which criterion)")
 
 
 def _package_dir(arg: str, out_root: str, real: str) -> str:

@@ -66,6 +66,9 @@ BOX_PARAMS = tuple(f.name for f in PLANT_PARAMS if f.ctype == "real" and f.shape
                    and f.name not in ("alpha", "beta"))
 
 
+_REQ = {f.name: f.default for f in interface.REQUIREMENTS}
+
+
 @dataclass(frozen=True)
 class Requirements:
     """What the design must meet (defaults: the acceptance of issue 11).
@@ -84,9 +87,10 @@ class Requirements:
     force_layer: float = 0.3            # (K3 + lambda2) dt (the delayed force loop's limit is 1)
     safety: float = 2.0                 # Ks = safety * disturbance bound
     torque_margin: float = 0.9          # design torques <= margin * effort limit
-    motion_error: float = 2e-3          # RMS motion error after 1 s per coordinate (m or rad)
-    force_error: float = 0.5            # RMS force error after 1 s (N)
-    torque_rate: float = 1e3            # RMS torque rate (N m/s)
+    # the acceptance bounds: the defaults of the runs' verdict (interface.REQUIREMENTS), declared once there
+    motion_error: float = _REQ["motion_error"]    # RMS motion error after 1 s per coordinate (m or rad), 2e-3
+    force_error: float = _REQ["force_error"]      # RMS force error after 1 s (N), 0.5
+    torque_rate: float = _REQ["torque_rate"]      # RMS torque rate (N m/s), 1e3
     samples: int = 400                  # trajectory samples of the disturbance bound
     random_points: int = 32             # random vertices of the box (besides its uniform corners)
     tune_margin: float = 0.8            # the tuning sweeps hold the figures to this fraction of the bounds

@@ -127,6 +127,13 @@ class SimResult:
                 else:
                     unit = unit_of(f["name"], unit)
                 cols.append((f["name"] if not f["shape"] else f"{f['name']}:{label}", unit, a[:, j]))
+        # arrays beyond the declared log (the MuJoCo plant's lam_inst, gap): one column per entry
+        declared = {f["name"] for f in meta.get("log_fields") or []}
+        for name, a in self.arrays.items():
+            if meta.get("log_fields") and name not in declared:
+                a = a.reshape(len(a), -1)
+                unit = "m" if name == "gap" else ("N" if name.startswith("lam") else "")
+                cols += [(name if a.shape[1] == 1 else f"{name}:{j}", unit, a[:, j]) for j in range(a.shape[1])]
         # per step: the status and the flags (bits of hybridgen.interface.FLAGS)
         for name, a in (("status", self.status_log), ("flags", self.flags)):
             if a is not None and len(a) == self.steps:

@@ -218,7 +218,8 @@ def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 
                     ms = res.metrics[law]
                     failed = res.failed(law)
                     crit = res.failed_criteria(law)
-                    row = {"task": task, "scenario": scenario, "law": law, "status": f"{failed} failed",
+                    row = {"task": task, "scenario": scenario, "law": law,
+                           "status": "PASS" if not failed else f"FAIL: {failed} of {mc_runs} runs",
                            "cost_ns": costs.get((task, law)), "completed": not np.any(np.asarray(ms["status"])),
                            "passed": failed == 0,
                            "verdict": "PASS" if not failed else f"FAIL: {failed} of {mc_runs} runs fail ("
