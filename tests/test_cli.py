@@ -48,6 +48,7 @@ def test_sweep_and_chattering(tmp_path, capsys):
     assert "vsc   rms_motion" in out and "95th pct" in out
     assert "planar2_wall vsc on 6 random plants: PASS" in out
     assert "planar2_wall ctc on 6 random plants: FAIL: 6 of 6 runs fail (motion_error in 6" in out
+    assert "  ctc run 0 (plant 0): FAIL: motion_error" in out and "  ctc: 1 more runs FAIL" in out
     doc = json.loads((tmp_path / "s" / "planar2_wall_sweep.json").read_text())
     assert doc["summary"]["ctc"]["failed"] == 6 and doc["summary"]["vsc"]["failed"] == 0
     assert not doc["verdict"]["passed"] and all(r["passed"] for r in doc["verdict"]["runs"]["vsc"])

@@ -272,14 +272,21 @@ class SweepResult:
                 out[c] = out.get(c, 0) + 1
         return out
 
-    def verdict_lines(self) -> list:
-        """One line per law: ``PASS`` (every run passes) or ``FAIL`` with the runs and criteria that fail."""
+    def verdict_lines(self, shown: int = 5) -> list:
+        """One line per law: ``PASS`` (every run passes) or ``FAIL`` with the runs and criteria that fail, then
+        the first ``shown`` failing runs (index into :attr:`plants`) with their criteria."""
         lines = []
         for law in self.metrics:
             n, bad = len(self.plants), self.failed(law)
             crit = ", ".join(f"{k} in {v}" for k, v in self.failed_criteria(law).items())
             lines.append(f"{self.task} {law} on {n} random plants: " + (
                 "PASS" if not bad else f"FAIL: {bad} of {n} runs fail" + (f" ({crit})" if crit else "")))
+            runs = [(k, c) for k, (p, c) in enumerate(zip(self.metrics[law].get("verdict", []),
+                                                         self.metrics[law].get("failed_criteria", []))) if not p]
+            for k, c in runs[:shown]:
+                lines.append(f"  {law} run {k} (plant {k}): FAIL: {', '.join(c)}")
+            if len(runs) > shown:
+                lines.append(f"  {law}: {len(runs) - shown} more runs FAIL (every run's verdict is in the JSON)")
         return lines
 
     @property
