@@ -333,6 +333,7 @@ def cost_model(counts: dict, costs: dict) -> float:
 
 def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), log=print) -> dict:
     """All figures of one task; returns a JSON-able dict."""
+    from hybridgen import interface
     from hybridgen.codegen import generate, written_functions
     from hybridgen.spec.gains import Gains
     from hybridgen.runtime.integrate import rk4_zoh
@@ -357,10 +358,7 @@ def bench_task(task, *, out_root: str, quick: bool = True, laws=("ctc", "vsc"), 
     ref = pkg.references(0.3)
     q, qdot = pkg.q0, pkg.qdot0
     lam = ref["lamd"]
-    gains = {p["name"]: np.array(p["default"]) for p in spec["params"]}
-    for k in ("As1", "As2"):
-        s = int(round(np.sqrt(gains[k].size)))
-        gains[k] = gains[k].reshape(s, s, order="F")
+    gains = interface.field_values(spec["params"], interface.GAINS)
     try:
         from hybridgen.oracle.reference import ReferenceLaws
         refimpl = ReferenceLaws(task)

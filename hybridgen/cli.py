@@ -445,8 +445,6 @@ def _gain_overrides(pkg, items) -> dict:
     """
     import json
 
-    import numpy as np
-
     from hybridgen.errors import GainError, TaskError
     from hybridgen.spec.gains import Gains
     values = {}
@@ -458,12 +456,9 @@ def _gain_overrides(pkg, items) -> dict:
             values[name.strip()] = json.loads(text)
         except json.JSONDecodeError:
             raise TaskError(f"{name}: {text!r} is not a number or a JSON list", "--set") from None
-    defaults = {}
-    for p in pkg.spec["params"]:
-        d = np.asarray(p["default"], dtype=float)
-        k = int(round(np.sqrt(d.size)))
-        defaults[p["name"]] = (d.reshape(k, k, order="F").tolist() if len(p["shape"]) == 2 else
-                               (float(d[0]) if not p["shape"] else d.tolist()))
+    from hybridgen import interface
+    defaults = {k: (v.tolist() if interface.gain(k).shape else float(v[0]))
+                for k, v in interface.field_values(pkg.spec["params"], interface.GAINS).items()}
     try:
         gains = Gains.from_values(pkg.nz, pkg.nlam, {**defaults, **values}, where="--set")
         gains.validate(where="--set", period=pkg.spec["period"])

@@ -38,7 +38,7 @@ __all__ = ["ABI_VERSION", "Field", "Option", "LawDecl", "LAWS", "DEFAULT_LAW", "
            "WARNING_STATUS", "KERNEL_GAINS", "WRAPPER_KERNELS", "WRAPPER_OFF", "STATE_FIELDS", "NOISE_SEEDS", "flag",
            "RCOND_MIN", "SCENARIOS", "RULES", "UNCERTAINTY_BOX", "C_FUNCTIONS", "kernel_name", "size", "names", "gain",
            "plant_param", "scenario", "status_code", "PARAMS_TAIL", "LOG_TAIL", "PLANT_LIN_OUTPUTS",
-           "INTEGRATORS", "INTEGRATOR_PARAM"]
+           "INTEGRATORS", "INTEGRATOR_PARAM", "field_values"]
 
 #: Version of the generated C API and of ``spec.json``; checked by :func:`hybridgen.runtime.load`.
 ABI_VERSION = 5
@@ -99,6 +99,68 @@ class Field:
     def matrix(self) -> bool:
         """True for a square matrix (stored column-major)."""
         return len(self.shape) == 2
+
+    def to_c(self, value, dims) -> list:
+        """``value`` as the flat list of floats the C struct stores: the one conversion to the C layout.
+
+        Parameters
+        ----------
+        value : float or array_like
+            A scalar (broadcast to every entry; a matrix field takes ``value * I``), a vector of
+            the field's size, a square matrix (stored column-major), or a matrix already flat in
+            the C layout.
+        dims : Dims or dict
+            The task's dimensions.
+
+        Returns
+        -------
+        list of float
+            The entries in C order.
+
+        Raises
+        ------
+        hybridgen.errors.DimensionError
+            When ``value`` has neither one entry nor the field's size.
+        """
+        import numpy as np
+
+        from hybridgen.errors import DimensionError
+        n = size(self.shape, dims)
+        arr = np.asarray(value, dtype=float)
+        if self.matrix:
+            k = dims[self.shape[0]]
+            if arr.ndim == 0:
+                arr = arr * np.eye(k)
+            elif arr.ndim == 1 and arr.size == n:
+                arr = arr.reshape(k, k, order="F")
+            if arr.shape != (k, k):
+                raise DimensionError(f"{self.name} must be a {k}x{k} matrix, got shape {arr.shape}")
+            return [float(v) for v in arr.reshape(-1, order="F")]
+        if arr.size == 1:
+            return [float(arr.reshape(-1)[0])] * n
+        if arr.size != n:
+            raise DimensionError(f"{self.name} must have {n} entries, got {arr.size}")
+        return [float(v) for v in arr.reshape(-1)]
+
+    def from_c(self, flat):
+        """The value stored flat in the C layout as an array of the field's shape (inverse of :meth:`to_c`).
+
+        Parameters
+        ----------
+        flat : array_like
+            The entries in C order.
+
+        Returns
+        -------
+        numpy.ndarray
+            A square matrix for a matrix field, otherwise the flat vector (a scalar field: one entry).
+        """
+        import numpy as np
+        arr = np.asarray(flat, dtype=float).reshape(-1)
+        if self.matrix:
+            k = int(round(arr.size ** 0.5))
+            return arr.reshape(k, k, order="F")
+        return arr
 
 
 # ----------------------------------------------------------------------------- gains
@@ -645,3 +707,24 @@ def gain(name: str) -> Field:
 def plant_param(name: str) -> Field:
     """The :class:`Field` of plant parameter ``name``."""
     return {f.name: f for f in PLANT_PARAMS}[name]
+
+
+def field_values(spec_fields, fields=None) -> dict:
+    """``{name: value}`` of a ``spec.json`` field list (``params``, ``plant``) in the fields' shapes.
+
+    Parameters
+    ----------
+    spec_fields : list of dict
+        Entries with ``name`` and ``default`` (flat, in the C layout), as :func:`Field.to_c` wrote them.
+    fields : tuple of Field, optional
+        The declarations to read the shapes from (default: :data:`GAINS` and :data:`PLANT_PARAMS`).
+
+    Returns
+    -------
+    dict
+        Each default through :meth:`Field.from_c` (matrices square, vectors flat); entries without
+        a default are left out.
+    """
+    decl = {f.name: f for f in (fields if fields is not None else GAINS + PLANT_PARAMS)}
+    return {e["name"]: decl[e["name"]].from_c(e["default"]) for e in spec_fields
+            if e.get("default") is not None and e["name"] in decl}

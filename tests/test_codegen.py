@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from hybridgen import cli
+from hybridgen import interface
 from hybridgen.interface import PLANT_KERNEL_PARAMS
 from hybridgen.codegen import generate, written_functions
 from hybridgen.runtime.integrate import rk4_zoh
@@ -71,14 +72,7 @@ _kernels = {}
 
 def gain_defaults(pkg):
     """Default gains of a package as CasADi-shaped arrays (As matrices are column-major in C)."""
-    out = {}
-    for p in pkg.spec["params"]:
-        v = np.array(p["default"])
-        if p["name"].startswith("As"):
-            k = int(round(np.sqrt(v.size)))
-            v = v.reshape(k, k, order="F")
-        out[p["name"]] = v
-    return out
+    return interface.field_values(pkg.spec["params"], interface.GAINS)
 
 
 def kernels(name):

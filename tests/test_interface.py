@@ -130,3 +130,32 @@ def test_a_parameter_added_to_the_declaration_reaches_the_c_structs_the_runtime_
     env = dict(os.environ, PYTHONPATH=str(tmp_path))
     out = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, env=env)
     assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stdout + out.stderr
+
+
+def test_the_one_gain_layout_conversion_round_trips_and_is_what_the_c_struct_holds():
+    """Field.to_c / from_c are the only conversion to the C layout: a non-symmetric matrix gain written through
+    the runtime lands in the struct column-major (checked against the index arithmetic of C, A[i + k j]), a
+    scalar matrix gain is value * I, and spec.json's defaults read back are the task's gains."""
+    import numpy as np
+
+    from hybridgen.runtime import load
+    pkg = load(os.path.join(ROOT, "generated", "planar3_circle"))
+    As1 = interface.gain("As1")
+    k = pkg.nz
+    assert k == 2
+    A = np.array([[-30.0, 1.5], [-2.5, -20.0]])
+    flat = As1.to_c(A, pkg.dims)
+    assert flat == [A[i % k, i // k] for i in range(k * k)]            # C: A[row + k col]
+    assert np.array_equal(As1.from_c(flat), A)
+    assert As1.to_c(-7.0, pkg.dims) == [-7.0, 0.0, 0.0, -7.0]
+    assert interface.gain("K1").to_c(3.0, pkg.dims) == [3.0] * k
+    p = pkg.params(As1=A)
+    assert list(p.As1) == flat
+    assert list(pkg.params(As1=-7.0).As1) == [-7.0, 0.0, 0.0, -7.0]
+    values = interface.field_values(pkg.spec["params"], interface.GAINS)
+    assert np.array_equal(values["As1"], np.diag(np.diag(values["As1"]))) and values["As1"].shape == (k, k)
+    assert np.array_equal(values["K1"], [e["default"] for e in pkg.spec["params"] if e["name"] == "K1"][0])
+    import pytest
+    from hybridgen.errors import DimensionError
+    with pytest.raises(DimensionError, match="As1 must be a 2x2 matrix"):
+        pkg.params(As1=[1.0, 2.0, 3.0])

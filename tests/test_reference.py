@@ -10,6 +10,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from hybridgen import interface
 from hybridgen.errors import ExpressionError
 from hybridgen.symbolic.coordinates import Coordinate, ExpressionCoordinate
 from hybridgen.spec.gains import Gains
@@ -37,13 +38,7 @@ def setup(name):
 
 def spec_gains(pkg):
     """The package's default gains (``spec.json``; matrices column-major) as a Gains."""
-    values = {}
-    for p in pkg.spec["params"]:
-        a = np.array(p["default"], dtype=float)
-        if p["name"] in ("As1", "As2"):
-            k = int(round(np.sqrt(p["size"])))
-            a = a.reshape(k, k, order="F")
-        values[p["name"]] = a
+    values = interface.field_values(pkg.spec["params"], interface.GAINS)
     return Gains(**{k: values[k] for k in Gains.DEFAULTS})
 
 

@@ -22,14 +22,7 @@ def fields(fields, dims: dict, defaults: dict | None = None) -> list:
     for f in fields:
         n = interface.size(f.shape, dims)
         d = (defaults or {}).get(f.name, f.default)
-        if d is None:
-            default = None
-        elif f.matrix:
-            arr = np.asarray(d, dtype=float)
-            arr = arr * np.eye(dims[f.shape[0]]) if arr.ndim == 0 else arr
-            default = [float(v) for v in arr.reshape(-1, order="F")]
-        else:
-            default = [float(v) for v in np.broadcast_to(np.asarray(d, dtype=float), (n,))]
+        default = None if d is None else f.to_c(d, dims)
         text = {"positive": "> 0", "nonnegative": ">= 0", "hurwitz": "Hurwitz"}.get(f.rule, "")
         if f.maximum is not None:
             text = (text + ", " if text else "") + f"<= {f.maximum:g}"

@@ -69,9 +69,8 @@ class ReferenceLaws(TaskGeometry):
         values = {}
         for k, v in dict(gains).items():
             arr = np.asarray(v, dtype=float)
-            size = self.nz if k == "As1" else self.m
-            if k in ("As1", "As2") and arr.ndim == 1 and arr.size == size * size and size > 1:
-                arr = arr.reshape(size, size, order="F")  # C parameter layout (column-major)
+            if arr.ndim == 1 and interface.gain(k).matrix and arr.size > 1:
+                arr = interface.gain(k).from_c(arr)  # the C parameter layout
             values[k] = arr
         return Gains.from_values(self.nz, self.m, values)
 

@@ -60,6 +60,9 @@ class Package:
         self.real = C.c_double if spec["real"] == "double" else C.c_float
         self.dtype = np.float64 if spec["real"] == "double" else np.float32
         self.nq, self.nz, self.nlam, self.nsigma = spec["nq"], spec["nz"], spec["nlam"], spec["nsigma"]
+        #: the task's dimensions (:class:`hybridgen.interface.Dims`)
+        self.dims = interface.Dims(self.nq, self.nlam)
+        self._decl = {f.name: f for f in interface.GAINS + interface.PLANT_PARAMS}
         R = self.real
         # the gains, then the tail (interface.PARAMS_TAIL): the copy of the validated gains and its tag
         gains = [(p["name"], R * max(p["size"], 1)) for p in spec["params"]]
@@ -129,7 +132,12 @@ class Package:
         return a.ctypes.data if a is not None else None
 
     def _fill(self, struct, values: dict, what: str):
-        """Copy ``values`` into a struct's real arrays (scalars broadcast; 2-D arrays column-major)."""
+        """Copy ``values`` into a struct's real arrays through :meth:`hybridgen.interface.Field.to_c`.
+
+        Declared gains and plant parameters go through their field's one conversion (scalars
+        broadcast, a scalar matrix gain is ``value * I``, square matrices column-major); other
+        struct members (the reference) take a scalar or a flat array of their size.
+        """
         for name, v in values.items():
             kinds = dict(struct._fields_)
             if kinds.get(name) is C.c_ulong:
@@ -141,8 +149,15 @@ class Package:
                 raise UnknownNameError(f"unknown {what} {name!r}; known: "
                                      f"{', '.join(n for n, _ in struct._fields_)}")
             buf = np.ctypeslib.as_array(getattr(struct, name))
-            arr = np.asarray(v, dtype=float)
-            arr = arr.reshape(-1, order="F") if arr.ndim == 2 else arr.reshape(-1)
+            field = self._decl.get(name)
+            if field is not None:
+                try:
+                    vals = field.to_c(v, self.dims)
+                    buf[:len(vals)] = vals  # a size-0 field keeps its one placeholder entry
+                except DimensionError as exc:
+                    raise DimensionError(f"{what} {exc}") from None
+                continue
+            arr = np.asarray(v, dtype=float).reshape(-1)
             if arr.size != 1 and arr.size != buf.size:
                 raise DimensionError(f"{what} {name} must have {buf.size} entries, got {arr.size}")
             buf[:] = arr
@@ -150,7 +165,7 @@ class Package:
 
     # ---------------------------------------------------------------- parameters
     def params(self, **gains):
-        """Gain struct: the task defaults, with overrides (scalars broadcast, matrices column-major)."""
+        """Gain struct: the task defaults, with overrides (converted by :meth:`hybridgen.interface.Field.to_c`)."""
         p = self.Params()
         self._fn["default_params"](C.byref(p))
         self._fill(p, gains, "gain")
