@@ -68,3 +68,28 @@ def test_cli_sweep_on_dask(package, tmp_path, capsys):
     assert "failed runs" in capsys.readouterr().out
     assert cli.main(["sweep", package, "--executor", "ray"]) == 2
     assert "--executor" in capsys.readouterr().err
+
+
+def _square_job(job, pkg):
+    """A job function for the runner test: the job squared and the package's joint count."""
+    return job * job, pkg.nq
+
+
+def test_one_runner_serves_sweeps_and_validation_in_order_and_stops_after_the_chunk(package):
+    """hybridgen.study.jobs.Runner is the one job runner: results in the order of the jobs on 1 and 2 workers,
+    progress after every chunk, and with stop the runs end after the first chunk holding an accepted result."""
+    from hybridgen.study.jobs import Runner
+    from hybridgen.design.validate import runner as validation_runner, run_one
+    from hybridgen.runtime import load
+    nq = load(package).nq
+    jobs = list(range(11))
+    for workers in (1, 2):
+        seen = []
+        with Runner(package, _square_job, workers=workers) as r:
+            out = r.run(jobs, chunk=3, progress=lambda d, t: seen.append((d, t)))
+            assert out == [(j * j, nq) for j in jobs]
+            assert seen == [(3, 11), (6, 11), (9, 11), (11, 11)]
+            cut = r.run(jobs, stop=lambda res: res[0] == 16, chunk=3)    # job 4 is in the second chunk
+            assert [c[0] for c in cut] == [j * j for j in range(6)]
+    with validation_runner(package, workers=1) as r:
+        assert r.fn is run_one

@@ -558,7 +558,7 @@ def tune(task_path: str, *, box: dict | None = None, req: Requirements = Require
     """
     from hybridgen.codegen import generate
     from hybridgen.codegen.reuse import is_reuse_possible, source_hash
-    from hybridgen.design.validate import Runner, validate
+    from hybridgen.design.validate import runner as validation_runner, validate
     from hybridgen.runtime import load
     from hybridgen.symbolic.consistency import NumericTask
     from hybridgen.spec.task import find_task
@@ -581,7 +581,7 @@ def tune(task_path: str, *, box: dict | None = None, req: Requirements = Require
     history = []
     # one pool (or one scatter of the package) for every sweep of the design; sequential sweeps
     # stop at the first plant that misses (hybridgen.design.validate, module docstring)
-    with Runner(pkg.folder, executor) as runner:
+    with validation_runner(pkg.folder, executor) as runner:
         for r in range(rounds):
             say(f"{task.name}: round {r + 1}: validating on {n_tune} plants")
             v = validate(pkg.folder, n_tune, d.gains, box=box, limits=limits, req=req, seed=1000 + r, law=law,

@@ -3,9 +3,10 @@
 Each run is one C call (:meth:`Package.simulate`); its figures are taken per coordinate and per
 joint (the RMS motion error after 1 s of every task coordinate, the peak torque of every joint
 against its effort limit), which the norms of :attr:`SimResult.metrics` do not give.  The runs
-go to a local process pool or, with a :class:`~hybridgen.study.sweep.DaskExecutor`, to its
-cluster (the package folder scattered once, as :func:`hybridgen.study.sweep.sweep` does); a
-:class:`Runner` keeps that pool (or the scattered package) for every sweep of a design.
+go through the project's one job runner, :class:`hybridgen.study.jobs.Runner` (a local process
+pool or a Dask cluster with the package folder scattered once, as for
+:func:`hybridgen.study.sweep.sweep`); :func:`runner` makes the one that keeps that pool (or the
+scattered package) for every sweep of a design.
 
 Sequential sweeps (``sequential=True``): a plant *misses* when its run fails or one of its
 figures exceeds ``margin`` times its bound, and a sweep accepts the design only with zero misses
@@ -22,18 +23,17 @@ independent draws of the same box.
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from hybridgen import interface
-from hybridgen.runtime import load
 from hybridgen.interface import NOISE_SEEDS
+from hybridgen.runtime import load
+from hybridgen.study.jobs import Runner
 from hybridgen.study.sweep import sample_plants
 
-__all__ = ["Validation", "validate", "run_one", "FIGURES", "Runner", "misses", "miss_rate_bound", "CHUNK"]
+__all__ = ["Validation", "validate", "run_one", "runner", "FIGURES", "misses", "miss_rate_bound", "CHUNK"]
 
 #: plants per job of a sequential sweep (fixed: the stopping point must not depend on the workers)
 CHUNK = 5
@@ -46,20 +46,25 @@ FIGURES = {
     "torque_ratio": ("peak |u| / effort limit, worst joint", "1"),
 }
 
-_PKG = None
 
+def run_one(job, pkg) -> dict:
+    """One validation run on a loaded package (the job function of :func:`runner`).
 
-def _init(folder):
-    global _PKG
-    _PKG = load(folder)
+    Parameters
+    ----------
+    job : tuple
+        ``(plant, law, duration, gains, limits, substeps[, integrator])``.
+    pkg : hybridgen.runtime.package.Package
+        The package.
 
-
-def run_one(job, pkg=None) -> dict:
-    """One run ``(plant, law, duration, gains, limits, substeps[, integrator])`` -> per-run figures, ``status``,
-    per-channel arrays."""
+    Returns
+    -------
+    dict
+        Per-run figures (:data:`FIGURES`), ``status``, and the per-channel arrays ``rms_coord``
+        and ``peak_joint``.
+    """
     plant, law, duration, gains, limits, substeps = job[:6]
     integrator = job[6] if len(job) > 6 else None
-    pkg = pkg or _PKG
     r = pkg.simulate(law, duration, plant=plant, params=pkg.params(**gains), substeps=substeps,
                      integrator=integrator)
     m = r.metrics
@@ -74,16 +79,6 @@ def run_one(job, pkg=None) -> dict:
     return {"status": 0 if ok else (r.status or -1), "rms_motion": float(np.max(rms_c)) if rms_c.size else 0.0,
             "rms_force": m["rms_force"], "rms_torque_rate": m["rms_torque_rate"],
             "torque_ratio": float(np.max(ratio)), "rms_coord": rms_c.tolist(), "peak_joint": peak_j.tolist()}
-
-
-def _chunk(jobs) -> list:
-    return [run_one(j) for j in jobs]
-
-
-def _dask_chunk(blob, jobs):
-    from hybridgen.study.sweep import remote_package
-    pkg = remote_package(blob)
-    return [run_one(j, pkg) for j in jobs]
 
 
 def misses(run: dict, thresholds: dict, margin: float = 1.0) -> bool:
@@ -115,79 +110,24 @@ def miss_rate_bound(n: int, misses: int = 0, confidence: float = 0.95) -> float:
     return hi
 
 
-class Runner:
-    """The workers of every sweep of one package: a process pool started once (each worker loads
-    the package once), or a Dask client with the package folder scattered once.
+def runner(folder: str, executor=None, workers: int | None = None):
+    """The :class:`hybridgen.study.jobs.Runner` of the validation runs (:func:`run_one`) of one package.
 
-    ``run(jobs, stop)`` returns the results in the order of ``jobs``; with ``stop`` (a predicate
-    on a result) the runs end after the first chunk of :data:`CHUNK` jobs that holds a result
-    ``stop`` accepts, and only the results up to that chunk are returned.
+    Parameters
+    ----------
+    folder : str
+        The generated and built package.
+    executor : LocalExecutor, DaskExecutor, str or None
+        Where the runs go (default: a local process pool).
+    workers : int, optional
+        Processes of the local pool.
+
+    Returns
+    -------
+    hybridgen.study.jobs.Runner
+        Keep it for every sweep of a design (a context manager).
     """
-
-    def __init__(self, folder: str, executor=None, workers: int | None = None):
-        self.folder = folder
-        self.client = getattr(executor, "client", None)
-        self._pool = None
-        self._blob = None
-        if self.client is not None:                           # a DaskExecutor of hybridgen.study.sweep
-            from hybridgen.study.sweep import package_blob
-            self._blob = self.client.scatter(package_blob(folder), broadcast=True)
-            self.chunk = getattr(executor, "chunk", 50)
-            self.workers = len(self.client.scheduler_info().get("workers", {})) or 1
-        else:
-            self.workers = workers or getattr(executor, "workers", None) or os.cpu_count() or 1
-            self.chunk = None
-
-    def _local(self):
-        if self._pool is None:
-            self._pool = ProcessPoolExecutor(self.workers, initializer=_init, initargs=(self.folder,))
-        return self._pool
-
-    def run(self, jobs: list, stop=None) -> list:
-        """Results of ``jobs`` in order (up to the first chunk with a ``stop`` result)."""
-        if not jobs:
-            return []
-        if stop is None:
-            size = self.chunk or max(1, len(jobs) // (4 * self.workers))
-        else:
-            size = CHUNK
-        chunks = [jobs[k:k + size] for k in range(0, len(jobs), size)]
-        if self.client is not None:
-            futures = self.client.map(_dask_chunk, [self._blob] * len(chunks), chunks, pure=False)
-            cancel = self.client.cancel
-        elif self.workers > 1 and len(jobs) > 1:
-            ex = self._local()
-            futures = [ex.submit(_chunk, c) for c in chunks]
-            cancel = lambda fs: [f.cancel() for f in fs]          # noqa: E731
-        else:
-            _init(self.folder)
-            futures, cancel = None, None
-        out = []
-        for i, c in enumerate(chunks):
-            part = futures[i].result() if futures is not None else _chunk(c)
-            out.extend(part)
-            if stop is not None and any(stop(r) for r in part):
-                if futures is not None and i + 1 < len(futures):
-                    cancel(futures[i + 1:])
-                break
-        return out
-
-    def close(self) -> None:
-        """Shut the process pool down (a Dask client stays open: its executor owns it)."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-
-def _run(folder: str, jobs: list, executor=None, workers: int | None = None) -> list:
-    with Runner(folder, executor, workers) as runner:
-        return runner.run(jobs)
+    return Runner(folder, run_one, executor, workers)
 
 
 @dataclass
@@ -321,7 +261,7 @@ def validate(folder: str, n: int, gains: dict, *, box: dict, limits, req, seed: 
     task's) and ``integrator`` the plant integrator (``rk4`` or ``rosenbrock``; default the plant's).
     ``sequential``: stop at the first plant that misses ``margin`` times a bound (module docstring);
     ``prior``: a sweep of the same gains whose runs count towards ``n`` when every one of them met the
-    bounds at a margin at most ``margin``; ``runner``: the :class:`Runner` to use (default: a new one).
+    bounds at a margin at most ``margin``; ``runner``: the job runner of :func:`runner` to use (default: a new one).
     """
     pkg = load(folder)
     T = float(pkg.spec["duration"] if duration is None else duration)
@@ -337,11 +277,12 @@ def validate(folder: str, n: int, gains: dict, *, box: dict, limits, req, seed: 
     sub = int(pkg.spec["substeps"] if substeps is None else substeps)
     jobs = [(p, law, T, g, list(np.asarray(limits, dtype=float)), sub, integrator) for p in plants]
     stop = (lambda r: misses(r, th, margin)) if sequential else None
+    chunk = CHUNK if sequential else None
     if runner is None:
-        with Runner(pkg.folder, executor, workers) as own:
-            runs = own.run(jobs, stop)
+        with Runner(pkg.folder, run_one, executor, workers) as own:
+            runs = own.run(jobs, stop, chunk)
     else:
-        runs = runner.run(jobs, stop)
+        runs = runner.run(jobs, stop, chunk)
     coords = [c.get("label", f"z1[{k}]") for k, c in enumerate(pkg.spec.get("coordinates", []))]
     return Validation(pkg.prefix, law, old_plants + plants[:len(runs)], old_runs + runs, th, coords,
                       list(pkg.spec.get("joints", [])), sub, integrator or "rk4", planned=n, reused=len(old_runs),

@@ -1,11 +1,9 @@
 """Robustness and chattering studies on a generated package (runtime side: numpy + ctypes).
 
 * :func:`sweep` -- Monte-Carlo over random plant mismatches, both laws, all cores.
-* :class:`LocalExecutor` (a process pool, the default) and :class:`DaskExecutor` (a Dask
-  distributed cluster) run the jobs of a sweep: each job is one C call per law on a
-  generated package; Dask workers receive the package folder's files once (scattered)
-  and load (build if needed) it in a private folder.  :func:`make_executor` picks one from
-  ``"local"``, ``"dask"`` (a :class:`distributed.LocalCluster`) or a scheduler address.
+* The jobs of a sweep (:func:`run_sweep_job`: one C call per law on a generated package) run
+  through :class:`hybridgen.study.jobs.Runner`, on a local process pool (the default) or a
+  Dask cluster; the executors are re-exported here from :mod:`hybridgen.study.jobs`.
 * :func:`chattering_study` -- the VSC law's chattering against tracking, for pure ``sgn``
   and boundary layers, and the ``As`` / ``K`` trade-off the paper describes (large
   ``|As|``, small ``K``: fast reaching with little chattering).
@@ -16,12 +14,6 @@ Chattering is measured as the total variation of the torques per second,
 
 from __future__ import annotations
 
-import hashlib
-import io
-import os
-import tarfile
-import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,27 +21,33 @@ import numpy as np
 from hybridgen.interface import NOISE_SEEDS, UNCERTAINTY_BOX, plant_param
 from hybridgen import interface
 from hybridgen.runtime import load
+from hybridgen.study.jobs import DaskExecutor, LocalExecutor, make_executor, package_blob, remote_package, run_jobs
 
-__all__ = ["SWEEP_RANGES", "sweep", "SweepResult", "chattering_study", "LocalExecutor", "DaskExecutor",
-           "make_executor", "run_jobs", "package_blob", "remote_package"]
+__all__ = ["SWEEP_RANGES", "sweep", "SweepResult", "chattering_study", "run_sweep_job", "LocalExecutor",
+           "DaskExecutor", "make_executor", "run_jobs", "package_blob", "remote_package"]
 
 #: plant parameter -> (low, high): the standard uncertainty box of the declaration
 SWEEP_RANGES = UNCERTAINTY_BOX
 METRICS = ("rms_motion", "rms_force", "chattering", "peak_torque")
 
-_worker_pkg = None
+def run_sweep_job(job, pkg):
+    """One job of a sweep on a loaded package (the job function of :class:`hybridgen.study.jobs.Runner`).
 
+    Parameters
+    ----------
+    job : tuple
+        ``(plant, laws, duration[, params])``; ``params`` is one gain dict for every law or
+        ``{law: gains}``.
+    pkg : hybridgen.runtime.package.Package
+        The package.
 
-def _init_worker(folder):
-    global _worker_pkg
-    _worker_pkg = load(folder)
-
-
-def _run_one(job, pkg=None):
-    """One job: ``(plant, laws, duration[, params])`` -> ``{law: metrics + status}`` (one C call per law)."""
+    Returns
+    -------
+    dict
+        ``{law: metrics + status}`` (one C call per law).
+    """
     plant, laws, duration = job[:3]
     params = job[3] if len(job) > 3 else None
-    pkg = pkg or _worker_pkg
     out = {}
     for law in laws:
         p = params.get(law) if isinstance(params, dict) and law in params else params
@@ -58,155 +56,6 @@ def _run_one(job, pkg=None):
         m["status"] = r.status
         out[law] = m
     return out
-
-
-# --------------------------------------------------------------------------- executors
-class LocalExecutor:
-    """Jobs on a local process pool (``workers`` processes, default all cores; 1: in this process)."""
-
-    name = "local"
-
-    def __init__(self, workers: int | None = None):
-        self.workers = workers or os.cpu_count() or 1
-
-    def map(self, folder: str, jobs: list) -> list:
-        """Results of ``jobs`` on the package in ``folder``, in order."""
-        if self.workers > 1 and len(jobs) > 1:
-            with ProcessPoolExecutor(self.workers, initializer=_init_worker, initargs=(folder,)) as ex:
-                return list(ex.map(_run_one, jobs, chunksize=max(1, len(jobs) // (4 * self.workers))))
-        _init_worker(folder)
-        return [_run_one(j) for j in jobs]
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-
-def package_blob(folder: str) -> tuple[str, bytes]:
-    """A package folder packed for Dask workers (:func:`remote_package` unpacks it).
-
-    Parameters
-    ----------
-    folder : str
-        A generated and built package (sources, spec.json and the built library; objects left out).
-
-    Returns
-    -------
-    tuple of (str, bytes)
-        ``(digest, tar.gz bytes)``; the digest (16 hex digits of the SHA-256) names the copy on a worker.
-    """
-    buf = io.BytesIO()
-    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
-        for root, dirs, files in os.walk(folder):
-            dirs.sort()
-            for f in sorted(files):
-                if f.endswith((".o", ".a")):
-                    continue
-                full = os.path.join(root, f)
-                tar.add(full, arcname=os.path.relpath(full, folder))
-    data = buf.getvalue()
-    return hashlib.sha256(data).hexdigest()[:16], data
-
-
-_REMOTE = {}
-
-
-def remote_package(blob):
-    """The package of a scattered blob on a Dask worker (extracted and loaded once per process).
-
-    Parameters
-    ----------
-    blob : tuple of (str, bytes)
-        :func:`package_blob` of the package.
-
-    Returns
-    -------
-    hybridgen.runtime.package.Package
-        The package loaded from a folder of the worker's temporary directory named by the digest.
-    """
-    digest, data = blob
-    if digest not in _REMOTE:
-        root = os.path.join(tempfile.gettempdir(), f"hybridgen-worker-{os.getpid()}-{digest}")
-        if not os.path.isdir(root):
-            tmp = root + ".part"
-            os.makedirs(tmp, exist_ok=True)
-            with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
-                tar.extractall(tmp, filter="data")
-            os.replace(tmp, root)
-        _REMOTE[digest] = load(root)
-    return _REMOTE[digest]
-
-
-def _dask_chunk(blob, jobs):
-    pkg = remote_package(blob)
-    return [_run_one(j, pkg) for j in jobs]
-
-
-class DaskExecutor:
-    """Jobs on a Dask distributed cluster: ``address`` of a scheduler, or a new local cluster.
-
-    The package folder is scattered to every worker once; jobs go in chunks of ``chunk``.
-    Needs ``pip install 'hybridgen[cluster]'``.
-    """
-
-    name = "dask"
-
-    def __init__(self, address: str | None = None, *, client=None, chunk: int = 50, workers: int | None = None):
-        try:
-            from distributed import Client, LocalCluster
-        except ImportError as exc:  # pragma: no cover - optional extra
-            from hybridgen.errors import TaskError
-            raise TaskError("the Dask executor needs dask.distributed: pip install 'hybridgen[cluster]'",
-                            "--executor") from exc
-        self._own = client is None
-        self._cluster = None
-        if client is None:
-            if address:
-                client = Client(address)
-            else:
-                self._cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                                             processes=True, dashboard_address=None)
-                client = Client(self._cluster)
-        self.client = client
-        self.chunk = max(1, int(chunk))
-
-    def map(self, folder: str, jobs: list) -> list:
-        """Results of ``jobs`` on the package in ``folder``, in order."""
-        blob = self.client.scatter(package_blob(folder), broadcast=True)
-        chunks = [jobs[k:k + self.chunk] for k in range(0, len(jobs), self.chunk)]
-        futures = self.client.map(_dask_chunk, [blob] * len(chunks), chunks, pure=False)
-        out = []
-        for part in self.client.gather(futures):
-            out.extend(part)
-        return out
-
-    def close(self) -> None:
-        """Close the client (and the local cluster this executor started)."""
-        if self._own:
-            self.client.close()
-            if self._cluster is not None:
-                self._cluster.close()
-
-
-def make_executor(spec=None, *, workers: int | None = None):
-    """An executor from ``spec``: None or ``"local"`` (process pool), ``"dask"`` (a local Dask cluster),
-    a scheduler address (``tcp://host:8786``), or an executor object (returned as it is)."""
-    if spec is None or spec == "local":
-        return LocalExecutor(workers)
-    if hasattr(spec, "map"):
-        return spec
-    if spec == "dask":
-        return DaskExecutor(workers=workers)
-    return DaskExecutor(str(spec))
-
-
-def run_jobs(folder: str, jobs: list, executor=None, workers: int | None = None) -> list:
-    """Run ``jobs`` (``(plant, laws, duration[, params])``) on ``executor`` (default: local pool)."""
-    ex = make_executor(executor, workers=workers)
-    try:
-        return ex.map(folder, jobs)
-    finally:
-        if ex is not executor:
-            ex.close()
 
 
 def sample_plants(n: int, nq: int, seed: int = 0, ranges: dict | None = None) -> list[dict]:
@@ -290,7 +139,7 @@ def sweep(folder: str, n: int = 200, *, laws=None, duration: float = 3.0, seed: 
     laws = tuple(laws) if laws else tuple(d.name for d in interface.LAWS if d.paper and d.name in pkg.laws)
     plants = sample_plants(n, pkg.nq, seed, ranges)
     jobs = [(p, tuple(laws), duration, params) for p in plants]
-    results = run_jobs(pkg.folder, jobs, executor, workers)
+    results = run_jobs(pkg.folder, jobs, executor, workers, fn=run_sweep_job)
     metrics = {law: {name: np.array([r[law][name] for r in results]) for name in results[0][law]}
                for law in laws}
     return SweepResult(pkg.prefix, plants, metrics, dict(SWEEP_RANGES, **(ranges or {})))
