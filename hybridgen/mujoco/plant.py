@@ -245,4 +245,4 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
     out = {key: (v[:k, 0] if key == "t" else v[:k]) for key, v in arrays.items()}
     return SimResult(law=law, task=pkg.prefix, dt=dt, status=int(status), message=message, steps=k, plant="mujoco",
                      status_log=status_log[:k].copy(), flags=flags_log[:k].copy(), arrays=out, integrator="mujoco",
-                     substeps=substeps)
+                     substeps=substeps, meta=pkg.result_meta)

@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-__all__ = ["plot_result", "plot_comparison", "figure", "pyplot"]
+__all__ = ["plot_result", "plot_comparison", "comparison_figure", "figure", "pyplot"]
 
 
 def pyplot():
@@ -101,64 +101,123 @@ def _mark_flags(results, ax) -> None:
 
 
 def plot_comparison(results, path: str, title: str = "") -> str:
+    """Write :func:`comparison_figure` of ``results`` to the PNG ``path`` (its folder is made).
+
+    Parameters
+    ----------
+    results : list of SimResult
+        The runs, on one task.
+    path : str
+        The PNG to write.
+    title : str
+        The figure's title.
+
+    Returns
+    -------
+    str
+        ``path``.
+    """
+    fig = comparison_figure(results, title)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def comparison_figure(results, title: str = ""):
     """Overlay several :class:`~hybridgen.runtime.SimResult` (e.g. several laws on one plant).
 
-    Panels: the motion error of every task coordinate with its unit (translations and
-    angles on separate axes), every force component against its desired value, the
-    torques of every joint (saturated periods shaded), the switching functions (when any law
-    has them) and the constraint residual; a contact loss is a red dotted line.  Each law has
-    its own line style; every curve is in a legend.
+    Panels: the motion error of every task coordinate with its name and unit (translations
+    and angles on separate axes), every force component against its desired value, the force
+    error ``|lam - lamd|``, the torques of every joint (saturated periods shaded), the switching
+    functions (when any law has them) and the constraint residual; a contact loss is a red
+    dotted line.  Several runs: one colour per run (law, and plant where they differ), one
+    line style per channel; one run: one colour per channel.  The legends stand to the right
+    of the axes, clear of the data.
+
+    Parameters
+    ----------
+    results : list of SimResult
+        The runs, on one task.
+    title : str
+        The figure's title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure; its axes carry the panel's key as their label (``lin``, ``ang``,
+        ``force``, ``ferr``, ``torque``, ``sigma``, ``F``).
     """
     r0 = results[0]
     coords = _labels(r0, "coordinates", r0.z1.shape[1])
     lin = [i for i, (_, u) in enumerate(coords) if u == "m"]
     ang = [i for i in range(len(coords)) if i not in lin]
     has_sigma = any(r.sigma.size and np.any(r.sigma) for r in results)
-    panels = (["lin"] if lin else []) + (["ang"] if ang else []) + ["force", "torque"] + \
+    panels = (["lin"] if lin else []) + (["ang"] if ang else []) + ["force", "ferr", "torque"] + \
         (["sigma"] if has_sigma else []) + ["F"]
-    fig, axes = figure(len(panels), 1, (9, 2.2 * len(panels)), sharex=True)
+    fig, axes = figure(len(panels), 1, (11, 2.1 * len(panels)), sharex=True)
     ax = dict(zip(panels, axes))
-    colors = [f"C{k}" for k in range(10)]
+    multi = len(results) > 1
+    plants = len({x.plant for x in results}) > 1
+
+    def style(run: int, channel: int):
+        """(colour, line style): by run when several, by channel when one."""
+        if multi:
+            return f"C{run % 10}", _STYLES[channel % len(_STYLES)]
+        return f"C{channel % 10}", "-"
     for li, r in enumerate(results):
-        ls = _STYLES[li % len(_STYLES)]
-        tag = f"{r.law}" + (f" ({r.plant})" if len({x.plant for x in results}) > 1 else "")
+        tag = f"{r.law}" + (f" ({r.plant})" if plants else "")
         e = r.e
         for key, idx in (("lin", lin), ("ang", ang)):
-            for i in idx:
+            for c, i in enumerate(idx):
                 name, unit = coords[i]
-                ax[key].semilogy(*_envelope(r.t, np.abs(e[:, i]) + 1e-16), ls=ls, color=colors[i % 10], lw=0.9,
+                col, ls = style(li, c)
+                ax[key].semilogy(*_envelope(r.t, np.abs(e[:, i]) + 1e-16), ls=ls, color=col, lw=0.9,
                                  label=f"{name} [{unit}], {tag}")
         for i, (name, unit) in enumerate(_labels(r, "constraints", r.lam.shape[1])):
-            ax["force"].plot(*_envelope(r.t, r.lam[:, i]), ls=ls, color=colors[i % 10], lw=0.9,
+            col, ls = style(li, i)
+            ax["force"].plot(*_envelope(r.t, r.lam[:, i]), ls=ls, color=col, lw=0.9,
                              label=f"lam {name} [{unit}], {tag}")
+            ax["ferr"].semilogy(*_envelope(r.t, np.abs(r.lam[:, i] - r.lamd[:, i]) + 1e-16), ls=ls, color=col, lw=0.9,
+                                label=f"{name} [{unit}], {tag}")
         joints = r.meta.get("joints") or [str(j) for j in range(r.u.shape[1])]
+        units = r.meta.get("joint_units") or ["N m"] * r.u.shape[1]
         for j in range(r.u.shape[1]):
-            ax["torque"].plot(*_envelope(r.t, r.u[:, j]), ls=ls, color=colors[j % 10], lw=0.6,
-                              label=f"u {joints[j]}, {tag}")
+            col, ls = style(li, j)
+            ax["torque"].plot(*_envelope(r.t, r.u[:, j]), ls=ls, color=col, lw=0.6,
+                              label=f"u {joints[j]} [{_effort_unit(units[j])}], {tag}")
         if has_sigma and r.sigma.size and np.any(r.sigma):
             for j in range(r.sigma.shape[1]):
-                ax["sigma"].plot(*_envelope(r.t, r.sigma[:, j]), ls=ls, color=colors[j % 10], lw=0.6,
+                col, ls = style(li, j)
+                ax["sigma"].plot(*_envelope(r.t, r.sigma[:, j]), ls=ls, color=col, lw=0.6,
                                  label=f"sigma{j + 1}, {tag}")
-        ax["F"].semilogy(*_envelope(r.t, np.max(np.abs(r.F), axis=1) + 1e-18), ls=ls, color="C0", lw=0.9, label=tag)
+        col = f"C{li % 10}" if multi else "C0"
+        ax["F"].semilogy(*_envelope(r.t, np.max(np.abs(r.F), axis=1) + 1e-18), color=col, lw=0.9, label=tag)
     for i, (name, unit) in enumerate(_labels(r0, "constraints", r0.lamd.shape[1])):
         ax["force"].plot(*_envelope(r0.t, r0.lamd[:, i]), "k", ls=(0, (4, 2)), lw=1.2, label=f"lamd {name} [{unit}]")
     _mark_flags(results, ax)
-    ylabels = {"lin": "|z1 - z1d| (m)", "ang": "|z1 - z1d| (rad, 1)", "force": "force (N)",
-               "torque": "torque (N m)", "sigma": "sigma (VSC)", "F": "|F(q)|"}
+    ylabels = {"lin": "|z1 - z1d| (m)", "ang": "|z1 - z1d| (rad, 1)", "force": "force lam (N)",
+               "ferr": "|lam - lamd| (N)", "torque": "torque u (N m, N)", "sigma": "sigma (VSC)",
+               "F": "|F(q)| (m)"}
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
     for key, a in ax.items():
         if a.get_yscale() == "log":  # plain-text decade labels: mathtext tick labels cost most of the drawing
             a.yaxis.set_major_locator(LogLocator(numticks=6))
             a.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.0e}"))
             a.yaxis.set_minor_formatter(NullFormatter())
-        a.set_ylabel(ylabels[key])
+        a.set_ylabel(ylabels[key], fontsize=8)
         a.grid(True, alpha=0.3)
         handles, labels = a.get_legend_handles_labels()
         if handles:
-            a.legend(fontsize=6, ncol=max(1, min(4, len(handles) // 6 + 1)), loc="upper right")
+            a.legend(fontsize=6, ncol=1 + len(handles) // 9, loc="upper left", bbox_to_anchor=(1.005, 1.0),
+                     borderaxespad=0.0, frameon=False)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(title)
-    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.05, top=0.95, hspace=0.1)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=110)
-    return path
+    fig.subplots_adjust(left=0.08, right=0.72, bottom=0.05, top=0.95, hspace=0.12)
+    for key, a in ax.items():
+        a.set_label(key)
+    return fig
+
+
+def _effort_unit(joint_unit: str) -> str:
+    """The unit of a joint's effort from the unit of its position (rad: N m, m: N)."""
+    return "N" if joint_unit == "m" else "N m"
