@@ -841,23 +841,23 @@ static int friction_compensation(const panda_plane_params* p, const real* q, con
 }
 
 /* Flags of the joints beyond their URDF position or velocity limits. */
-static int limit_flags(const real* q, const real* qdot) {
+static int limit_flags(const real* q, const real* qdot) {   /* in the package's real type (float: no double) */
   int flags = 0;
   (void)q; (void)qdot;
-  if (q[0] < -2.8973 || q[0] > 2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[0]) > 2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
-  if (q[1] < -1.7627999999999999 || q[1] > 1.7627999999999999) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[1]) > 2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
-  if (q[2] < -2.8973 || q[2] > 2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[2]) > 2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
-  if (q[3] < -3.0718000000000001 || q[3] > -0.069800000000000001) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[3]) > 2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
-  if (q[4] < -2.8973 || q[4] > 2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[4]) > 2.6099999999999999) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
-  if (q[5] < -0.017500000000000002 || q[5] > 3.7524999999999999) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[5]) > 2.6099999999999999) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
-  if (q[6] < -2.8973 || q[6] > 2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[6]) > 2.6099999999999999) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
+  if (q[0] < (real)-2.8973 || q[0] > (real)2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
+  if (qdot[0] > (real)2.1749999999999998 || qdot[0] < -(real)2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
+  if (q[1] < (real)-1.7627999999999999 || q[1] > (real)1.7627999999999999) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
+  if (qdot[1] > (real)2.1749999999999998 || qdot[1] < -(real)2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
+  if (q[2] < (real)-2.8973 || q[2] > (real)2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
+  if (qdot[2] > (real)2.1749999999999998 || qdot[2] < -(real)2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
+  if (q[3] < (real)-3.0718000000000001 || q[3] > (real)-0.069800000000000001) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
+  if (qdot[3] > (real)2.1749999999999998 || qdot[3] < -(real)2.1749999999999998) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
+  if (q[4] < (real)-2.8973 || q[4] > (real)2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
+  if (qdot[4] > (real)2.6099999999999999 || qdot[4] < -(real)2.6099999999999999) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
+  if (q[5] < (real)-0.017500000000000002 || q[5] > (real)3.7524999999999999) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
+  if (qdot[5] > (real)2.6099999999999999 || qdot[5] < -(real)2.6099999999999999) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
+  if (q[6] < (real)-2.8973 || q[6] > (real)2.8973) flags |= PANDA_PLANE_FLAG_POSITION_LIMIT;
+  if (qdot[6] > (real)2.6099999999999999 || qdot[6] < -(real)2.6099999999999999) flags |= PANDA_PLANE_FLAG_VELOCITY_LIMIT;
   return flags;
 }
 

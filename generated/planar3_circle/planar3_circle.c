@@ -749,7 +749,7 @@ static int friction_compensation(const planar3_circle_params* p, const real* q, 
 }
 
 /* Flags of the joints beyond their URDF position or velocity limits. */
-static int limit_flags(const real* q, const real* qdot) {
+static int limit_flags(const real* q, const real* qdot) {   /* in the package's real type (float: no double) */
   int flags = 0;
   (void)q; (void)qdot;
   return flags;

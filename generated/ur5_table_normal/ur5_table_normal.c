@@ -817,21 +817,21 @@ static int friction_compensation(const ur5_table_normal_params* p, const real* q
 }
 
 /* Flags of the joints beyond their URDF position or velocity limits. */
-static int limit_flags(const real* q, const real* qdot) {
+static int limit_flags(const real* q, const real* qdot) {   /* in the package's real type (float: no double) */
   int flags = 0;
   (void)q; (void)qdot;
-  if (q[0] < -6.2831853071800001 || q[0] > 6.2831853071800001) flags |= UR5_TABLE_NORMAL_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[0]) > 3.1499999999999999) flags |= UR5_TABLE_NORMAL_FLAG_VELOCITY_LIMIT;
-  if (q[1] < -6.2831853071800001 || q[1] > 6.2831853071800001) flags |= UR5_TABLE_NORMAL_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[1]) > 3.1499999999999999) flags |= UR5_TABLE_NORMAL_FLAG_VELOCITY_LIMIT;
-  if (q[2] < -3.1415926535900001 || q[2] > 3.1415926535900001) flags |= UR5_TABLE_NORMAL_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[2]) > 3.1499999999999999) flags |= UR5_TABLE_NORMAL_FLAG_VELOCITY_LIMIT;
-  if (q[3] < -6.2831853071800001 || q[3] > 6.2831853071800001) flags |= UR5_TABLE_NORMAL_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[3]) > 3.2000000000000002) flags |= UR5_TABLE_NORMAL_FLAG_VELOCITY_LIMIT;
-  if (q[4] < -6.2831853071800001 || q[4] > 6.2831853071800001) flags |= UR5_TABLE_NORMAL_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[4]) > 3.2000000000000002) flags |= UR5_TABLE_NORMAL_FLAG_VELOCITY_LIMIT;
-  if (q[5] < -6.2831853071800001 || q[5] > 6.2831853071800001) flags |= UR5_TABLE_NORMAL_FLAG_POSITION_LIMIT;
-  if (fabs(qdot[5]) > 3.2000000000000002) flags |= UR5_TABLE_NORMAL_FLAG_VELOCITY_LIMIT;
+  if (q[0] < (real)-6.2831853071800001 || q[0] > (real)6.2831853071800001) flags |= UR5_TABLE_NORMAL_FLAG_POSITION_LIMIT;
+  if (qdot[0] > (real)3.1499999999999999 || qdot[0] < -(real)3.1499999999999999) flags |= UR5_TABLE_NORMAL_FLAG_VELOCITY_LIMIT;
+  if (q[1] < (real)-6.2831853071800001 || q[1] > (real)6.2831853071800001) flags |= UR5_TABLE_NORMAL_FLAG_POSITION_LIMIT;
+  if (qdot[1] > (real)3.1499999999999999 || qdot[1] < -(real)3.1499999999999999) flags |= UR5_TABLE_NORMAL_FLAG_VELOCITY_LIMIT;
+  if (q[2] < (real)-3.1415926535900001 || q[2] > (real)3.1415926535900001) flags |= UR5_TABLE_NORMAL_FLAG_POSITION_LIMIT;
+  if (qdot[2] > (real)3.1499999999999999 || qdot[2] < -(real)3.1499999999999999) flags |= UR5_TABLE_NORMAL_FLAG_VELOCITY_LIMIT;
+  if (q[3] < (real)-6.2831853071800001 || q[3] > (real)6.2831853071800001) flags |= UR5_TABLE_NORMAL_FLAG_POSITION_LIMIT;
+  if (qdot[3] > (real)3.2000000000000002 || qdot[3] < -(real)3.2000000000000002) flags |= UR5_TABLE_NORMAL_FLAG_VELOCITY_LIMIT;
+  if (q[4] < (real)-6.2831853071800001 || q[4] > (real)6.2831853071800001) flags |= UR5_TABLE_NORMAL_FLAG_POSITION_LIMIT;
+  if (qdot[4] > (real)3.2000000000000002 || qdot[4] < -(real)3.2000000000000002) flags |= UR5_TABLE_NORMAL_FLAG_VELOCITY_LIMIT;
+  if (q[5] < (real)-6.2831853071800001 || q[5] > (real)6.2831853071800001) flags |= UR5_TABLE_NORMAL_FLAG_POSITION_LIMIT;
+  if (qdot[5] > (real)3.2000000000000002 || qdot[5] < -(real)3.2000000000000002) flags |= UR5_TABLE_NORMAL_FLAG_VELOCITY_LIMIT;
   return flags;
 }
 
