@@ -22,14 +22,7 @@ def fields(fields, dims: dict, defaults: dict | None = None) -> list:
     for f in fields:
         n = interface.size(f.shape, dims)
         d = (defaults or {}).get(f.name, f.default)
-        if d is None:
-            default = None
-        elif f.matrix:
-            arr = np.asarray(d, dtype=float)
-            arr = arr * np.eye(dims[f.shape[0]]) if arr.ndim == 0 else arr
-            default = [float(v) for v in arr.reshape(-1, order="F")]
-        else:
-            default = [float(v) for v in np.broadcast_to(np.asarray(d, dtype=float), (n,))]
+        default = None if d is None else f.to_c(d, dims)
         text = {"positive": "> 0", "nonnegative": ">= 0", "hurwitz": "Hurwitz"}.get(f.rule, "")
         if f.maximum is not None:
             text = (text + ", " if text else "") + f"<= {f.maximum:g}"
@@ -103,5 +96,8 @@ def spec_dict(task, ctx, laws: dict, real: str) -> dict:
         "wrapper_kernels": ctx.model_info["wrapper_kernels"],
         "vsc_start": task.settings.vsc_start, "plant_scenario": task.settings.plant,
         "ctc_feedforward": task.settings.ctc_feedforward,
+        # the task's [requirements] (issue 21): the bounds the verdict of every run uses over the defaults
+        "requirements": {k: (list(v) if isinstance(v, tuple) else v)
+                         for k, v in (task.spec.requirements if task.spec is not None else {}).items()},
         "ctc_law_id": interface.law_id(interface.CTC_FUNCTION_LAWS[task.settings.ctc_feedforward]),
     }

@@ -67,6 +67,9 @@ BOX_PARAMS = tuple(f.name for f in PLANT_PARAMS if f.ctype == "real" and f.shape
                    and f.name not in ("alpha", "beta"))
 
 
+_REQ = {f.name: f.default for f in interface.REQUIREMENTS}
+
+
 @dataclass(frozen=True)
 class Requirements:
     """What the design must meet (defaults: the acceptance of issue 11).
@@ -85,14 +88,16 @@ class Requirements:
     force_layer: float = 0.3            # (K3 + lambda2) dt (the delayed force loop's limit is 1)
     safety: float = 2.0                 # Ks = safety * disturbance bound
     torque_margin: float = 0.9          # design torques <= margin * effort limit
-    motion_error: float = 2e-3          # RMS motion error after 1 s per coordinate (m or rad)
-    force_error: float = 0.5            # RMS force error after 1 s (N)
-    torque_rate: float = 1e3            # RMS torque rate (N m/s)
+    # the acceptance bounds: the defaults of the runs' verdict (interface.REQUIREMENTS), declared once there
+    motion_error: float = _REQ["motion_error"]    # RMS motion error after 1 s per coordinate (m or rad), 2e-3
+    force_error: float = _REQ["force_error"]      # RMS force error after 1 s (N), 0.5
+    torque_rate: float = _REQ["torque_rate"]      # RMS torque rate (N m/s), 1e3
     samples: int = 400                  # trajectory samples of the disturbance bound
     random_points: int = 32             # random vertices of the box (besides its uniform corners)
     tune_margin: float = 0.8            # the tuning sweeps hold the figures to this fraction of the bounds
     seed: int = 0
     integrator: str = "rosenbrock"      # plant integrator of the validation sweeps (rk4 or rosenbrock)
+    verdict: dict | None = None         # further bounds of every run's verdict (hybridgen.study.verdict)
 
 
 @dataclass
@@ -679,7 +684,7 @@ def tune(task_path: str, *, box: dict | None = None, req: Requirements = Require
     budget = Budget(time_budget)
     from hybridgen.codegen import generate
     from hybridgen.codegen.reuse import is_reuse_possible, source_hash
-    from hybridgen.design.validate import Runner, validate
+    from hybridgen.design.validate import runner as validation_runner, validate
     from hybridgen.runtime import load
     from hybridgen.symbolic.consistency import NumericTask
     from hybridgen.spec.task import find_task
@@ -702,7 +707,7 @@ def tune(task_path: str, *, box: dict | None = None, req: Requirements = Require
     history = []
     # one pool (or one scatter of the package) for every sweep of the design; sequential sweeps
     # stop at the first plant that misses (hybridgen.design.validate, module docstring)
-    with Runner(pkg.folder, executor) as runner:
+    with validation_runner(pkg.folder, executor) as runner:
         def missed():
             return "; ".join(f"round {k} missed {', '.join(v.failures(req.tune_margin)) or 'nothing'}"
                              for k, _, v in history) or "no round finished"

@@ -60,6 +60,9 @@ class Package:
         self.real = C.c_double if spec["real"] == "double" else C.c_float
         self.dtype = np.float64 if spec["real"] == "double" else np.float32
         self.nq, self.nz, self.nlam, self.nsigma = spec["nq"], spec["nz"], spec["nlam"], spec["nsigma"]
+        #: the task's dimensions (:class:`hybridgen.interface.Dims`)
+        self.dims = interface.Dims(self.nq, self.nlam)
+        self._decl = {f.name: f for f in interface.GAINS + interface.PLANT_PARAMS}
         R = self.real
         # the gains, then the tail (interface.PARAMS_TAIL): the copy of the validated gains and its tag
         gains = [(p["name"], R * max(p["size"], 1)) for p in spec["params"]]
@@ -105,6 +108,16 @@ class Package:
         #: what a SimResult needs to label its columns (joint names, coordinate labels, units)
         self.result_meta = {k: spec.get(k) for k in ("joints", "joint_units", "coordinates", "constraints",
                                                       "log_fields")}
+        # what the verdict of a run needs (hybridgen.study.verdict): effort limits, contact rows, the task's
+        # [requirements]; and the provenance every output carries
+        limit_param = next(f.name for f in interface.PLANT_PARAMS if f.setting == "effort_limits")
+        limits = next((p["default"] for p in spec["plant_params"] if p["name"] == limit_param), None)
+        self.result_meta.update(effort_limits=limits, contact_rows=spec.get("contact_rows"),
+                                requirements=spec.get("requirements") or {})
+        from hybridgen import __version__
+        self.provenance = {"task": spec["prefix"], "source_hash": spec.get("source_hash"),
+                           "generator": spec.get("generator"), "runtime": f"hybridgen {__version__}",
+                           "real": spec["real"], "period": spec["period"], "folder": folder}
         self.q0 = np.array(spec.get("q0", spec["q_guess"]), dtype=float)
         self.qdot0 = np.array(spec.get("qdot0", np.zeros(self.nq)), dtype=float)
 
@@ -129,7 +142,12 @@ class Package:
         return a.ctypes.data if a is not None else None
 
     def _fill(self, struct, values: dict, what: str):
-        """Copy ``values`` into a struct's real arrays (scalars broadcast; 2-D arrays column-major)."""
+        """Copy ``values`` into a struct's real arrays through :meth:`hybridgen.interface.Field.to_c`.
+
+        Declared gains and plant parameters go through their field's one conversion (scalars
+        broadcast, a scalar matrix gain is ``value * I``, square matrices column-major); other
+        struct members (the reference) take a scalar or a flat array of their size.
+        """
         for name, v in values.items():
             kinds = dict(struct._fields_)
             if kinds.get(name) is C.c_ulong:
@@ -141,8 +159,15 @@ class Package:
                 raise UnknownNameError(f"unknown {what} {name!r}; known: "
                                      f"{', '.join(n for n, _ in struct._fields_)}")
             buf = np.ctypeslib.as_array(getattr(struct, name))
-            arr = np.asarray(v, dtype=float)
-            arr = arr.reshape(-1, order="F") if arr.ndim == 2 else arr.reshape(-1)
+            field = self._decl.get(name)
+            if field is not None:
+                try:
+                    vals = field.to_c(v, self.dims)
+                    buf[:len(vals)] = vals  # a size-0 field keeps its one placeholder entry
+                except DimensionError as exc:
+                    raise DimensionError(f"{what} {exc}") from None
+                continue
+            arr = np.asarray(v, dtype=float).reshape(-1)
             if arr.size != 1 and arr.size != buf.size:
                 raise DimensionError(f"{what} {name} must have {buf.size} entries, got {arr.size}")
             buf[:] = arr
@@ -150,7 +175,7 @@ class Package:
 
     # ---------------------------------------------------------------- parameters
     def params(self, **gains):
-        """Gain struct: the task defaults, with overrides (scalars broadcast, matrices column-major)."""
+        """Gain struct: the task defaults, with overrides (converted by :meth:`hybridgen.interface.Field.to_c`)."""
         p = self.Params()
         self._fn["default_params"](C.byref(p))
         self._fill(p, gains, "gain")
@@ -317,7 +342,7 @@ class Package:
         k = done.value
         out = {key: (v[:k, 0] if key == "t" else v[:k]).astype(float) for key, v in arrays.items()}
         if st == 0:
-            msg = "ok"
+            msg = "completed"   # not "ok": whether the run meets its requirements is its verdict
         elif st in self.warnings.values():
             first = int(np.argmax(status[:k] == st))
             msg = f"{self.status_string(st)} (from step {first}, t = {first * dt:g} s)"
@@ -326,7 +351,21 @@ class Package:
         return SimResult(law=law, task=self.prefix, dt=dt, status=int(st), message=msg, steps=k,
                          plant=plant if isinstance(plant, str) else ("custom" if plant else "nominal"),
                          status_log=status[:k].copy(), flags=flags[:k].copy(), arrays=out, meta=self.result_meta,
-                         integrator=name, substeps=substeps)
+                         integrator=name, substeps=substeps,
+                         provenance=self.run_provenance(law, p, pp, integrator=name, substeps=substeps,
+                                                        duration=duration, dt=dt))
+
+    def run_provenance(self, law: str, params, plant, **extra) -> dict:
+        """Provenance of a run: the package's (task, source hash, versions), the law, every gain and plant
+        parameter of the run (``params``, ``plant``: the C structs), and ``extra`` (integrator, substeps...)."""
+        def values(struct, names):
+            out = {}
+            for n in names:
+                v = getattr(struct, n)
+                out[n] = int(v) if isinstance(v, int) else [float(x) for x in v]
+            return out
+        return dict(self.provenance, law=law, gains=values(params, [q["name"] for q in self.spec["params"]]),
+                    plant_params=values(plant, [q["name"] for q in self.spec["plant_params"]]), **extra)
 
 
 class Reference(dict):

@@ -1,11 +1,9 @@
 """Robustness and chattering studies on a generated package (runtime side: numpy + ctypes).
 
 * :func:`sweep` -- Monte-Carlo over random plant mismatches, both laws, all cores.
-* :class:`LocalExecutor` (a process pool, the default) and :class:`DaskExecutor` (a Dask
-  distributed cluster) run the jobs of a sweep: each job is one C call per law on a
-  generated package; Dask workers receive the package folder's files once (scattered)
-  and load (build if needed) it in a private folder.  :func:`make_executor` picks one from
-  ``"local"``, ``"dask"`` (a :class:`distributed.LocalCluster`) or a scheduler address.
+* The jobs of a sweep (:func:`run_sweep_job`: one C call per law on a generated package) run
+  through :class:`hybridgen.study.jobs.Runner`, on a local process pool (the default) or a
+  Dask cluster; the executors are re-exported here from :mod:`hybridgen.study.jobs`.
 * :func:`chattering_study` -- the VSC law's chattering against tracking, for pure ``sgn``
   and boundary layers, and the ``As`` / ``K`` trade-off the paper describes (large
   ``|As|``, small ``K``: fast reaching with little chattering).
@@ -16,12 +14,6 @@ Chattering is measured as the total variation of the torques per second,
 
 from __future__ import annotations
 
-import hashlib
-import io
-import os
-import tarfile
-import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,198 +21,52 @@ import numpy as np
 from hybridgen.interface import NOISE_SEEDS, UNCERTAINTY_BOX, plant_param
 from hybridgen import interface
 from hybridgen.runtime import load
+from hybridgen.study.jobs import DaskExecutor, LocalExecutor, make_executor, package_blob, remote_package, run_jobs
 
-__all__ = ["SWEEP_RANGES", "sweep", "SweepResult", "chattering_study", "LocalExecutor", "DaskExecutor",
-           "make_executor", "run_jobs", "package_blob", "remote_package"]
+__all__ = ["SWEEP_RANGES", "sweep", "SweepResult", "chattering_study", "run_sweep_job", "LocalExecutor",
+           "DaskExecutor", "make_executor", "run_jobs", "package_blob", "remote_package"]
 
 #: plant parameter -> (low, high): the standard uncertainty box of the declaration
 SWEEP_RANGES = UNCERTAINTY_BOX
 METRICS = ("rms_motion", "rms_force", "chattering", "peak_torque")
-
-_worker_pkg = None
-
-
-def _init_worker(folder):
-    global _worker_pkg
-    _worker_pkg = load(folder)
+#: units of :data:`METRICS` (table headers)
+METRIC_UNITS = {"rms_motion": "m, rad", "rms_force": "N", "chattering": "N m/s", "peak_torque": "N m"}
 
 
-def _run_one(job, pkg=None):
-    """One job: ``(plant, laws, duration[, params])`` -> ``{law: metrics + status}`` (one C call per law)."""
+def run_sweep_job(job, pkg):
+    """One job of a sweep on a loaded package (the job function of :class:`hybridgen.study.jobs.Runner`).
+
+    Parameters
+    ----------
+    job : tuple
+        ``(plant, laws, duration[, params[, requirements]])``; ``params`` is one gain dict for every
+        law or ``{law: gains}``; ``requirements`` the bounds of the runs' verdict over the package's.
+    pkg : hybridgen.runtime.package.Package
+        The package.
+
+    Returns
+    -------
+    dict
+        ``{law: metrics + status + verdict}`` (one C call per law; ``verdict`` True for PASS,
+        ``failed_criteria`` the criteria it fails, :func:`hybridgen.study.verdict.judge` with the
+        job's ``requirements``, the optional fifth entry).
+    """
+    from hybridgen.study.verdict import judge
     plant, laws, duration = job[:3]
     params = job[3] if len(job) > 3 else None
-    pkg = pkg or _worker_pkg
+    requirements = job[4] if len(job) > 4 else None
     out = {}
     for law in laws:
         p = params.get(law) if isinstance(params, dict) and law in params else params
         r = pkg.simulate(law, duration, plant=plant, params=pkg.params(**p) if isinstance(p, dict) else p)
         m = r.metrics
         m["status"] = r.status
+        v = judge(r, requirements)
+        m["verdict"] = v.passed
+        m["failed_criteria"] = v.failed_criteria
         m["substeps"] = r.substeps          # what the plant integration used ('auto': chosen per plant)
         out[law] = m
     return out
-
-
-# --------------------------------------------------------------------------- executors
-class LocalExecutor:
-    """Jobs on a local process pool (``workers`` processes, default all cores; 1: in this process)."""
-
-    name = "local"
-
-    def __init__(self, workers: int | None = None):
-        self.workers = workers or os.cpu_count() or 1
-
-    def map(self, folder: str, jobs: list, progress=None) -> list:
-        """Results of ``jobs`` on the package in ``folder``, in order (``progress(done)`` as they come)."""
-        tick = progress or (lambda done: None)
-        out = []
-        if self.workers > 1 and len(jobs) > 1:
-            with ProcessPoolExecutor(self.workers, initializer=_init_worker, initargs=(folder,)) as ex:
-                for r in ex.map(_run_one, jobs, chunksize=max(1, len(jobs) // (4 * self.workers))):
-                    out.append(r)
-                    tick(len(out))
-            return out
-        _init_worker(folder)
-        for j in jobs:
-            out.append(_run_one(j))
-            tick(len(out))
-        return out
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-
-def package_blob(folder: str) -> tuple[str, bytes]:
-    """A package folder packed for Dask workers (:func:`remote_package` unpacks it).
-
-    Parameters
-    ----------
-    folder : str
-        A generated and built package (sources, spec.json and the built library; objects left out).
-
-    Returns
-    -------
-    tuple of (str, bytes)
-        ``(digest, tar.gz bytes)``; the digest (16 hex digits of the SHA-256) names the copy on a worker.
-    """
-    buf = io.BytesIO()
-    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
-        for root, dirs, files in os.walk(folder):
-            dirs.sort()
-            for f in sorted(files):
-                if f.endswith((".o", ".a")):
-                    continue
-                full = os.path.join(root, f)
-                tar.add(full, arcname=os.path.relpath(full, folder))
-    data = buf.getvalue()
-    return hashlib.sha256(data).hexdigest()[:16], data
-
-
-_REMOTE = {}
-
-
-def remote_package(blob):
-    """The package of a scattered blob on a Dask worker (extracted and loaded once per process).
-
-    Parameters
-    ----------
-    blob : tuple of (str, bytes)
-        :func:`package_blob` of the package.
-
-    Returns
-    -------
-    hybridgen.runtime.package.Package
-        The package loaded from a folder of the worker's temporary directory named by the digest.
-    """
-    digest, data = blob
-    if digest not in _REMOTE:
-        root = os.path.join(tempfile.gettempdir(), f"hybridgen-worker-{os.getpid()}-{digest}")
-        if not os.path.isdir(root):
-            tmp = root + ".part"
-            os.makedirs(tmp, exist_ok=True)
-            with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
-                tar.extractall(tmp, filter="data")
-            os.replace(tmp, root)
-        _REMOTE[digest] = load(root)
-    return _REMOTE[digest]
-
-
-def _dask_chunk(blob, jobs):
-    pkg = remote_package(blob)
-    return [_run_one(j, pkg) for j in jobs]
-
-
-class DaskExecutor:
-    """Jobs on a Dask distributed cluster: ``address`` of a scheduler, or a new local cluster.
-
-    The package folder is scattered to every worker once; jobs go in chunks of ``chunk``.
-    Needs ``pip install 'hybridgen[cluster]'``.
-    """
-
-    name = "dask"
-
-    def __init__(self, address: str | None = None, *, client=None, chunk: int = 50, workers: int | None = None):
-        try:
-            from distributed import Client, LocalCluster
-        except ImportError as exc:  # pragma: no cover - optional extra
-            from hybridgen.errors import TaskError
-            raise TaskError("the Dask executor needs dask.distributed: pip install 'hybridgen[cluster]'",
-                            "--executor") from exc
-        self._own = client is None
-        self._cluster = None
-        if client is None:
-            if address:
-                client = Client(address)
-            else:
-                self._cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                                             processes=True, dashboard_address=None)
-                client = Client(self._cluster)
-        self.client = client
-        self.chunk = max(1, int(chunk))
-
-    def map(self, folder: str, jobs: list, progress=None) -> list:
-        """Results of ``jobs`` on the package in ``folder``, in order (``progress(done)`` per chunk)."""
-        blob = self.client.scatter(package_blob(folder), broadcast=True)
-        chunks = [jobs[k:k + self.chunk] for k in range(0, len(jobs), self.chunk)]
-        futures = self.client.map(_dask_chunk, [blob] * len(chunks), chunks, pure=False)
-        out = []
-        for f in futures:
-            out.extend(f.result())
-            if progress is not None:
-                progress(len(out))
-        return out
-
-    def close(self) -> None:
-        """Close the client (and the local cluster this executor started)."""
-        if self._own:
-            self.client.close()
-            if self._cluster is not None:
-                self._cluster.close()
-
-
-def make_executor(spec=None, *, workers: int | None = None):
-    """An executor from ``spec``: None or ``"local"`` (process pool), ``"dask"`` (a local Dask cluster),
-    a scheduler address (``tcp://host:8786``), or an executor object (returned as it is)."""
-    if spec is None or spec == "local":
-        return LocalExecutor(workers)
-    if hasattr(spec, "map"):
-        return spec
-    if spec == "dask":
-        return DaskExecutor(workers=workers)
-    return DaskExecutor(str(spec))
-
-
-def run_jobs(folder: str, jobs: list, executor=None, workers: int | None = None, progress=None) -> list:
-    """Run ``jobs`` (``(plant, laws, duration[, params])``) on ``executor`` (default: local pool);
-    ``progress`` (e.g. a :class:`hybridgen.study.progress.Progress`) is called with the runs done."""
-    ex = make_executor(executor, workers=workers)
-    try:
-        if progress is not None and isinstance(ex, (LocalExecutor, DaskExecutor)):
-            return ex.map(folder, jobs, progress=progress)
-        return ex.map(folder, jobs)
-    finally:
-        if ex is not executor:
-            ex.close()
 
 
 def sample_plants(n: int, nq: int, seed: int = 0, ranges: dict | None = None) -> list[dict]:
@@ -257,23 +103,63 @@ class SweepResult:
         for law, ms in self.metrics.items():
             out[law] = {name: {"median": float(np.median(ms[name])), "p95": float(np.percentile(ms[name], 95))}
                         for name in METRICS}
-            out[law]["failed"] = int(np.sum(np.asarray(ms["status"]) != 0))
+            out[law]["stopped"] = int(np.sum(np.asarray(ms["status"]) != 0))
+            out[law]["failed"] = self.failed(law)
+            out[law]["failed_criteria"] = self.failed_criteria(law)
             if "substeps" in ms:           # the plant substeps the runs used (fewest, most)
                 out[law]["substeps"] = [int(np.min(ms["substeps"])), int(np.max(ms["substeps"]))]
         return out
 
+    def failed(self, law: str) -> int:
+        """Runs of ``law`` that FAIL their verdict (:mod:`hybridgen.study.verdict`; a stopped run fails)."""
+        ms = self.metrics[law]
+        if "verdict" not in ms:
+            return int(np.sum(np.asarray(ms["status"]) != 0))
+        return int(np.sum(~np.asarray(ms["verdict"], dtype=bool)))
+
+    def failed_criteria(self, law: str) -> dict:
+        """Criterion -> number of runs of ``law`` that fail it."""
+        out = {}
+        for crit in self.metrics[law].get("failed_criteria", []):
+            for c in crit:
+                out[c] = out.get(c, 0) + 1
+        return out
+
+    def verdict_lines(self, shown: int = 5) -> list:
+        """One line per law: ``PASS`` (every run passes) or ``FAIL`` with the runs and criteria that fail, then
+        the first ``shown`` failing runs (index into :attr:`plants`) with their criteria."""
+        lines = []
+        for law in self.metrics:
+            n, bad = len(self.plants), self.failed(law)
+            crit = ", ".join(f"{k} in {v}" for k, v in self.failed_criteria(law).items())
+            lines.append(f"{self.task} {law} on {n} random plants: " + (
+                "PASS" if not bad else f"FAIL: {bad} of {n} runs fail" + (f" ({crit})" if crit else "")))
+            runs = [(k, c) for k, (p, c) in enumerate(zip(self.metrics[law].get("verdict", []),
+                                                         self.metrics[law].get("failed_criteria", []))) if not p]
+            for k, c in runs[:shown]:
+                lines.append(f"  {law} run {k} (plant {k}): FAIL: {', '.join(c)}")
+            if len(runs) > shown:
+                lines.append(f"  {law}: {len(runs) - shown} more runs FAIL (every run's verdict is in the JSON)")
+        return lines
+
+    @property
+    def passed(self) -> bool:
+        """True when every run of every law passes its verdict."""
+        return all(self.failed(law) == 0 for law in self.metrics)
+
     def table(self) -> str:
         """Median and 95th percentile of every metric, per law, as a text table."""
         s = self.summary()
-        head = f"{'law':5s} {'metric':12s} {'median':>11s} {'95th pct':>11s}"
+        head = f"{'law':5s} {'metric (unit)':24s} {'median':>11s} {'95th pct':>11s}"
         sub = [int(v) for ms in self.metrics.values() for v in np.atleast_1d(ms.get("substeps", []))]
         used = f" (plant substeps {min(sub)}-{max(sub)})" if sub and min(sub) != max(sub) else (
             f" (plant substeps {sub[0]})" if sub else "")
         lines = [f"{self.task}: {len(self.plants)} random plants{used}", head, "-" * len(head)]
         for law, d in s.items():
             for name in METRICS:
-                lines.append(f"{law:5s} {name:12s} {d[name]['median']:11.3e} {d[name]['p95']:11.3e}")
-            lines.append(f"{law:5s} {'failed runs':12s} {d['failed']:11d}")
+                label = f"{name} ({METRIC_UNITS[name]})"
+                lines.append(f"{law:5s} {label:24s} {d[name]['median']:11.3e} {d[name]['p95']:11.3e}")
+            lines.append(f"{law:5s} {'failed runs':24s} {d['failed']:11d}  (verdict FAIL; {d['stopped']} stopped)")
         return "\n".join(lines)
 
     def plot(self, path: str) -> str:
@@ -296,22 +182,25 @@ class SweepResult:
 
 def sweep(folder: str, n: int = 200, *, laws=None, duration: float = 3.0, seed: int = 0,
           ranges: dict | None = None, workers: int | None = None, executor=None,
-          params: dict | None = None, progress=None) -> SweepResult:
+          params: dict | None = None, requirements: dict | None = None, progress=None) -> SweepResult:
     """Monte-Carlo robustness sweep over random plants, in parallel over all cores (or on ``executor``).
 
     ``executor``: None / ``"local"`` (process pool of ``workers``), ``"dask"``, a Dask scheduler
     address, or an executor object (:func:`make_executor`); the results are equal for the
     same ``seed`` whichever runs them.  ``params``: run-time gains for every run (a dict of
-    gain values, or ``{law: {gain: value}}``).  ``laws``: default the paper's laws
-    (``LawDecl.paper`` of :data:`hybridgen.interface.LAWS`).  ``progress``: called with the
-    plants done (a :class:`hybridgen.study.progress.Progress` writes a line with an ETA).
+    gain values, or ``{law: {gain: value}}``); ``requirements``: bounds of the runs' verdicts over the
+    package's (:func:`hybridgen.study.verdict.judge`).  ``laws``: default the paper's laws
+    (``LawDecl.paper`` of :data:`hybridgen.interface.LAWS`).
+    ``progress``: called with the plants done (a :class:`hybridgen.study.progress.Progress` writes a
+    line with an ETA).
     """
     pkg = load(folder)
     laws = tuple(laws) if laws else tuple(d.name for d in interface.LAWS if d.paper and d.name in pkg.laws)
     plants = sample_plants(n, pkg.nq, seed, ranges)
-    jobs = [(p, tuple(laws), duration, params) for p in plants]
-    results = run_jobs(pkg.folder, jobs, executor, workers, progress)
-    metrics = {law: {name: np.array([r[law][name] for r in results]) for name in results[0][law]}
+    jobs = [(p, tuple(laws), duration, params, requirements) for p in plants]
+    results = run_jobs(pkg.folder, jobs, executor, workers, fn=run_sweep_job, progress=progress)
+    metrics = {law: {name: (np.array([r[law][name] for r in results]) if name != "failed_criteria" else
+                            [r[law][name] for r in results]) for name in results[0][law]}
                for law in laws}
     return SweepResult(pkg.prefix, plants, metrics, dict(SWEEP_RANGES, **(ranges or {})))
 
