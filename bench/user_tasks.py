@@ -19,7 +19,8 @@ For each task (default: the three new examples and the two test-only tasks of is
    raw RMS force error and the torque rate there are reported, not held to tune's bounds.
 
 Prints one row per task and plant: the tune time, every figure against its bound, PASS or FAIL
-(with the figures that failed).
+(with the figures that failed), and the verdict ``hybridgen simulate`` gives the same run
+(:func:`hybridgen.study.verdict.judge` with the default requirements).
 
 ``--no-tune`` skips step 2 and runs the tasks' current gains (e.g. after a ``--write`` run).
 """
@@ -125,14 +126,16 @@ def run_task(path: str, write: bool, work: str, do_tune: bool = True) -> dict:
     generate(task, folder)
     pkg = load(folder)
     limits = task.robot.effort_limits()
-    runs = {}
+    from hybridgen.study.verdict import judge
+    runs, verdicts = {}, {}
     r = pkg.simulate("vsc", 5.0, plant="standard-mismatch")
-    runs["standard-mismatch"] = figures(r, limits)
+    runs["standard-mismatch"], verdicts["standard-mismatch"] = figures(r, limits), judge(r).line()
     xml = build_mjcf(task, friction=0.3)
     r = simulate_mujoco(pkg, xml, "vsc", 5.0)
-    runs["mujoco, friction 0.3"] = figures(r, limits)
+    runs["mujoco, friction 0.3"], verdicts["mujoco, friction 0.3"] = figures(r, limits), judge(r).line()
     for plant, f in runs.items():
         f["pass"], f["failed"] = verdict(f, MUJOCO_BOUNDS if plant.startswith("mujoco") else BOUNDS)
+        f["verdict"] = verdicts[plant]
     row["runs"] = runs
     return row
 
@@ -141,14 +144,14 @@ def table(rows, markdown: bool) -> str:
     """The acceptance table (text or Markdown)."""
     head = ["task", "check", "tune (s)", "plant", "substeps", "RMS motion, worst coord. (m or rad) / 2e-3",
             "RMS force error (N) / 0.5", "mean force error (N) / 0.5", "10 ms force RMS (N) / 2",
-            "RMS torque rate (N m/s) / 1e3", "peak torque / limit", "verdict"]
+            "RMS torque rate (N m/s) / 1e3", "peak torque / limit", "verdict", "hybridgen's verdict of the run"]
     lines = []
     for row in rows:
         base = [row["task"], row["check"] if row["check"] == "pass" else "FAIL: " + row["check"]]
         if "runs" not in row:
             why = row.get("tune_tail", "") if "tune_s" in row else ""
             lines.append(base + [f"{row.get('tune_s', float('nan')):.0f}"] + ["-"] * 8 +
-                         [f"FAIL ({'tune: ' + why if why else 'check'})"])
+                         [f"FAIL ({'tune: ' + why if why else 'check'})", "-"])
             continue
         for plant, f in row["runs"].items():
             sub = f"{f['integrator']} {f['substeps']}"
@@ -157,7 +160,7 @@ def table(rows, markdown: bool) -> str:
                                  f"{f['rms_force']:.2e}{note}", f"{f['mean_force']:.2e}",
                                  f"{f['force_10ms']:.2e}", f"{f['rms_torque_rate']:.2e}{note}",
                                  f"{f['torque_ratio']:.2f}",
-                                 "PASS" if f["pass"] else "FAIL (" + ", ".join(f["failed"]) + ")"])
+                                 "PASS" if f["pass"] else "FAIL (" + ", ".join(f["failed"]) + ")", f["verdict"]])
     if markdown:
         out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         out += ["| " + " | ".join(cells) + " |" for cells in lines]

@@ -23,6 +23,7 @@ from hybridgen.runtime import load
 from hybridgen.runtime.integrate import substeps_for
 from hybridgen.symbolic.consistency import check_task
 from hybridgen.symbolic.task import load_task
+from hybridgen.study.verdict import judge
 from conftest import ROOT
 
 EXAMPLES = ["examples/tasks/ur10_ball.toml", "examples/tasks/ur3_wall.toml", "examples/tasks/tiago_table.toml"]
@@ -65,6 +66,8 @@ def test_tuned_vsc_meets_the_bounds_on_the_mismatched_plant(path, tmp_path_facto
     assert np.max(np.sqrt(np.mean(e ** 2, axis=0))) < 2e-3
     assert r.metrics["rms_force"] < 0.5 and r.metrics["rms_torque_rate"] < 1e3
     assert np.all(np.max(np.abs(r.u), axis=0) <= task.robot.effort_limits())
+    v = judge(r)                                          # and hybridgen's own verdict of the run
+    assert v.passed, v.line()
 
 
 def test_auto_substeps_follow_the_simulated_plant(tmp_path_factory):
