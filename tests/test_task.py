@@ -133,7 +133,7 @@ def test_task_defaults():
     assert t.spec is not None and t.spec.constraints[0].type == "plane" and t.spec.nz == 1
     assert np.array_equal(t.q_guess, [0.0, 0.0]) and np.array_equal(t.z1_offset, [0.0])
     assert t.settings.period == 1e-3 and t.settings.ctc_feedforward == "measured"
-    assert t.settings.duration == 5.0 and t.settings.substeps == 1
+    assert t.settings.duration == 5.0 and t.settings.substeps == "auto" and t.settings.integrator == "rk4"
     assert t.gains.K1.tolist() == [20.0] and t.gains.As1.tolist() == [[-30.0]]
 
 
@@ -599,9 +599,10 @@ def test_example_robots_load(name):
 
 def test_example_robot_sizes():
     sizes = {n: Robot.from_example(n).nq for n in ("ur3", "ur5", "ur10", "kinova", "xarm", "z1", "so_arm",
-                                                    "double_pendulum")}
+                                                    "double_pendulum", "tiago")}
     assert sizes == {"ur3": 6, "ur5": 6, "ur10": 6, "kinova": 6, "xarm": 7, "z1": 6, "so_arm": 5,
-                     "double_pendulum": 2}
+                     "double_pendulum": 2, "tiago": 7}
+    assert Robot.from_example("tiago").joint_names == [f"arm_{i}_joint" for i in range(1, 8)]
     assert Robot.from_example("so101").name == "so_arm"  # alias
     kinova = Robot.from_example("kinova")
     assert sum(j.continuous for j in kinova.joints) == 3 and kinova.model.nq == 9

@@ -57,7 +57,8 @@ from hybridgen.errors import TaskError
 from hybridgen.interface import PLANT_PARAMS, UNCERTAINTY_BOX, plant_param
 
 __all__ = ["Requirements", "Design", "parse_uncertainty", "box_points", "zoh_phase_margin", "max_bandwidth",
-           "disturbance", "design", "tune", "format_design", "gains_for_file", "ALIASES"]
+           "disturbance", "design", "tune", "format_design", "gains_for_file", "ALIASES", "failure_reason",
+           "baseline_gains"]
 
 #: Short names accepted by ``--uncertainty`` (besides the plant parameter names).
 ALIASES = {"mass": "mass_scale", "noise": "lam_noise", "force_noise": "lam_noise"}
@@ -442,7 +443,8 @@ def design(task, *, box: dict | None = None, req: Requirements = Requirements(),
                         "--integrator")
     steps_needed = substeps_for(float(np.max(dist["stiff"])), dt, req.integrator)
     # RK4 keeps the task's substeps as a floor; the Rosenbrock step needs only its own rule
-    substeps = max(int(s.substeps), steps_needed) if req.integrator == "rk4" else steps_needed
+    floor = 1 if s.substeps == "auto" else int(s.substeps)
+    substeps = max(floor, steps_needed) if req.integrator == "rk4" else steps_needed
 
     # ---- K3: force bandwidth below the sensor and contact bandwidths
     sensor = req.sensor_bandwidth or math.pi / dt
@@ -520,10 +522,122 @@ def design(task, *, box: dict | None = None, req: Requirements = Requirements(),
                   stiff=float(np.max(dist["stiff"])),
                   wn_zoh=wn_zoh, wn_torque=wn_torque, phase_margin=pm, rho=rho, lam1=lam1, lam2=lam2,
                   points=len(points), samples=int(traj["t"].size))
+    base_gains, base_rows = baseline_gains(nt, traj, K1, K2)
+    gains.update(base_gains)
+    rows += base_rows
     from hybridgen.spec.gains import Gains
     Gains(**{k: gains.get(k, np.asarray(getattr(task.gains, k))) for k in Gains.DEFAULTS}).validate(
         "tune", period=dt)
     return Design(task.name, gains, rows, bounds, box, req, notes, dt)
+
+
+#: Bandwidth (rad/s) and damping ratio of the Raibert-Craig motion loop the baseline design asks for
+#: (docs/baselines.md: Kp_rc ~ 100 diag(Lambda_z), Kd_rc ~ 20 diag(Lambda_z)).
+RC_BANDWIDTH, RC_DAMPING = 10.0, 1.0
+#: The impedance law's target mass over the largest contact-direction inertia A^-1 along the trajectory
+#: (stable for 0 < A^-1 / M_imp < 2 on the true plant: docs/baselines.md).
+IMP_MASS_MARGIN = 1.25
+
+
+def baseline_gains(nt, traj, K1, K2) -> tuple[dict, list]:
+    """The gains of the baseline laws of :data:`hybridgen.interface.LAWS` from the task's model.
+
+    * ``rc``: ``Kp_rc = wn^2 diag(Lambda_z)``, ``Kd_rc = 2 zeta wn diag(Lambda_z)`` with the
+      task-space inertia ``Lambda_z = Q1^T D Q1``, its largest diagonal over the trajectory samples
+      (wn = :data:`RC_BANDWIDTH`, zeta = :data:`RC_DAMPING`): the Jacobian-transpose loop is not
+      inertia-normalised, so its gains scale with each coordinate's inertia;
+    * ``osc``: the motion loop of the design, ``Kp_os = K2``, ``Kd_os = K1`` (the same
+      ``e'' + K1 e' + K2 e = 0`` as ``ctc``, ``imp`` and the VSC's sliding surface);
+    * ``imp``: ``M_imp`` = :data:`IMP_MASS_MARGIN` times the largest contact-direction inertia
+      ``A^-1`` along the trajectory, ``D_imp = 2 sqrt(K_imp M_imp)`` (critically damped target);
+    * the force PI gains (``Kf_rc Ki_rc Kf_os Ki_os``), ``K_imp`` and ``Kn_os``: the interface
+      defaults (docs/baselines.md: stable on a stiff contact with one period of delay).
+
+    Parameters
+    ----------
+    nt : hybridgen.symbolic.consistency.NumericTask
+        The task.
+    traj : dict
+        The design's trajectory samples (``Q``: configurations).
+    K1, K2 : numpy.ndarray
+        The designed motion gains (nz,).
+
+    Returns
+    -------
+    gains : dict
+        Name -> array of every baseline gain.
+    rows : list
+        ``(gain, value text, rule text)`` rows of the printed design.
+    """
+    M = nt.model
+    task = nt.task
+    nz, m = task.nz, task.m
+    lam_z = ca.Function("lambda_z", [M.q], [ca.diag(ca.mtimes([M.Q1.T, M.D, M.Q1]))])
+    Q = np.asarray(traj["Q"], dtype=float)
+    diag_l = np.max([np.array(lam_z(q)).reshape(-1) for q in Q], axis=0)
+    a_inv = np.max([np.diag(np.linalg.inv(np.array(nt.A(q)))) for q in Q], axis=0)
+    wn, zeta = RC_BANDWIDTH, RC_DAMPING
+    defaults = {f.name: np.full(nz if f.shape == ("nz",) else m, float(f.default)) for f in interface.GAINS
+                if f.name in ("Kf_rc", "Ki_rc", "Kf_os", "Ki_os", "Kn_os", "K_imp")}
+    M_imp = np.array([_round(IMP_MASS_MARGIN * x) for x in a_inv])
+    out = {"Kp_rc": np.array([_round(wn * wn * x) for x in diag_l]),
+           "Kd_rc": np.array([_round(2 * zeta * wn * x) for x in diag_l]),
+           "Kp_os": np.asarray(K2, dtype=float).copy(), "Kd_os": np.asarray(K1, dtype=float).copy(),
+           "M_imp": M_imp, "D_imp": np.array([_round(2 * math.sqrt(k * mm)) for k, mm in
+                                              zip(defaults["K_imp"], M_imp)]), **defaults}
+    rows = [
+        ("Kp_rc", _fmt(out["Kp_rc"]), f"rc: = wn^2 diag(Lambda_z), wn = {wn:g} rad/s, Lambda_z = Q1^T D Q1 up to "
+                                      f"{_fmt(diag_l)} along the trajectory"),
+        ("Kd_rc", _fmt(out["Kd_rc"]), f"rc: = 2 zeta wn diag(Lambda_z), zeta = {zeta:g}"),
+        ("Kp_os", _fmt(out["Kp_os"]), "osc: = K2 (the design's motion loop e'' + K1 e' + K2 e = 0)"),
+        ("Kd_os", _fmt(out["Kd_os"]), "osc: = K1"),
+        ("M_imp", _fmt(M_imp), f"imp: = {IMP_MASS_MARGIN:g} x the contact-direction inertia A^-1 <= {_fmt(a_inv)} "
+                               f"along the trajectory (stable for A^-1 / M_imp < 2)"),
+        ("D_imp", _fmt(out["D_imp"]), "imp: = 2 sqrt(K_imp M_imp) (critically damped target impedance)"),
+    ]
+    rows += [(k, _fmt(v), f"{interface.gain(k).doc.split(':')[0]}: the interface default (docs/baselines.md)")
+             for k, v in defaults.items()]
+    return out, rows
+
+
+def failure_reason(d: Design, final, n: int) -> str:
+    """One line: which bounds the final sweep misses, by how much, what limited the design, what to change.
+
+    Parameters
+    ----------
+    d : Design
+        The final design.
+    final : hybridgen.design.validate.Validation
+        Its final sweep.
+    n : int
+        The plants the final sweep was to run.
+
+    Returns
+    -------
+    str
+        The reason, e.g. ``misses motion on the 200-plant sweep (worst atan2(r11, r01) 2.96e-03 > 2e-03) ...``.
+    """
+    fails = final.failures()
+    s = final.summary()
+    parts = []
+    if "motion" in fails:
+        rc = np.array([r["rms_coord"] for r in final.runs if r["status"] == 0])
+        if rc.size:
+            worst = np.nanmax(rc, axis=0)
+            j = int(np.argmax(worst))
+            name = final.coord_names[j] if j < len(final.coord_names) else f"z1[{j}]"
+            parts.append(f"worst coordinate {name}: {worst[j]:.3g} > {d.requirements.motion_error:g}")
+    for key, tag in (("rms_force", "force"), ("rms_torque_rate", "torque_rate"), ("torque_ratio", "torque")):
+        if tag in fails:
+            parts.append(f"{key} {s[key]['max']:.3g} > {s[key]['limit']:g}")
+    if "failed" in fails:
+        bad = [r for r in final.runs if r["status"] != 0]
+        parts.append(f"{len(bad)} run(s) failed (status {bad[0]['status']})")
+    capped = [x for x in d.notes if x.startswith("motion bandwidth capped")]
+    limit = f"; {capped[-1]}" if capped else ""
+    return (f"the design misses {', '.join(fails)} on the {n}-plant sweep ({'; '.join(parts)}{limit}); "
+            f"relax the bound (--motion-error, --force-error, --torque-rate), narrow --uncertainty or shorten "
+            f"[control] period")
 
 
 def format_design(d: Design) -> str:
@@ -555,12 +669,19 @@ def gains_for_file(gains: dict) -> dict:
 # --------------------------------------------------------------------------- design + validation loop
 def tune(task_path: str, *, box: dict | None = None, req: Requirements = Requirements(), n_tune: int = 50,
          n: int = 200, build_dir: str = os.path.join("out", "packages"), executor=None, rounds: int = 4,
-         progress=None, law: str = interface.DESIGN_LAW):
+         progress=None, law: str = interface.DESIGN_LAW, time_budget: float | None = None):
     """Design, generate, validate on ``n_tune`` plants and iterate; then validate on ``n`` plants.
 
     Returns ``(design, validation)`` (:class:`Design`, :class:`hybridgen.design.validate.Validation`)
-    and the list of ``(round, design, validation)`` of the iteration.
+    and the list of ``(round, design, validation)`` of the iteration.  ``progress`` (a callable
+    taking a line) gets the stages and, during every sweep, a line with the runs done and an ETA;
+    ``time_budget`` (s, None: unlimited) bounds the whole call: when it is spent (checked after
+    every chunk of runs) :class:`hybridgen.errors.BudgetError` names the stage and what the rounds
+    so far missed.
     """
+    from hybridgen.errors import BudgetError
+    from hybridgen.study.progress import Budget, Progress
+    budget = Budget(time_budget)
     from hybridgen.codegen import generate
     from hybridgen.codegen.reuse import is_reuse_possible, source_hash
     from hybridgen.design.validate import runner as validation_runner, validate
@@ -587,11 +708,22 @@ def tune(task_path: str, *, box: dict | None = None, req: Requirements = Require
     # one pool (or one scatter of the package) for every sweep of the design; sequential sweeps
     # stop at the first plant that misses (hybridgen.design.validate, module docstring)
     with validation_runner(pkg.folder, executor) as runner:
+        def missed():
+            return "; ".join(f"round {k} missed {', '.join(v.failures(req.tune_margin)) or 'nothing'}"
+                             for k, _, v in history) or "no round finished"
+
         for r in range(rounds):
             say(f"{task.name}: round {r + 1}: validating on {n_tune} plants")
-            v = validate(pkg.folder, n_tune, d.gains, box=box, limits=limits, req=req, seed=1000 + r, law=law,
-                         substeps=d.bounds["substeps"], integrator=d.bounds["integrator"], sequential=True,
-                         margin=req.tune_margin, runner=runner)
+            try:
+                budget.check(f"before round {r + 1}")
+                v = validate(pkg.folder, n_tune, d.gains, box=box, limits=limits, req=req, seed=1000 + r, law=law,
+                             substeps=d.bounds["substeps"], integrator=d.bounds["integrator"], sequential=True,
+                             margin=req.tune_margin, runner=runner, budget=budget,
+                             progress=Progress(f"{task.name}: round {r + 1}", n_tune, progress))
+            except BudgetError as exc:
+                raise BudgetError(f"tune {task.name}: {exc} in round {r + 1}: the design did not converge in "
+                                  f"time ({missed()}); raise --time-budget, lower --n-tune or widen the "
+                                  f"bounds") from None
             history.append((r + 1, d, v))
             fails = v.failures(margin=req.tune_margin)
             if not fails:
@@ -614,14 +746,29 @@ def tune(task_path: str, *, box: dict | None = None, req: Requirements = Require
             d.notes.append(f"round {r + 1} missed {', '.join(fails)}"
                            f"{f' (stopped after {len(v.runs)} plants)' if v.stopped else ''}: iterating")
             notes = d.notes
+            previous = d
             d = design(task, box=box, req=req, nt=nt, cache=cache, scale=scale)
             d.notes = notes + d.notes
+            if all(np.array_equal(np.asarray(previous.gains[k]), np.asarray(d.gains[k])) for k in d.gains):
+                # every iteration factor is at its cap (bandwidth, layers): another round would rerun the
+                # same gains; stop, and say what limits the design
+                d = previous
+                d.notes.append(f"round {r + 1}: the iteration cannot change the design any more (the bandwidth and "
+                               f"the boundary layers are at their limits at dt = {d.period:g} s): stopped")
+                break
         # the last round's plants count when that round met every bound (at the stricter tuning margin)
         prior = history[-1][2] if history and history[-1][1] is d and not history[-1][2].failures(
             margin=req.tune_margin) else None
         say(f"{task.name}: final validation on {n} plants" +
             (f" ({len(prior.runs)} of them from round {history[-1][0]})" if prior is not None else ""))
-        final = validate(pkg.folder, n, d.gains, box=box, limits=limits, req=req, seed=0, law=law,
-                         substeps=d.bounds["substeps"], integrator=d.bounds["integrator"], sequential=True,
-                         margin=1.0, prior=prior, runner=runner)
+        try:
+            budget.check("before the final validation")
+            final = validate(pkg.folder, n, d.gains, box=box, limits=limits, req=req, seed=0, law=law,
+                             substeps=d.bounds["substeps"], integrator=d.bounds["integrator"], sequential=True,
+                             margin=1.0, prior=prior, runner=runner, budget=budget,
+                             progress=Progress(f"{task.name}: final validation", n - (len(prior.runs) if prior
+                                                                                      else 0), progress))
+        except BudgetError as exc:
+            raise BudgetError(f"tune {task.name}: {exc} in the final validation on {n} plants ({missed()}); "
+                              f"raise --time-budget or lower --n") from None
     return d, final, history

@@ -170,7 +170,7 @@ class Comparison:
 
 def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 3.0, mc_runs: int = 20,
             seed: int = 0, mujoco_models: dict | None = None, friction: float = 0.3, costs: dict | None = None,
-            workers: int | None = None, requirements: dict | None = None) -> Comparison:
+            workers: int | None = None, requirements: dict | None = None, progress=None) -> Comparison:
     """Run every law of every package on every scenario.
 
     Parameters
@@ -197,6 +197,8 @@ def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 
         Processes of the Monte-Carlo sweep (default all cores).
     requirements : dict, optional
         Bounds of every run's verdict over each package's (:func:`hybridgen.study.verdict.judge`).
+    progress : callable, optional
+        Where a progress line with an ETA goes after every (task, scenario) cell (the CLI's stderr).
 
     Returns
     -------
@@ -207,6 +209,9 @@ def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 
         raise ValueError(f"unknown scenario(s) {sorted(unknown)}; known: {', '.join(SCENARIOS)}")
     out = Comparison()
     costs = costs or {}
+    from hybridgen.study.progress import Progress
+    tick = Progress("compare", len(folders) * len(scenarios), progress, unit="task x scenario cells")
+    cells = 0
     for task, folder in folders.items():
         pkg = load(folder)
         names = [law for law in (laws or pkg.laws) if law in pkg.laws]
@@ -226,10 +231,14 @@ def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 
                            + ", ".join(f"{k} in {v}" for k, v in crit.items()) + ")"}
                     row.update({key: float(np.median(ms[key])) if key in ms else None for key, _, _ in METRICS})
                     out.rows.append(row)
+                cells += 1
+                tick(cells)
                 continue
             if scenario == "mujoco":
                 model = (mujoco_models or {}).get(task)
                 if model is None:
+                    cells += 1
+                    tick(cells)
                     continue
                 from hybridgen.mujoco.plant import simulate_mujoco
                 run = lambda law: simulate_mujoco(pkg, model, law, duration, friction=friction)  # noqa: E731
@@ -246,8 +255,11 @@ def compare(folders: dict, *, laws=None, scenarios=SCENARIOS, duration: float = 
                        "FAIL: " + ", ".join(v.failed_criteria)) if r.success else
                        f"stopped at {r.t[-1] if r.t.size else 0:.2f} s", "cost_ns": costs.get((task, law)),
                        "completed": r.success, "passed": v.passed, "verdict": v.line(),
-                       "checks": v.as_dict()["checks"], "provenance": r.provenance}
+                       "checks": v.as_dict()["checks"], "provenance": r.provenance,
+                       "integrator": r.integrator, "substeps": r.substeps}
                 row.update({key: r.metrics[key] for key, _, _ in METRICS})
                 out.rows.append(row)
             out.runs[(task, scenario)] = results
+            cells += 1
+            tick(cells)
     return out

@@ -222,7 +222,7 @@ class Runner:
             self._pool = ProcessPoolExecutor(self.workers, initializer=_init_worker, initargs=(self.folder,))
         return self._pool
 
-    def run(self, jobs: list, stop=None, chunk: int | None = None, progress=None) -> list:
+    def run(self, jobs: list, stop=None, chunk: int | None = None, progress=None, budget=None) -> list:
         """Results of ``jobs`` in order (up to the first chunk with a ``stop`` result).
 
         Parameters
@@ -234,7 +234,11 @@ class Runner:
         chunk : int, optional
             Jobs per chunk (default: the Dask executor's, else about a quarter of the jobs per worker).
         progress : callable, optional
-            Called as ``progress(done, total)`` after every chunk.
+            Called with the number of results after every chunk (e.g. a
+            :class:`hybridgen.study.progress.Progress`, which writes a line with an ETA).
+        budget : hybridgen.study.progress.Budget, optional
+            Checked after every chunk: when it is spent the other runs are cancelled and
+            :class:`~hybridgen.errors.BudgetError` is raised.
 
         Returns
         -------
@@ -259,11 +263,15 @@ class Runner:
             part = futures[i].result() if futures is not None else [self.fn(j, pkg) for j in c]
             out.extend(part)
             if progress is not None:
-                progress(len(out), len(jobs))
+                progress(len(out))
             if stop is not None and any(stop(r) for r in part):
                 if futures is not None and i + 1 < len(futures):
                     self._cancel(futures[i + 1:])
                 break
+            if budget is not None and budget.expired and i + 1 < len(chunks):
+                if futures is not None:
+                    self._cancel(futures[i + 1:])
+                budget.check(f"{len(out)} of {len(jobs)} runs done")
         return out
 
     def _cancel(self, futures) -> None:
@@ -288,7 +296,7 @@ class Runner:
         self.close()
 
 
-def run_jobs(folder: str, jobs: list, executor=None, workers: int | None = None, *, fn) -> list:
+def run_jobs(folder: str, jobs: list, executor=None, workers: int | None = None, *, fn, progress=None) -> list:
     """Run ``jobs`` with a :class:`Runner` that lives for this one batch.
 
     Parameters
@@ -303,6 +311,8 @@ def run_jobs(folder: str, jobs: list, executor=None, workers: int | None = None,
         Processes of a local pool.
     fn : callable
         The job function, e.g. :func:`hybridgen.study.sweep.run_sweep_job`.
+    progress : callable, optional
+        Called with the number of results after every chunk (:meth:`Runner.run`).
 
     Returns
     -------
@@ -310,7 +320,7 @@ def run_jobs(folder: str, jobs: list, executor=None, workers: int | None = None,
         One result per job, in order.
     """
     with Runner(folder, fn, executor, workers) as runner:
-        return runner.run(jobs)
+        return runner.run(jobs, progress=progress)
 
 
 # --------------------------------------------------------------------------- the package on Dask workers

@@ -64,6 +64,7 @@ def run_sweep_job(job, pkg):
         v = judge(r, requirements)
         m["verdict"] = v.passed
         m["failed_criteria"] = v.failed_criteria
+        m["substeps"] = r.substeps          # what the plant integration used ('auto': chosen per plant)
         out[law] = m
     return out
 
@@ -105,6 +106,8 @@ class SweepResult:
             out[law]["stopped"] = int(np.sum(np.asarray(ms["status"]) != 0))
             out[law]["failed"] = self.failed(law)
             out[law]["failed_criteria"] = self.failed_criteria(law)
+            if "substeps" in ms:           # the plant substeps the runs used (fewest, most)
+                out[law]["substeps"] = [int(np.min(ms["substeps"])), int(np.max(ms["substeps"]))]
         return out
 
     def failed(self, law: str) -> int:
@@ -148,7 +151,10 @@ class SweepResult:
         """Median and 95th percentile of every metric, per law, as a text table."""
         s = self.summary()
         head = f"{'law':5s} {'metric (unit)':24s} {'median':>11s} {'95th pct':>11s}"
-        lines = [f"{self.task}: {len(self.plants)} random plants", head, "-" * len(head)]
+        sub = [int(v) for ms in self.metrics.values() for v in np.atleast_1d(ms.get("substeps", []))]
+        used = f" (plant substeps {min(sub)}-{max(sub)})" if sub and min(sub) != max(sub) else (
+            f" (plant substeps {sub[0]})" if sub else "")
+        lines = [f"{self.task}: {len(self.plants)} random plants{used}", head, "-" * len(head)]
         for law, d in s.items():
             for name in METRICS:
                 label = f"{name} ({METRIC_UNITS[name]})"
@@ -176,7 +182,7 @@ class SweepResult:
 
 def sweep(folder: str, n: int = 200, *, laws=None, duration: float = 3.0, seed: int = 0,
           ranges: dict | None = None, workers: int | None = None, executor=None,
-          params: dict | None = None, requirements: dict | None = None) -> SweepResult:
+          params: dict | None = None, requirements: dict | None = None, progress=None) -> SweepResult:
     """Monte-Carlo robustness sweep over random plants, in parallel over all cores (or on ``executor``).
 
     ``executor``: None / ``"local"`` (process pool of ``workers``), ``"dask"``, a Dask scheduler
@@ -184,13 +190,14 @@ def sweep(folder: str, n: int = 200, *, laws=None, duration: float = 3.0, seed: 
     same ``seed`` whichever runs them.  ``params``: run-time gains for every run (a dict of
     gain values, or ``{law: {gain: value}}``); ``requirements``: bounds of the runs' verdicts over the
     package's (:func:`hybridgen.study.verdict.judge`).  ``laws``: default the paper's laws
-    (``LawDecl.paper`` of :data:`hybridgen.interface.LAWS`).
+    (``LawDecl.paper`` of :data:`hybridgen.interface.LAWS`).  ``progress``: called with the
+    plants done (a :class:`hybridgen.study.progress.Progress` writes a line with an ETA).
     """
     pkg = load(folder)
     laws = tuple(laws) if laws else tuple(d.name for d in interface.LAWS if d.paper and d.name in pkg.laws)
     plants = sample_plants(n, pkg.nq, seed, ranges)
     jobs = [(p, tuple(laws), duration, params, requirements) for p in plants]
-    results = run_jobs(pkg.folder, jobs, executor, workers, fn=run_sweep_job)
+    results = run_jobs(pkg.folder, jobs, executor, workers, fn=run_sweep_job, progress=progress)
     metrics = {law: {name: (np.array([r[law][name] for r in results]) if name != "failed_criteria" else
                             [r[law][name] for r in results]) for name in results[0][law]}
                for law in laws}
