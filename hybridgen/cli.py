@@ -153,6 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--sampling", choices=("average", "instantaneous"), default="average",
                    help="--plant mujoco: force fed to the controller, the period average (default) or the "
                    "instantaneous contact force")
+    _mjcf_options(s)
     s.add_argument("--duration", type=_positive_float, default=None, help="seconds (default: the task's)")
     s.add_argument("--out", default=None, help="output .npz, .csv or .json (joint names and units in the file); "
                    "a .png is written beside it (default <task>_<law>.npz)")
@@ -224,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--duration", type=_positive_float, default=3.0, help="seconds per run (default 3)")
     cp.add_argument("--mc", type=_positive_int, default=20, help="random plants of the monte-carlo scenario")
     cp.add_argument("--friction", type=_nonnegative_float, default=0.3, help="surface friction of the mujoco scenario")
+    _mjcf_options(cp)
     cp.add_argument("--no-cost", action="store_true", help="skip timing the C laws (cost per call)")
     cp.add_argument("--out", default=os.path.join("out", "compare"), help="folder for the figures and the table")
     cp.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
@@ -290,6 +292,22 @@ def _output_dir(path: str, what: str) -> str:
     if not os.access(probe, os.W_OK | os.X_OK):
         raise TaskError(f"folder {probe} cannot be written", what)
     return full
+
+
+def _mjcf_options(p) -> None:
+    """``--mjcf FILE`` and ``--joint-map`` of the MuJoCo plant (issue 24)."""
+    p.add_argument("--mjcf", default=None, metavar="FILE", help="--plant mujoco: the user's own MJCF as the plant "
+                   "(joints matched by name, the task's tool point and surface added, actuators bypassed, "
+                   "kinematics checked to 1e-6 m; prints its dynamics against the controller's model)")
+    p.add_argument("--joint-map", default=None, metavar="A=B,...", help="--mjcf: controller joint A is MJCF "
+                   "joint B (for names that differ)")
+
+
+def _mujoco_plant(args, task: str, friction: float):
+    """The MuJoCo plant of ``task``: its own scene or ``--mjcf`` (:func:`hybridgen.mujoco.user.plant_model`)."""
+    from hybridgen.mujoco.user import plant_model
+    return plant_model(_task_path(task), args.mjcf, args.joint_map, friction=friction,
+                       contact_time=getattr(args, "contact_time", 0.002), say=_progress)
 
 
 def _check_plant(name: str, what: str = "--plant", mujoco: bool = False) -> str:
@@ -411,16 +429,17 @@ def _cmd_simulate(args) -> int:
         from hybridgen.errors import TaskError
         raise TaskError("the MuJoCo plant is built from the task (its robot and surfaces): give the task, "
                         "not a package folder", "--plant")
+    if (args.mjcf or args.joint_map) and args.plant != "mujoco":
+        from hybridgen.errors import TaskError
+        raise TaskError("needs --plant mujoco", "--mjcf" if args.mjcf else "--joint-map")
     pkg = _package_for(args.task, args.build_dir, law=args.law)
     _check_run(pkg, args.law, args.duration)
     plant = args.plant or pkg.spec["plant_scenario"]
     params = pkg.params(**_gain_overrides(pkg, args.set)) if args.set else None
     _progress(f"{pkg.prefix}: simulating {args.law} on the {plant} plant")
     if plant == "mujoco":
-        from hybridgen.mujoco.mjcf import build_mjcf
         from hybridgen.mujoco.plant import simulate_mujoco
-        from hybridgen.symbolic.task import load_task
-        xml = build_mjcf(load_task(_task_path(args.task)), friction=args.friction, solref=(args.contact_time, 1.0))
+        xml = _mujoco_plant(args, args.task, args.friction)
         res = simulate_mujoco(pkg, xml, args.law, args.duration, sampling=args.sampling, params=params,
                               sigma0=_sigma0(pkg, args.law))
     else:
@@ -696,10 +715,9 @@ def _cmd_compare(args) -> int:
             _check_run(pkg, law, args.duration)
         folders[pkg.prefix] = pkg.folder
         if "mujoco" in scenarios and not os.path.isdir(name):
-            from hybridgen.mujoco.mjcf import MujocoConstraintError, build_mjcf
-            from hybridgen.symbolic.task import load_task
+            from hybridgen.mujoco.mjcf import MujocoConstraintError
             try:
-                models[pkg.prefix] = build_mjcf(load_task(_task_path(name)), friction=args.friction)
+                models[pkg.prefix] = _mujoco_plant(args, name, args.friction)
             except MujocoConstraintError as exc:
                 _progress(f"{pkg.prefix}: no MuJoCo scenario ({exc})")
         if not args.no_cost and _bench_harness() is None:

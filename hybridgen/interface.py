@@ -376,6 +376,9 @@ PLANT_PARAMS = (
     Field("coulomb", ("n",), "N m", "Coulomb joint friction (smoothed by tanh(qdot / coulomb_vel))", 0.0,
           "nonnegative"),
     Field("coulomb_vel", (), "rad/s", "velocity scale of the Coulomb friction's tanh", 0.05, "positive"),
+    # issue 24: rotor inertia the controller's model may lack
+    Field("armature", ("n",), "kg m^2", "rotor inertia (armature) added to the diagonal of the plant's mass matrix",
+          0.0, "nonnegative"),
     Field("alpha", (), "1/s", "Baumgarte velocity gain (default: task simulation.baumgarte_alpha)", None,
           "nonnegative", setting="baumgarte_alpha"),
     Field("beta", (), "1/s", "Baumgarte position gain (default: task simulation.baumgarte_beta)", None,
@@ -415,7 +418,8 @@ NOISE_SEEDS = tuple(f.name for f in PLANT_PARAMS if f.ctype == "ulong" and f.max
 #: (``surface_shift``, m, is set by the loop from ``surface_move`` and ``surface_move_time``);
 #: the other plant parameters act in the simulation loop.
 PLANT_KERNEL_PARAMS = ("mass_scale", "payload", "viscous", "coulomb", "coulomb_vel", "alpha", "beta",
-                       "contact_stiffness", "contact_damping", "surface_mu", "surface_viscous", "surface_slip_vel")
+                       "contact_stiffness", "contact_damping", "surface_mu", "surface_viscous", "surface_slip_vel",
+                       "armature")  # issue 24
 
 #: Outputs of the plant kernel.
 PLANT_OUTPUTS = (
@@ -535,7 +539,9 @@ def kernel_name(prefix: str, name: str) -> str:
 SCENARIOS = {
     "nominal": {},
     "standard-mismatch": {"mass_scale": 1.3, "payload": {"planar": 0.5, "other": 1.0}, "viscous": 0.5,
-                          "coulomb": 0.2, "lam_noise": 0.05},
+                          "coulomb": 0.2, "lam_noise": 0.05, "armature": 0.02},
+    # issue 24: what real actuators add to a URDF: rotor inertia and joint damping (MuJoCo community models)
+    "armature-damping": {"armature": 0.1, "viscous": 1.0},
     # a stiff one-sided contact (1e5 N/m, about critically damped for a few kg) with Coulomb friction 0.3
     "compliant-friction": {"contact_stiffness": 1e5, "contact_damping": 1e3, "surface_mu": 0.3},
     # the compliant frictional contact read by a real force sensor: sampled over the period,
@@ -551,7 +557,8 @@ SCENARIOS = {
 #: The standard uncertainty box of Monte-Carlo sweeps: plant parameter -> (low, high), drawn
 #: uniformly per entry (per joint for joint-sized parameters).
 UNCERTAINTY_BOX = {"mass_scale": (0.8, 1.5), "payload": (0.0, 1.0), "viscous": (0.0, 1.0), "coulomb": (0.0, 0.4),
-                   "lam_noise": (0.0, 0.1)}
+                   "lam_noise": (0.0, 0.1),
+                   "armature": (0.0, 0.02)}  # issue 24: rotor inertia per joint (joint damping: viscous)
 
 
 def scenario(name: str, robot: str = "") -> dict:

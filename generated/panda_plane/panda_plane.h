@@ -32,7 +32,7 @@ typedef double panda_plane_real;
 /* X-macros over the fields of the parameter structs, for generic C code (serialisation,
  * logging, test harnesses): X(name, number of entries). */
 #define PANDA_PLANE_PARAMS_FIELDS(X) X(K1, 6) X(K2, 6) X(K3, 1) X(As1, 36) X(As2, 1) X(Ks1, 6) X(Ks2, 1) X(phi1, 6) X(phi2, 1) X(Kp_rc, 6) X(Kd_rc, 6) X(Kf_rc, 1) X(Ki_rc, 1) X(Kp_os, 6) X(Kd_os, 6) X(Kf_os, 1) X(Ki_os, 1) X(Kn_os, 6) X(M_imp, 1) X(D_imp, 1) X(K_imp, 1) X(lam_cutoff, 1) X(lost_ratio, 1) X(lost_window, 1) X(lost_residual, 1) X(safe_damping, 7) X(u_max, 7) X(mu_hat, 1) X(mu_slip_vel, 1) 
-#define PANDA_PLANE_PLANT_REAL_FIELDS(X) X(mass_scale, 7) X(payload, 1) X(viscous, 7) X(coulomb, 7) X(coulomb_vel, 1) X(alpha, 1) X(beta, 1) X(contact_stiffness, 1) X(contact_damping, 1) X(surface_mu, 1) X(surface_viscous, 1) X(surface_slip_vel, 1) X(torque_limit, 7) X(surface_move, 1) X(surface_move_time, 1) X(sensor_cutoff, 1) X(lam_bias, 1) X(lam_noise, 1) 
+#define PANDA_PLANE_PLANT_REAL_FIELDS(X) X(mass_scale, 7) X(payload, 1) X(viscous, 7) X(coulomb, 7) X(coulomb_vel, 1) X(armature, 7) X(alpha, 1) X(beta, 1) X(contact_stiffness, 1) X(contact_damping, 1) X(surface_mu, 1) X(surface_viscous, 1) X(surface_slip_vel, 1) X(torque_limit, 7) X(surface_move, 1) X(surface_move_time, 1) X(sensor_cutoff, 1) X(lam_bias, 1) X(lam_noise, 1) 
 #define PANDA_PLANE_PLANT_ULONG_FIELDS(X) X(sensor_average) X(sensor_delay) X(seed) X(plant_integrator) 
 #define PANDA_PLANE_NSTATUS 11   /* status codes are 0 .. PANDA_PLANE_NSTATUS - 1 */
 
@@ -159,6 +159,7 @@ typedef struct {
   panda_plane_real viscous[7];   /* viscous joint friction [N m s/rad] */
   panda_plane_real coulomb[7];   /* Coulomb joint friction (smoothed by tanh(qdot / coulomb_vel)) [N m] */
   panda_plane_real coulomb_vel[1];   /* velocity scale of the Coulomb friction's tanh [rad/s] */
+  panda_plane_real armature[7];   /* rotor inertia (armature) added to the diagonal of the plant's mass matrix [kg m^2] */
   panda_plane_real alpha[1];   /* Baumgarte velocity gain (default: task simulation.baumgarte_alpha) [1/s] */
   panda_plane_real beta[1];   /* Baumgarte position gain (default: task simulation.baumgarte_beta) [1/s] */
   panda_plane_real contact_stiffness[1];   /* 0: rigid contact (KKT); > 0: compliant one-sided Kelvin-Voigt contact [N/m] */

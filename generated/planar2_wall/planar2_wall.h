@@ -32,7 +32,7 @@ typedef double planar2_wall_real;
 /* X-macros over the fields of the parameter structs, for generic C code (serialisation,
  * logging, test harnesses): X(name, number of entries). */
 #define PLANAR2_WALL_PARAMS_FIELDS(X) X(K1, 1) X(K2, 1) X(K3, 1) X(As1, 1) X(As2, 1) X(Ks1, 1) X(Ks2, 1) X(phi1, 1) X(phi2, 1) X(Kp_rc, 1) X(Kd_rc, 1) X(Kf_rc, 1) X(Ki_rc, 1) X(Kp_os, 1) X(Kd_os, 1) X(Kf_os, 1) X(Ki_os, 1) X(Kn_os, 1) X(M_imp, 1) X(D_imp, 1) X(K_imp, 1) X(lam_cutoff, 1) X(lost_ratio, 1) X(lost_window, 1) X(lost_residual, 1) X(safe_damping, 2) X(u_max, 2) X(mu_hat, 1) X(mu_slip_vel, 1) 
-#define PLANAR2_WALL_PLANT_REAL_FIELDS(X) X(mass_scale, 2) X(payload, 1) X(viscous, 2) X(coulomb, 2) X(coulomb_vel, 1) X(alpha, 1) X(beta, 1) X(contact_stiffness, 1) X(contact_damping, 1) X(surface_mu, 1) X(surface_viscous, 1) X(surface_slip_vel, 1) X(torque_limit, 2) X(surface_move, 1) X(surface_move_time, 1) X(sensor_cutoff, 1) X(lam_bias, 1) X(lam_noise, 1) 
+#define PLANAR2_WALL_PLANT_REAL_FIELDS(X) X(mass_scale, 2) X(payload, 1) X(viscous, 2) X(coulomb, 2) X(coulomb_vel, 1) X(armature, 2) X(alpha, 1) X(beta, 1) X(contact_stiffness, 1) X(contact_damping, 1) X(surface_mu, 1) X(surface_viscous, 1) X(surface_slip_vel, 1) X(torque_limit, 2) X(surface_move, 1) X(surface_move_time, 1) X(sensor_cutoff, 1) X(lam_bias, 1) X(lam_noise, 1) 
 #define PLANAR2_WALL_PLANT_ULONG_FIELDS(X) X(sensor_average) X(sensor_delay) X(seed) X(plant_integrator) 
 #define PLANAR2_WALL_NSTATUS 11   /* status codes are 0 .. PLANAR2_WALL_NSTATUS - 1 */
 
@@ -159,6 +159,7 @@ typedef struct {
   planar2_wall_real viscous[2];   /* viscous joint friction [N m s/rad] */
   planar2_wall_real coulomb[2];   /* Coulomb joint friction (smoothed by tanh(qdot / coulomb_vel)) [N m] */
   planar2_wall_real coulomb_vel[1];   /* velocity scale of the Coulomb friction's tanh [rad/s] */
+  planar2_wall_real armature[2];   /* rotor inertia (armature) added to the diagonal of the plant's mass matrix [kg m^2] */
   planar2_wall_real alpha[1];   /* Baumgarte velocity gain (default: task simulation.baumgarte_alpha) [1/s] */
   planar2_wall_real beta[1];   /* Baumgarte position gain (default: task simulation.baumgarte_beta) [1/s] */
   planar2_wall_real contact_stiffness[1];   /* 0: rigid contact (KKT); > 0: compliant one-sided Kelvin-Voigt contact [N/m] */

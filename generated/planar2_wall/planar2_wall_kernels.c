@@ -2674,20 +2674,20 @@ int planar2_wall_kern_coords_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
   return 0;
 }
 
-/* planar2_wall_kern_plant_model:(q[2],qdot[2],u[2],surface_shift,mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel)->(model[15]) */
+/* planar2_wall_kern_plant_model:(q[2],qdot[2],u[2],surface_shift,mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel,armature[2])->(model[15]) */
 static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
   casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31;
-  casadi_real a32, a33, a34, a35, a36, a37, a38, a39, a40, a41, a42, a43, a44;
+  casadi_real a32, a33, a34, a35, a36, a37, a38, a39, a40, a41, a42, a43, a44, a45;
   a0=5.0000000000000000e-01;
-  a1=9.8100000000000005e+00;
-  a2=3.3333333333333331e-01;
+  a1=3.3333333333333331e-01;
+  a2=9.8100000000000005e+00;
   a3=arg[0]? arg[0][0] : 0;
   a4=sin(a3);
-  a3=cos(a3);
   a5=arg[0]? arg[0][1] : 0;
   a6=cos(a5);
+  a3=cos(a3);
   a5=sin(a5);
   a7=arg[1]? arg[1][0] : 0;
   a8=arg[8]? arg[8][0] : 0;
@@ -2696,210 +2696,214 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a8=(a10/a8);
   a11=arg[4]? arg[4][1] : 0;
   a12=(a0*a11);
-  a13=casadi_sq(a7);
-  a14=(a2*a11);
+  a13=(a1*a11);
+  a14=casadi_sq(a7);
   a15=(a7+a10);
   a16=arg[5]? arg[5][0] : 0;
   a11=(a11+a16);
   a12=(a12+a16);
-  a14=(a14+a16);
+  a13=(a13+a16);
+  a16=arg[4]? arg[4][0] : 0;
+  a1=(a1*a16);
+  a0=(a0*a16);
   a16=(a15*a12);
-  a17=arg[4]? arg[4][0] : 0;
-  a2=(a2*a17);
-  a0=(a0*a17);
   a17=arg[6]? arg[6][0] : 0;
   a17=(a17*a7);
   a18=(a7+a15);
-  a19=arg[6]? arg[6][1] : 0;
-  a19=(a19*a10);
   a15=(a15*a16);
-  a16=1.2000000000000000e+00;
+  a16=arg[6]? arg[6][1] : 0;
+  a16=(a16*a10);
   a9=tanh(a9);
   a8=tanh(a8);
-  a20=arg[9]? arg[9][0] : 0;
-  a20=(2.*a20);
-  a21=arg[10]? arg[10][0] : 0;
-  a21=casadi_sq(a21);
-  a22=arg[15]? arg[15][0] : 0;
+  a19=arg[16]? arg[16][1] : 0;
+  a19=(a13+a19);
+  a20=1.2000000000000000e+00;
+  a21=arg[9]? arg[9][0] : 0;
+  a21=(2.*a21);
+  a22=arg[10]? arg[10][0] : 0;
   a22=casadi_sq(a22);
   a23=0.;
-  a24=arg[11]? arg[11][0] : 0;
-  a25=(a23<a24);
-  a26=(!a25);
-  a27=arg[7]? arg[7][0] : 0;
-  a28=arg[2]? arg[2][0] : 0;
-  a29=arg[7]? arg[7][1] : 0;
-  a30=arg[2]? arg[2][1] : 0;
-  a31=arg[3]? arg[3][0] : 0;
-  a32=arg[13]? arg[13][0] : 0;
-  a33=arg[12]? arg[12][0] : 0;
-  a34=arg[14]? arg[14][0] : 0;
-  res[0][0]=a25;
-  res[0][8]=a26;
-  a35=(a1*a4);
-  a1=(a1*a3);
-  a36=(a6*a12);
-  a37=(a4*a6);
-  a38=(a3*a5);
-  a39=(a3*a6);
-  a40=(a4*a5);
-  a41=(a6*a3);
-  a13=(a35-a13);
-  a35=(a5*a1);
-  a42=(a14+a36);
-  a43=(a6*a1);
-  a0=(a0*a1);
-  a1=(a37+a38);
-  a44=(a6*a13);
-  a13=(a5*a13);
-  a36=(a42+a36);
-  a37=(a38+a37);
-  a1=(a4+a1);
-  a38=(a39-a40);
+  a24=arg[15]? arg[15][0] : 0;
+  a24=casadi_sq(a24);
+  a25=arg[11]? arg[11][0] : 0;
+  a26=(a23<a25);
+  a27=(!a26);
+  a28=arg[16]? arg[16][0] : 0;
+  a29=arg[7]? arg[7][0] : 0;
+  a30=arg[2]? arg[2][0] : 0;
+  a31=arg[7]? arg[7][1] : 0;
+  a32=arg[2]? arg[2][1] : 0;
+  a33=arg[3]? arg[3][0] : 0;
+  a34=arg[13]? arg[13][0] : 0;
+  a35=arg[12]? arg[12][0] : 0;
+  a36=arg[14]? arg[14][0] : 0;
+  res[0][0]=a26;
+  res[0][8]=a27;
+  a37=(a2*a4);
+  a38=(a6*a12);
+  a2=(a2*a3);
+  a39=(a4*a6);
+  a40=(a3*a5);
+  a41=(a3*a6);
+  a42=(a4*a5);
+  a43=(a6*a3);
+  a14=(a37-a14);
+  a13=(a13+a38);
+  a37=(a5*a2);
+  a44=(a6*a2);
+  a0=(a0*a2);
+  a2=(a39+a40);
+  a45=(a6*a14);
+  a38=(a13+a38);
+  a14=(a5*a14);
+  a39=(a40+a39);
+  a2=(a4+a2);
+  a40=(a41-a42);
+  a38=(a38+a11);
   a4=(a5*a4);
-  a35=(a44+a35);
-  a13=(a43-a13);
-  a36=(a36+a11);
-  a39=(a3+a38);
-  a40=(a1*a7);
-  a43=(a37*a10);
-  a35=(a11*a35);
-  a11=(a11*a13);
-  a2=(a2+a36);
-  a12=(a12*a13);
-  a13=(a27*a9);
-  a27=(a29*a8);
-  a10=(a38*a10);
-  a29=(a39*a7);
-  a15=(a35-a15);
+  a37=(a45+a37);
+  a41=(a39*a10);
+  a14=(a44-a14);
+  a42=(a3+a40);
+  a1=(a1+a38);
+  a38=(a2*a7);
+  a37=(a11*a37);
+  a10=(a40*a10);
+  a11=(a11*a14);
+  a12=(a12*a14);
+  a1=(a1+a28);
+  a14=(a29*a9);
+  a28=(a31*a8);
+  a29=(a42*a7);
+  a15=(a37-a15);
+  a20=(a42-a20);
   a6=(a6*a11);
-  a11=(a42/a2);
-  a30=(a30-a12);
-  a13=(a17+a13);
-  a17=(a19+a27);
+  a11=(a13/a1);
+  a13=(a17+a14);
+  a14=(a32-a12);
   a5=(a5*a15);
-  a15=(a1/a2);
-  a16=(a39-a16);
-  a19=(a40+a43);
-  a17=(a30-a17);
-  a27=(a7*a29);
+  a15=(a16+a28);
+  a16=(a2/a1);
+  a17=(a38+a41);
+  a28=(a7*a29);
   a18=(a18*a10);
-  a4=(a41-a4);
+  a14=(a14-a15);
+  a4=(a43-a4);
   a5=(a5+a6);
-  a6=(a31-a16);
-  a16=(a20*a19);
-  a19=(a33*a19);
+  a6=(a33-a20);
+  a15=(a21*a17);
+  a17=(a35*a17);
   a3=(a3+a4);
-  res[0][1]=a9;
-  a4=(a12+a5);
-  a5=(a27+a18);
-  a9=(a21*a6);
-  a12=(a24*a6);
-  a7=(a3*a7);
+  a4=(a28+a18);
+  a5=(a12+a5);
+  a12=(a22*a6);
+  a18=(a25*a6);
   a6=(a6<a23);
-  a0=(a0+a4);
-  a4=(a5+a16);
-  res[0][2]=a1;
-  res[0][3]=a37;
+  a7=(a3*a7);
+  a4=(a4+a15);
+  a0=(a0+a5);
+  res[0][1]=a9;
+  res[0][2]=a2;
+  res[0][3]=a39;
   a5=casadi_sq(a11);
-  a16=(a11*a1);
-  a0=(a28-a0);
-  a4=(a4+a9);
+  a9=(a11*a2);
+  a0=(a30-a0);
+  a4=(a4+a12);
   a7=(a7+a10);
-  a9=(a12+a19);
-  res[0][4]=a2;
+  a10=(a18+a17);
+  res[0][4]=a1;
   res[0][5]=a11;
   a0=(a0-a13);
-  a5=(a5*a2);
-  a10=(a37-a16);
+  a5=(a5*a1);
+  a9=(a39-a9);
   a12=casadi_sq(a7);
-  a13=(a34*a7);
-  a9=(-a9);
-  a16=(a11*a0);
-  a18=(a0/a2);
-  a5=(a14-a5);
+  a13=(a36*a7);
+  a10=(-a10);
+  a15=(a11*a0);
+  a17=(a0/a1);
+  a5=(a19-a5);
   res[0][6]=a8;
-  a8=(a12+a22);
-  a9=casadi_fmax(a9,a23);
-  a12=(a17-a16);
-  a10=(a10/a5);
+  a8=(a12+a24);
+  a10=casadi_fmax(a10,a23);
+  a12=(a14-a15);
+  a9=(a9/a5);
   a8=sqrt(a8);
-  a14=(a6?a9:0);
-  a16=(a1*a9);
-  a9=(a37*a9);
+  a15=(a6?a10:0);
+  a18=(a2*a10);
+  a10=(a39*a10);
   a12=(a12/a5);
   res[0][7]=a5;
-  a19=casadi_fabs(a14);
-  a14=(a25?a14:0);
-  a19=(a32*a19);
-  a16=(a6?a16:0);
-  a6=(a6?a9:0);
-  a9=(a19*a7);
-  a0=(a0+a16);
-  a6=(a17+a6);
-  a16=(a11*a10);
-  a17=(a37*a10);
-  res[0][9]=a10;
+  a19=casadi_fabs(a15);
+  a15=(a26?a15:0);
+  a19=(a34*a19);
+  a18=(a6?a18:0);
+  a6=(a6?a10:0);
+  a10=(a19*a7);
+  a0=(a0+a18);
+  a6=(a14+a6);
+  a14=(a11*a9);
+  a18=(a39*a9);
+  res[0][9]=a9;
   a19=(a11*a12);
-  a20=(a37*a12);
-  a15=(a15-a16);
-  a9=(a9/a8);
-  a16=(a18-a19);
-  a18=(a1*a15);
-  res[0][10]=a15;
-  a19=(a1*a16);
-  a17=(a18+a17);
+  a20=(a39*a12);
+  a14=(a16-a14);
+  a10=(a10/a8);
+  a16=(a17-a19);
+  a17=(a2*a14);
+  res[0][10]=a14;
+  a19=(a2*a16);
+  a17=(a17+a18);
   a18=(a19+a20);
   res[0][11]=a17;
   a18=(a4+a18);
-  a9=(a9+a13);
+  a10=(a10+a13);
   a18=(a18/a17);
-  a19=(a3*a9);
-  a9=(a38*a9);
+  a19=(a3*a10);
+  a10=(a40*a10);
   a0=(a0-a19);
-  a6=(a6-a9);
-  a9=(a11*a0);
-  a0=(a0/a2);
-  a6=(a6-a9);
-  a9=casadi_fabs(a18);
-  a9=(a32*a9);
+  a6=(a6-a10);
+  a10=(a11*a0);
+  a0=(a0/a1);
+  a6=(a6-a10);
+  a10=casadi_fabs(a18);
+  a10=(a34*a10);
   a6=(a6/a5);
-  a7=(a9*a7);
+  a7=(a10*a7);
   a7=(a7/a8);
   a8=(a11*a6);
-  a6=(a25?a6:0);
+  a6=(a26?a6:0);
   a0=(a0-a8);
   a7=(a7+a13);
-  a0=(a25?a0:0);
+  a0=(a26?a0:0);
   a3=(a3*a7);
-  a7=(a38*a7);
+  a7=(a40*a7);
   a8=(a11*a3);
-  a2=(a3/a2);
+  a1=(a3/a1);
   a3=(a8-a7);
   a3=(a3/a5);
   a5=(a11*a3);
   a3=(a12+a3);
-  a7=(a37*a3);
-  a2=(a2+a5);
-  a2=(a16-a2);
-  a1=(a1*a2);
-  a1=(a1+a7);
-  a1=(a4+a1);
-  a1=(a1/a17);
-  a4=(a15*a1);
-  a5=(a10*a1);
-  a1=(-a1);
-  a2=(a2-a4);
+  a7=(a39*a3);
+  a1=(a1+a5);
+  a1=(a16-a1);
+  a2=(a2*a1);
+  a2=(a2+a7);
+  a2=(a4+a2);
+  a2=(a2/a17);
+  a4=(a14*a2);
+  a5=(a9*a2);
+  a2=(-a2);
+  a1=(a1-a4);
   a3=(a3-a5);
-  a1=(a26?a1:0);
-  a2=(a26?a2:0);
-  a3=(a26?a3:0);
-  a1=(a14+a1);
-  a0=(a0+a2);
-  a2=(a6+a3);
-  res[0][14]=a1;
+  a2=(a27?a2:0);
+  a1=(a27?a1:0);
+  a3=(a27?a3:0);
+  a2=(a15+a2);
+  a0=(a0+a1);
+  a1=(a6+a3);
+  res[0][14]=a2;
   res[0][12]=a0;
-  res[0][13]=a2;
+  res[0][13]=a1;
   return 0;
 }
 
@@ -2921,7 +2925,7 @@ void planar2_wall_kern_plant_model_incref(void) {
 void planar2_wall_kern_plant_model_decref(void) {
 }
 
-casadi_int planar2_wall_kern_plant_model_n_in(void) { return 16;}
+casadi_int planar2_wall_kern_plant_model_n_in(void) { return 17;}
 
 casadi_int planar2_wall_kern_plant_model_n_out(void) { return 1;}
 
@@ -2951,6 +2955,7 @@ const char* planar2_wall_kern_plant_model_name_in(casadi_int i) {
     case 13: return "surface_mu";
     case 14: return "surface_viscous";
     case 15: return "surface_slip_vel";
+    case 16: return "armature";
     default: return 0;
   }
 }
@@ -2982,6 +2987,7 @@ const casadi_int* planar2_wall_kern_plant_model_sparsity_in(casadi_int i) {
     case 13: return casadi_s1;
     case 14: return casadi_s1;
     case 15: return casadi_s1;
+    case 16: return casadi_s0;
     default: return 0;
   }
 }
@@ -2996,7 +3002,7 @@ const casadi_int* planar2_wall_kern_plant_model_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_plant_model_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 16;
+  if (sz_arg) *sz_arg = 17;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -3005,20 +3011,20 @@ int planar2_wall_kern_plant_model_work(casadi_int *sz_arg, casadi_int* sz_res, c
 
 int planar2_wall_kern_plant_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 17*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_plant:(q[2],qdot[2],u[2],surface_shift,mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel,model[15])->(qddot[2],lam) */
+/* planar2_wall_kern_plant:(q[2],qdot[2],u[2],surface_shift,mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel,armature[2],model[15])->(qddot[2],lam) */
 static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2;
-  a0=arg[16][12];
-  a1=arg[16][13];
-  a2=arg[16][14];
+  a0=arg[17][12];
+  a1=arg[17][13];
+  a2=arg[17][14];
   if (res[0]!=0) res[0][0]=a0;
   if (res[0]!=0) res[0][1]=a1;
   if (res[1]!=0) res[1][0]=a2;
@@ -3043,7 +3049,7 @@ void planar2_wall_kern_plant_incref(void) {
 void planar2_wall_kern_plant_decref(void) {
 }
 
-casadi_int planar2_wall_kern_plant_n_in(void) { return 17;}
+casadi_int planar2_wall_kern_plant_n_in(void) { return 18;}
 
 casadi_int planar2_wall_kern_plant_n_out(void) { return 2;}
 
@@ -3073,7 +3079,8 @@ const char* planar2_wall_kern_plant_name_in(casadi_int i) {
     case 13: return "surface_mu";
     case 14: return "surface_viscous";
     case 15: return "surface_slip_vel";
-    case 16: return "model";
+    case 16: return "armature";
+    case 17: return "model";
     default: return 0;
   }
 }
@@ -3106,7 +3113,8 @@ const casadi_int* planar2_wall_kern_plant_sparsity_in(casadi_int i) {
     case 13: return casadi_s1;
     case 14: return casadi_s1;
     case 15: return casadi_s1;
-    case 16: return casadi_s4;
+    case 16: return casadi_s0;
+    case 17: return casadi_s4;
     default: return 0;
   }
 }
@@ -3122,7 +3130,7 @@ const casadi_int* planar2_wall_kern_plant_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_plant_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 17;
+  if (sz_arg) *sz_arg = 18;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -3131,14 +3139,14 @@ int planar2_wall_kern_plant_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 
 int planar2_wall_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 17*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 18*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* planar2_wall_kern_plant_lin:(q[2],qdot[2],u[2],surface_shift,mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel,model[15])->(qddot[2],lam,W[2x2],v_scale) */
+/* planar2_wall_kern_plant_lin:(q[2],qdot[2],u[2],surface_shift,mass_scale[2],payload,viscous[2],coulomb[2],coulomb_vel,alpha,beta,contact_stiffness,contact_damping,surface_mu,surface_viscous,surface_slip_vel,armature[2],model[15])->(qddot[2],lam,W[2x2],v_scale) */
 static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
@@ -3147,29 +3155,29 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a1=arg[7]? arg[7][0] : 0;
   a2=arg[8]? arg[8][0] : 0;
   a1=(a1/a2);
-  a3=arg[16][1];
+  a3=arg[17][1];
   a3=casadi_sq(a3);
   a4=arg[7]? arg[7][1] : 0;
   a4=(a4/a2);
-  a5=arg[16][6];
+  a5=arg[17][6];
   a5=casadi_sq(a5);
   a3=(a0-a3);
   a0=(a0-a5);
   a5=arg[6]? arg[6][0] : 0;
-  a6=arg[16][5];
-  a7=arg[16][7];
+  a6=arg[17][5];
+  a7=arg[17][7];
   a8=arg[6]? arg[6][1] : 0;
-  a9=arg[16][4];
-  a10=arg[16][2];
-  a11=arg[16][3];
-  a12=arg[16][11];
-  a13=arg[16][10];
-  a14=arg[16][9];
-  a15=arg[16][0];
-  a16=arg[16][8];
-  a17=arg[16][12];
-  a18=arg[16][13];
-  a19=arg[16][14];
+  a9=arg[17][4];
+  a10=arg[17][2];
+  a11=arg[17][3];
+  a12=arg[17][11];
+  a13=arg[17][10];
+  a14=arg[17][9];
+  a15=arg[17][0];
+  a16=arg[17][8];
+  a17=arg[17][12];
+  a18=arg[17][13];
+  a19=arg[17][14];
   if (res[0]!=0) res[0][0]=a17;
   if (res[0]!=0) res[0][1]=a18;
   a1=(a1*a3);
@@ -3242,7 +3250,7 @@ void planar2_wall_kern_plant_lin_incref(void) {
 void planar2_wall_kern_plant_lin_decref(void) {
 }
 
-casadi_int planar2_wall_kern_plant_lin_n_in(void) { return 17;}
+casadi_int planar2_wall_kern_plant_lin_n_in(void) { return 18;}
 
 casadi_int planar2_wall_kern_plant_lin_n_out(void) { return 4;}
 
@@ -3272,7 +3280,8 @@ const char* planar2_wall_kern_plant_lin_name_in(casadi_int i) {
     case 13: return "surface_mu";
     case 14: return "surface_viscous";
     case 15: return "surface_slip_vel";
-    case 16: return "model";
+    case 16: return "armature";
+    case 17: return "model";
     default: return 0;
   }
 }
@@ -3307,7 +3316,8 @@ const casadi_int* planar2_wall_kern_plant_lin_sparsity_in(casadi_int i) {
     case 13: return casadi_s1;
     case 14: return casadi_s1;
     case 15: return casadi_s1;
-    case 16: return casadi_s4;
+    case 16: return casadi_s0;
+    case 17: return casadi_s4;
     default: return 0;
   }
 }
@@ -3325,7 +3335,7 @@ const casadi_int* planar2_wall_kern_plant_lin_sparsity_out(casadi_int i) {
 
 int planar2_wall_kern_plant_lin_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 17;
+  if (sz_arg) *sz_arg = 18;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -3334,7 +3344,7 @@ int planar2_wall_kern_plant_lin_work(casadi_int *sz_arg, casadi_int* sz_res, cas
 
 int planar2_wall_kern_plant_lin_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 17*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 18*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);

@@ -210,6 +210,9 @@ void planar3_circle_default_plant(planar3_circle_plant_params* p) {
   p->coulomb[1] = 0;
   p->coulomb[2] = 0;
   p->coulomb_vel[0] = 0.050000000000000003;
+  p->armature[0] = 0;
+  p->armature[1] = 0;
+  p->armature[2] = 0;
   p->alpha[0] = 20;
   p->beta[0] = 20;
   p->contact_stiffness[0] = 0;
@@ -239,6 +242,7 @@ static int check_plant(const planar3_circle_plant_params* p) {
   if (!all_finite(p->viscous, 3)) return PLANAR3_CIRCLE_ERR_NONFINITE;
   if (!all_finite(p->coulomb, 3)) return PLANAR3_CIRCLE_ERR_NONFINITE;
   if (!all_finite(p->coulomb_vel, 1)) return PLANAR3_CIRCLE_ERR_NONFINITE;
+  if (!all_finite(p->armature, 3)) return PLANAR3_CIRCLE_ERR_NONFINITE;
   if (!all_finite(p->alpha, 1)) return PLANAR3_CIRCLE_ERR_NONFINITE;
   if (!all_finite(p->beta, 1)) return PLANAR3_CIRCLE_ERR_NONFINITE;
   if (!all_finite(p->contact_stiffness, 1)) return PLANAR3_CIRCLE_ERR_NONFINITE;
@@ -257,6 +261,7 @@ static int check_plant(const planar3_circle_plant_params* p) {
   for (i = 0; i < 3; ++i) if (p->viscous[i] < 0) return PLANAR3_CIRCLE_ERR_PARAM;
   for (i = 0; i < 3; ++i) if (p->coulomb[i] < 0) return PLANAR3_CIRCLE_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->coulomb_vel[i] <= 0) return PLANAR3_CIRCLE_ERR_PARAM;
+  for (i = 0; i < 3; ++i) if (p->armature[i] < 0) return PLANAR3_CIRCLE_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->alpha[i] < 0) return PLANAR3_CIRCLE_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->beta[i] < 0) return PLANAR3_CIRCLE_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->contact_stiffness[i] < 0) return PLANAR3_CIRCLE_ERR_PARAM;
@@ -943,7 +948,7 @@ int planar3_circle_law_reset(int law, const planar3_circle_params* p, planar3_ci
 /* The plant, once: kernel plant_model computes it with what its linearisation reads (NPMODEL values);
  * kernel plant copies qddot and lam out of them, kernel plant_lin adds W. */
 #define NPMODEL 22
-#define PLANT_ARGS (12 + 5)
+#define PLANT_ARGS (13 + 5)
 static int plant_model(const planar3_circle_plant_params* pp, const real* q, const real* qdot, const real* u,
                        const real* shift, const real** arg, real* model) {
   real* res[planar3_circle_kern_plant_model_SZ_RES];
@@ -960,6 +965,7 @@ static int plant_model(const planar3_circle_plant_params* pp, const real* q, con
   arg[13] = pp->surface_mu;
   arg[14] = pp->surface_viscous;
   arg[15] = pp->surface_slip_vel;
+  arg[16] = pp->armature;
   arg[PLANT_ARGS - 1] = model;
   res[0] = model;
   return call_plant_model(arg, res);

@@ -283,7 +283,7 @@ const casadi_int* planar3_circle_kern_plant_model_sparsity_in(casadi_int i);
 const casadi_int* planar3_circle_kern_plant_model_sparsity_out(casadi_int i);
 int planar3_circle_kern_plant_model_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar3_circle_kern_plant_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define planar3_circle_kern_plant_model_SZ_ARG 16
+#define planar3_circle_kern_plant_model_SZ_ARG 17
 #define planar3_circle_kern_plant_model_SZ_RES 1
 #define planar3_circle_kern_plant_model_SZ_IW 0
 #define planar3_circle_kern_plant_model_SZ_W 0
@@ -301,7 +301,7 @@ const casadi_int* planar3_circle_kern_plant_sparsity_in(casadi_int i);
 const casadi_int* planar3_circle_kern_plant_sparsity_out(casadi_int i);
 int planar3_circle_kern_plant_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar3_circle_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define planar3_circle_kern_plant_SZ_ARG 17
+#define planar3_circle_kern_plant_SZ_ARG 18
 #define planar3_circle_kern_plant_SZ_RES 2
 #define planar3_circle_kern_plant_SZ_IW 0
 #define planar3_circle_kern_plant_SZ_W 0
@@ -319,7 +319,7 @@ const casadi_int* planar3_circle_kern_plant_lin_sparsity_in(casadi_int i);
 const casadi_int* planar3_circle_kern_plant_lin_sparsity_out(casadi_int i);
 int planar3_circle_kern_plant_lin_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int planar3_circle_kern_plant_lin_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define planar3_circle_kern_plant_lin_SZ_ARG 17
+#define planar3_circle_kern_plant_lin_SZ_ARG 18
 #define planar3_circle_kern_plant_lin_SZ_RES 4
 #define planar3_circle_kern_plant_lin_SZ_IW 0
 #define planar3_circle_kern_plant_lin_SZ_W 0

@@ -273,6 +273,12 @@ void ur5_table_normal_default_plant(ur5_table_normal_plant_params* p) {
   p->coulomb[4] = 0;
   p->coulomb[5] = 0;
   p->coulomb_vel[0] = 0.050000000000000003;
+  p->armature[0] = 0;
+  p->armature[1] = 0;
+  p->armature[2] = 0;
+  p->armature[3] = 0;
+  p->armature[4] = 0;
+  p->armature[5] = 0;
   p->alpha[0] = 20;
   p->beta[0] = 20;
   p->contact_stiffness[0] = 0;
@@ -307,6 +313,7 @@ static int check_plant(const ur5_table_normal_plant_params* p) {
   if (!all_finite(p->viscous, 6)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
   if (!all_finite(p->coulomb, 6)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
   if (!all_finite(p->coulomb_vel, 1)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
+  if (!all_finite(p->armature, 6)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
   if (!all_finite(p->alpha, 1)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
   if (!all_finite(p->beta, 1)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
   if (!all_finite(p->contact_stiffness, 1)) return UR5_TABLE_NORMAL_ERR_NONFINITE;
@@ -325,6 +332,7 @@ static int check_plant(const ur5_table_normal_plant_params* p) {
   for (i = 0; i < 6; ++i) if (p->viscous[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   for (i = 0; i < 6; ++i) if (p->coulomb[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->coulomb_vel[i] <= 0) return UR5_TABLE_NORMAL_ERR_PARAM;
+  for (i = 0; i < 6; ++i) if (p->armature[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->alpha[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->beta[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
   for (i = 0; i < 1; ++i) if (p->contact_stiffness[i] < 0) return UR5_TABLE_NORMAL_ERR_PARAM;
@@ -1011,7 +1019,7 @@ int ur5_table_normal_law_reset(int law, const ur5_table_normal_params* p, ur5_ta
 /* The plant, once: kernel plant_model computes it with what its linearisation reads (NPMODEL values);
  * kernel plant copies qddot and lam out of them, kernel plant_lin adds W. */
 #define NPMODEL 72
-#define PLANT_ARGS (12 + 5)
+#define PLANT_ARGS (13 + 5)
 static int plant_model(const ur5_table_normal_plant_params* pp, const real* q, const real* qdot, const real* u,
                        const real* shift, const real** arg, real* model) {
   real* res[ur5_table_normal_kern_plant_model_SZ_RES];
@@ -1028,6 +1036,7 @@ static int plant_model(const ur5_table_normal_plant_params* pp, const real* q, c
   arg[13] = pp->surface_mu;
   arg[14] = pp->surface_viscous;
   arg[15] = pp->surface_slip_vel;
+  arg[16] = pp->armature;
   arg[PLANT_ARGS - 1] = model;
   res[0] = model;
   return call_plant_model(arg, res);

@@ -154,7 +154,7 @@ def parse_uncertainty(text: str | None, *, base: dict | None = None, key: str = 
 
 def box_points(box: dict, n: int, random_points: int = 32, seed: int = 0) -> list[dict]:
     """Corners of the box (every joint alike) and ``random_points`` random vertices (per joint)."""
-    names = [k for k in ("mass_scale", "payload", "viscous", "coulomb") if k in box]
+    names = [k for k in ("mass_scale", "payload", "viscous", "coulomb", "armature") if k in box]
     joint = {k for k in names if plant_param(k).shape == ("n",)}
     pts = []
     for bits in range(1 << len(names)):
@@ -232,15 +232,16 @@ class _TrueModel:
         sym = M.sym
         n = M.n
         ms, pay = ca.SX.sym("mass_scale", n), ca.SX.sym("payload")
+        arm = ca.SX.sym("armature", n)  # issue 24: the box's rotor inertia
         qdd, lam = ca.SX.sym("qdd", n), ca.SX.sym("lam", M.m)
         inertias = [I.scaled(ms[k]) for k, I in enumerate(sym.inertias)]
         k_pay, pI = sym.payload_inertia(task.frame, pay)
         if k_pay is not None:
             inertias[k_pay] = inertias[k_pay] + pI
-        D = sym.crba(M.q, inertias)
-        tau = sym.rnea(M.q, M.qdot, qdd, inertias) - ca.mtimes(M.J.T, lam)
-        self.D = ca.Function("Dtrue", [M.q, ms, pay], [D])
-        self.tau = ca.Function("tautrue", [M.q, M.qdot, qdd, lam, ms, pay], [tau])
+        D = sym.crba(M.q, inertias) + ca.diag(arm)
+        tau = sym.rnea(M.q, M.qdot, qdd, inertias) + arm * qdd - ca.mtimes(M.J.T, lam)
+        self.D = ca.Function("Dtrue", [M.q, ms, pay, arm], [D])
+        self.tau = ca.Function("tautrue", [M.q, M.qdot, qdd, lam, ms, pay, arm], [tau])
         self.n = n
 
 
@@ -282,12 +283,14 @@ def disturbance(nt, traj: dict, points: list[dict], *, coulomb_vel: float | None
     pay = np.array([float(p.get("payload", 0.0)) for p in points])
     vis = np.stack([np.broadcast_to(np.asarray(p.get("viscous", 0.0), float), (n,)) for p in points])
     cou = np.stack([np.broadcast_to(np.asarray(p.get("coulomb", 0.0), float), (n,)) for p in points])
+    arm = np.stack([np.broadcast_to(np.asarray(p.get("armature", 0.0), float), (n,)) for p in points])
     cols = P * N
     Qc, Qdc, Qddc, Lc = (np.tile(a.T, (1, P)) for a in (Q, Qd, Qdd, L))
     MSc = np.repeat(ms.T, N, axis=1)
     PAc = np.repeat(pay[None], N, axis=1)
-    Dt = np.array(tm.D.map(cols)(Qc, MSc, PAc)).reshape(n, cols, n).transpose(1, 0, 2).reshape(P, N, n, n)
-    Ur = np.array(tm.tau.map(cols)(Qc, Qdc, Qddc, Lc, MSc, PAc)).T.reshape(P, N, n)
+    ARc = np.repeat(arm.T, N, axis=1)
+    Dt = np.array(tm.D.map(cols)(Qc, MSc, PAc, ARc)).reshape(n, cols, n).transpose(1, 0, 2).reshape(P, N, n, n)
+    Ur = np.array(tm.tau.map(cols)(Qc, Qdc, Qddc, Lc, MSc, PAc, ARc)).T.reshape(P, N, n)
     fric_v = vis[:, None, :] * Qd[None]
     fric_c = cou[:, None, :] * np.tanh(Qd[None] / cv)
     delta = U[None] - (Ur + fric_v + fric_c)                     # nominal minus true torque (P, N, n)
@@ -329,10 +332,11 @@ def _initial_torque(nt, tm, points, q0, qd0, e0):
     for p in points:
         ms = np.broadcast_to(np.asarray(p.get("mass_scale", 1.0), float), (n,))
         pay = float(p.get("payload", 0.0))
-        tau = np.array(tm.tau(q0, qd0, qdd_ff, lam, ms, pay)).reshape(-1)
+        ar = np.broadcast_to(np.asarray(p.get("armature", 0.0), float), (n,))
+        tau = np.array(tm.tau(q0, qd0, qdd_ff, lam, ms, pay, ar)).reshape(-1)
         fr = np.broadcast_to(np.asarray(p.get("viscous", 0.0), float), (n,)) * qd0
         u0.append(np.abs(tau + fr) + np.broadcast_to(np.asarray(p.get("coulomb", 0.0), float), (n,)))
-        D = np.array(tm.D(q0, ms, pay))
+        D = np.array(tm.D(q0, ms, pay, ar))
         du.append(D @ dqdd)
     return np.array(u0), np.array(du)
 

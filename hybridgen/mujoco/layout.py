@@ -11,8 +11,9 @@ import numpy as np
 
 from hybridgen.errors import MujocoModelError
 
-__all__ = ["SUPPORTED", "SURFACE_KINDS", "TOOL_PREFIX", "SURFACE_PREFIX", "JOINTS_KEY", "Surface",
-           "joint_addresses", "model_joints", "model_surfaces", "F_from_gap", "mass_matrix"]
+__all__ = ["SUPPORTED", "SURFACE_KINDS", "TOOL_PREFIX", "SURFACE_PREFIX", "JOINTS_KEY", "MJCF_JOINTS_KEY",
+           "Surface", "joint_addresses", "model_joints", "model_mjcf_joints", "model_surfaces", "F_from_gap",
+           "mass_matrix"]
 
 #: Constraint types a MuJoCo geom can represent.
 SUPPORTED = ("plane", "sphere", "cylinder")
@@ -24,6 +25,8 @@ TOOL_PREFIX = "hybridgen_tool_"
 SURFACE_PREFIX = "hybridgen_surface_"
 #: Custom text holding hybridgen's joint order (space-separated joint names).
 JOINTS_KEY = "hybridgen_joints"
+#: Custom text of a user's MJCF (:mod:`hybridgen.mujoco.user`): its joint names in hybridgen's order.
+MJCF_JOINTS_KEY = "hybridgen_mjcf_joints"
 
 
 class Surface:
@@ -84,6 +87,16 @@ def model_joints(model) -> list[str]:
     adr, size = model.text_adr[tid], model.text_size[tid]
     raw = bytes(model.text_data[adr:adr + size]).split(b"\0")[0].decode()
     return raw.split()
+
+
+def model_mjcf_joints(model) -> list[str]:
+    """The MJCF's own names of hybridgen's joints (a user's MJCF may name them differently; else
+    :func:`model_joints`)."""
+    tid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, MJCF_JOINTS_KEY)
+    if tid < 0:
+        return model_joints(model)
+    adr, size = model.text_adr[tid], model.text_size[tid]
+    return bytes(model.text_data[adr:adr + size]).split(b"\0")[0].decode().split()
 
 
 def joint_addresses(model, names) -> tuple[np.ndarray, np.ndarray]:

@@ -5,10 +5,11 @@
 
 * one body per Pinocchio joint, placed by the joint placement (``pos`` + ``quat``),
   with the exact inertial (mass, centre of mass, full inertia about it), a ``hinge``
-  or ``slide`` joint of the same axis, no limits, no armature, damping or friction
-  loss.  Visual and collision meshes are dropped (MuJoCo cannot read ``.dae``; only
-  the dynamics matter).  Gravity is the Pinocchio model's.  MuJoCo's joint angle is
-  hybridgen's coordinate (continuous joints: one angle, like :class:`Robot`);
+  or ``slide`` joint of the same axis, no limits, no friction loss, the robot's identified
+  armature and viscous damping (``armature``, ``damping`` override them; zero for a URDF).
+  Visual and collision meshes are dropped (MuJoCo cannot read ``.dae``; only the dynamics
+  matter).  Gravity is the Pinocchio model's.  MuJoCo's joint angle is hybridgen's
+  coordinate (continuous joints: one angle, like :class:`Robot`);
 * for every constraint part ``k`` a site ``hybridgen_tool_k`` at the part's frame and
   a tool sphere ``hybridgen_tool_k`` of radius ``tool_radius`` centred on it;
 * for every part a static surface geom ``hybridgen_surface_k`` offset by the tool
@@ -149,7 +150,8 @@ def surfaces(task) -> list[dict]:
 
 def build_mjcf(task, *, tool_radius: float = 0.005, friction: float = 0.0, solref=(0.002, 1.0),
                solimp=(0.95, 0.99, 0.001, 0.5, 2.0), timestep: float | None = None, integrator: str = "Euler",
-               margin: float = 0.0, contacts: bool = True, cone: str = "elliptic", name: str | None = None) -> str:
+               margin: float = 0.0, contacts: bool = True, cone: str = "elliptic", name: str | None = None,
+               armature=None, damping=None) -> str:
     """MJCF (XML text) of ``task``'s robot and constraint surfaces.
 
     Parameters
@@ -180,6 +182,10 @@ def build_mjcf(task, *, tool_radius: float = 0.005, friction: float = 0.0, solre
         tool slides, off the sliding direction), which a friction estimate cannot cancel.
     name : str, optional
         Model name (default: the task's name).
+    armature, damping : float or sequence of float, optional
+        Per joint (a scalar: every joint): MuJoCo joint ``armature`` (kg m^2) and ``damping``
+        (N m s/rad).  None: the robot's identified model (``Robot.armature``, ``Robot.viscous``;
+        zero for a plain URDF).  E.g. a plant with rotor inertia and damping the controller's URDF lacks.
 
     Raises
     ------
@@ -224,6 +230,17 @@ def build_mjcf(task, *, tool_radius: float = 0.005, friction: float = 0.0, solre
         children[int(model.parents[j])].append(j)
 
     kinds = {j.index: j for j in robot.joints}
+    nj = len(robot.joints)
+
+    def per_joint(v, default, what):
+        arr = np.asarray(default if v is None else v, dtype=float).reshape(-1)
+        arr = np.full(nj, float(arr[0])) if arr.size == 1 else arr
+        if arr.shape != (nj,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+            raise ArgumentError(f"{what} must be one number or {nj} numbers >= 0, got {np.asarray(v).tolist()}")
+        return {j.index: float(arr[k]) for k, j in enumerate(robot.joints)}
+
+    arm = per_joint(armature, getattr(robot, "armature", np.zeros(nj)), "armature")
+    damp = per_joint(damping, getattr(robot, "viscous", np.zeros(nj)), "damping")
 
     def body(jid: int, depth: int) -> list[str]:
         ind = "  " * depth
@@ -248,7 +265,8 @@ def build_mjcf(task, *, tool_radius: float = 0.005, friction: float = 0.0, solre
                          f"{_v([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]])}\"/>")
         jtype = "hinge" if info.kind == "revolute" else "slide"
         lines.append(f"{ind}  <joint name={quoteattr(names[jid])} type=\"{jtype}\" axis=\"{_v(axis)}\" "
-                     f"limited=\"false\" armature=\"0\" damping=\"0\" frictionloss=\"0\" stiffness=\"0\"/>")
+                     f"limited=\"false\" armature=\"{_f(arm[jid])}\" damping=\"{_f(damp[jid])}\" "
+                     f"frictionloss=\"0\" stiffness=\"0\"/>")
         for k, placement in tools.get(jid, []):
             lines.append(f"{ind}  <site name=\"{TOOL_PREFIX}{k}\" pos=\"{_v(placement.translation)}\" "
                          f"quat=\"{_v(_quat(placement.rotation))}\" size=\"{_f(r)}\"/>")

@@ -43,7 +43,7 @@ import numpy as np
 
 from hybridgen import interface
 from hybridgen.errors import ArgumentError, MujocoModelError, RuntimeStatusError, UnknownNameError
-from hybridgen.mujoco.layout import joint_addresses, model_joints, model_surfaces
+from hybridgen.mujoco.layout import joint_addresses, model_joints, model_mjcf_joints, model_surfaces
 from hybridgen.runtime.package import SimResult
 
 __all__ = ["simulate_mujoco", "contact_forces", "compile_model", "SAMPLING", "default_substeps"]
@@ -169,7 +169,7 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
     if names != model_joints(m):
         raise MujocoModelError(f"the MuJoCo model's joints {model_joints(m)} are not the package's {names}; "
                                f"build the MJCF from the package's task")
-    qa, va = joint_addresses(m, names)
+    qa, va = joint_addresses(m, model_mjcf_joints(m))
     surf = model_surfaces(m)
     if len(surf) != pkg.nlam:
         raise MujocoModelError(f"the MuJoCo model has {len(surf)} constraint surfaces but the package has "

@@ -211,6 +211,23 @@ def _items_keys(types: dict, has_m: bool) -> tuple:
     return tuple(out.values())
 
 
+# ----------------------------------------------------------------------------- identified model (issue 24)
+#: ``[robot.identified]``: what ``hybridgen identify --write`` writes; the controller's model (and the nominal
+#: plant, tune's box and the reuse hash with it) is the robot description plus these terms.
+IDENTIFIED = (
+    Key("armature", "numbers", "rotor inertia reflected at each joint, added to the diagonal of the mass matrix",
+        "n", "kg m^2", 0.0, minimum=0.0),
+    Key("viscous", "numbers", "viscous friction of each joint, compensated by the laws", "n", "N m s/rad", 0.0,
+        minimum=0.0),
+    Key("coulomb", "numbers", "Coulomb friction of each joint (coulomb tanh(qdot / coulomb_vel)), compensated by "
+        "the laws", "n", "N m", 0.0, minimum=0.0),
+    Key("coulomb_vel", "number", "velocity scale of the Coulomb friction's tanh", "", "rad/s", 0.05, minimum=0.0,
+        exclusive_minimum=True),
+    Key("inertial", "numbers", "identified inertial parameters replacing the description's: 10 per joint "
+        "(m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz about the joint frame, Pinocchio's "
+        "dynamic parameters), joints in order; none: the description's", "10 n", "kg, kg m, kg m^2", None),
+)
+
 ROBOT = (
     Key("name", "string", "a shipped arm (panda ur3 ur5 ur10 kinova z1 so_arm xarm double_pendulum), 'planar', "
         "or with urdf the robot's short name", default=None),
@@ -227,10 +244,12 @@ ROBOT = (
     Key("coms", "numbers", "planar arm: distance of each centre of mass from its joint (default l / 2)", "n", "m",
         None),
     Key("gravity", "number", "planar arm: magnitude of gravity, along -y", "", "m/s^2", 9.81),
+    Key("identified", "table", "identified model terms (armature, joint friction, inertial parameters) the "
+        "controller's model adds to the description; written by `hybridgen identify --write`", keys=IDENTIFIED),
 )
-_PLANAR_KEYS = ("name", "n", "lengths", "masses", "inertias", "coms", "gravity")
-_URDF_KEYS = ("name", "urdf", "lock", "joints", "tool_frame")
-_SHIPPED_KEYS = ("name", "lock", "joints")
+_PLANAR_KEYS = ("name", "n", "lengths", "masses", "inertias", "coms", "gravity", "identified")
+_URDF_KEYS = ("name", "urdf", "lock", "joints", "tool_frame", "identified")
+_SHIPPED_KEYS = ("name", "lock", "joints", "identified")
 
 _GAIN_KEYS = tuple(
     Key(f.name, "gain", f.doc, "x".join(f.shape), f.unit, f.default,
@@ -542,6 +561,12 @@ def markdown() -> str:
             "positive finite masses, positive definite inertias that satisfy the triangle inequality, finite joint "
             "origins, unit (normalisable) joint axes and finite gravity.", "", head]
     out += [_row(f"robot.{k.name}", k) for k in ROBOT]
+    out += ["", "### [robot.identified]", "", "The identified model (`hybridgen identify TASK LOG... --write` writes "
+            "it): the controller's mass matrix is the description's plus `diag(armature)`, its bias forces add "
+            "`viscous qdot + coulomb tanh(qdot / coulomb_vel)`; every law compensates them.  Generation, the reuse "
+            "hash, the nominal plant and `tune`'s box use this model.  All zero (the default) leaves the generated "
+            "kernels as they are.", "", head]
+    out += [_row(f"robot.identified.{k.name}", k) for k in IDENTIFIED]
     for title, key, types in (("constraint", "constraint", CONSTRAINT_TYPES),
                               ("coordinate", "coordinate", COORDINATE_TYPES)):
         out += ["", f"## [[{title}]]", "", f"Each `[[{key}]]` table has a `type` and an optional `frame`; one "

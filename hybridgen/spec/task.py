@@ -97,6 +97,7 @@ class RobotSpec:
     inertias: Any = None
     coms: Any = None
     gravity: float | None = None
+    identified: Any = None
 
     def as_dict(self) -> dict:
         """The table accepted by :func:`hybridgen.symbolic.robot.load_robot`."""
@@ -244,12 +245,22 @@ def _robot(data: dict, base: str) -> RobotSpec:
     if kind == "planar":
         n = check_value(tbl.get("n", keys["n"].default), "robot.n", keys["n"])
     for k, v in tbl.items():
+        if k == "identified":
+            values[k] = _identified(v)
+            continue
         values[k] = check_value(v, f"robot.{k}", keys[k], {"n": n})
     if kind == "urdf" and not os.path.isabs(values["urdf"]):
         values["urdf"] = os.path.join(base, values["urdf"])
     if isinstance(values.get("lock"), dict):
         values["lock"] = MappingProxyType(values["lock"])
     return RobotSpec(kind=kind, **values)
+
+
+def _identified(tbl) -> MappingProxyType:
+    """The validated ``[robot.identified]`` table (sizes are checked against the robot in build_task)."""
+    check_table(tbl, "robot.identified", schema.IDENTIFIED)
+    keys = {k.name: k for k in schema.IDENTIFIED}
+    return MappingProxyType({k: check_value(v, f"robot.identified.{k}", keys[k]) for k, v in tbl.items()})
 
 
 def _items(data: dict, key: str, types: dict) -> tuple:

@@ -123,6 +123,33 @@ class SymbolicModel:
         g = robot.model.gravity.linear
         self.gravity = np.array(g, dtype=float)
         self.inertias = [BodyInertia.from_com(j.mass, j.com, j.inertia) for j in self.joints]
+        # identified terms of the model (Robot.with_identified): zero entries add nothing to the expressions
+        n = self.nq
+        self.armature = np.asarray(getattr(robot, "armature", np.zeros(n)), dtype=float)
+        self.viscous = np.asarray(getattr(robot, "viscous", np.zeros(n)), dtype=float)
+        self.coulomb = np.asarray(getattr(robot, "coulomb", np.zeros(n)), dtype=float)
+        self.coulomb_vel = float(getattr(robot, "coulomb_vel", 0.05))
+
+    def joint_friction(self, v):
+        """The model's joint friction ``viscous q' + coulomb tanh(q' / coulomb_vel)`` (SX; zero terms omitted)."""
+        tau = [ca.SX(0)] * self.nq
+        for k in range(self.nq):
+            if self.viscous[k] != 0:
+                tau[k] = tau[k] + float(self.viscous[k]) * v[k]
+            if self.coulomb[k] != 0:
+                tau[k] = tau[k] + float(self.coulomb[k]) * ca.tanh(v[k] / self.coulomb_vel)
+        return ca.vertcat(*tau)
+
+    def joint_friction_slope(self, v):
+        """``d tau_f / d q'`` of the model's joint friction, per joint (SX)."""
+        cv = self.coulomb_vel
+        return ca.vertcat(*[float(self.viscous[k]) + float(self.coulomb[k]) / cv * (1 - ca.tanh(v[k] / cv) ** 2)
+                            for k in range(self.nq)])
+
+    @property
+    def has_friction(self) -> bool:
+        """True when the model has joint friction terms."""
+        return bool(np.any(self.viscous != 0) or np.any(self.coulomb != 0))
 
     # ------------------------------------------------------------------ kinematics
     def joint_transforms(self, q):
@@ -296,6 +323,7 @@ class SymbolicModel:
             vel[k], acc[k] = w, (aw, acl)
             frc[k] = list(inertias[k].bias_force(w, aw, acl))
         tau = [None] * n
+        fric = self.joint_friction(v) if self.has_friction else None
         for k in range(n - 1, -1, -1):
             j = self.joints[k]
             nk, fk = frc[k]
@@ -308,6 +336,11 @@ class SymbolicModel:
                 kp = self._pos[j.parent]
                 frc[kp][0] = frc[kp][0] + npar
                 frc[kp][1] = frc[kp][1] + fpar
+        for k in range(n):
+            if self.armature[k] != 0:
+                tau[k] = tau[k] + float(self.armature[k]) * a[k]
+            if fric is not None:
+                tau[k] = tau[k] + fric[k]
         return ca.vertcat(*tau)
 
     def nle(self, q, v, inertias=None):
@@ -344,6 +377,9 @@ class SymbolicModel:
                 Sw2, Sv2 = self._subspace(jj)
                 D[jj, k] = ca.dot(Sw2, nk) + ca.dot(Sv2, fk)
                 D[k, jj] = D[jj, k]
+        for k in range(n):
+            if self.armature[k] != 0:
+                D[k, k] = D[k, k] + float(self.armature[k])
         return D
 
     def payload_inertia(self, frame, mass):

@@ -88,6 +88,8 @@ def plant_expressions(model, jacobian: bool = False) -> tuple[dict, dict]:
     can leave and come back); a non-contact equation (axis, line...) is a two-sided spring
     ``-k F_i - d F_i'``.  ``d`` is ``contact_damping``.
 
+    The mass matrix is the controller model's (with its identified armature, if any) plus
+    ``diag(armature)``; ``c`` holds the model's identified joint friction, if any.
     Link inertias are scaled by ``mass_scale``, a point ``payload`` (kg) sits at the task
     frame, contact surfaces are moved away from the tool by ``surface_shift`` (m; the
     residual of a contact equation, a distance for plane, sphere and cylinder, becomes
@@ -114,7 +116,7 @@ def plant_expressions(model, jacobian: bool = False) -> tuple[dict, dict]:
     k_pay, pay = sym.payload_inertia(M.task.frame, s["payload"])
     if k_pay is not None:
         inertias[k_pay] = inertias[k_pay] + pay
-    D = sym.crba(q, inertias)
+    D = sym.crba(q, inertias) + ca.diag(s["armature"])
     c = sym.nle(q, qdot, inertias)
     tau_f = s["viscous"] * qdot + s["coulomb"] * ca.tanh(qdot / s["coulomb_vel"])
     L, d = ldl(D)
@@ -152,7 +154,10 @@ def plant_expressions(model, jacobian: bool = False) -> tuple[dict, dict]:
     inputs.update({k: s[k] for k in PLANT_KERNEL_PARAMS})
     if not jacobian:
         return inputs, dict(zip(names(PLANT_OUTPUTS), (qddot, lam)))
-    X = ldl_solve(L, d, ca.diag(joint_friction_slope(qdot, s["viscous"], s["coulomb"], s["coulomb_vel"])))
+    slope = joint_friction_slope(qdot, s["viscous"], s["coulomb"], s["coulomb_vel"])
+    if sym.has_friction:  # the model's own (identified) joint friction is in c
+        slope = slope + sym.joint_friction_slope(qdot)
+    X = ldl_solve(L, d, ca.diag(slope))
     W_r = X - ca.mtimes(DinvJT, spd_solve(A, ca.mtimes(M.J, X)))
     W = ca.if_else(compliant, X, W_r)
     return inputs, dict(zip(names(PLANT_LIN_OUTPUTS), (qddot, lam, W, s["coulomb_vel"])))

@@ -184,6 +184,12 @@ class Robot:
                 raise RobotError(f"robot '{name}': frame '{fr.name}' has a non-finite placement (origin xyz/rpy)")
         self.nq = len(self.joints)
         self.tool_frame = tool_frame
+        # identified model terms ([robot.identified]): armature (also in the Pinocchio model, whose
+        # crba/rnea add it) and joint friction tau_f = viscous q' + coulomb tanh(q' / coulomb_vel)
+        self.armature = np.array([float(model.armature[model.joints[j.index].idx_v]) for j in self.joints])
+        self.viscous = np.zeros(self.nq)
+        self.coulomb = np.zeros(self.nq)
+        self.coulomb_vel = 0.05
         self._symbolic = None
 
     # ------------------------------------------------------------------ builders
@@ -326,6 +332,83 @@ class Robot:
             v = float(values[self.model.joints[j.index].idx_v])
             if math.isfinite(v) and 0.0 < v < _UNBOUNDED:
                 out[k] = v
+        return out
+
+    # ------------------------------------------------------------------ identified model (issue 24)
+    @property
+    def identified(self) -> bool:
+        """True when the model has armature or joint friction terms."""
+        return bool(np.any(self.armature != 0) or np.any(self.viscous != 0) or np.any(self.coulomb != 0))
+
+    def joint_friction(self, qdot: np.ndarray) -> np.ndarray:
+        """The model's joint friction ``viscous q' + coulomb tanh(q' / coulomb_vel)`` (numeric)."""
+        qdot = np.asarray(qdot, dtype=float)
+        return self.viscous * qdot + self.coulomb * np.tanh(qdot / self.coulomb_vel)
+
+    def inertial_parameters(self) -> np.ndarray:
+        """``(n, 10)`` dynamic parameters of the bodies, Pinocchio's order (m, m c, I about the joint frame)."""
+        return np.array([np.asarray(self.model.inertias[j.index].toDynamicParameters(), dtype=float)
+                         for j in self.joints])
+
+    def with_identified(self, *, armature=None, viscous=None, coulomb=None, coulomb_vel=None,
+                        inertial=None) -> "Robot":
+        """A copy of this robot with identified model terms (the ``[robot.identified]`` table).
+
+        Parameters
+        ----------
+        armature, viscous, coulomb : float or sequence of float, optional
+            Per joint (a scalar applies to every joint), >= 0; None keeps the current values.
+        coulomb_vel : float, optional
+            Velocity scale (rad/s) of the Coulomb friction's tanh, > 0.
+        inertial : sequence of float, optional
+            ``10 n`` dynamic parameters (Pinocchio's order, per joint) replacing the bodies' inertias.
+
+        Returns
+        -------
+        Robot
+
+        Raises
+        ------
+        RobotError
+            For a wrong size, a negative value or a physically impossible body.
+        """
+        n = self.nq
+
+        def vec(v, what, cur):
+            if v is None:
+                return cur.copy()
+            arr = np.full(n, float(v)) if np.isscalar(v) else np.asarray(v, dtype=float).reshape(-1)
+            if arr.shape != (n,):
+                raise RobotError(f"robot '{self.name}': identified {what} must have {n} entries (one per joint), "
+                                 f"got {arr.size}")
+            if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+                raise RobotError(f"robot '{self.name}': identified {what} must be finite and >= 0, got "
+                                 f"{arr.tolist()}")
+            return arr
+
+        arm = vec(armature, "armature", self.armature)
+        model = pin.Model(self.model)
+        if inertial is not None:
+            pi = np.asarray(inertial, dtype=float).reshape(-1)
+            if pi.size != 10 * n or not np.all(np.isfinite(pi)):
+                raise RobotError(f"robot '{self.name}': identified inertial must have 10 x {n} = {10 * n} finite "
+                                 f"numbers (10 per joint), got {pi.size}")
+            for k, j in enumerate(self.joints):
+                if pi[10 * k] <= 0:
+                    raise RobotError(f"robot '{self.name}': identified inertial: the mass of joint '{j.name}''s "
+                                     f"body must be positive, got {pi[10 * k]!r}")
+                model.inertias[j.index] = pin.Inertia.FromDynamicParameters(pi[10 * k:10 * k + 10])
+        a = np.array(model.armature, dtype=float)
+        for k, j in enumerate(self.joints):
+            a[model.joints[j.index].idx_v] = arm[k]
+        model.armature = a
+        out = Robot(model, self.name, self.tool_frame)
+        out.viscous = vec(viscous, "viscous", self.viscous)
+        out.coulomb = vec(coulomb, "coulomb", self.coulomb)
+        cv = self.coulomb_vel if coulomb_vel is None else float(coulomb_vel)
+        if not (math.isfinite(cv) and cv > 0):
+            raise RobotError(f"robot '{self.name}': identified coulomb_vel must be > 0, got {coulomb_vel!r}")
+        out.coulomb_vel = cv
         return out
 
     def symbolic(self):

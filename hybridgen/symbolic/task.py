@@ -153,6 +153,11 @@ def build_task(spec: TaskSpec) -> Task:
         robot = load_robot(spec.robot.as_dict())
     except (HybridgenError, ValueError, RuntimeError, OverflowError, TypeError) as exc:
         raise TaskError(_one_line(exc), "robot") from exc
+    if spec.robot.identified:
+        try:
+            robot = robot.with_identified(**dict(spec.robot.identified))
+        except (HybridgenError, ValueError, RuntimeError) as exc:
+            raise TaskError(_one_line(exc), "robot.identified") from exc
 
     frame = spec.frame if spec.frame is not None else robot.tool_frame
     try:
