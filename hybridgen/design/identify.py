@@ -285,8 +285,13 @@ def _consistent(pi10: np.ndarray) -> bool:
     from hybridgen.symbolic.robot import INERTIA_TOL, TRIANGLE_TOL
     if not pi10[0] > 0:
         return False
+    if not np.all(np.isfinite(pi10)):
+        return False
     Y = pin.Inertia.FromDynamicParameters(np.asarray(pi10, dtype=float))
-    eig = np.linalg.eigvalsh(0.5 * (Y.inertia + Y.inertia.T))
+    try:
+        eig = np.linalg.eigvalsh(0.5 * (Y.inertia + Y.inertia.T))
+    except np.linalg.LinAlgError:
+        return False
     scale = max(float(np.max(np.abs(eig))), 1e-300)
     return bool(eig[0] > INERTIA_TOL * scale and eig[0] + eig[1] >= eig[2] * (1 - TRIANGLE_TOL))
 
@@ -388,33 +393,37 @@ def identify(robot, logs: list, *, window: int = 5, order: int = 4, reg: float =
     # the full, physically consistent parameter vector: regularised toward the prior inertial parameters
     prior = (prior_robot or robot).inertial_parameters().reshape(-1)
     p = W.shape[1]
-    colscale = np.linalg.norm(W, axis=0)
-    colscale[colscale == 0] = 1.0
+    norms = np.linalg.norm(W, axis=0)
+    rho = float(np.median(norms[norms > 0]))                 # the typical column norm
+    colscale = np.maximum(norms, 1e-3 * rho)
     Ws = W / colscale
-    prior_s = np.concatenate([prior, np.zeros(3 * n)]) * colscale
-    mask = np.concatenate([np.ones(10 * n), np.zeros(3 * n)])
-    # armature and friction may come out negative within their noise (3 standard errors, or a torque below
-    # 1e-5 of the joint's RMS torque): then 0
-    se = {name: s for name, _, s in base_out}
-    urms = np.sqrt(np.mean(U ** 2, axis=0))
-    wrms = np.sqrt(np.mean(W.reshape(-1, n, W.shape[1]) ** 2, axis=0))        # n x p: column RMS per joint
-    tol = np.array([3 * se.get(names[c], 0.0) + 1e-5 * urms[(c - 10 * n) % n] / max(wrms[(c - 10 * n) % n, c],
-                                                                                    1e-300)
-                    for c in range(10 * n, 13 * n)])
+    prior_full = np.concatenate([prior, np.zeros(3 * n)])
+    # the pull acts on the parameters themselves (a column the data hardly sees is held at the prior):
+    # weight rho / colscale on the scaled unknowns
+    reg_w = np.concatenate([rho / colscale[:10 * n], np.zeros(3 * n)])
+    # armature and friction are >= 0: a negative one is fixed at 0 and the rest re-solved (an active set)
     lam = reg
-    for _ in range(12):
-        A = np.vstack([Ws, math.sqrt(lam) * np.diag(mask)])
-        b = np.concatenate([tau, math.sqrt(lam) * mask * prior_s])
-        th, *_ = np.linalg.lstsq(A, b, rcond=None)
-        th = th / colscale
+    for _ in range(14):
+        free = np.ones(p, dtype=bool)
+        for _ in range(3 * n + 1):
+            A = np.vstack([Ws[:, free], math.sqrt(lam) * np.diag(reg_w)[:, free]])
+            b = np.concatenate([tau, math.sqrt(lam) * reg_w * colscale * prior_full])
+            sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+            th = np.zeros(p)
+            th[free] = sol
+            th = th / colscale
+            neg = [c for c in range(10 * n, p) if free[c] and th[c] < 0]
+            if not neg:
+                break
+            free[neg] = False
         pis = th[:10 * n].reshape(n, 10)
-        fric_ok = np.all(th[10 * n:] >= -tol)
-        if all(_consistent(x) for x in pis) and fric_ok:
+        if all(_consistent(x) for x in pis):
             break
         lam *= 10
     else:
-        raise ArgumentError("no physically consistent model fits the logs (negative mass, armature or friction even "
-                            "with a strong pull toward the description); check the log's torques and joint order")
+        raise ArgumentError("no physically consistent model fits the logs (a body with a negative mass or an "
+                            "impossible inertia even with a strong pull toward the description); check the log's "
+                            "torques and joint order")
     res = (tau - W @ th).reshape(-1, n)
     return Identification(armature=np.maximum(th[10 * n:11 * n], 0.0), viscous=np.maximum(th[11 * n:12 * n], 0.0),
                           coulomb=np.maximum(th[12 * n:], 0.0), coulomb_vel=robot.coulomb_vel, inertial=pis,
