@@ -170,6 +170,33 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
     _executor_options(sw)
     sw.set_defaults(func=_cmd_sweep)
+    # issue 24: excitation and identification
+    ex = sub.add_parser("excite", help="design an identification trajectory (free space, within the limits); "
+                        "with --plant, track it and log t, q, qdot, u")
+    ex.add_argument("task", help=_TASK_HELP)
+    ex.add_argument("--out", required=True, help="the log: .npz, .csv or .json (simulate's layout)")
+    ex.add_argument("--plant", default=None, help=f"track it on the project's plant ({plants}) or 'mujoco' and log "
+                    "the run (default: write the desired trajectory and the model's torques)")
+    _mjcf_options(ex)
+    ex.add_argument("--duration", type=_positive_float, default=20.0, help="seconds (default 20)")
+    ex.add_argument("--period", type=_positive_float, default=10.0, help="period of the base frequency (default 10 s)")
+    ex.add_argument("--harmonics", type=_positive_int, default=5, help="harmonics per joint (default 5)")
+    ex.add_argument("--clearance", type=_nonnegative_float, default=0.05,
+                    help="smallest distance F(q) from the surface (default 0.05 m)")
+    ex.add_argument("--lift", type=_positive_float, default=0.15, help="the centre configuration's distance from "
+                    "the surface (default 0.15 m)")
+    ex.add_argument("--seed", type=int, default=0, help="seed of the random search")
+    ex.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
+    ex.set_defaults(func=_cmd_excite)
+    idp = sub.add_parser("identify", help="identify armature, joint friction and inertial parameters from logs; "
+                         "--write puts [robot.identified] into the task file")
+    idp.add_argument("task", help=_TASK_HELP)
+    idp.add_argument("logs", nargs="+", help="logs (.npz or .csv) with t, q, qdot, u")
+    idp.add_argument("--write", action="store_true", help="write [robot.identified] into the task file")
+    idp.add_argument("--window", type=_positive_int, default=5, help="Savitzky-Golay window in samples (odd; "
+                     "default 5; wider for noisy logs)")
+    idp.add_argument("--order", type=_positive_int, default=4, help="Savitzky-Golay order (default 4)")
+    idp.set_defaults(func=_cmd_identify)
     tu = sub.add_parser("tune", help="design every run-time gain from requirements and an uncertainty box, "
                         "validated by a Monte-Carlo sweep (--write updates the task file's [gains])")
     tu.add_argument("task", help=_TASK_HELP)
@@ -597,6 +624,35 @@ def _cmd_sweep(args) -> int:
     with open(js, "w") as fh:
         json.dump({"task": pkg.prefix, "n": args.n, "ranges": res.ranges, "summary": res.summary()}, fh, indent=1)
     print(f"wrote {png} and {js}")
+    return 0
+
+
+def _cmd_excite(args) -> int:
+    """Design (and with --plant run) the identification trajectory (hybridgen.design.identify)."""
+    from hybridgen.design.identify import excite_command
+    from hybridgen.errors import TaskError
+    path = _task_path(args.task)
+    if (args.mjcf or args.joint_map) and args.plant != "mujoco":
+        raise TaskError("needs --plant mujoco", "--mjcf" if args.mjcf else "--joint-map")
+    pkg, model = None, None
+    if args.plant == "mujoco":
+        _check_plant("mujoco", mujoco=True)
+        model = _mujoco_plant(args, args.task, 0.0)
+    elif args.plant is not None:
+        _check_plant(args.plant)
+        _output_dir(args.build_dir, "--build-dir")
+        pkg = _package_for(args.task, args.build_dir)
+    excite_command(path, _output_file(args.out), pkg=pkg, plant=args.plant, mujoco_model=model,
+                   duration=args.duration, period=args.period, harmonics=args.harmonics, clearance=args.clearance,
+                   lift=args.lift, seed=args.seed, say=_progress)
+    return 0
+
+
+def _cmd_identify(args) -> int:
+    """Identify the robot's model from logs (hybridgen.design.identify)."""
+    from hybridgen.design.identify import identify_command
+    identify_command(_task_path(args.task), args.logs, write=args.write, window=args.window, order=args.order,
+                     say=print)
     return 0
 
 

@@ -832,3 +832,82 @@ def run_excitation(task, ex: Excitation, *, pkg=None, plant="nominal", mujoco_mo
                             else (plant if isinstance(plant, str) else "custom"))
     res.arrays["lam"] = LAM
     return res
+
+
+# ----------------------------------------------------------------------------- commands
+def excite_command(task_path: str, out: str, *, pkg=None, plant=None, mujoco_model=None, duration: float = 20.0,
+                   period: float = 10.0, harmonics: int = 5, clearance: float = 0.05, lift: float = 0.15,
+                   seed: int = 0, say=print) -> str:
+    """``hybridgen excite``: design the excitation, run it on a plant when one is given, write the log.
+
+    Parameters
+    ----------
+    task_path : str
+    out : str
+        ``.npz``, ``.csv`` or ``.json`` (``simulate``'s layout).
+    pkg : Package, optional
+        The task's package, for a run on the project's plant ``plant``.
+    plant : str, optional
+        A plant scenario of the project's plant (with ``pkg``).
+    mujoco_model : optional
+        A MuJoCo scene to run on instead.
+    duration, period, harmonics, clearance, lift, seed
+        As :func:`design_excitation`.
+    say : callable
+
+    Returns
+    -------
+    str
+        ``out``.
+    """
+    from hybridgen.symbolic.task import load_task
+    if os.path.splitext(out)[1].lower() not in (".npz", ".csv", ".json"):
+        raise ArgumentError(f"--out {out}: use a .npz, .csv or .json file name")
+    task = load_task(task_path)
+    ex = design_excitation(task, duration=duration, period=period, harmonics=harmonics, clearance=clearance,
+                           lift=lift, seed=seed, say=say)
+    if mujoco_model is not None:
+        say(f"excite: tracking it on MuJoCo ({duration:g} s)")
+        res = run_excitation(task, ex, mujoco_model=mujoco_model)
+    elif pkg is not None:
+        say(f"excite: tracking it on the project's {plant or 'nominal'} plant ({duration:g} s)")
+        res = run_excitation(task, ex, pkg=pkg, plant=plant or "nominal")
+    else:
+        res = excitation_result(task, ex)
+    res.export(out)
+    Q, Qd, U = res.q, res.qdot, res.u
+    say(f"excite: {len(Q)} samples, |qdot| up to {np.abs(Qd).max():.3g}, |u| up to {np.abs(U).max():.3g}, condition "
+        f"{ex.condition:.4g}; wrote {out}")
+    return out
+
+
+def identify_command(task_path: str, logs: list, *, write: bool = False, window: int = 5, order: int = 4,
+                     say=print) -> Identification:
+    """``hybridgen identify``: identify the task's robot from logs; ``write`` puts ``[robot.identified]`` in the file.
+
+    The prior (and the regressor's kinematics) is the task's robot without a previous
+    ``[robot.identified]``; the logs' joint count must be the robot's.
+
+    Returns
+    -------
+    Identification
+    """
+    from hybridgen.spec.task import load_spec
+    from hybridgen.symbolic.task import build_task
+    if write and not os.access(task_path, os.W_OK):
+        raise TaskError(f"{task_path} cannot be written", "--write")
+    spec = load_spec(task_path)
+    import dataclasses
+    bare = dataclasses.replace(spec, robot=dataclasses.replace(spec.robot, identified=None))
+    task = build_task(bare)
+    cv = float((spec.robot.identified or {}).get("coulomb_vel", task.robot.coulomb_vel))
+    robot = task.robot.with_identified(coulomb_vel=cv)
+    data = [load_log(p, robot.nq) for p in logs]
+    idn = identify(robot, data, window=window, order=order)
+    for line in idn.lines(robot.joint_names):
+        say(line)
+    if write:
+        write_identified(task_path, idn.table(), comment=f"identified by hybridgen identify from "
+                         f"{', '.join(os.path.basename(p) for p in logs)}")
+        say(f"wrote [robot.identified] into {task_path}")
+    return idn
