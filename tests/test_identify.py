@@ -222,3 +222,35 @@ def test_user_mjcf_with_wrong_kinematics_refused(tmp_path):
     r = subprocess.run([sys.executable, os.path.join(ROOT, "cli.py"), "simulate", "planar3_circle", "--mjcf",
                         str(p)], capture_output=True, text=True)
     assert r.returncode == 2 and "needs --plant mujoco" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_identified_model_laws_match_the_oracle(tmp_path):
+    # a task with [robot.identified]: the generated laws (armature and friction compensated) against the
+    # numpy + Pinocchio oracle (Model.armature, friction added by hand)
+    from hybridgen import interface
+    from hybridgen.codegen import generate
+    from hybridgen.oracle.geometry import TaskGeometry
+    from hybridgen.oracle.laws import ORACLE
+    from hybridgen.symbolic.manifold import NumericTask
+    from conftest import bare, relerr
+    from helpers import admissible_states
+    from test_oracle_laws import random_gains
+    p = tmp_path / "p2id.toml"
+    p.write_text(PLANAR2 + "[robot.identified]\narmature = [0.3, 0.1]\nviscous = [1.0, 0.5]\ncoulomb = [0.2, 0.4]\n")
+    task = load_task(str(p))
+    generate(task, str(tmp_path / "pkg"), laws=("ctc", "vsc", "rc", "osc"))
+    pkg = rt.load(str(tmp_path / "pkg"))
+    nt, oracle = NumericTask(task), TaskGeometry(task)
+    rng = np.random.default_rng(5)
+    for law in ("ctc", "vsc", "rc", "osc"):
+        decl = interface.law(law)
+        c_gains, gains = random_gains(decl, task.nz, task.m, rng)
+        ctrl = pkg.controller(law, bare(pkg, **c_gains))
+        for t, q, qdot in admissible_states(nt, rng, 4):
+            ref = dict(pkg.references(t))
+            lam = ref["lamd"] + rng.normal(size=task.m)
+            ctrl.reset(q, qdot, lam, None)
+            x = ORACLE[law][1](oracle, q=q, qdot=qdot, lam=lam, sigma0=None, **gains)
+            out = ORACLE[law][0](oracle, q=q, qdot=qdot, lam=lam, x=x, dt=1e-3,
+                                 **{f: ref[f] for f in ("z1d", "z1d_dot", "z1d_ddot", "lamd", "lamd_dot")}, **gains)
+            assert relerr(out["u"], ctrl.step(q, qdot, lam, ref, dt=1e-3)) < 1e-9, law

@@ -560,7 +560,10 @@ class TaskGeometry:
         -------
         ndarray (n,)
         """
-        return pin.rnea(self.model, self.data, pq, pv, self.pin_v(qddot))[self._iv]
+        tau = pin.rnea(self.model, self.data, pq, pv, self.pin_v(qddot))[self._iv]
+        if np.any(getattr(self.robot, "viscous", 0)) or np.any(getattr(self.robot, "coulomb", 0)):
+            tau = tau + self.robot.joint_friction(np.asarray(pv)[self._iv])  # an identified model's (issue 24)
+        return tau
 
     def inertia(self, q) -> np.ndarray:
         """Joint-space inertia ``D(q)`` (Pinocchio CRBA, symmetrised), hybridgen joint order.

@@ -241,6 +241,9 @@ def rc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, K
     w1 = -Kp_rc * (geo.s1 - _vec(z1d)) - Kd_rc * (geo.S1 @ ev.qdot - _vec(z1d_dot))
     lamc, xi_dot = _pi_force(_vec(lam), _vec(lamd), xi, Kf_rc, Ki_rc)
     u = ev.bias() + geo.S1.T @ w1 - geo.J.T @ lamc
+    arm = np.asarray(getattr(oracle.robot, "armature", 0.0), dtype=float)
+    if np.any(arm != 0):  # an identified model's rotor inertia at the desired acceleration (issue 24)
+        u = u + arm * _accel(geo, _vec(z1d_ddot))
     return _outputs(ev, u, xi, dt, xi_dot)
 
 

@@ -13,7 +13,10 @@ Motion loop (PD) and force loop (PI), with ``e = z1 - z1d``::
     u    = c(q, q') + S1^T w1 - J^T lamc         (gravity and velocity terms compensated)
 
 No inertia and no solve: one Newton-Euler pass at zero acceleration (``nle``: gravity,
-Coriolis, centrifugal) and two transposed-Jacobian products.  ``rcond`` is still the QR estimate of ``S`` (the motion
+Coriolis, centrifugal, and an identified model's joint friction) and two transposed-Jacobian
+products.  A model with identified armature (``[robot.identified]``) adds its torque at the desired
+joint acceleration, ``diag(armature) S^-1 [z1d'' - S1dot q'; -Jdot q']``: the rotor inertia is
+not the arm's and the Jacobian-transpose form cannot carry it.  ``rcond`` is still the QR estimate of ``S`` (the motion
 directions are only defined where ``S`` is regular), from a factorisation without a
 right-hand side.
 """
@@ -44,4 +47,10 @@ class RaibertCraig(ForcePILaw):
         w1 = -s["Kp_rc"] * e - s["Kd_rc"] * ed
         lamc, xi_dot = self.force_pi()
         u = M.c + ca.mtimes(M.S1.T, w1) - ca.mtimes(M.J.T, lamc)
+        arm = M.sym.armature
+        if any(a != 0 for a in arm):
+            # an identified model's rotor inertia (issue 24): its torque at the desired acceleration
+            qdd_d, rcond = M.accel_from_task(s["z1d_ddot"])
+            u = u + ca.vertcat(*[float(a) * qdd_d[k] for k, a in enumerate(arm)])
+            return {"u": u, "xdot": xi_dot, "sigma": ca.SX.zeros(0, 1), "rcond": rcond}
         return {"u": u, "xdot": xi_dot, "sigma": ca.SX.zeros(0, 1), "rcond": rcond_of_S(M)}
