@@ -459,6 +459,7 @@ def _cmd_simulate(args) -> int:
     if (args.mjcf or args.joint_map) and args.plant != "mujoco":
         from hybridgen.errors import TaskError
         raise TaskError("needs --plant mujoco", "--mjcf" if args.mjcf else "--joint-map")
+    xml = _mujoco_plant(args, args.task, args.friction) if args.plant == "mujoco" else None  # checked first
     pkg = _package_for(args.task, args.build_dir, law=args.law)
     _check_run(pkg, args.law, args.duration)
     plant = args.plant or pkg.spec["plant_scenario"]
@@ -466,7 +467,6 @@ def _cmd_simulate(args) -> int:
     _progress(f"{pkg.prefix}: simulating {args.law} on the {plant} plant")
     if plant == "mujoco":
         from hybridgen.mujoco.plant import simulate_mujoco
-        xml = _mujoco_plant(args, args.task, args.friction)
         res = simulate_mujoco(pkg, xml, args.law, args.duration, sampling=args.sampling, params=params,
                               sigma0=_sigma0(pkg, args.law))
     else:

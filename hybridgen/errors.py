@@ -50,6 +50,11 @@ class MujocoModelError(HybridgenError, RuntimeError):
     """A MuJoCo model cannot be compiled, or it does not match the package (joints, constraint surfaces)."""
 
 
+class UserMjcfError(MujocoModelError, ValueError):
+    """A user's MJCF (``--mjcf``) does not fit the task: missing or unreadable, joints without a match, or
+    kinematics that differ from the controller's model (bad input: exit status 2)."""
+
+
 class DimensionError(HybridgenError, ValueError):
     """An array or expression has the wrong shape."""
 

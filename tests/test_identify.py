@@ -107,7 +107,7 @@ def test_plant_armature_parameter_against_pinocchio():
 def test_noiseless_nominal_identification_returns_the_model():
     task = load_task("planar2_wall")
     pkg = rt.load(os.path.join(ROOT, "generated", "planar2_wall"))
-    ex = design_excitation(task, duration=4.0, period=2.0, ramp=0.5, dt=2e-4, candidates=10, refine=10)
+    ex = design_excitation(task, duration=2.5, period=1.25, ramp=0.4, dt=2e-4, candidates=6, refine=6)
     log = run_excitation(task, ex, pkg=pkg, plant="nominal", substeps=1)
     lg = {k: log.arrays[k] for k in ("t", "q", "qdot", "u", "lam")}
     lg["dt"] = ex.dt
@@ -116,9 +116,15 @@ def test_noiseless_nominal_identification_returns_the_model():
     scale = np.max(np.abs(pi0))
     assert np.max(np.abs(idn.inertial - pi0)) <= 1e-6 * scale
     assert max(idn.armature.max(), idn.viscous.max(), idn.coulomb.max()) <= 1e-6 * scale
-    # the base parameters against the base projection of the true parameters
-    W = regressor(task.robot, log.q[::40], log.qdot[::40], np.gradient(log.qdot, ex.dt, axis=0)[::40])
-    assert np.isfinite(W).all() and idn.condition < 1e3
+    # the base parameters against the true parameters mapped onto the same base (least squares on the exact torques)
+    from hybridgen.design.identify import base_columns, param_names, samples_from_logs
+    Q, Qd, Qdd, _ = samples_from_logs(task.robot, [lg])
+    W = regressor(task.robot, Q[::10], Qd[::10], Qdd[::10])
+    base = base_columns(W)
+    assert [param_names(task.robot)[c] for c in base] == [name for name, _, _ in idn.base]
+    true = np.linalg.lstsq(W[:, base], W @ np.concatenate([pi0.reshape(-1), np.zeros(3 * task.n)]), rcond=None)[0]
+    est = np.array([v for _, v, _ in idn.base])
+    assert np.max(np.abs(est - true)) <= 1e-6 * np.max(np.abs(true))
 
 
 def _write(path, **arrays):
@@ -222,6 +228,9 @@ def test_user_mjcf_with_wrong_kinematics_refused(tmp_path):
     r = subprocess.run([sys.executable, os.path.join(ROOT, "cli.py"), "simulate", "planar3_circle", "--mjcf",
                         str(p)], capture_output=True, text=True)
     assert r.returncode == 2 and "needs --plant mujoco" in r.stderr and r.stderr.count("\n") == 1
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "cli.py"), "simulate", "planar3_circle", "--plant",
+                        "mujoco", "--mjcf", str(p), "--build-dir", str(tmp_path)], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("error:") == 1 and "tool point is" in r.stderr, r.stderr
 
 
 def test_identified_model_laws_match_the_oracle(tmp_path):

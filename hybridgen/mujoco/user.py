@@ -15,7 +15,7 @@ it a scene the closed loop of :func:`hybridgen.mujoco.plant.simulate_mujoco` can
   servo would fight the law) and its gravity compensation switched off; the joints keep their
   armature, damping, friction loss and limits: they are the plant's;
 * **a kinematics check**: at random states within the joint limits the MJCF's tool point is the
-  controller model's within :data:`KINEMATICS_TOL` m, else :class:`MujocoModelError` (one line:
+  controller model's within :data:`KINEMATICS_TOL` m, else :class:`~hybridgen.errors.UserMjcfError` (one line:
   the joint map, the link lengths or the joint zeros differ);
 * **a dynamics report** (:func:`dynamics_report`): per joint, how far the MJCF's mass matrix
   and bias forces (Coriolis, gravity and passive forces: damping, friction loss) are from the
@@ -33,7 +33,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from hybridgen.errors import ArgumentError, MujocoModelError
+from hybridgen.errors import ArgumentError, MujocoModelError, UserMjcfError
 from hybridgen.mujoco.layout import JOINTS_KEY, MJCF_JOINTS_KEY, SURFACE_KINDS, SURFACE_PREFIX, TOOL_PREFIX, \
     joint_addresses, mass_matrix
 from hybridgen.mujoco.mjcf import CYLINDER_HALF_LENGTH, surfaces
@@ -98,18 +98,18 @@ class UserScene:
 
 def _load_spec(path: str):
     if not isinstance(path, str) or not os.path.isfile(path):
-        raise MujocoModelError(f"--mjcf: the file {path!r} does not exist; give the path of an MJCF (.xml) file")
+        raise UserMjcfError(f"--mjcf: the file {path!r} does not exist; give the path of an MJCF (.xml) file")
     try:
         return mujoco.MjSpec.from_file(path)
     except Exception as exc:  # MuJoCo's parser raises ValueError
-        raise MujocoModelError(f"--mjcf {path}: MuJoCo cannot read it: {str(exc).splitlines()[0]}") from exc
+        raise UserMjcfError(f"--mjcf {path}: MuJoCo cannot read it: {str(exc).splitlines()[0]}") from exc
 
 
 def _compile(spec, path):
     try:
         return spec.compile()
     except Exception as exc:
-        raise MujocoModelError(f"--mjcf {path}: MuJoCo cannot compile it: {str(exc).splitlines()[0]}") from exc
+        raise UserMjcfError(f"--mjcf {path}: MuJoCo cannot compile it: {str(exc).splitlines()[0]}") from exc
 
 
 def _joint_body(spec):
@@ -163,21 +163,21 @@ def user_scene(task, path: str, *, joint_map: dict | None = None, tool_radius: f
 
     Raises
     ------
-    MujocoModelError
+    UserMjcfError
         Missing file, unreadable MJCF, a joint without a match, or the kinematics check failed.
     """
     robot = task.robot
     joint_map = dict(joint_map or {})
     unknown = sorted(set(joint_map) - set(robot.joint_names))
     if unknown:
-        raise MujocoModelError(f"--joint-map: {', '.join(unknown)} not joints of the controller's model "
+        raise UserMjcfError(f"--joint-map: {', '.join(unknown)} not joints of the controller's model "
                                f"({', '.join(robot.joint_names)})")
     spec = _load_spec(path)
     bodies = _joint_body(spec)
     names = [joint_map.get(j, j) for j in robot.joint_names]
     missing = [f"{j} (as {n!r})" if n != j else j for j, n in zip(robot.joint_names, names) if n not in bodies]
     if missing:
-        raise MujocoModelError(f"--mjcf {path}: no joint matches {', '.join(missing)}; MJCF joints: "
+        raise UserMjcfError(f"--mjcf {path}: no joint matches {', '.join(missing)}; MJCF joints: "
                                f"{', '.join(sorted(bodies)) or '(none)'}; give --joint-map CONTROLLER=MJCF,...")
     # weld every other joint; bypass actuators and gravity compensation; no contacts but the task's
     removed = []
@@ -243,7 +243,7 @@ def user_scene(task, path: str, *, joint_map: dict | None = None, tool_radius: f
     m = _compile(spec, path)
     err = kinematics_error(task, m, names, checks=checks, seed=seed)
     if err > KINEMATICS_TOL:
-        raise MujocoModelError(f"--mjcf {path}: its tool point is {err:.3g} m from the controller model's at a random "
+        raise UserMjcfError(f"--mjcf {path}: its tool point is {err:.3g} m from the controller model's at a random "
                                f"state (tolerance {KINEMATICS_TOL:g} m): the joints are matched wrong (--joint-map) "
                                f"or the link lengths, joint axes or zeros differ from the task's robot")
     return UserScene(m, names, removed, nact, err)
