@@ -201,7 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "validated by a Monte-Carlo sweep (--write updates the task file's [gains])")
     tu.add_argument("task", help=_TASK_HELP)
     tu.add_argument("--uncertainty", default=None, metavar="NAME=LO..HI,...",
-                    help="uncertainty box, e.g. mass=0.8..1.5,payload=0..1,viscous=0..1,coulomb=0..0.4,noise=0..0.1 "
+                    help="uncertainty box, e.g. mass=0.8..1.5,payload=0..1,viscous=0..1,coulomb=0..0.4,noise=0..0.1,"
+                    "armature=0..0.02 "
                     "(parameters not named keep the standard box)")
     tu.add_argument("--motion-bandwidth", type=_positive_float, default=10.0,
                     help="wn of the motion error, K1 = 2 wn, K2 = wn^2, rad/s (default 10; lowered to keep the "
@@ -333,7 +334,8 @@ def _mjcf_options(p) -> None:
 def _mujoco_plant(args, task: str, friction: float):
     """The MuJoCo plant of ``task``: its own scene or ``--mjcf`` (:func:`hybridgen.mujoco.user.plant_model`)."""
     from hybridgen.mujoco.user import plant_model
-    return plant_model(_task_path(task), args.mjcf, args.joint_map, friction=friction,
+    return plant_model(_task_path(task), getattr(args, "mjcf", None), getattr(args, "joint_map", None),
+                       friction=friction,
                        contact_time=getattr(args, "contact_time", 0.002), say=_progress)
 
 
