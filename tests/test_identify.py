@@ -263,3 +263,38 @@ def test_identified_model_laws_match_the_oracle(tmp_path):
             out = ORACLE[law][0](oracle, q=q, qdot=qdot, lam=lam, x=x, dt=1e-3,
                                  **{f: ref[f] for f in ("z1d", "z1d_dot", "z1d_ddot", "lamd", "lamd_dot")}, **gains)
             assert relerr(out["u"], ctrl.step(q, qdot, lam, ref, dt=1e-3)) < 1e-9, law
+
+
+def test_excite_identify_write_on_a_users_mjcf(tmp_path):
+    # the command line end to end: a user's MJCF with rotor inertia and damping (joints renamed), excite on it,
+    # identify --write into a copy of the task; the task file then carries the plant's armature and damping
+    import shutil
+    from hybridgen.mujoco.mjcf import build_mjcf
+    from hybridgen.spec.task import find_task
+    task_file = tmp_path / "planar3_circle.toml"
+    shutil.copy(find_task("planar3_circle"), task_file)
+    xml = tmp_path / "arm.xml"
+    xml.write_text(build_mjcf(load_task("planar3_circle").robot, armature=0.05, damping=0.5)
+                   .replace('name="joint', 'name="j'))
+    cli = [sys.executable, os.path.join(ROOT, "cli.py")]
+    log = tmp_path / "excite.npz"
+    r = subprocess.run(cli + ["excite", str(task_file), "--plant", "mujoco", "--mjcf", str(xml), "--joint-map",
+                              "joint1=j1,joint2=j2,joint3=j3", "--duration", "5", "--period", "2.5", "--out",
+                              str(log)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "kinematics check" in r.stderr and "max|dM|" in r.stderr
+    r = subprocess.run(cli + ["identify", str(task_file), str(log), "--write"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    robot = load_task(str(task_file)).robot
+    assert np.allclose(robot.armature, 0.05, rtol=0.01) and np.allclose(robot.viscous, 0.5, rtol=0.01)
+    assert np.all(robot.coulomb < 1e-3)
+
+
+def test_identified_table_changes_the_reuse_hash(tmp_path):
+    from hybridgen.codegen.reuse import source_hash
+    from hybridgen.design.identify import write_identified
+    p = tmp_path / "p2id.toml"
+    p.write_text(PLANAR2)
+    h0 = source_hash(str(p))
+    write_identified(str(p), {"armature": [0.1, 0.1]})
+    assert source_hash(str(p)) != h0 and np.allclose(load_task(str(p)).robot.armature, 0.1)
