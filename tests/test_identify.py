@@ -298,3 +298,22 @@ def test_identified_table_changes_the_reuse_hash(tmp_path):
     h0 = source_hash(str(p))
     write_identified(str(p), {"armature": [0.1, 0.1]})
     assert source_hash(str(p)) != h0 and np.allclose(load_task(str(p)).robot.armature, 0.1)
+
+
+def test_user_mjcf_extra_joints_welded_and_actuators_bypassed(tmp_path):
+    # a Panda MJCF with its finger joint and a position servo and a motor: the finger is welded at 0 (the task's
+    # URDF locks it there), the actuators are gone, and the dynamics differ from the model by the armature only
+    from hybridgen.mujoco.mjcf import build_mjcf
+    from hybridgen.mujoco.user import dynamics_report, user_scene
+    full = Robot.from_example("panda", lock=["panda_finger_joint2"])
+    xml = build_mjcf(full, armature=0.1).replace(
+        "</mujoco>", '<actuator><position joint="panda_joint1" kp="100"/><motor joint="panda_joint2"/></actuator>'
+                     '\n</mujoco>')
+    p = tmp_path / "panda.xml"
+    p.write_text(xml)
+    task = load_task("panda_plane")
+    scene = user_scene(task, str(p))
+    assert scene.removed_joints == ["panda_finger_joint1"] and scene.actuators == 2 and scene.model.nu == 0
+    assert scene.model.nv == 7 and scene.kinematics_error < 1e-9
+    _, fig = dynamics_report(task, scene.model, scene.mjcf_joints, samples=8)
+    assert np.allclose(fig["dM"], 0.1, rtol=1e-9) and fig["dh"].max() < 1e-9
