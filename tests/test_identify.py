@@ -317,3 +317,19 @@ def test_user_mjcf_extra_joints_welded_and_actuators_bypassed(tmp_path):
     assert scene.model.nv == 7 and scene.kinematics_error < 1e-9
     _, fig = dynamics_report(task, scene.model, scene.mjcf_joints, samples=8)
     assert np.allclose(fig["dM"], 0.1, rtol=1e-9) and fig["dh"].max() < 1e-9
+
+
+def test_identified_inertial_parameters_replace_the_bodies(rng):
+    r0 = Robot.from_example("ur3")
+    pi = r0.inertial_parameters()
+    pi[:, :] *= 1.25                                       # every body 25 % heavier, same centre of mass
+    r1 = r0.with_identified(inertial=pi.reshape(-1))
+    assert np.allclose(r1.inertial_parameters(), pi)
+    q = ca.SX.sym("q", 6)
+    D0, D1 = (ca.Function("D", [q], [r.symbolic().crba(q)]) for r in (r0, r1))
+    qq = r0.random_q(rng)
+    assert np.allclose(np.array(D1(qq)), 1.25 * np.array(D0(qq)), rtol=1e-12, atol=1e-14)
+    bad = pi.copy()
+    bad[2, 0] = -1.0
+    with pytest.raises(Exception, match="mass of the body of joint 'elbow_joint' must be positive"):
+        r0.with_identified(inertial=bad.reshape(-1))

@@ -395,8 +395,8 @@ class Robot:
                                  f"numbers (10 per joint), got {pi.size}")
             for k, j in enumerate(self.joints):
                 if pi[10 * k] <= 0:
-                    raise RobotError(f"robot '{self.name}': identified inertial: the mass of joint '{j.name}''s "
-                                     f"body must be positive, got {pi[10 * k]!r}")
+                    raise RobotError(f"robot '{self.name}': identified inertial: the mass of the body of joint "
+                                     f"'{j.name}' must be positive, got {pi[10 * k]!r}")
                 model.inertias[j.index] = pin.Inertia.FromDynamicParameters(pi[10 * k:10 * k + 10])
         a = np.array(model.armature, dtype=float)
         for k, j in enumerate(self.joints):
