@@ -41,7 +41,7 @@ __all__ = ["ABI_VERSION", "Field", "Option", "LawDecl", "LAWS", "DEFAULT_LAW", "
            "INTEGRATORS", "INTEGRATOR_PARAM"]
 
 #: Version of the generated C API and of ``spec.json``; checked by :func:`hybridgen.runtime.load`.
-ABI_VERSION = 5
+ABI_VERSION = 6  # 6 (issue 24): plant parameter armature in <p>_plant_params
 
 #: Rules a value must satisfy (checked in Python and, except ``hurwitz``, in the generated C).
 RULES = {
