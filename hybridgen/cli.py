@@ -167,6 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--sampling", choices=("average", "instantaneous"), default=None,
                    help="--plant mujoco: force fed to the controller, the period average (default) or the "
                    "instantaneous contact force")
+    _mjcf_options(s)
     s.add_argument("--duration", type=_positive_float, default=None, help="seconds (default: the task's)")
     s.add_argument("--out", default=None, help="output .npz, .csv or .json (joint names and units in the file); "
                    "a .png is written beside it (default <task>_<law>.npz)")
@@ -186,11 +187,39 @@ def build_parser() -> argparse.ArgumentParser:
     _executor_options(sw)
     _require_option(sw)
     sw.set_defaults(func=_cmd_sweep)
+    # issue 24: excitation and identification
+    ex = sub.add_parser("excite", help="design an identification trajectory (free space, within the limits); "
+                        "with --plant, track it and log t, q, qdot, u")
+    ex.add_argument("task", help=_TASK_HELP)
+    ex.add_argument("--out", required=True, help="the log: .npz, .csv or .json (simulate's layout)")
+    ex.add_argument("--plant", default=None, help=f"track it on the project's plant ({plants}) or 'mujoco' and log "
+                    "the run (default: write the desired trajectory and the model's torques)")
+    _mjcf_options(ex)
+    ex.add_argument("--duration", type=_positive_float, default=20.0, help="seconds (default 20)")
+    ex.add_argument("--period", type=_positive_float, default=10.0, help="period of the base frequency (default 10 s)")
+    ex.add_argument("--harmonics", type=_positive_int, default=5, help="harmonics per joint (default 5)")
+    ex.add_argument("--clearance", type=_nonnegative_float, default=0.05,
+                    help="smallest distance F(q) from the surface (default 0.05 m)")
+    ex.add_argument("--lift", type=_positive_float, default=0.15, help="the centre configuration's distance from "
+                    "the surface (default 0.15 m)")
+    ex.add_argument("--seed", type=int, default=0, help="seed of the random search")
+    ex.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
+    ex.set_defaults(func=_cmd_excite)
+    idp = sub.add_parser("identify", help="identify armature, joint friction and inertial parameters from logs; "
+                         "--write puts [robot.identified] into the task file")
+    idp.add_argument("task", help=_TASK_HELP)
+    idp.add_argument("logs", nargs="+", help="logs (.npz or .csv) with t, q, qdot, u")
+    idp.add_argument("--write", action="store_true", help="write [robot.identified] into the task file")
+    idp.add_argument("--window", type=_positive_int, default=5, help="Savitzky-Golay window in samples (odd; "
+                     "default 5; wider for noisy logs)")
+    idp.add_argument("--order", type=_positive_int, default=4, help="Savitzky-Golay order (default 4)")
+    idp.set_defaults(func=_cmd_identify)
     tu = sub.add_parser("tune", help="design every run-time gain from requirements and an uncertainty box, "
                         "validated by a Monte-Carlo sweep (--write updates the task file's [gains])")
     tu.add_argument("task", help=_TASK_HELP)
     tu.add_argument("--uncertainty", default=None, metavar="NAME=LO..HI,...",
-                    help="uncertainty box, e.g. mass=0.8..1.5,payload=0..1,viscous=0..1,coulomb=0..0.4,noise=0..0.1 "
+                    help="uncertainty box, e.g. mass=0.8..1.5,payload=0..1,viscous=0..1,coulomb=0..0.4,noise=0..0.1,"
+                    "armature=0..0.02 "
                     "(parameters not named keep the standard box)")
     tu.add_argument("--motion-bandwidth", type=_positive_float, default=10.0,
                     help="wn of the motion error, K1 = 2 wn, K2 = wn^2, rad/s (default 10; lowered to keep the "
@@ -247,6 +276,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--duration", type=_positive_float, default=3.0, help="seconds per run (default 3)")
     cp.add_argument("--mc", type=_positive_int, default=20, help="random plants of the monte-carlo scenario")
     cp.add_argument("--friction", type=_nonnegative_float, default=0.3, help="surface friction of the mujoco scenario")
+    _mjcf_options(cp)
     cp.add_argument("--no-cost", action="store_true", help="skip timing the C laws (cost per call)")
     cp.add_argument("--out", default=os.path.join("out", "compare"), help="folder for the figures and the table")
     cp.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
@@ -340,6 +370,23 @@ def _output_dir(path: str, what: str) -> str:
     if not os.access(probe, os.W_OK | os.X_OK):
         raise TaskError(f"folder {probe} cannot be written", what)
     return full
+
+
+def _mjcf_options(p) -> None:
+    """``--mjcf FILE`` and ``--joint-map`` of the MuJoCo plant (issue 24)."""
+    p.add_argument("--mjcf", default=None, metavar="FILE", help="--plant mujoco: the user's own MJCF as the plant "
+                   "(joints matched by name, the task's tool point and surface added, actuators bypassed, "
+                   "kinematics checked to 1e-6 m; prints its dynamics against the controller's model)")
+    p.add_argument("--joint-map", default=None, metavar="A=B,...", help="--mjcf: controller joint A is MJCF "
+                   "joint B (for names that differ)")
+
+
+def _mujoco_plant(args, task: str, friction: float):
+    """The MuJoCo plant of ``task``: its own scene or ``--mjcf`` (:func:`hybridgen.mujoco.user.plant_model`)."""
+    from hybridgen.mujoco.user import plant_model
+    return plant_model(_task_path(task), getattr(args, "mjcf", None), getattr(args, "joint_map", None),
+                       friction=friction,
+                       contact_time=getattr(args, "contact_time", None) or 0.002, say=_progress)
 
 
 def _check_plant(name: str, what: str = "--plant", mujoco: bool = False) -> str:
@@ -468,11 +515,12 @@ def _cmd_simulate(args) -> int:
         raise TaskError("the MuJoCo plant is built from the task (its robot and surfaces): give the task, "
                         "not a package folder", "--plant")
     for flag, value in (("--friction", args.friction), ("--contact-time", args.contact_time),
-                        ("--sampling", args.sampling)):
+                        ("--sampling", args.sampling), ("--mjcf", args.mjcf), ("--joint-map", args.joint_map)):
         if value is not None and args.plant != "mujoco":
-            raise TaskError("applies to the MuJoCo plant only: add --plant mujoco (the project's plant takes "
+            raise TaskError("applies to the MuJoCo plant only: needs --plant mujoco (the project's plant takes "
                             "--set surface_mu=..., sensor_average=... instead)", flag)
     req = _requirements(args)
+    xml = _mujoco_plant(args, args.task, args.friction or 0.0) if args.plant == "mujoco" else None  # checked first
     pkg = _package_for(args.task, args.build_dir, law=args.law)
     _check_run(pkg, args.law, args.duration)
     plant = args.plant or pkg.spec["plant_scenario"]
@@ -484,15 +532,12 @@ def _cmd_simulate(args) -> int:
     _progress(f"{pkg.prefix}: simulating {args.law} on the {plant} plant"
               + (f" with {', '.join(f'{k}={v}' for k, v in plant_set.items())}" if plant_set else ""))
     if plant == "mujoco":
-        from hybridgen.mujoco.mjcf import build_mjcf
         from hybridgen.mujoco.plant import simulate_mujoco
-        from hybridgen.symbolic.task import load_task
         friction = args.friction or 0.0
-        xml = build_mjcf(load_task(_task_path(args.task)), friction=friction,
-                         solref=(args.contact_time or 0.002, 1.0))
         res = simulate_mujoco(pkg, xml, args.law, args.duration, sampling=args.sampling or "average",
                               params=params, sigma0=_sigma0(pkg, args.law))
-        res.provenance.update(mujoco_friction=friction, mujoco_contact_time=args.contact_time or 0.002)
+        res.provenance.update(mujoco_friction=friction, mujoco_contact_time=args.contact_time or 0.002,
+                              mujoco_mjcf=os.path.abspath(args.mjcf) if args.mjcf else None)
     else:
         pp = dict(_interface().scenario(plant, pkg.spec["robot"]), **plant_set) if plant_set else plant
         res = pkg.simulate(args.law, args.duration, plant=pp, sigma0=_sigma0(pkg, args.law), params=params)
@@ -703,6 +748,35 @@ def _cmd_sweep(args) -> int:
     return _verdict_exit(sum(res.failed(law) for law in res.metrics), f"sweep {pkg.prefix}")
 
 
+def _cmd_excite(args) -> int:
+    """Design (and with --plant run) the identification trajectory (hybridgen.design.identify)."""
+    from hybridgen.design.identify import excite_command
+    from hybridgen.errors import TaskError
+    path = _task_path(args.task)
+    if (args.mjcf or args.joint_map) and args.plant != "mujoco":
+        raise TaskError("needs --plant mujoco", "--mjcf" if args.mjcf else "--joint-map")
+    pkg, model = None, None
+    if args.plant == "mujoco":
+        _check_plant("mujoco", mujoco=True)
+        model = _mujoco_plant(args, args.task, 0.0)
+    elif args.plant is not None:
+        _check_plant(args.plant)
+        _output_dir(args.build_dir, "--build-dir")
+        pkg = _package_for(args.task, args.build_dir)
+    excite_command(path, _output_file(args.out), pkg=pkg, plant=args.plant, mujoco_model=model,
+                   duration=args.duration, period=args.period, harmonics=args.harmonics, clearance=args.clearance,
+                   lift=args.lift, seed=args.seed, say=_progress)
+    return 0
+
+
+def _cmd_identify(args) -> int:
+    """Identify the robot's model from logs (hybridgen.design.identify)."""
+    from hybridgen.design.identify import identify_command
+    identify_command(_task_path(args.task), args.logs, write=args.write, window=args.window, order=args.order,
+                     say=print)
+    return 0
+
+
 def _cmd_tune(args) -> int:
     """Design the gains, validate them by Monte-Carlo sweeps, print the design; --write updates [gains]."""
     import json
@@ -841,10 +915,9 @@ def _cmd_compare(args) -> int:
             _check_run(pkg, law, args.duration)
         folders[pkg.prefix] = pkg.folder
         if "mujoco" in scenarios and not os.path.isdir(name):
-            from hybridgen.mujoco.mjcf import MujocoConstraintError, build_mjcf
-            from hybridgen.symbolic.task import load_task
+            from hybridgen.mujoco.mjcf import MujocoConstraintError
             try:
-                models[pkg.prefix] = build_mjcf(load_task(_task_path(name)), friction=args.friction)
+                models[pkg.prefix] = _mujoco_plant(args, name, args.friction)
             except MujocoConstraintError as exc:
                 _progress(f"{pkg.prefix}: no MuJoCo scenario ({exc})")
         if not args.no_cost and _bench_harness() is None:
