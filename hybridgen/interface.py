@@ -41,7 +41,7 @@ __all__ = ["ABI_VERSION", "Field", "Option", "LawDecl", "LAWS", "DEFAULT_LAW", "
            "INTEGRATORS", "INTEGRATOR_PARAM"]
 
 #: Version of the generated C API and of ``spec.json``; checked by :func:`hybridgen.runtime.load`.
-ABI_VERSION = 5
+ABI_VERSION = 6   # 6: the phase supervisor (issue 22: <p>_phase_params, <p>_task, the log's phase)
 
 #: Rules a value must satisfy (checked in Python and, except ``hurwitz``, in the generated C).
 RULES = {
@@ -645,3 +645,114 @@ def gain(name: str) -> Field:
 def plant_param(name: str) -> Field:
     """The :class:`Field` of plant parameter ``name``."""
     return {f.name: f for f in PLANT_PARAMS}[name]
+
+
+# ============================================================================= task phases (issue 22)
+# From free space into contact and out again (docs/phases.md): the phase supervisor <p>_task_step
+# around the laws.  Declared in this block only; the tuples above are extended, not reordered.
+__all__ += ["PHASES", "PHASE_PARAMS", "TASK_FIELDS", "phase_id", "PHASE_SETTINGS"]
+
+#: The phases of ``<p>_task_step``, in C id order: ``(id, NAME, meaning)`` (enum ``<P>_PHASE_<NAME>``).
+PHASES = (
+    (0, "FREE", "free space: task-space motion control holding the start pose, no force term"),
+    (1, "APPROACH", "guarded move along the surface normal at approach_speed until the force exceeds "
+                    "contact_threshold"),
+    (2, "ENGAGE", "first touch: the law starts from the measured state; force reference ramped from the "
+                  "measured force to lamd and motion reference ramped in over engage_time"),
+    (3, "HYBRID", "the chosen law on the task's references (<p>_law_step), for the hybrid duration"),
+    (4, "RELEASE", "the law with the force reference ramped to zero over release_time"),
+    (5, "RETRACT", "task-space motion control moving retract_distance away along the normal at retract_speed"),
+    (6, "DONE", "at rest at the retract pose (task-space hold)"),
+    (7, "FAULT", "missed surface or unexpected contact: safe output until task_reset"),
+)
+
+
+def phase_id(name: str) -> int:
+    """C id of phase ``name`` (:data:`PHASES`)."""
+    for value, n, _ in PHASES:
+        if n == name:
+            return value
+    raise KeyError(f"unknown phase {name!r}; known: {', '.join(n for _, n, _ in PHASES)}")
+
+
+STATUS = STATUS + (
+    (11, "PHASE_MISSED", "approach: no contact within search_distance past the surface (phase FAULT, safe output "
+                         "until task_reset)"),
+    (12, "PHASE_UNEXPECTED", "unexpected contact during the free phase (phase FAULT, safe output until "
+                             "task_reset)"),
+    (13, "ERR_PHASE", "the phase supervisor's state is not valid: call task_reset"),
+)
+WARNING_STATUS = WARNING_STATUS + ("PHASE_MISSED", "PHASE_UNEXPECTED")
+
+FLAGS = FLAGS + (
+    (64, "TOUCHED", "phase supervisor: the first touch has been detected since task_reset"),
+)
+
+#: Parameters of the phase supervisor (the ``<p>_phase_params`` struct; task file ``[approach]``,
+#: ``[release]``).  ``setting`` names the :class:`hybridgen.spec.task.Settings` attribute that gives
+#: the task's default (None there: derived from the task, :mod:`hybridgen.symbolic.phases`).
+PHASE_PARAMS = (
+    Field("clearance", (), "m", "start of a --start free run: this far from the surface along its normal, "
+          "above the first reference point", 0.01, "positive", setting="approach_clearance"),
+    Field("approach_speed", (), "m/s", "speed of the guarded move along the normal", 0.005, "positive",
+          setting="approach_speed"),
+    Field("contact_threshold", (), "N", "first touch: the measured force of a contact exceeds this", 1.0,
+          "positive", setting="approach_threshold"),
+    Field("search_distance", (), "m", "FAULT (PHASE_MISSED) when the guarded move's target is this far past the "
+          "surface without a touch", 0.01, "positive", setting="approach_search"),
+    Field("engage_time", (), "s", "ENGAGE: ramp of the force reference to lamd and of the motion reference's "
+          "speed from 0 to 1", 0.05, "positive", setting="approach_engage_time"),
+    Field("release_time", (), "s", "RELEASE: ramp of the force reference to zero", 0.2, "positive",
+          setting="release_time"),
+    Field("retract_distance", (), "m", "RETRACT: distance moved away from the surface along its normal", 0.01,
+          "positive", setting="release_retract"),
+    Field("retract_speed", (), "m/s", "RETRACT: speed along the normal", 0.02, "positive",
+          setting="release_retract_speed"),
+    Field("Kp_free", (), "1/s^2", "free-space phases: stiffness of the normal channel, F'' = Fr'' - Kd_free "
+          "(F' - Fr') - Kp_free (F - Fr); the motion channels use K1, K2", 900.0, "positive"),
+    Field("Kd_free", (), "1/s", "free-space phases: damping of the normal channel", 60.0, "positive"),
+    Field("blend_time", (), "s", "RETRACT: the torque blends from the law's last output to the free-space "
+          "control over this time", 0.05, "nonnegative"),
+)
+
+#: Task settings the :data:`PHASE_PARAMS` defaults come from (Settings attributes), with the task-file
+#: key each one is read from.
+PHASE_SETTINGS = {f.setting: f for f in PHASE_PARAMS if f.setting}
+
+#: Fields of the phase supervisor's state ``<p>_task`` (after the law state ``<p>_state law``).
+TASK_FIELDS = (
+    Field("phase", (), "", "current phase (<P>_PHASE_*)", ctype="int"),
+    Field("law_id", (), "", "the law of the hybrid phases", ctype="int"),
+    Field("status", (), "", "latched FAULT status (0 otherwise)", ctype="int"),
+    Field("flags", (), "", "the supervisor's flags of the last step (TOUCHED latched; the law's in the law phases)",
+          ctype="int"),
+    Field("t_phase", (), "s", "time in the current phase"),
+    Field("tau", (), "s", "time of the task's references (advances at rate rho from the first touch)"),
+    Field("rho", (), "1", "rate of the reference time (0 before the touch, ramped to 1 in ENGAGE, to 0 in RETRACT)"),
+    Field("hybrid_time", (), "s", "duration of the HYBRID phase (task_reset; <= 0: no release)"),
+    Field("t_move", (), "s", "duration of the current free-space move (FREE, RETRACT)"),
+    Field("z1_start", ("nz",), "m or rad", "task coordinates where FREE started"),
+    Field("F_start", ("m",), "m", "constraint residual where the current free-space move started"),
+    Field("lam_touch", ("m",), "N", "measured force at the first touch (start of the ENGAGE ramp)"),
+    Field("u_last", ("n",), "N m or N", "last output (torque blend into RETRACT)"),
+)
+
+#: The phase of each step of a simulation log (one int per step, after status and flags).
+LOG_TAIL = LOG_TAIL + (
+    Field("phase", ("steps",), "", "phase of each step (<P>_PHASE_*; HYBRID for runs without the supervisor)",
+          ctype="int"),
+)
+
+#: The free-space control of the phases (kernel ``free``): computed torque in the coordinates (z1, F):
+#: ``q'' = S^-1 [a1 - S1' q'; aF - J' q']``, ``aF = Fr'' - Kd_free (F' - Fr') - Kp_free (F - Fr)``,
+#: ``u = D q'' + c - J^T fn``.
+WRAPPER_KERNELS["free"] = (("q", "qdot", "a1", "Fr", "Fr_dot", "Fr_ddot", "Kp_free", "Kd_free", "fn"),
+                           ("u", "rcond", "F_dot"))
+
+C_FUNCTIONS.update({
+    "default_phase": (None, ["P:phase"]),
+    "check_phase": ("i", ["P:phase"]),
+    "task_reset": ("i", ["i", "P:params", "P:phase", "P:task", "A", "A", "A", "R"]),
+    "task_step": ("i", ["P:params", "P:phase", "P:task", "A", "A", "A", "R", "A", "A", "P:ref"]),
+    "task_simulate": ("i", ["i", "P:params", "P:phase", "P:plant", "A", "A", "R", "i", "i", "R", "P:log", "I"]),
+})

@@ -19,7 +19,7 @@ add_library(panda_plane panda_plane.c panda_plane_kernels.c)
 add_library(panda_plane::panda_plane ALIAS panda_plane)
 target_include_directories(panda_plane PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}>
                            $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-set_target_properties(panda_plane PROPERTIES SOVERSION 5 WINDOWS_EXPORT_ALL_SYMBOLS ON)
+set_target_properties(panda_plane PROPERTIES SOVERSION 6 WINDOWS_EXPORT_ALL_SYMBOLS ON)
 find_library(M_LIB m)
 if(M_LIB)
   # by name, so the exported target stays relocatable (static: consumers link -lm too)

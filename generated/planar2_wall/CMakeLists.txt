@@ -19,7 +19,7 @@ add_library(planar2_wall planar2_wall.c planar2_wall_kernels.c)
 add_library(planar2_wall::planar2_wall ALIAS planar2_wall)
 target_include_directories(planar2_wall PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}>
                            $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-set_target_properties(planar2_wall PROPERTIES SOVERSION 5 WINDOWS_EXPORT_ALL_SYMBOLS ON)
+set_target_properties(planar2_wall PROPERTIES SOVERSION 6 WINDOWS_EXPORT_ALL_SYMBOLS ON)
 find_library(M_LIB m)
 if(M_LIB)
   # by name, so the exported target stays relocatable (static: consumers link -lm too)

@@ -40,6 +40,7 @@ extern "C" {
 #define casadi_f16 CASADI_PREFIX(f16)
 #define casadi_f17 CASADI_PREFIX(f17)
 #define casadi_f18 CASADI_PREFIX(f18)
+#define casadi_f19 CASADI_PREFIX(f19)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -3575,6 +3576,245 @@ int planar2_wall_kern_fric_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar2_wall_kern_free:(q[2],qdot[2],a1,Fr,Fr_dot,Fr_ddot,Kp_free,Kd_free,fn)->(u[2],rcond,F_dot) */
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
+  casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30;
+  a0=0.;
+  a1=1.2000000000000000e+00;
+  a2=arg[0]? arg[0][0] : 0;
+  a3=sin(a2);
+  a4=arg[0]? arg[0][1] : 0;
+  a5=cos(a4);
+  a2=cos(a2);
+  a4=sin(a4);
+  a6=arg[1]? arg[1][0] : 0;
+  a7=arg[1]? arg[1][1] : 0;
+  a8=(a6+a7);
+  a9=1.;
+  a10=2.;
+  a11=-1.;
+  a12=(a6+a8);
+  a13=9.8100000000000005e+00;
+  a14=casadi_sq(a6);
+  a15=5.0000000000000000e-01;
+  a16=(a15*a8);
+  a17=3.3333333333333331e-01;
+  a18=4.9050000000000002e+00;
+  a8=(a8*a16);
+  a16=(a3*a5);
+  a19=(a13*a3);
+  a20=(a2*a4);
+  a21=(a2*a5);
+  a22=(a3*a4);
+  a13=(a13*a2);
+  a18=(a18*a2);
+  a14=(a19-a14);
+  a19=(a16+a20);
+  a16=(a20+a16);
+  a20=(a21-a22);
+  a21=(a4*a14);
+  a14=(a5*a14);
+  a3=(a3+a19);
+  a19=(a16*a7);
+  a2=(a2+a20);
+  a7=(a20*a7);
+  a22=arg[8]? arg[8][0] : 0;
+  a23=(a16*a22);
+  a24=casadi_sq(a3);
+  a25=(a3*a6);
+  a26=casadi_sq(a2);
+  a27=casadi_fabs(a2);
+  a27=(2.*a27);
+  a0=(a0<=a2);
+  a1=(a2-a1);
+  a28=(a2*a6);
+  a29=(a25+a19);
+  a25=(a6*a25);
+  a24=(a26+a24);
+  a0=(2.*a0);
+  a26=arg[3]? arg[3][0] : 0;
+  a1=(a1+a26);
+  a19=(a12*a19);
+  a26=arg[4]? arg[4][0] : 0;
+  a26=(a29-a26);
+  a6=(a6*a28);
+  a28=sqrt(a24);
+  a24=(2.*a24);
+  a30=arg[6]? arg[6][0] : 0;
+  a1=(a30*a1);
+  a7=(a12*a7);
+  a12=arg[7]? arg[7][0] : 0;
+  a12=(a12*a26);
+  a0=(a0-a9);
+  a9=(a25+a19);
+  a19=(a3*a16);
+  a22=(a3*a22);
+  a25=arg[5]? arg[5][0] : 0;
+  a26=arg[2]? arg[2][0] : 0;
+  if (res[2]!=0) res[2][0]=a29;
+  a6=(a6+a7);
+  a7=(a25-a12);
+  a9=(a26+a9);
+  a1=(a7+a1);
+  a1=(a1-a6);
+  a6=(a3*a1);
+  a7=(a28*a27);
+  a0=(a0*a28);
+  a7=(a24+a7);
+  a2=(a2+a0);
+  a11=(a11/a0);
+  a0=casadi_fabs(a0);
+  a7=(a10/a7);
+  a10=(a2*a9);
+  a12=(a2*a20);
+  a6=(a6+a10);
+  a10=(a19+a12);
+  a6=(a7*a6);
+  a7=(a7*a10);
+  a10=(a6*a3);
+  a3=(a7*a3);
+  a7=(a7*a2);
+  a2=(a6*a2);
+  a1=(a1-a10);
+  a3=(a16-a3);
+  a6=(a20-a7);
+  a2=(a9-a2);
+  a1=(a1/a3);
+  a3=casadi_fabs(a3);
+  a7=casadi_fmin(a0,a3);
+  a0=casadi_fmax(a0,a3);
+  a0=(a7/a0);
+  a3=(a6*a1);
+  a2=(a2-a3);
+  if (res[1]!=0) res[1][0]=a0;
+  a0=(a2*a11);
+  a2=(a13+a0);
+  a1=(a0+a1);
+  a0=(a17*a0);
+  a3=(a5*a2);
+  a2=(a4*a2);
+  a6=(a15*a1);
+  a1=(a17*a1);
+  a0=(a0+a18);
+  a3=(a3-a21);
+  a2=(a14+a2);
+  a2=(a2-a8);
+  a6=(a3+a6);
+  a3=(a15*a3);
+  a2=(a4*a2);
+  a4=(a5*a6);
+  a1=(a1+a3);
+  a2=(a2+a4);
+  a3=(a1-a23);
+  a1=(a1+a2);
+  if (res[0]!=0) res[0][1]=a3;
+  a0=(a0+a1);
+  a0=(a0-a22);
+  if (res[0]!=0) res[0][0]=a0;
+  return 0;
+}
+
+int planar2_wall_kern_free(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f19(arg, res, iw, w, mem);
+}
+
+int planar2_wall_kern_free_checkout(void) {
+  return 0;
+}
+
+void planar2_wall_kern_free_release(int mem) {
+  (void)mem;
+}
+
+void planar2_wall_kern_free_incref(void) {
+}
+
+void planar2_wall_kern_free_decref(void) {
+}
+
+casadi_int planar2_wall_kern_free_n_in(void) { return 9;}
+
+casadi_int planar2_wall_kern_free_n_out(void) { return 3;}
+
+casadi_real planar2_wall_kern_free_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_free_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "a1";
+    case 3: return "Fr";
+    case 4: return "Fr_dot";
+    case 5: return "Fr_ddot";
+    case 6: return "Kp_free";
+    case 7: return "Kd_free";
+    case 8: return "fn";
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_free_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "u";
+    case 1: return "rcond";
+    case 2: return "F_dot";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_free_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_free_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar2_wall_kern_free_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar2_wall_kern_free_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;

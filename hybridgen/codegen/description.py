@@ -13,7 +13,7 @@ from hybridgen import __version__, interface
 from hybridgen.interface import ABI_VERSION, kernel_name
 from hybridgen.symbolic.plant import CONTACT_TYPES
 
-__all__ = ["spec_dict", "fields"]
+__all__ = ["spec_dict", "fields", "phase_fields"]
 
 
 def fields(fields, dims: dict, defaults: dict | None = None) -> list:
@@ -102,4 +102,15 @@ def spec_dict(task, ctx, laws: dict, real: str) -> dict:
         "vsc_start": task.settings.vsc_start, "plant_scenario": task.settings.plant,
         "ctc_feedforward": task.settings.ctc_feedforward,
         "ctc_law_id": interface.law_id(interface.CTC_FUNCTION_LAWS[task.settings.ctc_feedforward]),
+        # the phase supervisor (issue 22); phase_params' task defaults need q0: phase_fields
+        "phases": [{"value": v, "name": nm, "message": msg} for v, nm, msg in interface.PHASES],
+        "task_fields": fields(interface.TASK_FIELDS, dims),
+        "phase_params": fields(interface.PHASE_PARAMS, dims),
     }
+
+
+def phase_fields(task, model, q0) -> list:
+    """The :data:`hybridgen.interface.PHASE_PARAMS` resolved for ``task`` with the defaults derived at ``q0``
+    (:func:`hybridgen.symbolic.phases.phase_defaults`)."""
+    from hybridgen.symbolic.phases import phase_defaults
+    return fields(interface.PHASE_PARAMS, interface.Dims(task.n, task.m), phase_defaults(task, model, q0))

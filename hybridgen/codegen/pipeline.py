@@ -28,7 +28,7 @@ import jinja2
 from hybridgen import interface
 from hybridgen.codegen.templates import template_dir
 from hybridgen.codegen.ctext import postprocess, trust_model_pointers
-from hybridgen.codegen.description import spec_dict
+from hybridgen.codegen.description import phase_fields, spec_dict
 from hybridgen.codegen.sharing import Shared, share
 from hybridgen.errors import ArgumentError, UnknownLawError
 from hybridgen.interface import kernel_name
@@ -270,6 +270,7 @@ def generate(task, out_dir: str, *, real: str = "double", check: bool = True, pr
     q0, qdot0 = initial_state(numeric)
     spec = spec_dict(task, ctx, laws, real)
     spec["q0"], spec["qdot0"] = [float(v) for v in q0], [float(v) for v in qdot0]
+    spec["phase_params"] = phase_fields(task, model, q0)
     spec["source_hash"] = source_hash
     spec["kernel_order"] = "scheduled" if schedule else "casadi"
     spec["share_model"] = bool(share_model)

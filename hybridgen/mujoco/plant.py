@@ -108,7 +108,8 @@ def contact_forces(model, data, surfaces) -> np.ndarray:
 def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duration: float | None = None, *,
                     dt: float | None = None,
                     substeps: int | None = None, sampling: str = "average", friction: float | None = None,
-                    params=None, sigma0=None, q0=None, qdot0=None) -> SimResult:
+                    params=None, sigma0=None, q0=None, qdot0=None, start: str = "surface",
+                    phase=None) -> SimResult:
     """Closed loop of ``pkg``'s controller ``law`` with MuJoCo as the plant.
 
     Parameters
@@ -137,6 +138,12 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
         Initial offset of the VSC switching functions (None: on the surface).
     q0, qdot0 : array, optional
         Initial state (default: the package's consistent ``q0``, ``qdot0``).
+    start : {'surface', 'free'}
+        ``free``: the whole cycle through the phase supervisor (docs/phases.md) from rest at the
+        approach clearance (``Package.free_start``), ``duration`` being the HYBRID phase; the
+        result's ``phase`` array holds the phase of every step.
+    phase : dict, optional
+        Phase-parameter overrides (``start='free'``).
 
     Returns
     -------
@@ -154,6 +161,14 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
     steps = int(round(duration / dt))
     if steps <= 0:
         raise ArgumentError(f"duration {duration} s is shorter than one control period {dt} s")
+    if start not in ("surface", "free"):
+        raise ArgumentError(f"start: expected 'surface' or 'free', got {start!r}")
+    free = start == "free"
+    if free:
+        ph = pkg.phase_params(phase)
+        steps = int(round(pkg.cycle_time(duration, ph) / dt))
+        q0 = pkg.free_start(float(ph.clearance[0])) if q0 is None else q0
+        qdot0 = np.zeros(pkg.nq) if qdot0 is None else qdot0
     substeps = default_substeps(m, dt) if substeps is None else int(substeps)
     if substeps <= 0:
         raise ArgumentError(f"substeps must be positive, got {substeps}")
@@ -188,12 +203,18 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
     arrays = {k: np.full((steps, s), np.nan) for k, s in sizes.items()}
     status_log = np.zeros(steps, dtype=np.intc)
     flags_log = np.zeros(steps, dtype=np.intc)
+    phase_log = np.full(steps, interface.phase_id("HYBRID"), dtype=np.intc)
 
-    ctrl = pkg.controller(law, pkg.params(**params) if isinstance(params, dict) else params)
-    lam_meas = pkg.references(0.0)["lamd"]
+    gains = pkg.params(**params) if isinstance(params, dict) else params
+    ctrl = pkg.task_controller(law, gains, phase) if free else pkg.controller(law, gains)
+    lam_meas = np.zeros(pkg.nlam) if free else pkg.references(0.0)["lamd"]
     status, message, k = 0, "ok", 0
+    end_time = 0.0
     try:
-        ctrl.reset(q0, qdot0, lam_meas, sigma0)
+        if free:
+            ctrl.reset(q0, qdot0, lam_meas, duration)
+        else:
+            ctrl.reset(q0, qdot0, lam_meas, sigma0)
     except RuntimeStatusError as exc:
         return SimResult(law=law, task=pkg.prefix, dt=dt, status=exc.code, message=f"reset failed: {exc}",
                          steps=0, plant="mujoco", integrator="mujoco", substeps=substeps,
@@ -204,9 +225,14 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
         t = k * dt
         q, qdot = d.qpos[qa].copy(), d.qvel[va].copy()
         try:
-            ref = pkg.references(t)
             z1, z1_dot, F = pkg.coordinates(q, qdot)
-            u = ctrl.step(q, qdot, lam_meas, ref, dt)
+            if free:
+                u = ctrl.step(q, qdot, lam_meas, dt)
+                ref = ctrl.ref
+                phase_log[k] = ctrl.phase
+            else:
+                ref = pkg.references(t)
+                u = ctrl.step(q, qdot, lam_meas, ref, dt)
         except RuntimeStatusError as exc:
             status, message = exc.code, f"stopped at step {k} (t = {t:g} s): {exc}"
             status_log[k] = exc.code
@@ -240,9 +266,15 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
             k += 1  # the row is logged, but the run stops
             break
         lam_meas = avg if sampling == "average" else inst
+        if free and ctrl.phase in (interface.phase_id("DONE"), interface.phase_id("FAULT")):
+            end_time += dt
+            if end_time >= 0.2 - 1e-12:
+                k += 1
+                break
     else:
         k = steps
     out = {key: (v[:k, 0] if key == "t" else v[:k]) for key, v in arrays.items()}
+    out["phase"] = phase_log[:k].copy()
     return SimResult(law=law, task=pkg.prefix, dt=dt, status=int(status), message=message, steps=k, plant="mujoco",
                      status_log=status_log[:k].copy(), flags=flags_log[:k].copy(), arrays=out, integrator="mujoco",
                      substeps=substeps)

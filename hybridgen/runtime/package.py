@@ -29,7 +29,7 @@ from hybridgen.interface import ABI_VERSION
 from hybridgen.runtime.builder import build, package_spec as _spec  # noqa: E402  (re-exported)
 from hybridgen.runtime.result import SimResult  # noqa: E402  (re-exported: runtime.result)
 
-__all__ = ["load", "build", "Package", "Controller", "SimResult", "ABI_VERSION"]
+__all__ = ["load", "build", "Package", "Controller", "TaskController", "SimResult", "ABI_VERSION"]
 
 
 
@@ -73,13 +73,20 @@ class Package:
                                               ctype[f["ctype"]]) for f in spec["state_fields"]])
         self.Plant = _struct(f"{P}_plant_params", [(p["name"], C.c_ulong if p["ctype"] == "ulong" else R * p["size"])
                                                     for p in spec["plant_params"]])
+        # the phase supervisor (issue 22): its parameters and its state (the law's state first)
+        self.PhaseParams = _struct(f"{P}_phase_params", [(f["name"], R * 1) for f in spec["phase_params"]])
+        self.Task = _struct(f"{P}_task", [("law", self.State)] + [
+            (f["name"], ctype[f["ctype"]] * max(f["size"], 1) if f["shape"] else ctype[f["ctype"]])
+            for f in spec["task_fields"]])
+        self.phases = {p["value"]: p["name"] for p in spec["phases"]}
         self.log_fields = {f["name"]: f for f in spec["log_fields"]}
         self.Log = _struct(f"{P}_log", [(f, C.POINTER(R)) for f in self.log_fields] +
                            [(f.name, C.POINTER(C.c_int)) for f in interface.LOG_TAIL])
         #: status codes that are not errors (the outputs are written): name -> value
         self.warnings = {name: interface.status_code(name) for name in spec["warning_status"]}
         self.flag_bits = {f["name"]: f["value"] for f in spec["flags"]}
-        structs = {"params": self.Params, "ref": self.Ref, "state": self.State, "plant": self.Plant, "log": self.Log}
+        structs = {"params": self.Params, "ref": self.Ref, "state": self.State, "plant": self.Plant, "log": self.Log,
+                   "phase": self.PhaseParams, "task": self.Task}
         kinds = {"i": C.c_int, "R": R, "A": C.c_void_p, "s": C.c_char_p, "I": C.POINTER(C.c_int), None: None}
         self._fn = {}
         for name, (res, args) in interface.C_FUNCTIONS.items():
@@ -157,6 +164,58 @@ class Package:
         self._check("set_params", self._fn["set_params"](C.byref(p)))
         return p
 
+    def phase_params(self, values=None, **overrides):
+        """Phase-supervisor parameter struct: the task's defaults (``[approach]``, ``[release]``) with overrides.
+
+        ``values`` may be a dict or a struct (returned as is); unknown names raise UnknownNameError,
+        values out of range ArgumentError naming the parameter (``<p>_check_phase``).
+        """
+        if isinstance(values, self.PhaseParams):
+            return values
+        ph = self.PhaseParams()
+        self._fn["default_phase"](C.byref(ph))
+        merged = dict(values or {}, **overrides)
+        self._fill(ph, merged, "phase parameter")
+        st = self._fn["check_phase"](C.byref(ph))
+        if st:
+            bad = [f for f in self.spec["phase_params"] if f["name"] in merged and not (
+                np.isfinite(getattr(ph, f["name"])[0]) and (f["rule"] not in ("positive", "nonnegative") or (
+                    getattr(ph, f["name"])[0] > 0 if f["rule"] == "positive" else getattr(ph, f["name"])[0] >= 0)))]
+            name = bad[0]["name"] if bad else "?"
+            rule = bad[0]["rule_text"] if bad else ""
+            raise ArgumentError(f"phase parameter {name}: must be finite and {rule}, got {merged.get(name)!r}")
+        return ph
+
+    def free_start(self, clearance: float | None = None, q=None, tol: float = 1e-10):
+        """Configuration at rest ``clearance`` away from the surface above the first reference point.
+
+        Solves ``z1(q) = z1d(0)``, ``F_i(q) = clearance`` (contact rows; 0 for the others) by Newton's
+        method from ``q`` (default the consistent start ``q0``), with the Jacobian by central differences
+        of :meth:`coordinates`.  ``clearance`` defaults to the phase parameter ``clearance``.
+        """
+        if clearance is None:
+            clearance = float(self.phase_params().clearance[0])
+        rows = np.array(self.spec["contact_rows"], dtype=float)
+        target = np.concatenate([self.references(0.0)["z1d"], clearance * rows])
+        q = np.array(self.q0 if q is None else q, dtype=float)
+        zero = np.zeros(self.nq)
+
+        def res(x):
+            z1, _, F = self.coordinates(x, zero)
+            return np.concatenate([z1, F]) - target
+        for _ in range(50):
+            r = res(q)
+            if np.max(np.abs(r)) < tol:
+                break
+            h = 1e-7
+            Jm = np.column_stack([(res(q + h * e) - res(q - h * e)) / (2 * h) for e in np.eye(self.nq)])
+            q = q - np.linalg.lstsq(Jm, r, rcond=None)[0]
+        if not np.max(np.abs(res(q))) < 1e-7:
+            raise ArgumentError(f"no configuration {clearance:g} m from the surface above the first reference "
+                                f"point was found from q0 (residual {np.max(np.abs(res(q))):.2g}); use a smaller "
+                                f"approach clearance")
+        return q
+
     def plant_params(self, plant=None, **overrides):
         """Plant struct from a scenario name (``nominal``, ``standard-mismatch``...), a dict, or a struct."""
         if isinstance(plant, self.Plant):
@@ -221,6 +280,10 @@ class Package:
         """A stateful controller object for any law (``reset`` then ``step``)."""
         return Controller(self, law, params)
 
+    def task_controller(self, law: str, params=None, phase=None) -> "TaskController":
+        """The phase supervisor of a law (``reset`` then ``step``; docs/phases.md)."""
+        return TaskController(self, law, params, phase)
+
     def law_id(self, law: str) -> int:
         """The C law id (``<P>_LAW_<NAME>``) of a law name; UnknownLawError for a name the package lacks."""
         if law not in self.laws:
@@ -247,7 +310,7 @@ class Package:
 
     def simulate(self, law: str = interface.DEFAULT_LAW, duration: float | None = None, *, q0=None, qdot0=None,
                  params=None, plant=None, sigma0=None, dt: float | None = None, substeps: int | str | None = None,
-                 integrator: str | None = None) -> "SimResult":
+                 integrator: str | None = None, start: str = "surface", phase=None) -> "SimResult":
         """Closed-loop simulation in one C call; returns a :class:`SimResult`.
 
         ``plant`` is a scenario name, a dict of plant parameters or a plant struct;
@@ -257,6 +320,11 @@ class Package:
         plant steps per period (None: the task's,
         ``"auto"``: :func:`~hybridgen.runtime.integrate.substeps_for` of :meth:`friction_rate`).
         The result records both.
+
+        ``start="free"`` runs the whole cycle through the phase supervisor (``<p>_task_simulate``,
+        docs/phases.md) from rest at the approach clearance (:meth:`free_start`; ``q0`` overrides it),
+        ``duration`` being the HYBRID phase; ``phase`` overrides phase parameters (a dict or a struct).
+        The result's ``phase`` array holds the phase of every step.
         """
         from hybridgen.runtime.integrate import INTEGRATOR_IDS, substeps_for
         dt = float(self.spec["period"] if dt is None else dt)
@@ -276,6 +344,15 @@ class Package:
             setattr(pp, interface.INTEGRATOR_PARAM, INTEGRATOR_IDS[integrator])
         chosen = int(getattr(pp, interface.INTEGRATOR_PARAM))
         name = {v: k for k, v in INTEGRATOR_IDS.items()}.get(chosen, str(chosen))
+        if start not in ("surface", "free"):
+            raise ArgumentError(f"start: expected 'surface' or 'free', got {start!r}")
+        ph = self.phase_params(phase) if start == "free" else None
+        if ph is not None:
+            if q0 is None:
+                q0 = self.free_start(float(ph.clearance[0]))
+            if qdot0 is None:
+                qdot0 = np.zeros(self.nq)
+            steps = int(round(self.cycle_time(duration, ph) / dt))
         q0 = self._arr(self.q0 if q0 is None else q0, self.nq, "q0")
         if substeps == "auto":
             substeps = substeps_for(self.friction_rate(pp, q0), dt, name) if name in INTEGRATOR_IDS else 1
@@ -288,14 +365,22 @@ class Package:
         arrays = {k: np.zeros((steps, s), dtype=self.dtype) for k, s in sizes.items()}
         status = np.zeros(steps, dtype=np.intc)
         flags = np.zeros(steps, dtype=np.intc)
+        phases = np.zeros(steps, dtype=np.intc)
         log = self.Log(**{k: arrays[k].ctypes.data_as(C.POINTER(self.real)) for k in sizes},
                        status=status.ctypes.data_as(C.POINTER(C.c_int)),
-                       flags=flags.ctypes.data_as(C.POINTER(C.c_int)))
+                       flags=flags.ctypes.data_as(C.POINTER(C.c_int)),
+                       phase=phases.ctypes.data_as(C.POINTER(C.c_int)))
         done = C.c_int(0)
-        st = self._fn["simulate"](self.law_id(law), C.byref(p), C.byref(pp), self._ptr(q0), self._ptr(qdot0),
-                                  self._ptr(s0), dt, substeps, steps, C.byref(log), C.byref(done))
+        if ph is None:
+            st = self._fn["simulate"](self.law_id(law), C.byref(p), C.byref(pp), self._ptr(q0), self._ptr(qdot0),
+                                      self._ptr(s0), dt, substeps, steps, C.byref(log), C.byref(done))
+        else:
+            st = self._fn["task_simulate"](self.law_id(law), C.byref(p), C.byref(ph), C.byref(pp), self._ptr(q0),
+                                           self._ptr(qdot0), dt, substeps, steps, duration, C.byref(log),
+                                           C.byref(done))
         k = done.value
         out = {key: (v[:k, 0] if key == "t" else v[:k]).astype(float) for key, v in arrays.items()}
+        out["phase"] = phases[:k].copy()
         if st == 0:
             msg = "ok"
         elif st in self.warnings.values():
@@ -307,6 +392,19 @@ class Package:
                          plant=plant if isinstance(plant, str) else ("custom" if plant else "nominal"),
                          status_log=status[:k].copy(), flags=flags[:k].copy(), arrays=out, meta=self.result_meta,
                          integrator=name, substeps=substeps)
+
+
+    def cycle_time(self, duration: float, phase=None) -> float:
+        """An upper bound of the time of a whole ``--start free`` cycle with a HYBRID phase of ``duration``.
+
+        FREE (at most 1.5 clearance / retract_speed, at least 0.1 s), the approach to the end of its
+        search, ENGAGE, HYBRID, RELEASE, RETRACT, and 0.3 s after DONE.
+        """
+        ph = self.phase_params(phase)
+        v = {f: float(getattr(ph, f)[0]) for f, _ in ph._fields_}
+        return (max(0.1, 3.0 * v["clearance"] / v["retract_speed"]) +
+                (v["clearance"] + v["search_distance"]) / v["approach_speed"] + 0.1 + v["engage_time"] +
+                float(duration) + v["release_time"] + 1.5 * v["retract_distance"] / v["retract_speed"] + 0.3)
 
 
 class Reference(dict):
@@ -385,6 +483,71 @@ class Controller:
     def lam_f(self) -> np.ndarray:
         """The wrapper's filtered force."""
         return np.array(self.state.lam_f[:self.pkg.nlam], dtype=float)
+
+
+class TaskController:
+    """The phase supervisor of one law (``<p>_task_reset`` once, ``<p>_task_step`` each period; docs/phases.md).
+
+    ``step`` returns ``u``; :attr:`ref` is the effective reference of the step, :attr:`phase` its phase,
+    :attr:`status` 0 or a warning (CONTACT_LOST, PHASE_MISSED, PHASE_UNEXPECTED: ``u`` is then the
+    safe output).
+    """
+
+    def __init__(self, pkg: Package, law: str, params=None, phase=None):
+        self.pkg = pkg
+        self.law = law
+        self.id = pkg.law_id(law)
+        self.params = params if params is not None else pkg.params()
+        self.phase_params = pkg.phase_params(phase)
+        self.task = pkg.Task()
+        self.sigma = np.zeros(pkg.nsigma)
+        self.ref = None
+        self.status = 0
+        self._reset = False
+
+    def reset(self, q, qdot, lam=None, hybrid_time: float = 0.0) -> None:
+        """Start the cycle at ``(q, qdot)`` (measured force ``lam``, None: zero); ``hybrid_time`` of HYBRID
+        (<= 0: no release)."""
+        pkg = self.pkg
+        a = [pkg._arr(q, pkg.nq, "q"), pkg._arr(qdot, pkg.nq, "qdot"),
+             pkg._arr(np.zeros(pkg.nlam) if lam is None else lam, pkg.nlam, "lam")]
+        pkg._check("task_reset", pkg._fn["task_reset"](self.id, C.byref(self.params), C.byref(self.phase_params),
+                                                       C.byref(self.task), *[pkg._ptr(x) for x in a],
+                                                       float(hybrid_time)))
+        self._reset = True
+
+    def step(self, q, qdot, lam, dt: float) -> np.ndarray:
+        """One period of the supervisor; returns ``u`` (warnings do not raise: see :attr:`status`)."""
+        pkg = self.pkg
+        if not self._reset:
+            raise StateError(f"task controller {self.law!r}: call reset(q, qdot) before step()")
+        u = np.zeros(pkg.nq, dtype=pkg.dtype)
+        sig = np.zeros(pkg.nsigma, dtype=pkg.dtype)
+        r = pkg.Ref()
+        a = [pkg._arr(q, pkg.nq, "q"), pkg._arr(qdot, pkg.nq, "qdot"), pkg._arr(lam, pkg.nlam, "lam")]
+        st = pkg._fn["task_step"](C.byref(self.params), C.byref(self.phase_params), C.byref(self.task),
+                                  *[pkg._ptr(x) for x in a], float(dt), pkg._ptr(u), pkg._ptr(sig), C.byref(r))
+        if st not in pkg.warnings.values():
+            pkg._check("task_step", st)
+        self.status = int(st)
+        self.sigma = sig.astype(float)
+        self.ref = {name: np.array(getattr(r, name)[:], dtype=float) for name, _ in pkg.Ref._fields_}
+        return u.astype(float)
+
+    @property
+    def phase(self) -> int:
+        """Phase id after the last step (:data:`hybridgen.interface.PHASES`)."""
+        return int(self.task.phase)
+
+    @property
+    def flags(self) -> int:
+        """Flags of the last step."""
+        return int(self.task.flags)
+
+    @property
+    def lam_f(self) -> np.ndarray:
+        """The filtered force."""
+        return np.array(self.task.law.lam_f[:self.pkg.nlam], dtype=float)
 
 
 _LOADED: dict = {}

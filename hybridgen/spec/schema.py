@@ -276,6 +276,32 @@ SECTIONS = {
     ),
 }
 
+# task phases (issue 22, docs/phases.md): every key optional; none = derived from the task
+SECTIONS["approach"] = (
+    Key("clearance", "number", "a --start free run starts at rest this far from the surface along its normal, "
+        "above the first reference point", "", "m", 0.01, minimum=0.0, exclusive_minimum=True, maximum=10.0),
+    Key("stiffness", "number", "contact stiffness k the approach speed is chosen for", "", "N/m", 1e6,
+        minimum=0.0, exclusive_minimum=True),
+    Key("impact", "number", "bound of the expected impact force v sqrt(k m_eff) as a multiple of |lamd(0)|", "",
+        "1", 0.5, minimum=0.0, exclusive_minimum=True),
+    Key("speed", "number", "approach speed along the normal; none: min(0.05 m/s, impact |lamd(0)| / sqrt(k m_eff)), "
+        "m_eff = 1 / (J D^-1 J^T) at the start", "", "m/s", None, minimum=0.0, exclusive_minimum=True),
+    Key("threshold", "number", "first touch: a contact's measured force exceeds this; none: 0.2 |lamd(0)|", "",
+        "N", None, minimum=0.0, exclusive_minimum=True),
+    Key("search", "number", "the approach ends in FAULT (PHASE_MISSED) when its target is this far past the "
+        "surface without a touch; none: the clearance", "", "m", None, minimum=0.0, exclusive_minimum=True),
+    Key("engage_time", "number", "ramp of the force reference from the touch force to lamd (and of the motion "
+        "reference in)", "", "s", 0.05, minimum=0.0, exclusive_minimum=True),
+)
+SECTIONS["release"] = (
+    Key("time", "number", "ramp of the force reference down to zero", "", "s", 0.2, minimum=0.0,
+        exclusive_minimum=True),
+    Key("retract", "number", "distance moved away from the surface along its normal; none: the approach clearance",
+        "", "m", None, minimum=0.0, exclusive_minimum=True),
+    Key("retract_speed", "number", "speed of the retract move; none: min(0.05 m/s, 4 approach speed)", "", "m/s",
+        None, minimum=0.0, exclusive_minimum=True),
+)
+
 TOP = (
     Key("name", "name", "task name; prefixes every C symbol and names the header (rule: see Task names)",
         default="the file's stem"),
@@ -291,6 +317,8 @@ TOP = (
     Key("gains", "table", "defaults of the run-time gains (hybridgen.interface.GAINS)", keys=SECTIONS["gains"]),
     Key("control", "table", "controller settings", keys=SECTIONS["control"]),
     Key("simulation", "table", "simulation settings", keys=SECTIONS["simulation"]),
+    Key("approach", "table", "task phases: from free space into contact (docs/phases.md)", keys=SECTIONS["approach"]),
+    Key("release", "table", "task phases: release and retract (docs/phases.md)", keys=SECTIONS["release"]),
 )
 
 
@@ -553,7 +581,7 @@ def markdown() -> str:
             out += [f"### type = \"{name}\"{m}", "", doc + ".", "", head]
             out += [_row(f"{key}[k].{p.name}", p) for p in params]
             out.append("")
-    for section in ("reference", "initial", "gains", "control", "simulation"):
+    for section in ("reference", "initial", "gains", "control", "simulation", "approach", "release"):
         out += ["", f"## [{section}]", ""]
         if section == "reference":
             out += ["Expressions of `t` in the language of README.md (numbers, `+ - * / **`, whitelisted "
@@ -566,6 +594,9 @@ def markdown() -> str:
         if section == "simulation":
             out += [f"`duration / period` may not exceed {MAX_STEPS:,} control steps: the closed-loop log holds "
                     f"one row per step (448 bytes for a 7-DoF arm with m = 1, so at most about 0.5 GB).", ""]
+        if section == "approach":
+            out += ["The phases of `hybridgen simulate --start free` and of `<p>_task_step` (docs/phases.md). "
+                    "Every key is optional; the defaults are derived from the task as stated.", ""]
         out += [head] + [_row(f"{section}.{k.name}", k) for k in SECTIONS[section]]
     return "\n".join(out).rstrip() + "\n"
 

@@ -71,6 +71,17 @@ class Settings:
     baumgarte_beta: float = 20.0
     plant: str = "nominal"
     vsc_start: str = "surface"
+    # task phases ([approach], [release]; issue 22): None = derived from the task (hybridgen.symbolic.phases)
+    approach_clearance: float = 0.01
+    approach_stiffness: float = 1e6
+    approach_impact: float = 0.5
+    approach_speed: float | None = None
+    approach_threshold: float | None = None
+    approach_search: float | None = None
+    approach_engage_time: float = 0.05
+    release_time: float = 0.2
+    release_retract: float | None = None
+    release_retract_speed: float | None = None
 
     @property
     def steps(self) -> int:
@@ -326,6 +337,11 @@ def _settings(data: dict) -> Settings:
         keys = {k.name: k for k in schema.SECTIONS[section]}
         for k, v in tbl.items():
             out[k] = check_value(v, f"{section}.{k}", keys[k])
+    for section in ("approach", "release"):
+        tbl = _section(data, section)
+        keys = {k.name: k for k in schema.SECTIONS[section]}
+        for k, v in tbl.items():
+            out[f"{section}_{k}"] = check_value(v, f"{section}.{k}", keys[k])
     settings = Settings(**out)
     steps = settings.duration / settings.period
     if settings.duration < settings.period:
