@@ -159,6 +159,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--build-dir", default=os.path.join("out", "packages"), help=_BUILD_HELP)
     s.add_argument("--set", action="append", default=[], metavar="GAIN=VALUE",
                    help="override a run-time gain, e.g. --set Ks1=[2,2,5,2,40] --set phi1=0.05 (no regeneration)")
+    s.add_argument("--start", choices=("surface", "free"), default="surface",
+                   help="surface: start on the constraint (default); free: start at rest at the approach clearance "
+                   "and run the whole cycle approach-engage-hybrid-release-retract (--duration is the hybrid phase; "
+                   "docs/phases.md)")
+    s.add_argument("--phase", action="append", default=[], metavar="NAME=VALUE",
+                   help="--start free: override a phase parameter, e.g. --phase approach_speed=0.002")
     s.set_defaults(func=_cmd_simulate)
     sw = sub.add_parser("sweep", help="Monte-Carlo robustness sweep over random plant mismatches (all cores)")
     sw.add_argument("task", help=_PKG_HELP)
@@ -415,6 +421,10 @@ def _cmd_simulate(args) -> int:
     _check_run(pkg, args.law, args.duration)
     plant = args.plant or pkg.spec["plant_scenario"]
     params = pkg.params(**_gain_overrides(pkg, args.set)) if args.set else None
+    start = {}
+    if args.start == "free" or args.phase:
+        from hybridgen.study.phases import parse_phase_overrides
+        start = {"start": args.start, "phase": parse_phase_overrides(pkg, args.phase)}
     _progress(f"{pkg.prefix}: simulating {args.law} on the {plant} plant")
     if plant == "mujoco":
         from hybridgen.mujoco.mjcf import build_mjcf
@@ -422,15 +432,19 @@ def _cmd_simulate(args) -> int:
         from hybridgen.symbolic.task import load_task
         xml = build_mjcf(load_task(_task_path(args.task)), friction=args.friction, solref=(args.contact_time, 1.0))
         res = simulate_mujoco(pkg, xml, args.law, args.duration, sampling=args.sampling, params=params,
-                              sigma0=_sigma0(pkg, args.law))
+                              sigma0=_sigma0(pkg, args.law), **start)
     else:
-        res = pkg.simulate(args.law, args.duration, plant=plant, sigma0=_sigma0(pkg, args.law), params=params)
+        res = pkg.simulate(args.law, args.duration, plant=plant, sigma0=_sigma0(pkg, args.law), params=params,
+                           **start)
     out = out or _output_file(f"{pkg.prefix}_{args.law}.npz")
     res.export(out)
     png = os.path.splitext(out)[0] + ".png"
     from hybridgen.study.plots import plot_result
     plot_result(res, png)
     print(_table([res]))
+    if args.start == "free":
+        from hybridgen.study.phases import cycle_summary
+        print(cycle_summary(res, pkg))
     print(f"wrote {out} and {png}")
     if not res.success:
         raise SystemExit(_fail(res.message, 1))

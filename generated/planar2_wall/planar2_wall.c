@@ -980,15 +980,17 @@ static real ramp_dd(real s) { return (!(s > 0) || s >= 1) ? 0 : 6 - 12 * s; }
 
 #define PHASE_ACCEL_TIME ((real)0.05)   /* APPROACH: its speed ramps in over this time */
 #define PHASE_FREE_MIN ((real)0.1)      /* FREE lasts at least this */
+#define APPROACH_PUSH 1.5               /* APPROACH pushes along the normals with this times contact_threshold */
 
 /* The free-space control (kernel free): computed torque in (z1, F) toward the reference r (motion,
- * gains K1, K2) and Fr (the constraint residual, gains Kp_free, Kd_free), no force term. */
+ * gains K1, K2) and Fr (the constraint residual, gains Kp_free, Kd_free), plus the force fn along the
+ * normals (-J^T fn: the guarded move's push, so that the first touch is felt at once). */
 static int free_output(const planar2_wall_params* p, const planar2_wall_phase_params* ph, const real* q,
                        const real* qdot, const real* model, const planar2_wall_ref* r, const real* Fr,
-                       const real* Fr_dot, const real* Fr_ddot, real* u) {
+                       const real* Fr_dot, const real* Fr_ddot, const real* fn, real* u) {
   const real* arg[planar2_wall_kern_free_SZ_ARG > planar2_wall_kern_coords_SZ_ARG ? planar2_wall_kern_free_SZ_ARG : planar2_wall_kern_coords_SZ_ARG];
   real* res[planar2_wall_kern_free_SZ_RES > planar2_wall_kern_coords_SZ_RES ? planar2_wall_kern_free_SZ_RES : planar2_wall_kern_coords_SZ_RES];
-  real z1[NZ], z1_dot[NZ], F[NLAM], a1[NZ], fn[NLAM], F_dot[NLAM], rcond = 0;
+  real z1[NZ], z1_dot[NZ], F[NLAM], a1[NZ], F_dot[NLAM], rcond = 0;
   int st, i;
   (void)model;
   arg[0] = q; arg[1] = qdot;
@@ -997,7 +999,6 @@ static int free_output(const planar2_wall_params* p, const planar2_wall_phase_pa
   if (st) return st;
   for (i = 0; i < NZ; ++i)
     a1[i] = r->z1d_ddot[i] - p->K1[i] * (z1_dot[i] - r->z1d_dot[i]) - p->K2[i] * (z1[i] - r->z1d[i]);
-  for (i = 0; i < NLAM; ++i) fn[i] = 0;
   arg[0] = q;
   arg[1] = qdot;
   arg[2] = a1;
@@ -1058,7 +1059,8 @@ int planar2_wall_task_step(const planar2_wall_params* p, const planar2_wall_phas
   planar2_wall_task t;
   planar2_wall_ref r, re;
   planar2_wall_params pr;
-  real u_[NQ], sig_[NSIGMA + 1], model[NMODEL], Fr[NLAM], Fr_dot[NLAM], Fr_ddot[NLAM], z1[NZ], z1_dot[NZ], F[NLAM];
+  real u_[NQ], sig_[NSIGMA + 1], model[NMODEL], Fr[NLAM], Fr_dot[NLAM], Fr_ddot[NLAM], fn[NLAM], z1[NZ], z1_dot[NZ];
+  real F[NLAM];
   real s, b, bd, bdd, rho = 1, rho_d = 0, w;
   int st, i, law_phase = 0, fault = 0, warn = 0, flags;
   if (!p || !ph || !T || !q || !qdot || !lam || !u) return PLANAR2_WALL_ERR_NULL;
@@ -1109,7 +1111,7 @@ int planar2_wall_task_step(const planar2_wall_params* p, const planar2_wall_phas
   st = planar2_wall_references(t.phase <= PLANAR2_WALL_PHASE_APPROACH ? 0 : t.tau, &r);
   if (st) return st;
   re = r;
-  for (i = 0; i < NLAM; ++i) { Fr[i] = 0; Fr_dot[i] = 0; Fr_ddot[i] = 0; }
+  for (i = 0; i < NLAM; ++i) { Fr[i] = 0; Fr_dot[i] = 0; Fr_ddot[i] = 0; fn[i] = 0; }
   switch (fault ? PLANAR2_WALL_PHASE_FAULT : t.phase) {
     case PLANAR2_WALL_PHASE_FREE:
       s = t.t_phase / t.t_move; b = ramp_s(s); bd = ramp_d(s) / t.t_move; bdd = ramp_dd(s) / (t.t_move * t.t_move);
@@ -1132,6 +1134,7 @@ int planar2_wall_task_step(const planar2_wall_params* p, const planar2_wall_phas
         Fr[i] = ph->clearance[0] - ph->approach_speed[0] * b;
         Fr_dot[i] = -ph->approach_speed[0] * ramp_s(s);
         Fr_ddot[i] = -ph->approach_speed[0] * ramp_d(s) / PHASE_ACCEL_TIME;
+        fn[i] = (real)APPROACH_PUSH * ph->contact_threshold[0] * ramp_s(s);
         if (Fr[i] < -ph->search_distance[0]) fault = PLANAR2_WALL_PHASE_MISSED;
       }
       break;
@@ -1196,7 +1199,7 @@ int planar2_wall_task_step(const planar2_wall_params* p, const planar2_wall_phas
     else if (st) return st;
     flags |= t.law.flags;
   } else {
-    st = free_output(p, ph, q, qdot, model, &re, Fr, Fr_dot, Fr_ddot, u_);
+    st = free_output(p, ph, q, qdot, model, &re, Fr, Fr_dot, Fr_ddot, fn, u_);
     if (st) return st;
     if (t.phase == PLANAR2_WALL_PHASE_RETRACT && ph->blend_time[0] > 0) {
       w = ramp_s(t.t_phase / ph->blend_time[0]);

@@ -19,7 +19,7 @@ add_library(planar3_circle planar3_circle.c planar3_circle_kernels.c)
 add_library(planar3_circle::planar3_circle ALIAS planar3_circle)
 target_include_directories(planar3_circle PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}>
                            $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-set_target_properties(planar3_circle PROPERTIES SOVERSION 5 WINDOWS_EXPORT_ALL_SYMBOLS ON)
+set_target_properties(planar3_circle PROPERTIES SOVERSION 6 WINDOWS_EXPORT_ALL_SYMBOLS ON)
 find_library(M_LIB m)
 if(M_LIB)
   # by name, so the exported target stays relocatable (static: consumers link -lm too)

@@ -40,6 +40,7 @@ extern "C" {
 #define casadi_f16 CASADI_PREFIX(f16)
 #define casadi_f17 CASADI_PREFIX(f17)
 #define casadi_f18 CASADI_PREFIX(f18)
+#define casadi_f19 CASADI_PREFIX(f19)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -5922,6 +5923,495 @@ int planar3_circle_kern_fric_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar3_circle_kern_free:(q[3],qdot[3],a1[2],Fr,Fr_dot,Fr_ddot,Kp_free,Kd_free,fn)->(u[3],rcond,F_dot) */
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
+  casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31;
+  casadi_real a32, a33, a34, a35, a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59, a60, a61, a62, a63;
+  casadi_real a64, a65, a66, a67, a68, a69, a70, a71, a72, a73, a74, a75, a76;
+  a0=8.0000000000000004e-01;
+  a1=5.9999999999999998e-01;
+  a2=4.0000000000000002e-01;
+  a3=1.3999999999999999e+00;
+  a4=3.3333333333333335e+00;
+  a5=0.;
+  a6=1.;
+  a7=arg[0]? arg[0][0] : 0;
+  a8=sin(a7);
+  a9=arg[0]? arg[0][1] : 0;
+  a10=cos(a9);
+  a7=cos(a7);
+  a9=sin(a9);
+  a11=arg[0]? arg[0][2] : 0;
+  a12=cos(a11);
+  a11=sin(a11);
+  a13=2.;
+  a14=8.9999999999999997e-02;
+  a15=arg[1]? arg[1][0] : 0;
+  a16=arg[1]? arg[1][1] : 0;
+  a17=(a15+a16);
+  a18=1.6666666666666667e+00;
+  a19=-1.;
+  a20=(a0*a15);
+  a21=arg[1]? arg[1][2] : 0;
+  a22=(a17+a21);
+  a23=(a15+a17);
+  a24=9.8100000000000005e+00;
+  a25=(a1*a17);
+  a26=1.0000000000000001e-01;
+  a27=5.0000000000000000e-01;
+  a28=(a17+a22);
+  a20=(a15*a20);
+  a29=(a26*a22);
+  a30=2.9999999999999999e-01;
+  a25=(a17*a25);
+  a31=(a30*a17);
+  a32=2.6666666666666672e-02;
+  a33=1.2000000000000000e-01;
+  a34=3.2000000000000006e-01;
+  a35=5.8860000000000010e+00;
+  a29=(a22*a29);
+  a17=(a17*a31);
+  a31=(a8*a10);
+  a36=(a0*a8);
+  a37=(a7*a9);
+  a38=(a7*a10);
+  a39=(a8*a9);
+  a40=(a0*a7);
+  a41=(a24*a7);
+  a8=(a24*a8);
+  a7=(a35*a7);
+  a24=(a37+a31);
+  a31=(a31+a37);
+  a35=(a38-a39);
+  a8=(a8-a20);
+  a20=(a24*a11);
+  a37=(a31*a12);
+  a38=(a35*a12);
+  a39=(a35*a11);
+  a35=(a1*a35);
+  a42=(a1*a31);
+  a24=(a24*a12);
+  a31=(a31*a11);
+  a43=(a9*a8);
+  a8=(a10*a8);
+  a20=(a38-a20);
+  a37=(a37+a39);
+  a35=(a40+a35);
+  a42=(a36+a42);
+  a24=(a39+a24);
+  a31=(a38-a31);
+  a38=(a2*a20);
+  a39=(a2*a37);
+  a44=casadi_sq(a37);
+  a45=casadi_sq(a20);
+  a46=(a2*a24);
+  a2=(a2*a31);
+  a47=(a22*a37);
+  a48=(a22*a20);
+  a35=(a35+a38);
+  a38=(a42+a39);
+  a39=(a44+a45);
+  a42=(2.*a37);
+  a44=(a46*a21);
+  a45=(a2*a21);
+  a3=(a35-a3);
+  a49=casadi_sq(a38);
+  a50=(a20/a39);
+  a51=(a37/a39);
+  a52=(a4*a38);
+  a36=(a38-a36);
+  a53=casadi_sq(a3);
+  a4=(a4*a3);
+  a40=(a35-a40);
+  a54=(a38*a15);
+  a55=(a36*a16);
+  a56=(a35*a15);
+  a57=(a52*a35);
+  a58=(2.*a20);
+  a59=(a49+a53);
+  a60=(a4*a38);
+  a61=(a52*a40);
+  a62=(a4*a36);
+  a63=(a40*a16);
+  a64=(a54+a55);
+  a65=(a38/a59);
+  a66=(a3/a59);
+  a57=(a57-a60);
+  a49=(a53+a49);
+  a53=(a61-a62);
+  a60=(a64+a44);
+  a61=(a56+a63);
+  a62=(a48/a39);
+  a64=casadi_sq(a57);
+  a67=(a47/a39);
+  a20=(a20*a50);
+  a37=(a37*a51);
+  a68=(a57*a53);
+  a69=(a51/a39);
+  a39=(a50/a39);
+  a61=(a61+a45);
+  a70=(a52*a2);
+  a71=(a4*a46);
+  a20=(a20+a37);
+  a14=(a49-a14);
+  a37=(2.*a38);
+  a3=(2.*a3);
+  a49=(a61/a59);
+  a72=(a60/a59);
+  a73=casadi_sq(a20);
+  a42=(a42*a48);
+  a58=(a58*a47);
+  a14=(a14/a1);
+  a38=(a65*a38);
+  a35=(a66*a35);
+  a36=(a65*a36);
+  a40=(a66*a40);
+  a68=(a73+a68);
+  a74=(a65/a59);
+  a59=(a66/a59);
+  a75=(a57*a15);
+  a35=(a38+a35);
+  a16=(a53*a16);
+  a36=(a36+a40);
+  a38=(a70-a71);
+  a37=(a37*a61);
+  a3=(a3*a60);
+  a40=casadi_sq(a35);
+  a70=casadi_fabs(a35);
+  a70=(2.*a70);
+  a71=(a5<=a35);
+  a76=(-a60);
+  a56=(a15*a56);
+  a63=(a23*a63);
+  a15=(a15*a54);
+  a40=(a40+a73);
+  a54=(2.*a71);
+  a23=(a23*a55);
+  a42=(a42-a58);
+  a21=(a38*a21);
+  a16=(a75+a16);
+  a40=(a40+a64);
+  a55=(2.*a61);
+  a54=(a54-a6);
+  a58=(2.*a76);
+  a3=(a37-a3);
+  a37=(a28*a45);
+  a45=sqrt(a40);
+  a40=(2.*a40);
+  a28=(a28*a44);
+  a44=(a69*a42);
+  a39=(a39*a42);
+  a42=(a56+a63);
+  a15=(a15+a23);
+  a16=(a16+a21);
+  a21=(a74*a3);
+  a3=(a59*a3);
+  a23=(a48*a51);
+  a56=(a47*a50);
+  a55=(a61*a55);
+  a58=(a60*a58);
+  a37=(a42+a37);
+  a15=(a15+a28);
+  a28=(a62-a44);
+  a39=(a67+a39);
+  a42=arg[4]? arg[4][0] : 0;
+  a42=(a16-a42);
+  a21=(a49-a21);
+  a3=(a72+a3);
+  a23=(a23-a56);
+  a28=(a47*a28);
+  a39=(a48*a39);
+  a44=arg[7]? arg[7][0] : 0;
+  a42=(a44*a42);
+  a44=arg[3]? arg[3][0] : 0;
+  a14=(a14-a44);
+  a44=(a55-a58);
+  a4=(a4*a37);
+  a47=(a52*a15);
+  a21=(a60*a21);
+  a3=(a61*a3);
+  a37=(a65*a37);
+  a15=(a66*a15);
+  a22=(a22*a23);
+  a23=arg[6]? arg[6][0] : 0;
+  a14=(a23*a14);
+  a18=(a18*a44);
+  a23=(a45*a70);
+  a44=(a54*a45);
+  a28=(a28-a39);
+  a39=arg[5]? arg[5][0] : 0;
+  a39=(a39-a42);
+  a4=(a4+a47);
+  a24=(a51*a24);
+  a31=(a50*a31);
+  a3=(a21-a3);
+  a21=(a40+a23);
+  a23=(a35+a44);
+  a15=(a37-a15);
+  a22=(a28+a22);
+  a14=(a39-a14);
+  a4=(a18-a4);
+  a18=(a13/a21);
+  a21=(a23*a36);
+  a28=(a65*a46);
+  a2=(a66*a2);
+  a3=(a3+a15);
+  a15=arg[2]? arg[2][1] : 0;
+  a15=(a15-a22);
+  a4=(a14-a4);
+  a14=(a24+a31);
+  a21=(a68+a21);
+  a22=(a57*a38);
+  a24=arg[2]? arg[2][0] : 0;
+  a3=(a24-a3);
+  a24=(a20*a15);
+  a31=(a57*a4);
+  a2=(a28+a2);
+  a28=(a20*a14);
+  a35=(a19/a44);
+  a37=(a23*a3);
+  a39=casadi_fabs(a44);
+  a40=(a23*a2);
+  a42=arg[8]? arg[8][0] : 0;
+  a44=(a57*a42);
+  a24=(a24+a31);
+  a31=(a53*a42);
+  a22=(a28+a22);
+  a28=(a38*a42);
+  if (res[2]!=0) res[2][0]=a16;
+  a16=(a24+a37);
+  a21=(a18*a21);
+  a22=(a22+a40);
+  a16=(a18*a16);
+  a18=(a18*a22);
+  a22=(a21*a20);
+  a24=(a21*a57);
+  a21=(a21*a23);
+  a37=(a16*a57);
+  a40=(a16*a20);
+  a42=(a18*a57);
+  a45=(a18*a20);
+  a20=(a20-a22);
+  a22=(a53-a24);
+  a18=(a18*a23);
+  a21=(a36-a21);
+  a4=(a4-a37);
+  a15=(a15-a40);
+  a24=casadi_sq(a20);
+  a36=casadi_sq(a22);
+  a37=casadi_fabs(a20);
+  a5=(a5<=a20);
+  a37=(2.*a37);
+  a38=(a38-a42);
+  a14=(a14-a45);
+  a40=(a22*a4);
+  a24=(a24+a36);
+  a5=(2.*a5);
+  a36=(a22*a38);
+  a2=(a2-a18);
+  a16=(a16*a23);
+  a18=sqrt(a24);
+  a23=(2.*a24);
+  a5=(a5-a6);
+  a3=(a3-a16);
+  a6=(a18*a37);
+  a5=(a5*a18);
+  a6=(a23+a6);
+  a16=(a20+a5);
+  a18=(a19/a5);
+  a5=casadi_fabs(a5);
+  a19=casadi_fmin(a39,a5);
+  a5=casadi_fmax(a39,a5);
+  a6=(a13/a6);
+  a13=(a16*a15);
+  a20=(a16*a14);
+  a13=(a40+a13);
+  a20=(a36+a20);
+  a13=(a6*a13);
+  a6=(a6*a20);
+  a20=(a13*a22);
+  a22=(a6*a22);
+  a6=(a6*a16);
+  a13=(a13*a16);
+  a4=(a4-a20);
+  a16=(a38-a22);
+  a6=(a14-a6);
+  a13=(a15-a13);
+  a4=(a4/a16);
+  a14=casadi_fabs(a16);
+  a15=casadi_fmin(a19,a14);
+  a5=casadi_fmax(a5,a14);
+  a5=(a15/a5);
+  a6=(a6*a4);
+  a2=(a2*a4);
+  a6=(a13-a6);
+  if (res[1]!=0) res[1][0]=a5;
+  a5=(a6*a18);
+  a6=(a21*a5);
+  a2=(a2+a6);
+  a2=(a3-a2);
+  a2=(a2*a35);
+  a3=(a0*a2);
+  a5=(a2+a5);
+  a2=(a34*a2);
+  a6=(a1*a5);
+  a4=(a5+a4);
+  a3=(a41+a3);
+  a13=(a30*a5);
+  a5=(a33*a5);
+  a2=(a2+a7);
+  a7=(a26*a4);
+  a4=(a32*a4);
+  a14=(a10*a3);
+  a3=(a9*a3);
+  a14=(a14-a43);
+  a3=(a8+a3);
+  a6=(a14+a6);
+  a8=(a3-a25);
+  a3=(a3-a17);
+  a13=(a14+a13);
+  a14=(a30*a14);
+  a15=(a12*a6);
+  a16=(a11*a8);
+  a8=(a12*a8);
+  a6=(a11*a6);
+  a5=(a5+a14);
+  a14=(a15-a16);
+  a6=(a8+a6);
+  a8=(a27*a14);
+  a14=(a26*a14);
+  a6=(a27*a6);
+  a7=(a8+a7);
+  a4=(a4+a14);
+  a6=(a6-a29);
+  a8=(a12*a7);
+  a7=(a11*a7);
+  a11=(a11*a6);
+  a6=(a12*a6);
+  a12=(a4-a28);
+  a8=(a11+a8);
+  a6=(a6-a7);
+  if (res[0]!=0) res[0][2]=a12;
+  a3=(a3+a6);
+  a6=(a13+a8);
+  a1=(a1*a8);
+  a3=(a9*a3);
+  a6=(a10*a6);
+  a1=(a4+a1);
+  a3=(a3+a6);
+  a1=(a5+a1);
+  a0=(a0*a3);
+  a3=(a1-a31);
+  a0=(a1+a0);
+  if (res[0]!=0) res[0][1]=a3;
+  a0=(a2+a0);
+  a0=(a0-a44);
+  if (res[0]!=0) res[0][0]=a0;
+  return 0;
+}
+
+int planar3_circle_kern_free(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f19(arg, res, iw, w, mem);
+}
+
+int planar3_circle_kern_free_checkout(void) {
+  return 0;
+}
+
+void planar3_circle_kern_free_release(int mem) {
+  (void)mem;
+}
+
+void planar3_circle_kern_free_incref(void) {
+}
+
+void planar3_circle_kern_free_decref(void) {
+}
+
+casadi_int planar3_circle_kern_free_n_in(void) { return 9;}
+
+casadi_int planar3_circle_kern_free_n_out(void) { return 3;}
+
+casadi_real planar3_circle_kern_free_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_free_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "a1";
+    case 3: return "Fr";
+    case 4: return "Fr_dot";
+    case 5: return "Fr_ddot";
+    case 6: return "Kp_free";
+    case 7: return "Kd_free";
+    case 8: return "fn";
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_free_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "u";
+    case 1: return "rcond";
+    case 2: return "F_dot";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_free_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s2;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_free_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar3_circle_kern_free_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar3_circle_kern_free_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;

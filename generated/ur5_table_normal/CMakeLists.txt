@@ -19,7 +19,7 @@ add_library(ur5_table_normal ur5_table_normal.c ur5_table_normal_kernels.c)
 add_library(ur5_table_normal::ur5_table_normal ALIAS ur5_table_normal)
 target_include_directories(ur5_table_normal PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}>
                            $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-set_target_properties(ur5_table_normal PROPERTIES SOVERSION 5 WINDOWS_EXPORT_ALL_SYMBOLS ON)
+set_target_properties(ur5_table_normal PROPERTIES SOVERSION 6 WINDOWS_EXPORT_ALL_SYMBOLS ON)
 find_library(M_LIB m)
 if(M_LIB)
   # by name, so the exported target stays relocatable (static: consumers link -lm too)

@@ -359,6 +359,24 @@ int ur5_table_normal_kern_fric_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
 #define ur5_table_normal_kern_fric_SZ_RES 1
 #define ur5_table_normal_kern_fric_SZ_IW 0
 #define ur5_table_normal_kern_fric_SZ_W 0
+int ur5_table_normal_kern_free(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int ur5_table_normal_kern_free_checkout(void);
+void ur5_table_normal_kern_free_release(int mem);
+void ur5_table_normal_kern_free_incref(void);
+void ur5_table_normal_kern_free_decref(void);
+casadi_int ur5_table_normal_kern_free_n_in(void);
+casadi_int ur5_table_normal_kern_free_n_out(void);
+casadi_real ur5_table_normal_kern_free_default_in(casadi_int i);
+const char* ur5_table_normal_kern_free_name_in(casadi_int i);
+const char* ur5_table_normal_kern_free_name_out(casadi_int i);
+const casadi_int* ur5_table_normal_kern_free_sparsity_in(casadi_int i);
+const casadi_int* ur5_table_normal_kern_free_sparsity_out(casadi_int i);
+int ur5_table_normal_kern_free_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int ur5_table_normal_kern_free_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define ur5_table_normal_kern_free_SZ_ARG 9
+#define ur5_table_normal_kern_free_SZ_RES 3
+#define ur5_table_normal_kern_free_SZ_IW 0
+#define ur5_table_normal_kern_free_SZ_W 0
 void ur5_table_normal_kernels_casadi_version(int* major, int* minor, int* patch);
 int ur5_table_normal_kernels_casadi_int_size(void);
 int ur5_table_normal_kernels_casadi_real_size(void);

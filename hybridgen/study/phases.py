@@ -9,8 +9,9 @@ every row).  :func:`cycle_metrics` gathers them; the run verdict can use them as
 * **first touch**: the first step whose (period-average) contact force exceeds ``touch_ratio |lamd|``;
 * **impact peak**: the largest (period-average) contact force in the ``impact_window`` (20 ms) after the
   touch: the impact of a stiff contact lasts a few milliseconds;
-* **contact kept**: the smallest ``window`` moving average of the force from the touch (the first full
-  window after it) to the start of RELEASE, relative to ``|lamd|``;
+* **contact established**: the first time after the touch at which the ``window`` (10 ms) average of the
+  force reaches ``ratio |lamd|`` (0.3); **contact kept**: the smallest such average from then to the start
+  of RELEASE, relative to ``|lamd|`` (below ``ratio``: the tool bounced off);
 * **settling time**: from the touch to the end of ENGAGE (its force reference is a ramp, not the task's), or
   later to the last time before RELEASE at which the ``settle_window`` (20 ms)
   average of ``|lam - lamd|`` exceeds ``band |lamd|`` (MuJoCo's stiff sliding contact micro-bounces: its
@@ -30,7 +31,8 @@ import numpy as np
 from hybridgen import interface
 
 __all__ = ["phase_spans", "first_touch", "moving_average", "impact_peak", "contact_kept", "settling_time",
-           "bounces", "release_torque_step", "retract_distance", "hybrid_errors", "cycle_metrics"]
+           "bounces", "established", "release_torque_step", "retract_distance", "hybrid_errors", "cycle_metrics", "cycle_summary",
+           "parse_phase_overrides"]
 
 _ID = {name: value for value, name, _ in interface.PHASES}
 
@@ -107,14 +109,25 @@ def _until_release(res):
     return len(res.t) if k is None else k
 
 
-def contact_kept(res, window: float = 0.01, contact_rows=None) -> float:
-    """Smallest ``window`` average of the contact force from the touch to RELEASE, over ``|lamd|``."""
+def established(res, ratio: float = 0.3, window: float = 0.01, contact_rows=None):
+    """Index of the first step after the touch whose ``window`` average force reaches ``ratio |lamd|`` (None: never)."""
     k = first_touch(res, contact_rows=contact_rows)
     if k is None:
-        return float("nan")
-    n = _window_steps(res, window)
+        return None
     lam, _ = _force(res, contact_rows)
-    avg = moving_average(lam, n)[k + n - 1:_until_release(res)]
+    avg = np.min(moving_average(lam, _window_steps(res, window)), axis=1)
+    idx = np.nonzero(avg[k:] >= ratio * _lamd_scale(res, contact_rows))[0]
+    return int(k + idx[0]) if idx.size else None
+
+
+def contact_kept(res, window: float = 0.01, contact_rows=None) -> float:
+    """Smallest ``window`` average of the contact force from the contact's establishment (:func:`established`)
+    to RELEASE, over ``|lamd|`` (NaN: never established)."""
+    k = established(res, window=window, contact_rows=contact_rows)
+    if k is None:
+        return float("nan")
+    lam, _ = _force(res, contact_rows)
+    avg = moving_average(lam, _window_steps(res, window))[k:_until_release(res)]
     return float(np.min(avg) / _lamd_scale(res, contact_rows)) if avg.size else float("nan")
 
 
@@ -142,13 +155,13 @@ def settling_time(res, band: float = 0.1, window: float = 0.02, contact_rows=Non
 
 def bounces(res, ratio: float = 0.3, window: float = 0.01, contact_rows=None) -> int:
     """Times the ``window`` average of the contact force falls below ``ratio |lamd|`` between the
-    touch (its first full window) and RELEASE."""
-    k = first_touch(res, contact_rows=contact_rows)
+    contact's establishment (:func:`established`) and RELEASE."""
+    k = established(res, ratio, window, contact_rows)
     if k is None:
         return 0
     n = _window_steps(res, window)
     lam, _ = _force(res, contact_rows)
-    avg = moving_average(lam, n)[k + n - 1:_until_release(res)]
+    avg = moving_average(lam, n)[k:_until_release(res)]
     off = np.min(avg, axis=1) < ratio * _lamd_scale(res, contact_rows)
     return int(np.sum(off[1:] & ~off[:-1]) + (1 if off.size and off[0] else 0))
 
@@ -197,12 +210,14 @@ def cycle_metrics(res, contact_rows=None, u_max=None) -> dict:
     """Every figure of this module for one ``--start free`` run (module docstring), as a dict.
 
     ``lamd`` is the mean ``|lamd|`` of HYBRID; ``impact_ratio`` the impact peak over it;
-    ``t_touch`` the time of the first touch; ``fault`` the name of the phase-fault status or None.
+    ``t_touch`` the time of the first touch; ``t_established`` the time from it to the contact's establishment; ``fault`` the name of the phase-fault status or None.
     """
     k = first_touch(res, contact_rows=contact_rows)
     lamd = _lamd_scale(res, contact_rows)
     peak = impact_peak(res, contact_rows=contact_rows)
+    ke = established(res, contact_rows=contact_rows)
     out = {"t_touch": float(res.t[k]) if k is not None else float("nan"), "lamd": lamd, "impact_peak": peak,
+           "t_established": float(res.t[ke] - res.t[k]) if ke is not None else float("nan"),
            "impact_ratio": peak / lamd if lamd > 0 else float("nan"),
            "contact_kept": contact_kept(res, contact_rows=contact_rows),
            "settling_time": settling_time(res, contact_rows=contact_rows),
@@ -212,4 +227,42 @@ def cycle_metrics(res, contact_rows=None, u_max=None) -> dict:
            "final_force": float(np.max(_force(res, contact_rows)[0][-1])),
            "phases": [name for name, _, _ in phase_spans(res)]}
     out.update(hybrid_errors(res, contact_rows=contact_rows))
+    return out
+
+
+def cycle_summary(res, pkg) -> str:
+    """Lines printed by ``hybridgen simulate --start free``: the phases and the figures of the cycle."""
+    gains = pkg.params()
+    m = cycle_metrics(res, contact_rows=pkg.spec.get("contact_rows"), u_max=np.array(gains.u_max[:pkg.nq]))
+    spans = ", ".join(f"{name} {t0:.3f}-{t1:.3f} s" for name, t0, t1 in phase_spans(res))
+    return "\n".join([
+        f"phases: {spans}",
+        f"first touch at {m['t_touch']:.3f} s; impact peak {m['impact_peak']:.3g} N = {m['impact_ratio']:.2f} lamd; "
+        f"settling time (|lam - lamd| <= 10 % lamd) {m['settling_time']:.3f} s; bounces {m['bounces']}; "
+        f"smallest 10 ms force {m['contact_kept']:.2f} lamd",
+        f"after RELEASE: largest torque step {100 * m['release_torque_step']:.2g} % of u_max, final force "
+        f"{m['final_force']:.3g} N, tool {1000 * m['retract_distance']:.2f} mm from the surface"])
+
+
+def parse_phase_overrides(pkg, items) -> dict:
+    """``NAME=VALUE`` phase-parameter overrides of ``--phase`` (numbers), checked by the package.
+
+    Raises :class:`hybridgen.errors.ArgumentError` naming the item for a malformed one, an unknown
+    name or a value out of range.
+    """
+    from hybridgen.errors import ArgumentError, UnknownNameError
+    known = [f["name"] for f in pkg.spec["phase_params"]]
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or name not in known:
+            raise ArgumentError(f"--phase {item!r}: expected NAME=VALUE with NAME one of {', '.join(known)}")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise ArgumentError(f"--phase {item!r}: {name} must be a number, got {value!r}") from None
+    try:
+        pkg.phase_params(out)
+    except UnknownNameError as exc:
+        raise ArgumentError(f"--phase: {exc}") from None
     return out

@@ -80,6 +80,28 @@ def _labels(res, key: str, n: int):
     return [(items[i]["label"], items[i]["unit"]) if i < len(items) else (str(i), "") for i in range(n)]
 
 
+#: Shades of the phases of a --start free run (docs/phases.md); HYBRID is left white.
+_PHASE_COLORS = {"FREE": "#e8f0ff", "APPROACH": "#d0e0ff", "ENGAGE": "#ffe0c0", "RELEASE": "#e0ffe0",
+                 "RETRACT": "#f0e0ff", "DONE": "#eeeeee", "FAULT": "#ffc0c0"}
+
+
+def _shade_phases(results, ax) -> None:
+    """Shade the phases of a run through the phase supervisor (its ``phase`` array) on every axis."""
+    from hybridgen.interface import PHASES
+    names = {v: n for v, n, _ in PHASES}
+    r = results[0]
+    ph = r.arrays.get("phase") if hasattr(r, "arrays") else None
+    if ph is None or len(ph) != len(r.t) or not np.any(np.asarray(ph) != PHASES[3][0]):
+        return
+    ph = np.asarray(ph)
+    for value, color in ((v, _PHASE_COLORS.get(names[v])) for v in np.unique(ph)):
+        if color is None:
+            continue
+        for key, a in ax.items():
+            a.fill_between(r.t, 0, 1, where=ph == value, transform=a.get_xaxis_transform(), color=color,
+                           zorder=0, lw=0, label=names[int(value)].lower() if key == "force" else None)
+
+
 def _mark_flags(results, ax) -> None:
     """Shade the saturated periods on the torque axis and mark the first contact-lost step on every axis."""
     from hybridgen.interface import flag
@@ -142,6 +164,7 @@ def plot_comparison(results, path: str, title: str = "") -> str:
         ax["F"].semilogy(*_envelope(r.t, np.max(np.abs(r.F), axis=1) + 1e-18), ls=ls, color="C0", lw=0.9, label=tag)
     for i, (name, unit) in enumerate(_labels(r0, "constraints", r0.lamd.shape[1])):
         ax["force"].plot(*_envelope(r0.t, r0.lamd[:, i]), "k", ls=(0, (4, 2)), lw=1.2, label=f"lamd {name} [{unit}]")
+    _shade_phases(results, ax)
     _mark_flags(results, ax)
     ylabels = {"lin": "|z1 - z1d| (m)", "ang": "|z1 - z1d| (rad, 1)", "force": "force (N)",
                "torque": "torque (N m)", "sigma": "sigma (VSC)", "F": "|F(q)|"}
