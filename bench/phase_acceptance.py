@@ -71,10 +71,10 @@ def runs(name: str, plant: str, duration: float):
 
 def check(name: str, plant: str, duration: float) -> list:
     """``(ok, text)`` lines of every acceptance figure of one task on one plant."""
-    from hybridgen.study.phases import cycle_metrics, hybrid_errors
+    from hybridgen.study.phases import cycle_metrics, hybrid_errors, torque_limits
     free, surf, pkg = runs(name, plant, duration)
     rows = pkg.spec["contact_rows"]
-    u_max = np.array(pkg.params().u_max[:pkg.nq])
+    u_max = torque_limits(pkg)
     ph = pkg.phase_params()
     m = cycle_metrics(free, contact_rows=rows, u_max=u_max)
     s = hybrid_errors(surf, contact_rows=rows)

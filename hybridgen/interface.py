@@ -650,7 +650,7 @@ def plant_param(name: str) -> Field:
 # ============================================================================= task phases (issue 22)
 # From free space into contact and out again (docs/phases.md): the phase supervisor <p>_task_step
 # around the laws.  Declared in this block only; the tuples above are extended, not reordered.
-__all__ += ["PHASES", "PHASE_PARAMS", "TASK_FIELDS", "phase_id", "PHASE_SETTINGS"]
+__all__ += ["PHASES", "PHASE_PARAMS", "TASK_FIELDS", "phase_id", "PHASE_SETTINGS", "FREE_MOTION_GAINS"]
 
 #: The phases of ``<p>_task_step``, in C id order: ``(id, NAME, meaning)`` (enum ``<P>_PHASE_<NAME>``).
 PHASES = (
@@ -660,7 +660,8 @@ PHASES = (
     (2, "ENGAGE", "first touch: the law starts from the measured state; force reference ramped from the "
                   "measured force to lamd and motion reference ramped in over engage_time"),
     (3, "HYBRID", "the chosen law on the task's references (<p>_law_step), for the hybrid duration"),
-    (4, "RELEASE", "the law with the force reference ramped to zero over release_time"),
+    (4, "RELEASE", "task-space control holding the surface point, the force fed forward on a ramp to zero over "
+                   "release_time (the torque blends from the law's over blend_time)"),
     (5, "RETRACT", "task-space motion control moving retract_distance away along the normal at retract_speed"),
     (6, "DONE", "at rest at the retract pose (task-space hold)"),
     (7, "FAULT", "missed surface or unexpected contact: safe output until task_reset"),
@@ -711,7 +712,7 @@ PHASE_PARAMS = (
     Field("Kp_free", (), "1/s^2", "free-space phases: stiffness of the normal channel, F'' = Fr'' - Kd_free "
           "(F' - Fr') - Kp_free (F - Fr); the motion channels use K1, K2", 900.0, "positive"),
     Field("Kd_free", (), "1/s", "free-space phases: damping of the normal channel", 60.0, "positive"),
-    Field("blend_time", (), "s", "RETRACT: the torque blends from the law's last output to the free-space "
+    Field("blend_time", (), "s", "RELEASE: the torque blends from the law's last output to the free-space "
           "control over this time", 0.05, "nonnegative"),
 )
 
@@ -732,9 +733,9 @@ TASK_FIELDS = (
     Field("hybrid_time", (), "s", "duration of the HYBRID phase (task_reset; <= 0: no release)"),
     Field("t_move", (), "s", "duration of the current free-space move (FREE, RETRACT)"),
     Field("z1_start", ("nz",), "m or rad", "task coordinates where FREE started"),
-    Field("F_start", ("m",), "m", "constraint residual where the current free-space move started"),
+    Field("F_start", ("m",), "m", "constraint residual where FREE, RELEASE or RETRACT started"),
     Field("lam_touch", ("m",), "N", "measured force at the first touch (start of the ENGAGE ramp)"),
-    Field("u_last", ("n",), "N m or N", "last output (torque blend into RETRACT)"),
+    Field("u_last", ("n",), "N m or N", "the law's last output (torque blend into RELEASE)"),
 )
 
 #: The phase of each step of a simulation log (one int per step, after status and flags).
@@ -744,10 +745,11 @@ LOG_TAIL = LOG_TAIL + (
 )
 
 #: The free-space control of the phases (kernel ``free``): computed torque in the coordinates (z1, F):
-#: ``q'' = S^-1 [a1 - S1' q'; aF - J' q']``, ``aF = Fr'' - Kd_free (F' - Fr') - Kp_free (F - Fr)``,
-#: ``u = D q'' + c - J^T fn``.
-WRAPPER_KERNELS["free"] = (("q", "qdot", "a1", "Fr", "Fr_dot", "Fr_ddot", "Kp_free", "Kd_free", "fn"),
-                           ("u", "rcond", "F_dot"))
+#: ``q'' = S^-1 [a1 - S1' q'; aF - J' q']``, ``a1 = z1d'' - K1 (z1' - z1d') - K2 (z1 - z1d)`` (the motion
+#: gains of the laws), ``aF = Fr'' - Kd_free (F' - Fr') - Kp_free (F - Fr)``, ``u = D q'' + c - J^T fn``.
+FREE_MOTION_GAINS = ("K1", "K2")
+WRAPPER_KERNELS["free"] = (("q", "qdot", "z1d", "z1d_dot", "z1d_ddot") + FREE_MOTION_GAINS +
+                           ("Fr", "Fr_dot", "Fr_ddot", "Kp_free", "Kd_free", "fn"), ("u", "rcond", "F_dot"))
 
 C_FUNCTIONS.update({
     "default_phase": (None, ["P:phase"]),

@@ -274,7 +274,7 @@ enum {
   PLANAR2_WALL_PHASE_APPROACH = 1,   /* guarded move along the surface normal at approach_speed until the force exceeds contact_threshold */
   PLANAR2_WALL_PHASE_ENGAGE = 2,   /* first touch: the law starts from the measured state; force reference ramped from the measured force to lamd and motion reference ramped in over engage_time */
   PLANAR2_WALL_PHASE_HYBRID = 3,   /* the chosen law on the task's references (<p>_law_step), for the hybrid duration */
-  PLANAR2_WALL_PHASE_RELEASE = 4,   /* the law with the force reference ramped to zero over release_time */
+  PLANAR2_WALL_PHASE_RELEASE = 4,   /* task-space control holding the surface point, the force fed forward on a ramp to zero over release_time (the torque blends from the law's over blend_time) */
   PLANAR2_WALL_PHASE_RETRACT = 5,   /* task-space motion control moving retract_distance away along the normal at retract_speed */
   PLANAR2_WALL_PHASE_DONE = 6,   /* at rest at the retract pose (task-space hold) */
   PLANAR2_WALL_PHASE_FAULT = 7   /* missed surface or unexpected contact: safe output until task_reset */
@@ -294,7 +294,7 @@ typedef struct {
   planar2_wall_real retract_speed[1];   /* RETRACT: speed along the normal [m/s] (> 0) */
   planar2_wall_real Kp_free[1];   /* free-space phases: stiffness of the normal channel, F'' = Fr'' - Kd_free (F' - Fr') - Kp_free (F - Fr); the motion channels use K1, K2 [1/s^2] (> 0) */
   planar2_wall_real Kd_free[1];   /* free-space phases: damping of the normal channel [1/s] (> 0) */
-  planar2_wall_real blend_time[1];   /* RETRACT: the torque blends from the law's last output to the free-space control over this time [s] (>= 0) */
+  planar2_wall_real blend_time[1];   /* RELEASE: the torque blends from the law's last output to the free-space control over this time [s] (>= 0) */
 } planar2_wall_phase_params;
 
 /* State of the phase supervisor: the law's state, then the supervisor's.  Set by task_reset. */
@@ -310,9 +310,9 @@ typedef struct {
   planar2_wall_real hybrid_time;   /* duration of the HYBRID phase (task_reset; <= 0: no release) [s] */
   planar2_wall_real t_move;   /* duration of the current free-space move (FREE, RETRACT) [s] */
   planar2_wall_real z1_start[1];   /* task coordinates where FREE started [m or rad] */
-  planar2_wall_real F_start[1];   /* constraint residual where the current free-space move started [m] */
+  planar2_wall_real F_start[1];   /* constraint residual where FREE, RELEASE or RETRACT started [m] */
   planar2_wall_real lam_touch[1];   /* measured force at the first touch (start of the ENGAGE ramp) [N] */
-  planar2_wall_real u_last[2];   /* last output (torque blend into RETRACT) [N m or N] */
+  planar2_wall_real u_last[2];   /* the law's last output (torque blend into RELEASE) [N m or N] */
 } planar2_wall_task;
 
 void planar2_wall_default_phase(planar2_wall_phase_params* ph);

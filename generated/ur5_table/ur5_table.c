@@ -1067,31 +1067,29 @@ static real ramp_dd(real s) { return (!(s > 0) || s >= 1) ? 0 : 6 - 12 * s; }
 #define APPROACH_PUSH 1.5               /* APPROACH pushes along the normals with this times contact_threshold */
 
 /* The free-space control (kernel free): computed torque in (z1, F) toward the reference r (motion,
- * gains K1, K2) and Fr (the constraint residual, gains Kp_free, Kd_free), plus the force fn along the
- * normals (-J^T fn: the guarded move's push, so that the first touch is felt at once). */
+ * the laws' motion gains) and Fr (the constraint residual, gains Kp_free, Kd_free), plus the force fn
+ * along the normals (-J^T fn: the guarded move's push, so that the first touch is felt at once). */
 static int free_output(const ur5_table_params* p, const ur5_table_phase_params* ph, const real* q,
                        const real* qdot, const real* model, const ur5_table_ref* r, const real* Fr,
                        const real* Fr_dot, const real* Fr_ddot, const real* fn, real* u) {
-  const real* arg[ur5_table_kern_free_SZ_ARG > ur5_table_kern_coords_SZ_ARG ? ur5_table_kern_free_SZ_ARG : ur5_table_kern_coords_SZ_ARG];
-  real* res[ur5_table_kern_free_SZ_RES > ur5_table_kern_coords_SZ_RES ? ur5_table_kern_free_SZ_RES : ur5_table_kern_coords_SZ_RES];
-  real z1[NZ], z1_dot[NZ], F[NLAM], a1[NZ], F_dot[NLAM], rcond = 0;
-  int st, i;
+  const real* arg[ur5_table_kern_free_SZ_ARG];
+  real* res[ur5_table_kern_free_SZ_RES];
+  real F_dot[NLAM], rcond = 0;
+  int st;
   (void)model;
-  arg[0] = q; arg[1] = qdot;
-  res[0] = z1; res[1] = z1_dot; res[2] = F;
-  st = call_coords(arg, res);
-  if (st) return st;
-  for (i = 0; i < NZ; ++i)
-    a1[i] = r->z1d_ddot[i] - p->K1[i] * (z1_dot[i] - r->z1d_dot[i]) - p->K2[i] * (z1[i] - r->z1d[i]);
   arg[0] = q;
   arg[1] = qdot;
-  arg[2] = a1;
-  arg[3] = Fr;
-  arg[4] = Fr_dot;
-  arg[5] = Fr_ddot;
-  arg[6] = ph->Kp_free;
-  arg[7] = ph->Kd_free;
-  arg[8] = fn;
+  arg[2] = r->z1d;
+  arg[3] = r->z1d_dot;
+  arg[4] = r->z1d_ddot;
+  arg[5] = p->K1;
+  arg[6] = p->K2;
+  arg[7] = Fr;
+  arg[8] = Fr_dot;
+  arg[9] = Fr_ddot;
+  arg[10] = ph->Kp_free;
+  arg[11] = ph->Kd_free;
+  arg[12] = fn;
   res[0] = u; res[1] = &rcond; res[2] = F_dot;
   st = call_free(arg, res);
   if (st) return st;
@@ -1142,7 +1140,6 @@ int ur5_table_task_step(const ur5_table_params* p, const ur5_table_phase_params*
                  ur5_table_ref* ref) {
   ur5_table_task t;
   ur5_table_ref r, re;
-  ur5_table_params pr;
   real u_[NQ], sig_[NSIGMA + 1], model[NMODEL], Fr[NLAM], Fr_dot[NLAM], Fr_ddot[NLAM], fn[NLAM], z1[NZ], z1_dot[NZ];
   real F[NLAM];
   real s, b, bd, bdd, rho = 1, rho_d = 0, w;
@@ -1179,6 +1176,8 @@ int ur5_table_task_step(const ur5_table_params* p, const ur5_table_phase_params*
     t.phase = UR5_TABLE_PHASE_HYBRID; t.t_phase = 0;
   }
   if (t.phase == UR5_TABLE_PHASE_HYBRID && t.hybrid_time > 0 && t.t_phase >= t.hybrid_time - dt / 2) {
+    st = ur5_table_coordinates(q, qdot, z1, z1_dot, t.F_start);
+    if (st) return st;
     t.phase = UR5_TABLE_PHASE_RELEASE; t.t_phase = 0;
   }
   if (t.phase == UR5_TABLE_PHASE_RELEASE && t.t_phase >= ph->release_time[0] - dt / 2) {
@@ -1235,9 +1234,13 @@ int ur5_table_task_step(const ur5_table_params* p, const ur5_table_phase_params*
       law_phase = 1;
       break;
     case UR5_TABLE_PHASE_RELEASE:
+      /* the free-space control holding the normal where RELEASE began, the force fed forward on a ramp
+       * to zero (-J^T fn); the torque blends from the law's last output over blend_time */
       s = t.t_phase / ph->release_time[0]; b = 1 - ramp_s(s); bd = -ramp_d(s) / ph->release_time[0];
-      for (i = 0; i < NLAM; ++i) { re.lamd[i] = b * r.lamd[i]; re.lamd_dot[i] = b * r.lamd_dot[i] + bd * r.lamd[i]; }
-      law_phase = 2;
+      for (i = 0; i < NLAM; ++i) {
+        re.lamd[i] = b * r.lamd[i]; re.lamd_dot[i] = b * r.lamd_dot[i] + bd * r.lamd[i];
+        Fr[i] = t.F_start[i]; fn[i] = re.lamd[i];
+      }
       break;
     case UR5_TABLE_PHASE_RETRACT:
     case UR5_TABLE_PHASE_DONE:
@@ -1253,7 +1256,7 @@ int ur5_table_task_step(const ur5_table_params* p, const ur5_table_phase_params*
     default:
       break;
   }
-  if (law_phase == 1 || (t.phase == UR5_TABLE_PHASE_RETRACT || t.phase == UR5_TABLE_PHASE_DONE)) {
+  if (t.phase >= UR5_TABLE_PHASE_ENGAGE && t.phase <= UR5_TABLE_PHASE_DONE) {
     /* the reference time runs at rate rho: z1r' = rho z1d', z1r'' = rho^2 z1d'' + rho' z1d' */
     for (i = 0; i < NZ; ++i) {
       re.z1d_ddot[i] = rho * rho * r.z1d_ddot[i] + rho_d * r.z1d_dot[i];
@@ -1270,22 +1273,14 @@ int ur5_table_task_step(const ur5_table_params* p, const ur5_table_phase_params*
     warn = fault;
     for (i = 0; i < NLAM; ++i) { re.lamd[i] = 0; re.lamd_dot[i] = 0; }
   } else if (law_phase) {
-    const ur5_table_params* pl = p;
-    if (law_phase == 2) {
-      /* RELEASE: the force goes to zero on purpose, so no contact supervision */
-      pr = *p;
-      for (i = 0; i < NLAM; ++i) pr.lost_ratio[i] = 0;
-      params_stamp(&pr);
-      pl = &pr;
-    }
-    st = ur5_table_law_step(pl, &t.law, q, qdot, lam, &re, dt, u_, sig_);
+    st = ur5_table_law_step(p, &t.law, q, qdot, lam, &re, dt, u_, sig_);
     if (st == UR5_TABLE_CONTACT_LOST) warn = st;
     else if (st) return st;
     flags |= t.law.flags;
   } else {
     st = free_output(p, ph, q, qdot, model, &re, Fr, Fr_dot, Fr_ddot, fn, u_);
     if (st) return st;
-    if (t.phase == UR5_TABLE_PHASE_RETRACT && ph->blend_time[0] > 0) {
+    if (t.phase == UR5_TABLE_PHASE_RELEASE && ph->blend_time[0] > 0) {
       w = ramp_s(t.t_phase / ph->blend_time[0]);
       for (i = 0; i < NQ; ++i) u_[i] = w * u_[i] + (1 - w) * t.u_last[i];
     }
@@ -1302,7 +1297,7 @@ int ur5_table_task_step(const ur5_table_params* p, const ur5_table_phase_params*
   if (t.phase >= UR5_TABLE_PHASE_ENGAGE && t.phase <= UR5_TABLE_PHASE_RETRACT) t.tau += rho * dt;
   t.rho = t.phase >= UR5_TABLE_PHASE_ENGAGE && t.phase <= UR5_TABLE_PHASE_RETRACT ? rho : 0;
   t.t_phase += dt;
-  if (t.phase != UR5_TABLE_PHASE_RETRACT) memcpy(t.u_last, u_, sizeof u_);
+  if (t.phase != UR5_TABLE_PHASE_RELEASE) memcpy(t.u_last, u_, sizeof u_);
   t.flags = flags;
   *T = t;
   memcpy(u, u_, sizeof u_);

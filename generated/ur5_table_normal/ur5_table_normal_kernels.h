@@ -373,7 +373,7 @@ const casadi_int* ur5_table_normal_kern_free_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_free_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_free_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_free_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_free_SZ_ARG 9
+#define ur5_table_normal_kern_free_SZ_ARG 13
 #define ur5_table_normal_kern_free_SZ_RES 3
 #define ur5_table_normal_kern_free_SZ_IW 0
 #define ur5_table_normal_kern_free_SZ_W 0

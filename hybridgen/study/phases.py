@@ -32,7 +32,7 @@ from hybridgen import interface
 
 __all__ = ["phase_spans", "first_touch", "moving_average", "impact_peak", "contact_kept", "settling_time",
            "bounces", "established", "release_torque_step", "retract_distance", "hybrid_errors", "cycle_metrics", "cycle_summary",
-           "parse_phase_overrides"]
+           "parse_phase_overrides", "torque_limits"]
 
 _ID = {name: value for value, name, _ in interface.PHASES}
 
@@ -230,10 +230,15 @@ def cycle_metrics(res, contact_rows=None, u_max=None) -> dict:
     return out
 
 
+def torque_limits(pkg) -> np.ndarray:
+    """The laws' torque limits of a package's default gains (the gain whose default is the URDF effort limits)."""
+    name = next(f.name for f in interface.GAINS if f.setting == "effort_limits")
+    return np.array(getattr(pkg.params(), name)[:pkg.nq], dtype=float)
+
+
 def cycle_summary(res, pkg) -> str:
     """Lines printed by ``hybridgen simulate --start free``: the phases and the figures of the cycle."""
-    gains = pkg.params()
-    m = cycle_metrics(res, contact_rows=pkg.spec.get("contact_rows"), u_max=np.array(gains.u_max[:pkg.nq]))
+    m = cycle_metrics(res, contact_rows=pkg.spec.get("contact_rows"), u_max=torque_limits(pkg))
     spans = ", ".join(f"{name} {t0:.3f}-{t1:.3f} s" for name, t0, t1 in phase_spans(res))
     return "\n".join([
         f"phases: {spans}",

@@ -25,7 +25,8 @@ def wrapper_expressions(model, name: str) -> tuple[dict, dict]:
     with coefficient ``mu_hat`` at the desired normal force ``|lamd|``, regularised below
     ``mu_slip_vel``: ``-Jp^T (-mu_hat |lamd| v_t / sqrt(|v_t|^2 + v_eps^2))``.  ``free``: the
     free-space control of the phase supervisor, ``u = D q'' + c - J^T fn`` with
-    ``q'' = S^-1 [a1 - S1' q'; aF - J' q']`` and the normal channel
+    ``q'' = S^-1 [a1 - S1' q'; aF - J' q']``, the motion channels
+    ``a1 = z1d'' - K1 (z1' - z1d') - K2 (z1 - z1d)`` and the normal channel
     ``aF = Fr'' - Kd_free (J q' - Fr') - Kp_free (F(q) - Fr)`` (docs/phases.md).
     """
     M = model
@@ -39,9 +40,13 @@ def wrapper_expressions(model, name: str) -> tuple[dict, dict]:
         out = [-friction_torque(contact_geometry(M), sym["lamd"], M.qdot, sym["mu_hat"], 0, sym["mu_slip_vel"])]
     elif name == "free":
         # the free-space control of the phase supervisor (docs/phases.md): computed torque in (z1, F)
-        sym = {"q": M.q, "qdot": M.qdot, "a1": ca.SX.sym("a1", M.n - M.m), "Fr": ca.SX.sym("Fr", M.m),
+        nz = M.n - M.m
+        sym = {"q": M.q, "qdot": M.qdot, "Fr": ca.SX.sym("Fr", M.m),
                "Fr_dot": ca.SX.sym("Fr_dot", M.m), "Fr_ddot": ca.SX.sym("Fr_ddot", M.m),
                "Kp_free": ca.SX.sym("Kp_free"), "Kd_free": ca.SX.sym("Kd_free"), "fn": ca.SX.sym("fn", M.m)}
+        sym.update({k: ca.SX.sym(k, nz) for k in ("z1d", "z1d_dot", "z1d_ddot") + interface.FREE_MOTION_GAINS})
+        kv, kp = (sym[k] for k in interface.FREE_MOTION_GAINS)
+        sym["a1"] = (sym["z1d_ddot"] - kv * (M.z1_dot - sym["z1d_dot"]) - kp * (M.s1 - sym["z1d"]))
         F_dot = ca.mtimes(M.J, M.qdot)
         aF = sym["Fr_ddot"] - sym["Kd_free"] * (F_dot - sym["Fr_dot"]) - sym["Kp_free"] * (M.F - sym["Fr"])
         rhs = ca.vertcat(sym["a1"] - M.S1dot_qdot, aF - M.Jdot_qdot)
