@@ -4,7 +4,8 @@
 
 For every MuJoCo task (stiff contact: time constant 2 ms, friction 0.3, period-average force sensing) and
 for every shipped task on the project's compliant plant (scenario compliant-friction, the sensor sampling
-the period average; 10 plant substeps), the VSC law with the shipped gains is run with ``--start free`` and ``--duration``
+the period average; 10 plant substeps), the VSC law with the shipped gains is run with ``--start free`` and
+``--duration``
 of HYBRID, and a run started on the surface of the same duration for the comparison.  Every acceptance
 figure is printed as a PASS/FAIL line (figures: hybridgen.study.phases):
 

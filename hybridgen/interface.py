@@ -656,7 +656,7 @@ __all__ += ["PHASES", "PHASE_PARAMS", "TASK_FIELDS", "phase_id", "PHASE_SETTINGS
 PHASES = (
     (0, "FREE", "free space: task-space motion control holding the start pose, no force term"),
     (1, "APPROACH", "guarded move along the surface normal at approach_speed until the force exceeds "
-                    "contact_threshold"),
+                    "contact_threshold in two consecutive periods"),
     (2, "ENGAGE", "first touch: the law starts from the measured state; force reference ramped from the "
                   "measured force to lamd and motion reference ramped in over engage_time"),
     (3, "HYBRID", "the chosen law on the task's references (<p>_law_step), for the hybrid duration"),
@@ -664,7 +664,8 @@ PHASES = (
                    "release_time (the torque blends from the law's over blend_time)"),
     (5, "RETRACT", "task-space motion control moving retract_distance away along the normal at retract_speed"),
     (6, "DONE", "at rest at the retract pose (task-space hold)"),
-    (7, "FAULT", "missed surface or unexpected contact: safe output until task_reset"),
+    (7, "FAULT", "missed surface (task-space hold where it was found) or unexpected contact (the safe output), "
+                 "until task_reset"),
 )
 
 
@@ -677,8 +678,8 @@ def phase_id(name: str) -> int:
 
 
 STATUS = STATUS + (
-    (11, "PHASE_MISSED", "approach: no contact within search_distance past the surface (phase FAULT, safe output "
-                         "until task_reset)"),
+    (11, "PHASE_MISSED", "approach: no contact within search_distance past the surface (phase FAULT: the tool "
+                         "stops and holds until task_reset)"),
     (12, "PHASE_UNEXPECTED", "unexpected contact during the free phase (phase FAULT, safe output until "
                              "task_reset)"),
     (13, "ERR_PHASE", "the phase supervisor's state is not valid: call task_reset"),
@@ -697,7 +698,8 @@ PHASE_PARAMS = (
           "above the first reference point", 0.01, "positive", setting="approach_clearance"),
     Field("approach_speed", (), "m/s", "speed of the guarded move along the normal", 0.005, "positive",
           setting="approach_speed"),
-    Field("contact_threshold", (), "N", "first touch: the measured force of a contact exceeds this", 1.0,
+    Field("contact_threshold", (), "N", "first touch: the measured force of a contact exceeds this in two "
+          "consecutive periods", 1.0,
           "positive", setting="approach_threshold"),
     Field("search_distance", (), "m", "FAULT (PHASE_MISSED) when the guarded move's target is this far past the "
           "surface without a touch", 0.01, "positive", setting="approach_search"),
@@ -727,13 +729,15 @@ TASK_FIELDS = (
     Field("status", (), "", "latched FAULT status (0 otherwise)", ctype="int"),
     Field("flags", (), "", "the supervisor's flags of the last step (TOUCHED latched; the law's in the law phases)",
           ctype="int"),
+    Field("touch_count", (), "", "consecutive periods with a contact force above contact_threshold", ctype="int"),
     Field("t_phase", (), "s", "time in the current phase"),
     Field("tau", (), "s", "time of the task's references (advances at rate rho from the first touch)"),
     Field("rho", (), "1", "rate of the reference time (0 before the touch, ramped to 1 in ENGAGE, to 0 in RETRACT)"),
     Field("hybrid_time", (), "s", "duration of the HYBRID phase (task_reset; <= 0: no release)"),
     Field("t_move", (), "s", "duration of the current free-space move (FREE, RETRACT)"),
-    Field("z1_start", ("nz",), "m or rad", "task coordinates where FREE started"),
-    Field("F_start", ("m",), "m", "constraint residual where FREE, RELEASE or RETRACT started"),
+    Field("z1_start", ("nz",), "m or rad", "task coordinates where FREE (or a missed-surface FAULT) started"),
+    Field("F_start", ("m",), "m", "constraint residual where FREE, RELEASE, RETRACT or a missed-surface FAULT "
+          "started"),
     Field("lam_touch", ("m",), "N", "measured force at the first touch (start of the ENGAGE ramp)"),
     Field("u_last", ("n",), "N m or N", "the law's last output (torque blend into RELEASE)"),
 )

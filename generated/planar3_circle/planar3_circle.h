@@ -55,7 +55,7 @@ enum {
   PLANAR3_CIRCLE_ERR_LAW = 8,   /* unknown law id */
   PLANAR3_CIRCLE_ERR_SIZE = 9,   /* steps and substeps must be positive */
   PLANAR3_CIRCLE_CONTACT_LOST = 10,   /* contact lost: safe output (gravity compensation and joint damping) until law_reset */
-  PLANAR3_CIRCLE_PHASE_MISSED = 11,   /* approach: no contact within search_distance past the surface (phase FAULT, safe output until task_reset) */
+  PLANAR3_CIRCLE_PHASE_MISSED = 11,   /* approach: no contact within search_distance past the surface (phase FAULT: the tool stops and holds until task_reset) */
   PLANAR3_CIRCLE_PHASE_UNEXPECTED = 12,   /* unexpected contact during the free phase (phase FAULT, safe output until task_reset) */
   PLANAR3_CIRCLE_ERR_PHASE = 13   /* the phase supervisor's state is not valid: call task_reset */
 };
@@ -271,13 +271,13 @@ int planar3_circle_simulate(int law, const planar3_circle_params* p, const plana
  * From free space into contact and out again: a phase supervisor around the laws. */
 enum {
   PLANAR3_CIRCLE_PHASE_FREE = 0,   /* free space: task-space motion control holding the start pose, no force term */
-  PLANAR3_CIRCLE_PHASE_APPROACH = 1,   /* guarded move along the surface normal at approach_speed until the force exceeds contact_threshold */
+  PLANAR3_CIRCLE_PHASE_APPROACH = 1,   /* guarded move along the surface normal at approach_speed until the force exceeds contact_threshold in two consecutive periods */
   PLANAR3_CIRCLE_PHASE_ENGAGE = 2,   /* first touch: the law starts from the measured state; force reference ramped from the measured force to lamd and motion reference ramped in over engage_time */
   PLANAR3_CIRCLE_PHASE_HYBRID = 3,   /* the chosen law on the task's references (<p>_law_step), for the hybrid duration */
   PLANAR3_CIRCLE_PHASE_RELEASE = 4,   /* task-space control holding the surface point, the force fed forward on a ramp to zero over release_time (the torque blends from the law's over blend_time) */
   PLANAR3_CIRCLE_PHASE_RETRACT = 5,   /* task-space motion control moving retract_distance away along the normal at retract_speed */
   PLANAR3_CIRCLE_PHASE_DONE = 6,   /* at rest at the retract pose (task-space hold) */
-  PLANAR3_CIRCLE_PHASE_FAULT = 7   /* missed surface or unexpected contact: safe output until task_reset */
+  PLANAR3_CIRCLE_PHASE_FAULT = 7   /* missed surface (task-space hold where it was found) or unexpected contact (the safe output), until task_reset */
 };
 #define PLANAR3_CIRCLE_NPHASES 8
 
@@ -286,7 +286,7 @@ enum {
 typedef struct {
   planar3_circle_real clearance[1];   /* start of a --start free run: this far from the surface along its normal, above the first reference point [m] (> 0) */
   planar3_circle_real approach_speed[1];   /* speed of the guarded move along the normal [m/s] (> 0) */
-  planar3_circle_real contact_threshold[1];   /* first touch: the measured force of a contact exceeds this [N] (> 0) */
+  planar3_circle_real contact_threshold[1];   /* first touch: the measured force of a contact exceeds this in two consecutive periods [N] (> 0) */
   planar3_circle_real search_distance[1];   /* FAULT (PHASE_MISSED) when the guarded move's target is this far past the surface without a touch [m] (> 0) */
   planar3_circle_real engage_time[1];   /* ENGAGE: ramp of the force reference to lamd and of the motion reference's speed from 0 to 1 [s] (> 0) */
   planar3_circle_real release_time[1];   /* RELEASE: ramp of the force reference to zero [s] (> 0) */
@@ -304,13 +304,14 @@ typedef struct {
   int law_id;   /* the law of the hybrid phases */
   int status;   /* latched FAULT status (0 otherwise) */
   int flags;   /* the supervisor's flags of the last step (TOUCHED latched; the law's in the law phases) */
+  int touch_count;   /* consecutive periods with a contact force above contact_threshold */
   planar3_circle_real t_phase;   /* time in the current phase [s] */
   planar3_circle_real tau;   /* time of the task's references (advances at rate rho from the first touch) [s] */
   planar3_circle_real rho;   /* rate of the reference time (0 before the touch, ramped to 1 in ENGAGE, to 0 in RETRACT) [1] */
   planar3_circle_real hybrid_time;   /* duration of the HYBRID phase (task_reset; <= 0: no release) [s] */
   planar3_circle_real t_move;   /* duration of the current free-space move (FREE, RETRACT) [s] */
-  planar3_circle_real z1_start[2];   /* task coordinates where FREE started [m or rad] */
-  planar3_circle_real F_start[1];   /* constraint residual where FREE, RELEASE or RETRACT started [m] */
+  planar3_circle_real z1_start[2];   /* task coordinates where FREE (or a missed-surface FAULT) started [m or rad] */
+  planar3_circle_real F_start[1];   /* constraint residual where FREE, RELEASE, RETRACT or a missed-surface FAULT started [m] */
   planar3_circle_real lam_touch[1];   /* measured force at the first touch (start of the ENGAGE ramp) [N] */
   planar3_circle_real u_last[3];   /* the law's last output (torque blend into RELEASE) [N m or N] */
 } planar3_circle_task;

@@ -27,7 +27,7 @@ const char* ur5_table_normal_status_string(int status) {
     case UR5_TABLE_NORMAL_ERR_LAW: return "unknown law id";
     case UR5_TABLE_NORMAL_ERR_SIZE: return "steps and substeps must be positive";
     case UR5_TABLE_NORMAL_CONTACT_LOST: return "contact lost: safe output (gravity compensation and joint damping) until law_reset";
-    case UR5_TABLE_NORMAL_PHASE_MISSED: return "approach: no contact within search_distance past the surface (phase FAULT, safe output until task_reset)";
+    case UR5_TABLE_NORMAL_PHASE_MISSED: return "approach: no contact within search_distance past the surface (phase FAULT: the tool stops and holds until task_reset)";
     case UR5_TABLE_NORMAL_PHASE_UNEXPECTED: return "unexpected contact during the free phase (phase FAULT, safe output until task_reset)";
     case UR5_TABLE_NORMAL_ERR_PHASE: return "the phase supervisor's state is not valid: call task_reset";
     default: return "unknown status";
@@ -1021,7 +1021,7 @@ void ur5_table_normal_default_phase(ur5_table_normal_phase_params* ph) {
   if (!ph) return;
   ph->clearance[0] = 0.01;
   ph->approach_speed[0] = 0.0051819627132364075;
-  ph->contact_threshold[0] = 4;
+  ph->contact_threshold[0] = 2;
   ph->search_distance[0] = 0.01;
   ph->engage_time[0] = 0.050000000000000003;
   ph->release_time[0] = 0.20000000000000001;
@@ -1066,11 +1066,11 @@ static real ramp_dd(real s) { return (!(s > 0) || s >= 1) ? 0 : 6 - 12 * s; }
 
 #define PHASE_ACCEL_TIME ((real)0.05)   /* APPROACH: its speed ramps in over this time */
 #define PHASE_FREE_MIN ((real)0.1)      /* FREE lasts at least this */
-#define APPROACH_PUSH 1.5               /* APPROACH pushes along the normals with this times contact_threshold */
+#define TOUCH_SAMPLES 2                 /* the first touch: this many consecutive periods above contact_threshold */
 
 /* The free-space control (kernel free): computed torque in (z1, F) toward the reference r (motion,
  * the laws' motion gains) and Fr (the constraint residual, gains Kp_free, Kd_free), plus the force fn
- * along the normals (-J^T fn: the guarded move's push, so that the first touch is felt at once). */
+ * fed forward along the normals (-J^T fn: RELEASE's ramp). */
 static int free_output(const ur5_table_normal_params* p, const ur5_table_normal_phase_params* ph, const real* q,
                        const real* qdot, const real* model, const ur5_table_normal_ref* r, const real* Fr,
                        const real* Fr_dot, const real* Fr_ddot, const real* fn, real* u) {
@@ -1162,11 +1162,12 @@ int ur5_table_normal_task_step(const ur5_table_normal_params* p, const ur5_table
   flags = t.flags & UR5_TABLE_NORMAL_FLAG_TOUCHED;
   for (i = 0; i < NSIGMA + 1; ++i) sig_[i] = 0;
   /* 1. transitions, on the measured state (docs/phases.md) */
-  if (t.phase == UR5_TABLE_NORMAL_PHASE_FREE && phase_touch(ph, lam)) fault = UR5_TABLE_NORMAL_PHASE_UNEXPECTED;
+  t.touch_count = phase_touch(ph, lam) ? t.touch_count + 1 : 0;
+  if (t.phase == UR5_TABLE_NORMAL_PHASE_FREE && t.touch_count >= TOUCH_SAMPLES) fault = UR5_TABLE_NORMAL_PHASE_UNEXPECTED;
   if (t.phase == UR5_TABLE_NORMAL_PHASE_FREE && !fault && t.t_phase >= t.t_move) {
     t.phase = UR5_TABLE_NORMAL_PHASE_APPROACH; t.t_phase = 0;
   }
-  if (t.phase == UR5_TABLE_NORMAL_PHASE_APPROACH && phase_touch(ph, lam)) {
+  if (t.phase == UR5_TABLE_NORMAL_PHASE_APPROACH && t.touch_count >= TOUCH_SAMPLES) {
     /* the first touch: the law starts from the measured state (bumpless transfer) */
     st = ur5_table_normal_law_reset(t.law_id, p, &t.law, q, qdot, lam, 0);
     if (st) return st;
@@ -1219,7 +1220,6 @@ int ur5_table_normal_task_step(const ur5_table_normal_params* p, const ur5_table
         Fr[i] = ph->clearance[0] - ph->approach_speed[0] * b;
         Fr_dot[i] = -ph->approach_speed[0] * ramp_s(s);
         Fr_ddot[i] = -ph->approach_speed[0] * ramp_d(s) / PHASE_ACCEL_TIME;
-        fn[i] = (real)APPROACH_PUSH * ph->contact_threshold[0] * ramp_s(s);
         if (Fr[i] < -ph->search_distance[0]) fault = UR5_TABLE_NORMAL_PHASE_MISSED;
       }
       break;
@@ -1267,7 +1267,23 @@ int ur5_table_normal_task_step(const ur5_table_normal_params* p, const ur5_table
   }
   if (!fault && t.phase <= UR5_TABLE_NORMAL_PHASE_APPROACH) for (i = 0; i < NLAM; ++i) { re.lamd[i] = 0; re.lamd_dot[i] = 0; }
   /* 3. the output */
-  if (fault) {
+  if (fault == UR5_TABLE_NORMAL_PHASE_MISSED) {
+    /* a missed surface: stop and hold where the fault was found (task-space hold), no push on */
+    if (t.phase != UR5_TABLE_NORMAL_PHASE_FAULT) {
+      st = ur5_table_normal_coordinates(q, qdot, t.z1_start, z1_dot, t.F_start);
+      if (st) return st;
+    }
+    for (i = 0; i < NZ; ++i) { re.z1d[i] = t.z1_start[i]; re.z1d_dot[i] = 0; re.z1d_ddot[i] = 0; }
+    for (i = 0; i < NLAM; ++i) { Fr[i] = t.F_start[i]; Fr_dot[i] = 0; Fr_ddot[i] = 0; fn[i] = 0; }
+    for (i = 0; i < NLAM; ++i) { re.lamd[i] = 0; re.lamd_dot[i] = 0; }
+    st = free_output(p, ph, q, qdot, model, &re, Fr, Fr_dot, Fr_ddot, fn, u_);
+    if (st) return st;
+    if (clip(u_, p->u_max)) flags |= UR5_TABLE_NORMAL_FLAG_SATURATED;
+    t.phase = UR5_TABLE_NORMAL_PHASE_FAULT;
+    t.status = fault;
+    warn = fault;
+  } else if (fault) {
+    /* an unexpected contact: the safe output (gravity compensation and joint damping) */
     st = safe_output(p, q, qdot, model, u_);
     if (st) return st;
     t.phase = UR5_TABLE_NORMAL_PHASE_FAULT;

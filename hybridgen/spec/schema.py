@@ -286,7 +286,8 @@ SECTIONS["approach"] = (
         "1", 0.5, minimum=0.0, exclusive_minimum=True),
     Key("speed", "number", "approach speed along the normal; none: min(0.05 m/s, impact |lamd(0)| / sqrt(k m_eff)), "
         "m_eff = 1 / (J D^-1 J^T) at the start", "", "m/s", None, minimum=0.0, exclusive_minimum=True),
-    Key("threshold", "number", "first touch: a contact's measured force exceeds this; none: 0.2 |lamd(0)|", "",
+    Key("threshold", "number", "first touch: a contact's measured force exceeds this in two consecutive periods; "
+        "none: 0.1 |lamd(0)|", "",
         "N", None, minimum=0.0, exclusive_minimum=True),
     Key("search", "number", "the approach ends in FAULT (PHASE_MISSED) when its target is this far past the "
         "surface without a touch; none: the clearance", "", "m", None, minimum=0.0, exclusive_minimum=True),

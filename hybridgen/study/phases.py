@@ -31,7 +31,8 @@ import numpy as np
 from hybridgen import interface
 
 __all__ = ["phase_spans", "first_touch", "moving_average", "impact_peak", "contact_kept", "settling_time",
-           "bounces", "established", "release_torque_step", "retract_distance", "hybrid_errors", "cycle_metrics", "cycle_summary",
+           "bounces", "established", "release_torque_step", "retract_distance", "hybrid_errors", "cycle_metrics",
+           "cycle_summary",
            "parse_phase_overrides", "torque_limits"]
 
 _ID = {name: value for value, name, _ in interface.PHASES}
@@ -210,7 +211,8 @@ def cycle_metrics(res, contact_rows=None, u_max=None) -> dict:
     """Every figure of this module for one ``--start free`` run (module docstring), as a dict.
 
     ``lamd`` is the mean ``|lamd|`` of HYBRID; ``impact_ratio`` the impact peak over it;
-    ``t_touch`` the time of the first touch; ``t_established`` the time from it to the contact's establishment; ``fault`` the name of the phase-fault status or None.
+    ``t_touch`` the time of the first touch; ``t_established`` the time from it to the contact's
+    establishment; ``phases`` the names of the phases in the order they ran.
     """
     k = first_touch(res, contact_rows=contact_rows)
     lamd = _lamd_scale(res, contact_rows)

@@ -7,7 +7,7 @@ what they leave out is derived here at the start configuration ``q0``:
 * ``approach_speed = min(0.05 m/s, impact |lamd(0)| / sqrt(k m_eff))``: the expected impact force of a
   tool meeting a surface of stiffness ``k`` at speed ``v`` with the effective mass ``m_eff`` along the
   normal is about ``v sqrt(k m_eff)``; ``m_eff = 1 / (J D^-1 J^T)_ii``, the largest over the contact rows;
-* ``contact_threshold = 0.2 |lamd(0)|`` (the smallest over the contact rows);
+* ``contact_threshold = 0.1 |lamd(0)|`` (the smallest over the contact rows);
 * ``search_distance`` and ``retract_distance``: the clearance; ``retract_speed = min(0.05, 4 approach_speed)``.
 """
 
@@ -61,7 +61,7 @@ def phase_defaults(task, model, q0) -> dict:
     values = {
         "approach_clearance": s.approach_clearance,
         "approach_speed": float(speed),
-        "approach_threshold": 0.2 * lam0 if s.approach_threshold is None else s.approach_threshold,
+        "approach_threshold": 0.1 * lam0 if s.approach_threshold is None else s.approach_threshold,
         "approach_search": s.approach_clearance if s.approach_search is None else s.approach_search,
         "approach_engage_time": s.approach_engage_time,
         "release_time": s.release_time,
