@@ -1167,7 +1167,6 @@ int panda_plane_task_step(const panda_plane_params* p, const panda_plane_phase_p
   panda_plane_task t;
   panda_plane_ref r, re;
   real u_[NQ], sig_[NSIGMA + 1], model[NMODEL], Fr[NLAM], Fr_dot[NLAM], Fr_ddot[NLAM], fn[NLAM], z1[NZ], z1_dot[NZ];
-  real F[NLAM];
   real s, b, bd, bdd, rho = 1, rho_d = 0, w;
   int st, i, law_phase = 0, fault = 0, warn = 0, flags;
   if (!p || !ph || !T || !q || !qdot || !lam || !u) return PANDA_PLANE_ERR_NULL;

@@ -1057,7 +1057,6 @@ int planar2_wall_task_step(const planar2_wall_params* p, const planar2_wall_phas
   planar2_wall_task t;
   planar2_wall_ref r, re;
   real u_[NQ], sig_[NSIGMA + 1], model[NMODEL], Fr[NLAM], Fr_dot[NLAM], Fr_ddot[NLAM], fn[NLAM], z1[NZ], z1_dot[NZ];
-  real F[NLAM];
   real s, b, bd, bdd, rho = 1, rho_d = 0, w;
   int st, i, law_phase = 0, fault = 0, warn = 0, flags;
   if (!p || !ph || !T || !q || !qdot || !lam || !u) return PLANAR2_WALL_ERR_NULL;

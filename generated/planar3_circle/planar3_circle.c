@@ -1075,7 +1075,6 @@ int planar3_circle_task_step(const planar3_circle_params* p, const planar3_circl
   planar3_circle_task t;
   planar3_circle_ref r, re;
   real u_[NQ], sig_[NSIGMA + 1], model[NMODEL], Fr[NLAM], Fr_dot[NLAM], Fr_ddot[NLAM], fn[NLAM], z1[NZ], z1_dot[NZ];
-  real F[NLAM];
   real s, b, bd, bdd, rho = 1, rho_d = 0, w;
   int st, i, law_phase = 0, fault = 0, warn = 0, flags;
   if (!p || !ph || !T || !q || !qdot || !lam || !u) return PLANAR3_CIRCLE_ERR_NULL;

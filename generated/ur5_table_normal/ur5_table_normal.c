@@ -1143,7 +1143,6 @@ int ur5_table_normal_task_step(const ur5_table_normal_params* p, const ur5_table
   ur5_table_normal_task t;
   ur5_table_normal_ref r, re;
   real u_[NQ], sig_[NSIGMA + 1], model[NMODEL], Fr[NLAM], Fr_dot[NLAM], Fr_ddot[NLAM], fn[NLAM], z1[NZ], z1_dot[NZ];
-  real F[NLAM];
   real s, b, bd, bdd, rho = 1, rho_d = 0, w;
   int st, i, law_phase = 0, fault = 0, warn = 0, flags;
   if (!p || !ph || !T || !q || !qdot || !lam || !u) return UR5_TABLE_NORMAL_ERR_NULL;
