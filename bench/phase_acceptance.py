@@ -1,6 +1,6 @@
 """Acceptance of issue 22 (docs/phases.md): the whole cycle from free space into contact and out again.
 
-    python bench/phase_acceptance.py [--duration 2] [--mujoco-tasks panda_plane,ur5_table,kinova_plane]
+    python bench/phase_acceptance.py [--duration 2] [--mujoco-tasks panda_plane,ur5_table,kinova_plane,xarm_plane]
 
 For every MuJoCo task (stiff contact: time constant 2 ms, friction 0.3, period-average force sensing) and
 for every shipped task on the project's compliant plant (scenario compliant-friction, the sensor sampling
@@ -120,7 +120,7 @@ def check_missed(name: str) -> tuple:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=2.0, help="HYBRID duration of every run (s)")
-    ap.add_argument("--mujoco-tasks", default="panda_plane,ur5_table,kinova_plane")
+    ap.add_argument("--mujoco-tasks", default="panda_plane,ur5_table,kinova_plane,xarm_plane")
     ap.add_argument("--compliant-tasks", default=",".join(SHIPPED))
     ap.add_argument("--no-mujoco", action="store_true")
     args = ap.parse_args(argv)

@@ -194,7 +194,8 @@ class Raw:
                                       for p in spec["plant_params"]])
         self.log_fields = [f["name"] for f in spec["log_fields"]]
         self.Log = struct("log", [(f, C.POINTER(R)) for f in self.log_fields] + [("status", C.POINTER(C.c_int)),
-                                                                                 ("flags", C.POINTER(C.c_int))])
+                                                                                 ("flags", C.POINTER(C.c_int)),
+                                                                                 ("phase", C.POINTER(C.c_int))])
         A, I, S = C.POINTER(R), C.c_int, C.POINTER
         protos = {
             "status_string": (C.c_char_p, [I]), "info": (C.c_char_p, []),
