@@ -682,7 +682,7 @@ STATUS = STATUS + (
                          "stops and holds until task_reset)"),
     (12, "PHASE_UNEXPECTED", "unexpected contact during the free phase (phase FAULT, safe output until "
                              "task_reset)"),
-    (13, "ERR_PHASE", "the phase supervisor's state is not valid: call task_reset"),
+    (13, "ERR_PHASE", "the phase supervisor's state has an unknown phase or law: call task_reset"),
 )
 WARNING_STATUS = WARNING_STATUS + ("PHASE_MISSED", "PHASE_UNEXPECTED")
 

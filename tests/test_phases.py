@@ -224,3 +224,58 @@ def test_task_file_approach_and_release_tables(tmp_path):
     path.write_text(text + "\n[release]\nretract_sped = 1\n")
     with pytest.raises(TaskError, match=r"retract_sped"):
         load_task(str(path))
+
+
+def test_whole_cycle_on_mujoco_with_a_stiff_frictional_contact():
+    """The same supervisor against MuJoCo (2 ms contact, friction 0.3, period-average sensing), short HYBRID."""
+    pytest.importorskip("mujoco")
+    from hybridgen.mujoco.mjcf import build_mjcf
+    from hybridgen.mujoco.plant import simulate_mujoco
+    pkg = pkg_of("planar2_wall")
+    xml = build_mjcf(load_task("planar2_wall"), friction=0.3, solref=(0.002, 1.0))
+    res = simulate_mujoco(pkg, xml, "vsc", 0.3, start="free", phase={"clearance": 0.004, "retract_distance": 0.004})
+    m = cycle_metrics(res, contact_rows=pkg.spec["contact_rows"], u_max=torque_limits(pkg))
+    assert res.status == 0, res.message
+    assert m["phases"] == ["FREE", "APPROACH", "ENGAGE", "HYBRID", "RELEASE", "RETRACT", "DONE"]
+    assert m["impact_ratio"] <= 2.0 and m["bounces"] == 0 and m["settling_time"] <= 0.2
+    assert m["release_torque_step"] <= 0.1 and m["final_force"] == 0 and m["retract_distance"] >= 0.004 - 1e-4
+    # MuJoCo's own distance of the tool to the surface agrees with the package's residual at the end
+    assert abs(res.gap[-1, 0] - res.F[-1, 0]) < 1e-3
+
+
+def test_bad_inputs_are_refused_with_the_outputs_and_the_state_untouched(ur5):
+    """NULL pointers, NaN, a non-positive period, bad phase parameters, an unset task: a status, nothing written."""
+    import ctypes as C
+    pkg = ur5
+    fn = pkg._fn
+    p, ph, T = pkg.params(), pkg.phase_params(), pkg.Task()
+    q, qd = pkg.free_start(), np.zeros(pkg.nq)
+    lam = np.zeros(pkg.nlam)
+    code = interface.status_code
+    ctrl = pkg.task_controller("vsc")
+    ctrl.reset(q, qd)
+    before = bytes(ctrl.task)
+    u = np.full(pkg.nq, 7.0)
+    ref = pkg.Ref()
+
+    def step(qq=q, lm=lam, dt=1e-3, phase=ph, uu=u):
+        return fn["task_step"](C.byref(ctrl.params), C.byref(phase), C.byref(ctrl.task), qq.ctypes.data,
+                               qd.ctypes.data, None if lm is None else lm.ctypes.data, dt,
+                               None if uu is None else uu.ctypes.data, None, C.byref(ref))
+    bad_q = q.copy()
+    bad_q[0] = np.nan
+    bad_ph = pkg.PhaseParams.from_buffer_copy(ph)
+    bad_ph.approach_speed[0] = -1.0
+    assert step(lm=None) == code("ERR_NULL")
+    assert step(uu=None) == code("ERR_NULL")
+    assert step(qq=bad_q) == code("ERR_NONFINITE")
+    assert step(dt=0.0) == code("ERR_PERIOD")
+    assert step(phase=bad_ph) == code("ERR_PARAM")
+    assert np.all(u == 7.0) and bytes(ctrl.task) == before
+    ctrl.task.phase = 99
+    assert step() == code("ERR_PHASE") and np.all(u == 7.0)
+    assert fn["check_phase"](C.byref(bad_ph)) == code("ERR_PARAM")
+    assert fn["task_reset"](pkg.law_id("vsc"), C.byref(p), C.byref(ph), C.byref(T), q.ctypes.data,
+                            qd.ctypes.data, None, float("nan")) == code("ERR_NONFINITE")
+    assert fn["task_reset"](99, C.byref(p), C.byref(ph), C.byref(T), q.ctypes.data, qd.ctypes.data, None,
+                            1.0) == code("ERR_LAW")

@@ -57,7 +57,7 @@ enum {
   PANDA_PLANE_CONTACT_LOST = 10,   /* contact lost: safe output (gravity compensation and joint damping) until law_reset */
   PANDA_PLANE_PHASE_MISSED = 11,   /* approach: no contact within search_distance past the surface (phase FAULT: the tool stops and holds until task_reset) */
   PANDA_PLANE_PHASE_UNEXPECTED = 12,   /* unexpected contact during the free phase (phase FAULT, safe output until task_reset) */
-  PANDA_PLANE_ERR_PHASE = 13   /* the phase supervisor's state is not valid: call task_reset */
+  PANDA_PLANE_ERR_PHASE = 13   /* the phase supervisor's state has an unknown phase or law: call task_reset */
 };
 const char* panda_plane_status_string(int status);
 

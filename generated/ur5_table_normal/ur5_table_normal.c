@@ -29,7 +29,7 @@ const char* ur5_table_normal_status_string(int status) {
     case UR5_TABLE_NORMAL_CONTACT_LOST: return "contact lost: safe output (gravity compensation and joint damping) until law_reset";
     case UR5_TABLE_NORMAL_PHASE_MISSED: return "approach: no contact within search_distance past the surface (phase FAULT: the tool stops and holds until task_reset)";
     case UR5_TABLE_NORMAL_PHASE_UNEXPECTED: return "unexpected contact during the free phase (phase FAULT, safe output until task_reset)";
-    case UR5_TABLE_NORMAL_ERR_PHASE: return "the phase supervisor's state is not valid: call task_reset";
+    case UR5_TABLE_NORMAL_ERR_PHASE: return "the phase supervisor's state has an unknown phase or law: call task_reset";
     default: return "unknown status";
   }
 }

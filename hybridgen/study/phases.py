@@ -240,14 +240,16 @@ def torque_limits(pkg) -> np.ndarray:
 
 def cycle_summary(res, pkg) -> str:
     """Lines printed by ``hybridgen simulate --start free``: the phases and the figures of the cycle."""
-    m = cycle_metrics(res, contact_rows=pkg.spec.get("contact_rows"), u_max=torque_limits(pkg))
+    limits = torque_limits(pkg)
+    m = cycle_metrics(res, contact_rows=pkg.spec.get("contact_rows"), u_max=limits)
+    scale = "u_max" if np.all(limits > 0) else "the peak |u| (no u_max)"
     spans = ", ".join(f"{name} {t0:.3f}-{t1:.3f} s" for name, t0, t1 in phase_spans(res))
     return "\n".join([
         f"phases: {spans}",
         f"first touch at {m['t_touch']:.3f} s; impact peak {m['impact_peak']:.3g} N = {m['impact_ratio']:.2f} lamd; "
         f"settling time (|lam - lamd| <= 10 % lamd) {m['settling_time']:.3f} s; bounces {m['bounces']}; "
         f"smallest 10 ms force {m['contact_kept']:.2f} lamd",
-        f"after RELEASE: largest torque step {100 * m['release_torque_step']:.2g} % of u_max, final force "
+        f"after RELEASE: largest torque step {100 * m['release_torque_step']:.2g} % of {scale}, final force "
         f"{m['final_force']:.3g} N, tool {1000 * m['retract_distance']:.2f} mm from the surface"])
 
 
