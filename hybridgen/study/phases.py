@@ -36,6 +36,8 @@ __all__ = ["phase_spans", "first_touch", "moving_average", "impact_peak", "conta
            "parse_phase_overrides", "torque_limits"]
 
 _ID = {name: value for value, name, _ in interface.PHASES}
+#: the gain of the laws' torque limits (the one whose default is the URDF effort limits)
+_LIMIT_GAIN = next(f.name for f in interface.GAINS if f.setting == "effort_limits")
 
 
 def _rows(res, contact_rows):
@@ -234,15 +236,14 @@ def cycle_metrics(res, contact_rows=None, u_max=None) -> dict:
 
 def torque_limits(pkg) -> np.ndarray:
     """The laws' torque limits of a package's default gains (the gain whose default is the URDF effort limits)."""
-    name = next(f.name for f in interface.GAINS if f.setting == "effort_limits")
-    return np.array(getattr(pkg.params(), name)[:pkg.nq], dtype=float)
+    return np.array(getattr(pkg.params(), _LIMIT_GAIN)[:pkg.nq], dtype=float)
 
 
 def cycle_summary(res, pkg) -> str:
     """Lines printed by ``hybridgen simulate --start free``: the phases and the figures of the cycle."""
     limits = torque_limits(pkg)
     m = cycle_metrics(res, contact_rows=pkg.spec.get("contact_rows"), u_max=limits)
-    scale = "u_max" if np.all(limits > 0) else "the peak |u| (no u_max)"
+    scale = _LIMIT_GAIN if np.all(limits > 0) else f"the peak |u| (no {_LIMIT_GAIN})"
     spans = ", ".join(f"{name} {t0:.3f}-{t1:.3f} s" for name, t0, t1 in phase_spans(res))
     return "\n".join([
         f"phases: {spans}",
