@@ -176,6 +176,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a run-time gain or a plant parameter (hybridgen.interface.PLANT_PARAMS), e.g. "
                    "--set Ks1=[2,2,5,2,40] --set phi1=0.05 --set surface_mu=0.3 (no regeneration)")
     _require_option(s)
+    s.add_argument("--start", choices=("surface", "free"), default="surface",
+                   help="surface: start on the constraint (default); free: start at rest at the approach clearance "
+                   "and run the whole cycle approach-engage-hybrid-release-retract (--duration is the hybrid phase; "
+                   "docs/phases.md)")
+    s.add_argument("--phase", action="append", default=[], metavar="NAME=VALUE",
+                   help="--start free: override a phase parameter, e.g. --phase approach_speed=0.002")
     s.set_defaults(func=_cmd_simulate)
     sw = sub.add_parser("sweep", help="Monte-Carlo robustness sweep over random plant mismatches (all cores)")
     sw.add_argument("task", help=_PKG_HELP)
@@ -529,18 +535,24 @@ def _cmd_simulate(args) -> int:
         raise TaskError(f"{', '.join(plant_set)}: plant parameters of the project's plant do not apply to the MuJoCo "
                         f"plant (it takes --friction, --contact-time, --sampling)", "--set")
     params = pkg.params(**_gain_overrides(pkg, gains)) if gains else None
+    start = {}
+    if args.start == "free" or args.phase:
+        from hybridgen.study.phases import parse_phase_overrides
+        start = {"start": args.start, "phase": parse_phase_overrides(pkg, args.phase)}
     _progress(f"{pkg.prefix}: simulating {args.law} on the {plant} plant"
-              + (f" with {', '.join(f'{k}={v}' for k, v in plant_set.items())}" if plant_set else ""))
+              + (f" with {', '.join(f'{k}={v}' for k, v in plant_set.items())}" if plant_set else "")
+              + (" from free space" if args.start == "free" else ""))
     if plant == "mujoco":
         from hybridgen.mujoco.plant import simulate_mujoco
         friction = args.friction or 0.0
         res = simulate_mujoco(pkg, xml, args.law, args.duration, sampling=args.sampling or "average",
-                              params=params, sigma0=_sigma0(pkg, args.law))
+                              params=params, sigma0=_sigma0(pkg, args.law), **start)
         res.provenance.update(mujoco_friction=friction, mujoco_contact_time=args.contact_time or 0.002,
                               mujoco_mjcf=os.path.abspath(args.mjcf) if args.mjcf else None)
     else:
         pp = dict(_interface().scenario(plant, pkg.spec["robot"]), **plant_set) if plant_set else plant
-        res = pkg.simulate(args.law, args.duration, plant=pp, sigma0=_sigma0(pkg, args.law), params=params)
+        res = pkg.simulate(args.law, args.duration, plant=pp, sigma0=_sigma0(pkg, args.law), params=params,
+                           **start)
         res.plant = plant + ("+" + ",".join(plant_set) if plant_set else "")
     from hybridgen.study.verdict import judge
     verdict = judge(res, req)
@@ -551,6 +563,9 @@ def _cmd_simulate(args) -> int:
     from hybridgen.study.plots import plot_result
     plot_result(res, png)
     print(_table([res]))
+    if args.start == "free":
+        from hybridgen.study.phases import cycle_summary
+        print(cycle_summary(res, pkg))
     print(f"verdict: {verdict.line(limit=20)}")
     print(f"wrote {out} and {png}")
     return _verdict_exit(0 if verdict.passed else 1, f"simulate {pkg.prefix} {args.law} on the {res.plant} plant",

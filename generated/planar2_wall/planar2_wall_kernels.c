@@ -40,6 +40,7 @@ extern "C" {
 #define casadi_f16 CASADI_PREFIX(f16)
 #define casadi_f17 CASADI_PREFIX(f17)
 #define casadi_f18 CASADI_PREFIX(f18)
+#define casadi_f19 CASADI_PREFIX(f19)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -3585,6 +3586,264 @@ int planar2_wall_kern_fric_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar2_wall_kern_free:(q[2],qdot[2],z1d,z1d_dot,z1d_ddot,K1,K2,Fr,Fr_dot,Fr_ddot,Kp_free,Kd_free,fn)->(u[2],rcond,F_dot) */
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
+  casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31;
+  a0=arg[0]? arg[0][0] : 0;
+  a1=cos(a0);
+  a2=arg[0]? arg[0][1] : 0;
+  a3=cos(a2);
+  a0=sin(a0);
+  a2=sin(a2);
+  a4=0.;
+  a5=arg[1]? arg[1][0] : 0;
+  a6=arg[1]? arg[1][1] : 0;
+  a7=(a5+a6);
+  a8=1.2000000000000000e+00;
+  a9=(a5+a7);
+  a10=1.;
+  a11=2.;
+  a12=-1.;
+  a13=9.8100000000000005e+00;
+  a14=casadi_sq(a5);
+  a15=5.0000000000000000e-01;
+  a16=(a15*a7);
+  a17=3.3333333333333331e-01;
+  a18=4.9050000000000002e+00;
+  a7=(a7*a16);
+  a16=(a1*a3);
+  a19=(a13*a1);
+  a20=(a0*a2);
+  a21=(a0*a3);
+  a22=(a1*a2);
+  a13=(a13*a0);
+  a18=(a18*a1);
+  a16=(a16-a20);
+  a20=(a21+a22);
+  a21=(a22+a21);
+  a13=(a13-a14);
+  a1=(a1+a16);
+  a14=(a16*a6);
+  a0=(a0+a20);
+  a6=(a21*a6);
+  a20=(a2*a13);
+  a13=(a3*a13);
+  a22=casadi_sq(a1);
+  a23=(a1*a5);
+  a24=casadi_sq(a0);
+  a25=(a0*a5);
+  a26=casadi_fabs(a1);
+  a4=(a4<=a1);
+  a26=(2.*a26);
+  a8=(a1-a8);
+  a27=(a23+a14);
+  a28=arg[2]? arg[2][0] : 0;
+  a28=(a0-a28);
+  a22=(a22+a24);
+  a24=(a25+a6);
+  a4=(2.*a4);
+  a29=arg[7]? arg[7][0] : 0;
+  a8=(a8+a29);
+  a29=arg[3]? arg[3][0] : 0;
+  a27=(a27-a29);
+  a29=arg[6]? arg[6][0] : 0;
+  a28=(a29*a28);
+  a29=sqrt(a22);
+  a30=arg[8]? arg[8][0] : 0;
+  a30=(a24-a30);
+  a22=(2.*a22);
+  a25=(a5*a25);
+  a31=arg[5]? arg[5][0] : 0;
+  a27=(a31*a27);
+  a6=(a9*a6);
+  a31=arg[11]? arg[11][0] : 0;
+  a30=(a31*a30);
+  a31=arg[10]? arg[10][0] : 0;
+  a8=(a31*a8);
+  a5=(a5*a23);
+  a9=(a9*a14);
+  a4=(a4-a10);
+  a10=(a0*a21);
+  a14=arg[4]? arg[4][0] : 0;
+  a14=(a14-a27);
+  a6=(a25+a6);
+  a23=arg[9]? arg[9][0] : 0;
+  a23=(a23-a30);
+  a25=arg[12]? arg[12][0] : 0;
+  a27=(a0*a25);
+  a5=(a5+a9);
+  a9=(a21*a25);
+  a14=(a14-a28);
+  if (res[2]!=0) res[2][0]=a24;
+  a8=(a23+a8);
+  a6=(a14+a6);
+  a5=(a8-a5);
+  a8=(a0*a5);
+  a14=(a29*a26);
+  a4=(a4*a29);
+  a14=(a22+a14);
+  a1=(a1+a4);
+  a12=(a12/a4);
+  a4=casadi_fabs(a4);
+  a11=(a11/a14);
+  a14=(a1*a6);
+  a22=(a1*a16);
+  a8=(a8+a14);
+  a10=(a10+a22);
+  a8=(a11*a8);
+  a10=(a11*a10);
+  a11=(a8*a0);
+  a0=(a10*a0);
+  a10=(a10*a1);
+  a1=(a8*a1);
+  a5=(a5-a11);
+  a0=(a21-a0);
+  a8=(a16-a10);
+  a1=(a6-a1);
+  a5=(a5/a0);
+  a0=casadi_fabs(a0);
+  a6=casadi_fmin(a4,a0);
+  a0=casadi_fmax(a4,a0);
+  a0=(a6/a0);
+  a4=(a8*a5);
+  a1=(a1-a4);
+  if (res[1]!=0) res[1][0]=a0;
+  a0=(a1*a12);
+  a1=(a19+a0);
+  a4=(a0+a5);
+  a0=(a17*a0);
+  a5=(a3*a1);
+  a1=(a2*a1);
+  a6=(a15*a4);
+  a4=(a17*a4);
+  a0=(a0+a18);
+  a5=(a5-a20);
+  a1=(a13+a1);
+  a1=(a1-a7);
+  a6=(a5+a6);
+  a5=(a15*a5);
+  a1=(a2*a1);
+  a2=(a3*a6);
+  a3=(a4+a5);
+  a1=(a1+a2);
+  a2=(a3-a9);
+  a1=(a3+a1);
+  if (res[0]!=0) res[0][1]=a2;
+  a0=(a0+a1);
+  a0=(a0-a27);
+  if (res[0]!=0) res[0][0]=a0;
+  return 0;
+}
+
+int planar2_wall_kern_free(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f19(arg, res, iw, w, mem);
+}
+
+int planar2_wall_kern_free_checkout(void) {
+  return 0;
+}
+
+void planar2_wall_kern_free_release(int mem) {
+  (void)mem;
+}
+
+void planar2_wall_kern_free_incref(void) {
+}
+
+void planar2_wall_kern_free_decref(void) {
+}
+
+casadi_int planar2_wall_kern_free_n_in(void) { return 13;}
+
+casadi_int planar2_wall_kern_free_n_out(void) { return 3;}
+
+casadi_real planar2_wall_kern_free_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_free_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "z1d";
+    case 3: return "z1d_dot";
+    case 4: return "z1d_ddot";
+    case 5: return "K1";
+    case 6: return "K2";
+    case 7: return "Fr";
+    case 8: return "Fr_dot";
+    case 9: return "Fr_ddot";
+    case 10: return "Kp_free";
+    case 11: return "Kd_free";
+    case 12: return "fn";
+    default: return 0;
+  }
+}
+
+const char* planar2_wall_kern_free_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "u";
+    case 1: return "rcond";
+    case 2: return "F_dot";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_free_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
+    case 5: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar2_wall_kern_free_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar2_wall_kern_free_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 13;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar2_wall_kern_free_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;

@@ -40,6 +40,7 @@ extern "C" {
 #define casadi_f16 CASADI_PREFIX(f16)
 #define casadi_f17 CASADI_PREFIX(f17)
 #define casadi_f18 CASADI_PREFIX(f18)
+#define casadi_f19 CASADI_PREFIX(f19)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -6006,6 +6007,531 @@ int planar3_circle_kern_fric_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* planar3_circle_kern_free:(q[3],qdot[3],z1d[2],z1d_dot[2],z1d_ddot[2],K1[2],K2[2],Fr,Fr_dot,Fr_ddot,Kp_free,Kd_free,fn)->(u[3],rcond,F_dot) */
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15;
+  casadi_real a16, a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31;
+  casadi_real a32, a33, a34, a35, a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59, a60, a61, a62, a63;
+  casadi_real a64, a65, a66, a67, a68, a69, a70, a71, a72, a73, a74, a75, a76, a77, a78;
+  a0=8.0000000000000004e-01;
+  a1=5.9999999999999998e-01;
+  a2=4.0000000000000002e-01;
+  a3=1.3999999999999999e+00;
+  a4=3.3333333333333335e+00;
+  a5=0.;
+  a6=1.;
+  a7=arg[0]? arg[0][0] : 0;
+  a8=sin(a7);
+  a9=arg[0]? arg[0][1] : 0;
+  a10=cos(a9);
+  a7=cos(a7);
+  a9=sin(a9);
+  a11=arg[0]? arg[0][2] : 0;
+  a12=cos(a11);
+  a11=sin(a11);
+  a13=2.;
+  a14=8.9999999999999997e-02;
+  a15=arg[1]? arg[1][0] : 0;
+  a16=arg[1]? arg[1][1] : 0;
+  a17=(a15+a16);
+  a18=arg[1]? arg[1][2] : 0;
+  a19=(a17+a18);
+  a20=(a15+a17);
+  a21=(a17+a19);
+  a22=1.6666666666666667e+00;
+  a23=-1.;
+  a24=(a0*a15);
+  a25=9.8100000000000005e+00;
+  a26=(a1*a17);
+  a27=1.0000000000000001e-01;
+  a28=(a27*a19);
+  a29=5.0000000000000000e-01;
+  a30=2.9999999999999999e-01;
+  a31=2.6666666666666672e-02;
+  a24=(a15*a24);
+  a32=(a30*a17);
+  a26=(a17*a26);
+  a33=1.2000000000000000e-01;
+  a28=(a19*a28);
+  a34=3.2000000000000006e-01;
+  a35=5.8860000000000010e+00;
+  a17=(a17*a32);
+  a32=(a8*a10);
+  a36=(a0*a8);
+  a37=(a7*a9);
+  a38=(a7*a10);
+  a39=(a8*a9);
+  a40=(a0*a7);
+  a41=(a25*a7);
+  a8=(a25*a8);
+  a7=(a35*a7);
+  a25=(a37+a32);
+  a32=(a32+a37);
+  a35=(a38-a39);
+  a8=(a8-a24);
+  a24=(a25*a11);
+  a37=(a32*a12);
+  a38=(a35*a12);
+  a39=(a35*a11);
+  a35=(a1*a35);
+  a42=(a1*a32);
+  a25=(a25*a12);
+  a32=(a32*a11);
+  a43=(a9*a8);
+  a8=(a10*a8);
+  a24=(a38-a24);
+  a37=(a37+a39);
+  a35=(a40+a35);
+  a42=(a36+a42);
+  a25=(a39+a25);
+  a32=(a38-a32);
+  a38=(a2*a24);
+  a39=(a2*a37);
+  a44=casadi_sq(a37);
+  a45=casadi_sq(a24);
+  a46=atan2(a37,a24);
+  a47=(a2*a25);
+  a2=(a2*a32);
+  a48=(a19*a37);
+  a35=(a35+a38);
+  a38=(a42+a39);
+  a39=(a44+a45);
+  a42=(a19*a24);
+  a44=(a47*a18);
+  a45=(2.*a37);
+  a3=(a35-a3);
+  a49=casadi_sq(a38);
+  a50=(a24/a39);
+  a51=(a37/a39);
+  a52=(a4*a38);
+  a53=(-a38);
+  a54=casadi_sq(a3);
+  a4=(a4*a3);
+  a55=(-a3);
+  a36=(a38-a36);
+  a40=(a35-a40);
+  a56=(a38*a15);
+  a57=(a52*a35);
+  a58=(a35*a15);
+  a59=(a49+a54);
+  a60=(a4*a38);
+  a53=atan2(a53,a55);
+  a55=(a52*a40);
+  a61=(a4*a36);
+  a62=(a36*a16);
+  a63=(a38/a59);
+  a64=(a3/a59);
+  a57=(a57-a60);
+  a60=(a40*a16);
+  a65=(a2*a18);
+  a49=(a54+a49);
+  a54=(a55-a61);
+  a55=(a56+a62);
+  a61=casadi_sq(a57);
+  a66=(2.*a24);
+  a24=(a24*a50);
+  a37=(a37*a51);
+  a67=(a57*a54);
+  a68=(a51/a39);
+  a69=(a50/a39);
+  a70=(a58+a60);
+  a55=(a55+a44);
+  a71=(a42/a39);
+  a24=(a24+a37);
+  a37=(a48/a39);
+  a39=(a70+a65);
+  a70=(a52*a2);
+  a72=(a4*a47);
+  a14=(a49-a14);
+  a49=casadi_sq(a24);
+  a73=(2.*a38);
+  a3=(2.*a3);
+  a74=(a39/a59);
+  a38=(a63*a38);
+  a35=(a64*a35);
+  a36=(a63*a36);
+  a40=(a64*a40);
+  a67=(a49+a67);
+  a75=(a63/a59);
+  a76=(a64/a59);
+  a59=(a55/a59);
+  a35=(a38+a35);
+  a38=(a45*a42);
+  a36=(a36+a40);
+  a40=(a66*a48);
+  a14=(a14/a1);
+  a45=(a57*a15);
+  a66=casadi_sq(a35);
+  a77=casadi_fabs(a35);
+  a77=(2.*a77);
+  a78=(a5<=a35);
+  a16=(a54*a16);
+  a70=(a70-a72);
+  a72=(a73*a39);
+  a3=(a3*a55);
+  a49=(a66+a49);
+  a66=(2.*a78);
+  a73=(-a55);
+  a58=(a15*a58);
+  a60=(a20*a60);
+  a15=(a15*a56);
+  a49=(a49+a61);
+  a20=(a20*a62);
+  a56=(a66-a6);
+  a38=(a38-a40);
+  a18=(a70*a18);
+  a16=(a45+a16);
+  a40=sqrt(a49);
+  a45=(2.*a49);
+  a49=(2.*a39);
+  a61=(2.*a73);
+  a62=(a63*a55);
+  a66=(a64*a39);
+  a3=(a72-a3);
+  a65=(a21*a65);
+  a21=(a21*a44);
+  a44=(a19*a24);
+  a68=(a68*a38);
+  a38=(a69*a38);
+  a58=(a58+a60);
+  a15=(a15+a20);
+  a16=(a16+a18);
+  a18=(a75*a3);
+  a3=(a76*a3);
+  a20=(a42*a51);
+  a60=(a48*a50);
+  a49=(a39*a49);
+  a61=(a55*a61);
+  a62=(a62+a66);
+  a58=(a58+a65);
+  a15=(a15+a21);
+  a21=arg[3]? arg[3][1] : 0;
+  a21=(a44-a21);
+  a44=(a71-a68);
+  a37=(a37+a38);
+  a38=arg[8]? arg[8][0] : 0;
+  a38=(a16-a38);
+  a65=arg[3]? arg[3][0] : 0;
+  a62=(a62-a65);
+  a18=(a74-a18);
+  a3=(a59+a3);
+  a59=arg[5]? arg[5][1] : 0;
+  a21=(a59*a21);
+  a59=arg[2]? arg[2][1] : 0;
+  a46=(a46-a59);
+  a44=(a48*a44);
+  a37=(a42*a37);
+  a20=(a20-a60);
+  a42=(a40*a77);
+  a40=(a56*a40);
+  a48=arg[11]? arg[11][0] : 0;
+  a38=(a48*a38);
+  a48=arg[7]? arg[7][0] : 0;
+  a14=(a14-a48);
+  a48=(a49-a61);
+  a4=(a4*a58);
+  a49=(a52*a15);
+  a52=arg[5]? arg[5][0] : 0;
+  a52=(a52*a62);
+  a42=(a45+a42);
+  a35=(a35+a40);
+  a45=arg[2]? arg[2][0] : 0;
+  a45=(a53-a45);
+  a18=(a55*a18);
+  a3=(a39*a3);
+  a39=(a63*a58);
+  a42=(a13/a42);
+  a53=(a35*a36);
+  a15=(a64*a15);
+  a55=arg[6]? arg[6][1] : 0;
+  a46=(a55*a46);
+  a19=(a19*a20);
+  a20=arg[10]? arg[10][0] : 0;
+  a14=(a20*a14);
+  a20=(a22*a48);
+  a22=arg[4]? arg[4][1] : 0;
+  a21=(a22-a21);
+  a22=(a67+a53);
+  a37=(a44-a37);
+  a44=arg[9]? arg[9][0] : 0;
+  a38=(a44-a38);
+  a4=(a4+a49);
+  a44=arg[6]? arg[6][0] : 0;
+  a44=(a44*a45);
+  a25=(a51*a25);
+  a32=(a50*a32);
+  a45=arg[4]? arg[4][0] : 0;
+  a45=(a45-a52);
+  a3=(a18-a3);
+  a15=(a39-a15);
+  a18=(a21-a46);
+  a19=(a37+a19);
+  a14=(a38-a14);
+  a4=(a20-a4);
+  a20=(a63*a47);
+  a2=(a64*a2);
+  a21=(a45-a44);
+  a3=(a3+a15);
+  a15=(a18-a19);
+  a4=(a14-a4);
+  a14=(a42*a22);
+  a18=(a25+a32);
+  a3=(a21-a3);
+  a2=(a20+a2);
+  a19=(a24*a15);
+  a20=(a57*a4);
+  a21=(a24*a18);
+  a22=(a57*a70);
+  a25=(a14*a24);
+  a32=(a14*a57);
+  a37=(a35*a3);
+  a38=(a35*a2);
+  a19=(a19+a20);
+  a14=(a14*a35);
+  a20=(a21+a22);
+  a21=(a23/a40);
+  a22=(a24-a25);
+  a25=(a54-a32);
+  a19=(a19+a37);
+  a32=casadi_fabs(a40);
+  a20=(a20+a38);
+  a14=(a36-a14);
+  a36=casadi_sq(a22);
+  a37=casadi_sq(a25);
+  a38=casadi_fabs(a22);
+  a5=(a5<=a22);
+  a38=(2.*a38);
+  a19=(a42*a19);
+  a20=(a42*a20);
+  a39=arg[12]? arg[12][0] : 0;
+  a40=(a57*a39);
+  a36=(a36+a37);
+  a5=(2.*a5);
+  a37=(a54*a39);
+  a39=(a70*a39);
+  a42=(a19*a57);
+  a44=(a19*a24);
+  a45=sqrt(a36);
+  a36=(2.*a36);
+  a5=(a5-a6);
+  a6=(a20*a57);
+  a24=(a20*a24);
+  a20=(a20*a35);
+  a4=(a4-a42);
+  a15=(a15-a44);
+  a19=(a19*a35);
+  if (res[2]!=0) res[2][0]=a16;
+  a6=(a70-a6);
+  a16=(a18-a24);
+  a18=(a25*a4);
+  a2=(a2-a20);
+  a20=(a25*a6);
+  a3=(a3-a19);
+  a19=(a45*a38);
+  a5=(a5*a45);
+  a19=(a36+a19);
+  a22=(a22+a5);
+  a23=(a23/a5);
+  a5=casadi_fabs(a5);
+  a24=casadi_fmin(a32,a5);
+  a5=casadi_fmax(a32,a5);
+  a13=(a13/a19);
+  a19=(a22*a15);
+  a32=(a22*a16);
+  a18=(a18+a19);
+  a19=(a20+a32);
+  a18=(a13*a18);
+  a13=(a13*a19);
+  a19=(a18*a25);
+  a20=(a13*a25);
+  a13=(a13*a22);
+  a18=(a18*a22);
+  a4=(a4-a19);
+  a6=(a6-a20);
+  a13=(a16-a13);
+  a15=(a15-a18);
+  a4=(a4/a6);
+  a6=casadi_fabs(a6);
+  a16=casadi_fmin(a24,a6);
+  a5=casadi_fmax(a5,a6);
+  a5=(a16/a5);
+  a6=(a13*a4);
+  a2=(a2*a4);
+  a6=(a15-a6);
+  if (res[1]!=0) res[1][0]=a5;
+  a5=(a6*a23);
+  a6=(a14*a5);
+  a2=(a2+a6);
+  a2=(a3-a2);
+  a2=(a2*a21);
+  a3=(a0*a2);
+  a5=(a2+a5);
+  a2=(a34*a2);
+  a6=(a1*a5);
+  a4=(a5+a4);
+  a3=(a41+a3);
+  a13=(a30*a5);
+  a5=(a33*a5);
+  a2=(a2+a7);
+  a7=(a27*a4);
+  a4=(a31*a4);
+  a14=(a10*a3);
+  a3=(a9*a3);
+  a14=(a14-a43);
+  a3=(a8+a3);
+  a6=(a14+a6);
+  a8=(a3-a26);
+  a3=(a3-a17);
+  a13=(a14+a13);
+  a14=(a30*a14);
+  a15=(a12*a6);
+  a16=(a11*a8);
+  a8=(a12*a8);
+  a6=(a11*a6);
+  a5=(a5+a14);
+  a14=(a15-a16);
+  a6=(a8+a6);
+  a8=(a29*a14);
+  a14=(a27*a14);
+  a6=(a29*a6);
+  a7=(a8+a7);
+  a4=(a4+a14);
+  a6=(a6-a28);
+  a8=(a12*a7);
+  a7=(a11*a7);
+  a11=(a11*a6);
+  a6=(a12*a6);
+  a12=(a4-a39);
+  a8=(a11+a8);
+  a6=(a6-a7);
+  if (res[0]!=0) res[0][2]=a12;
+  a3=(a3+a6);
+  a6=(a13+a8);
+  a1=(a1*a8);
+  a3=(a9*a3);
+  a6=(a10*a6);
+  a1=(a4+a1);
+  a3=(a3+a6);
+  a1=(a5+a1);
+  a0=(a0*a3);
+  a3=(a1-a37);
+  a0=(a1+a0);
+  if (res[0]!=0) res[0][1]=a3;
+  a0=(a2+a0);
+  a0=(a0-a40);
+  if (res[0]!=0) res[0][0]=a0;
+  return 0;
+}
+
+int planar3_circle_kern_free(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f19(arg, res, iw, w, mem);
+}
+
+int planar3_circle_kern_free_checkout(void) {
+  return 0;
+}
+
+void planar3_circle_kern_free_release(int mem) {
+  (void)mem;
+}
+
+void planar3_circle_kern_free_incref(void) {
+}
+
+void planar3_circle_kern_free_decref(void) {
+}
+
+casadi_int planar3_circle_kern_free_n_in(void) { return 13;}
+
+casadi_int planar3_circle_kern_free_n_out(void) { return 3;}
+
+casadi_real planar3_circle_kern_free_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_free_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qdot";
+    case 2: return "z1d";
+    case 3: return "z1d_dot";
+    case 4: return "z1d_ddot";
+    case 5: return "K1";
+    case 6: return "K2";
+    case 7: return "Fr";
+    case 8: return "Fr_dot";
+    case 9: return "Fr_ddot";
+    case 10: return "Kp_free";
+    case 11: return "Kd_free";
+    case 12: return "fn";
+    default: return 0;
+  }
+}
+
+const char* planar3_circle_kern_free_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "u";
+    case 1: return "rcond";
+    case 2: return "F_dot";
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_free_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s2;
+    case 3: return casadi_s2;
+    case 4: return casadi_s2;
+    case 5: return casadi_s2;
+    case 6: return casadi_s2;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s1;
+    case 10: return casadi_s1;
+    case 11: return casadi_s1;
+    case 12: return casadi_s1;
+    default: return 0;
+  }
+}
+
+const casadi_int* planar3_circle_kern_free_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+int planar3_circle_kern_free_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 13;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+int planar3_circle_kern_free_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
