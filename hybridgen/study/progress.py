@@ -64,8 +64,9 @@ class Progress:
             text += f", ETA {format_seconds(elapsed / done * (self.total - done))}"
         return text
 
-    def __call__(self, done: int) -> None:
-        """Report ``done`` finished items (a line at most every ``every`` s, and at the end)."""
+    def __call__(self, done: int, total: int | None = None) -> None:
+        """Report ``done`` finished items (a line at most every ``every`` s, and at the end); ``total``
+        (as a :class:`hybridgen.study.jobs.Runner` passes it) is ignored: the total is the label's."""
         now = self.clock()
         if self.say is None:
             return
