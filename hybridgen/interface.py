@@ -42,7 +42,7 @@ __all__ = ["ABI_VERSION", "Field", "Option", "LawDecl", "LAWS", "DEFAULT_LAW", "
            "REQUIREMENTS", "FORCE_WINDOW"]
 
 #: Version of the generated C API and of ``spec.json``; checked by :func:`hybridgen.runtime.load`.
-ABI_VERSION = 5
+ABI_VERSION = 7  # 6 (issue 24): plant parameter armature in <p>_plant_params; 7 (issue 22): the phase supervisor
 
 #: Rules a value must satisfy (checked in Python and, except ``hurwitz``, in the generated C).
 RULES = {
@@ -459,6 +459,9 @@ PLANT_PARAMS = (
     Field("coulomb", ("n",), "N m", "Coulomb joint friction (smoothed by tanh(qdot / coulomb_vel))", 0.0,
           "nonnegative"),
     Field("coulomb_vel", (), "rad/s", "velocity scale of the Coulomb friction's tanh", 0.05, "positive"),
+    # issue 24: rotor inertia the controller's model may lack
+    Field("armature", ("n",), "kg m^2", "rotor inertia (armature) added to the diagonal of the plant's mass matrix",
+          0.0, "nonnegative"),
     Field("alpha", (), "1/s", "Baumgarte velocity gain (default: task simulation.baumgarte_alpha)", None,
           "nonnegative", setting="baumgarte_alpha"),
     Field("beta", (), "1/s", "Baumgarte position gain (default: task simulation.baumgarte_beta)", None,
@@ -498,7 +501,8 @@ NOISE_SEEDS = tuple(f.name for f in PLANT_PARAMS if f.ctype == "ulong" and f.max
 #: (``surface_shift``, m, is set by the loop from ``surface_move`` and ``surface_move_time``);
 #: the other plant parameters act in the simulation loop.
 PLANT_KERNEL_PARAMS = ("mass_scale", "payload", "viscous", "coulomb", "coulomb_vel", "alpha", "beta",
-                       "contact_stiffness", "contact_damping", "surface_mu", "surface_viscous", "surface_slip_vel")
+                       "contact_stiffness", "contact_damping", "surface_mu", "surface_viscous", "surface_slip_vel",
+                       "armature")  # issue 24
 
 #: Outputs of the plant kernel.
 PLANT_OUTPUTS = (
@@ -618,7 +622,9 @@ def kernel_name(prefix: str, name: str) -> str:
 SCENARIOS = {
     "nominal": {},
     "standard-mismatch": {"mass_scale": 1.3, "payload": {"planar": 0.5, "other": 1.0}, "viscous": 0.5,
-                          "coulomb": 0.2, "lam_noise": 0.05},
+                          "coulomb": 0.2, "lam_noise": 0.05, "armature": 0.02},
+    # issue 24: what real actuators add to a URDF: rotor inertia and joint damping (MuJoCo community models)
+    "armature-damping": {"armature": 0.1, "viscous": 1.0},
     # a stiff one-sided contact (1e5 N/m, about critically damped for a few kg) with Coulomb friction 0.3
     "compliant-friction": {"contact_stiffness": 1e5, "contact_damping": 1e3, "surface_mu": 0.3},
     # the compliant frictional contact read by a real force sensor: sampled over the period,
@@ -634,7 +640,8 @@ SCENARIOS = {
 #: The standard uncertainty box of Monte-Carlo sweeps: plant parameter -> (low, high), drawn
 #: uniformly per entry (per joint for joint-sized parameters).
 UNCERTAINTY_BOX = {"mass_scale": (0.8, 1.5), "payload": (0.0, 1.0), "viscous": (0.0, 1.0), "coulomb": (0.0, 0.4),
-                   "lam_noise": (0.0, 0.1)}
+                   "lam_noise": (0.0, 0.1),
+                   "armature": (0.0, 0.02)}  # issue 24: rotor inertia per joint (joint damping: viscous)
 
 
 def scenario(name: str, robot: str = "") -> dict:
@@ -783,3 +790,135 @@ REQUIREMENTS = (
 #: Length of the moving average of the force errors and the torque rate of :data:`REQUIREMENTS`, s
 #: (a stiff frictional contact's micro-bounces average out; one period or less: no averaging).
 FORCE_WINDOW = 0.01
+# ============================================================================= task phases (issue 22)
+# From free space into contact and out again (docs/phases.md): the phase supervisor <p>_task_step
+# around the laws.  Declared in this block only; the tuples above are extended, not reordered.
+__all__ += ["PHASES", "PHASE_PARAMS", "TASK_FIELDS", "phase_id", "PHASE_SETTINGS", "FREE_MOTION_GAINS"]
+
+#: The phases of ``<p>_task_step``, in C id order: ``(id, NAME, meaning)`` (enum ``<P>_PHASE_<NAME>``).
+PHASES = (
+    (0, "FREE", "free space: task-space motion control holding the start pose, no force term"),
+    (1, "APPROACH", "guarded move along the surface normal at approach_speed until the force exceeds "
+                    "contact_threshold in two consecutive periods"),
+    (2, "ENGAGE", "first touch: the law starts from the measured state; force reference ramped from the "
+                  "measured force to lamd and motion reference ramped in over engage_time"),
+    (3, "HYBRID", "the chosen law on the task's references (<p>_law_step), for the hybrid duration"),
+    (4, "RELEASE", "task-space control holding the surface point, the force fed forward on a ramp to zero over "
+                   "release_time (the torque blends from the law's over blend_time)"),
+    (5, "RETRACT", "task-space motion control moving retract_distance away along the normal at retract_speed"),
+    (6, "DONE", "at rest at the retract pose (task-space hold)"),
+    (7, "FAULT", "missed surface (task-space hold where it was found) or unexpected contact (the safe output), "
+                 "until task_reset"),
+)
+
+
+def phase_id(name: str) -> int:
+    """C id of phase ``name`` (:data:`PHASES`)."""
+    for value, n, _ in PHASES:
+        if n == name:
+            return value
+    raise KeyError(f"unknown phase {name!r}; known: {', '.join(n for _, n, _ in PHASES)}")
+
+
+STATUS = STATUS + (
+    (11, "PHASE_MISSED", "approach: no contact within search_distance past the surface (phase FAULT: the tool "
+                         "stops and holds until task_reset)"),
+    (12, "PHASE_UNEXPECTED", "unexpected contact during the free phase (phase FAULT, safe output until "
+                             "task_reset)"),
+    (13, "ERR_PHASE", "the phase supervisor's state has an unknown phase or law: call task_reset"),
+)
+WARNING_STATUS = WARNING_STATUS + ("PHASE_MISSED", "PHASE_UNEXPECTED")
+
+FLAGS = FLAGS + (
+    (64, "TOUCHED", "phase supervisor: the first touch has been detected since task_reset"),
+)
+
+#: The requirements of a whole task cycle (``--start free``, docs/phases.md), judged on such runs only; the
+#: requirements above are then taken over the HYBRID phase (its first second left out as for any run).
+CYCLE_REQUIREMENTS = (
+    Field("impact_ratio", (), "1", "task cycle: impact peak (largest period-average contact force in the 20 ms "
+          "after the first touch) / |lamd|", 2.0, "positive"),
+    Field("settling_time", (), "s", "task cycle: from the first touch until the 20 ms average of |lam - lamd| "
+          "stays within 10 % of |lamd|", 0.2, "positive"),
+    Field("bounces", (), "1", "task cycle: losses of contact between the touch and RELEASE (10 ms average force "
+          "below 0.3 |lamd|)", 0.0, "nonnegative"),
+    Field("release_torque_step", (), "1", "task cycle: largest torque change between two periods from RELEASE on, "
+          "/ the effort limit (the run's peak |u| without limits)", 0.1, "positive"),
+    Field("cycle_incomplete", (), "1", "task cycle: the run did not end in DONE (a FAULT, or RETRACT not "
+          "finished): 1, else 0", 0.0, "nonnegative"),
+)
+REQUIREMENTS = REQUIREMENTS + CYCLE_REQUIREMENTS
+__all__ += ["CYCLE_REQUIREMENTS"]
+
+#: Parameters of the phase supervisor (the ``<p>_phase_params`` struct; task file ``[approach]``,
+#: ``[release]``).  ``setting`` names the :class:`hybridgen.spec.task.Settings` attribute that gives
+#: the task's default (None there: derived from the task, :mod:`hybridgen.symbolic.phases`).
+PHASE_PARAMS = (
+    Field("clearance", (), "m", "start of a --start free run: this far from the surface along its normal, "
+          "above the first reference point", 0.01, "positive", setting="approach_clearance"),
+    Field("approach_speed", (), "m/s", "speed of the guarded move along the normal", 0.005, "positive",
+          setting="approach_speed"),
+    Field("contact_threshold", (), "N", "first touch: the measured force of a contact exceeds this in two "
+          "consecutive periods", 1.0,
+          "positive", setting="approach_threshold"),
+    Field("search_distance", (), "m", "FAULT (PHASE_MISSED) when the guarded move's target is this far past the "
+          "surface without a touch", 0.01, "positive", setting="approach_search"),
+    Field("engage_time", (), "s", "ENGAGE: ramp of the force reference to lamd and of the motion reference's "
+          "speed from 0 to 1", 0.05, "positive", setting="approach_engage_time"),
+    Field("release_time", (), "s", "RELEASE: ramp of the force reference to zero", 0.2, "positive",
+          setting="release_time"),
+    Field("retract_distance", (), "m", "RETRACT: distance moved away from the surface along its normal", 0.01,
+          "positive", setting="release_retract"),
+    Field("retract_speed", (), "m/s", "RETRACT: speed along the normal", 0.02, "positive",
+          setting="release_retract_speed"),
+    Field("Kp_free", (), "1/s^2", "free-space phases: stiffness of the normal channel, F'' = Fr'' - Kd_free "
+          "(F' - Fr') - Kp_free (F - Fr); the motion channels use K1, K2", 900.0, "positive"),
+    Field("Kd_free", (), "1/s", "free-space phases: damping of the normal channel", 60.0, "positive"),
+    Field("blend_time", (), "s", "RELEASE: the torque blends from the law's last output to the free-space "
+          "control over this time", 0.05, "nonnegative"),
+)
+
+#: Task settings the :data:`PHASE_PARAMS` defaults come from (Settings attributes), with the task-file
+#: key each one is read from.
+PHASE_SETTINGS = {f.setting: f for f in PHASE_PARAMS if f.setting}
+
+#: Fields of the phase supervisor's state ``<p>_task`` (after the law state ``<p>_state law``).
+TASK_FIELDS = (
+    Field("phase", (), "", "current phase (<P>_PHASE_*)", ctype="int"),
+    Field("law_id", (), "", "the law of the hybrid phases", ctype="int"),
+    Field("status", (), "", "latched FAULT status (0 otherwise)", ctype="int"),
+    Field("flags", (), "", "the supervisor's flags of the last step (TOUCHED latched; the law's in the law phases)",
+          ctype="int"),
+    Field("touch_count", (), "", "consecutive periods with a contact force above contact_threshold", ctype="int"),
+    Field("t_phase", (), "s", "time in the current phase"),
+    Field("tau", (), "s", "time of the task's references (advances at rate rho from the first touch)"),
+    Field("rho", (), "1", "rate of the reference time (0 before the touch, ramped to 1 in ENGAGE, to 0 in RETRACT)"),
+    Field("hybrid_time", (), "s", "duration of the HYBRID phase (task_reset; <= 0: no release)"),
+    Field("t_move", (), "s", "duration of the current free-space move (FREE, RETRACT)"),
+    Field("z1_start", ("nz",), "m or rad", "task coordinates where FREE (or a missed-surface FAULT) started"),
+    Field("F_start", ("m",), "m", "constraint residual where FREE, RELEASE, RETRACT or a missed-surface FAULT "
+          "started"),
+    Field("lam_touch", ("m",), "N", "measured force at the first touch (start of the ENGAGE ramp)"),
+    Field("u_last", ("n",), "N m or N", "the law's last output (torque blend into RELEASE)"),
+)
+
+#: The phase of each step of a simulation log (one int per step, after status and flags).
+LOG_TAIL = LOG_TAIL + (
+    Field("phase", ("steps",), "", "phase of each step (<P>_PHASE_*; HYBRID for runs without the supervisor)",
+          ctype="int"),
+)
+
+#: The free-space control of the phases (kernel ``free``): computed torque in the coordinates (z1, F):
+#: ``q'' = S^-1 [a1 - S1' q'; aF - J' q']``, ``a1 = z1d'' - K1 (z1' - z1d') - K2 (z1 - z1d)`` (the motion
+#: gains of the laws), ``aF = Fr'' - Kd_free (F' - Fr') - Kp_free (F - Fr)``, ``u = D q'' + c - J^T fn``.
+FREE_MOTION_GAINS = ("K1", "K2")
+WRAPPER_KERNELS["free"] = (("q", "qdot", "z1d", "z1d_dot", "z1d_ddot") + FREE_MOTION_GAINS +
+                           ("Fr", "Fr_dot", "Fr_ddot", "Kp_free", "Kd_free", "fn"), ("u", "rcond", "F_dot"))
+
+C_FUNCTIONS.update({
+    "default_phase": (None, ["P:phase"]),
+    "check_phase": ("i", ["P:phase"]),
+    "task_reset": ("i", ["i", "P:params", "P:phase", "P:task", "A", "A", "A", "R"]),
+    "task_step": ("i", ["P:params", "P:phase", "P:task", "A", "A", "A", "R", "A", "A", "P:ref"]),
+    "task_simulate": ("i", ["i", "P:params", "P:phase", "P:plant", "A", "A", "R", "i", "i", "R", "P:log", "I"]),
+})

@@ -86,9 +86,9 @@ def test_one_runner_serves_sweeps_and_validation_in_order_and_stops_after_the_ch
     for workers in (1, 2):
         seen = []
         with Runner(package, _square_job, workers=workers) as r:
-            out = r.run(jobs, chunk=3, progress=lambda d, t: seen.append((d, t)))
+            out = r.run(jobs, chunk=3, progress=seen.append)
             assert out == [(j * j, nq) for j in jobs]
-            assert seen == [(3, 11), (6, 11), (9, 11), (11, 11)]
+            assert seen == [3, 6, 9, 11]
             cut = r.run(jobs, stop=lambda res: res[0] == 16, chunk=3)    # job 4 is in the second chunk
             assert [c[0] for c in cut] == [j * j for j in range(6)]
     with validation_runner(package, workers=1) as r:

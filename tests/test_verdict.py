@@ -83,7 +83,8 @@ def test_verdict_fails_on_the_criterion_that_misses_and_names_value_and_bound():
     assert v.passed and v.line() == "PASS"
     assert V.judge(r, {"motion_error": 3.5e-3, "gap": 3e-3}).failed_criteria == ["motion_error"]
     d = V.judge(r, {"gap": 3e-3}).as_dict()
-    assert d["verdict"] == "PASS" and {c["criterion"] for c in d["checks"]} == set(V.CRITERIA)
+    assert d["verdict"] == "PASS" and {c["criterion"] for c in d["checks"]} == \
+        set(V.CRITERIA) - set(interface.names(interface.CYCLE_REQUIREMENTS))   # not a task cycle
 
 
 def test_a_non_finite_or_stopped_run_fails_first_on_stopped():

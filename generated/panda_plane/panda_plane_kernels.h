@@ -283,7 +283,7 @@ const casadi_int* panda_plane_kern_plant_model_sparsity_in(casadi_int i);
 const casadi_int* panda_plane_kern_plant_model_sparsity_out(casadi_int i);
 int panda_plane_kern_plant_model_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int panda_plane_kern_plant_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define panda_plane_kern_plant_model_SZ_ARG 16
+#define panda_plane_kern_plant_model_SZ_ARG 17
 #define panda_plane_kern_plant_model_SZ_RES 1
 #define panda_plane_kern_plant_model_SZ_IW 0
 #define panda_plane_kern_plant_model_SZ_W 0
@@ -301,7 +301,7 @@ const casadi_int* panda_plane_kern_plant_sparsity_in(casadi_int i);
 const casadi_int* panda_plane_kern_plant_sparsity_out(casadi_int i);
 int panda_plane_kern_plant_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int panda_plane_kern_plant_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define panda_plane_kern_plant_SZ_ARG 17
+#define panda_plane_kern_plant_SZ_ARG 18
 #define panda_plane_kern_plant_SZ_RES 2
 #define panda_plane_kern_plant_SZ_IW 0
 #define panda_plane_kern_plant_SZ_W 0
@@ -319,7 +319,7 @@ const casadi_int* panda_plane_kern_plant_lin_sparsity_in(casadi_int i);
 const casadi_int* panda_plane_kern_plant_lin_sparsity_out(casadi_int i);
 int panda_plane_kern_plant_lin_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int panda_plane_kern_plant_lin_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define panda_plane_kern_plant_lin_SZ_ARG 17
+#define panda_plane_kern_plant_lin_SZ_ARG 18
 #define panda_plane_kern_plant_lin_SZ_RES 4
 #define panda_plane_kern_plant_lin_SZ_IW 0
 #define panda_plane_kern_plant_lin_SZ_W 0
@@ -359,6 +359,24 @@ int panda_plane_kern_fric_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
 #define panda_plane_kern_fric_SZ_RES 1
 #define panda_plane_kern_fric_SZ_IW 0
 #define panda_plane_kern_fric_SZ_W 0
+int panda_plane_kern_free(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int panda_plane_kern_free_checkout(void);
+void panda_plane_kern_free_release(int mem);
+void panda_plane_kern_free_incref(void);
+void panda_plane_kern_free_decref(void);
+casadi_int panda_plane_kern_free_n_in(void);
+casadi_int panda_plane_kern_free_n_out(void);
+casadi_real panda_plane_kern_free_default_in(casadi_int i);
+const char* panda_plane_kern_free_name_in(casadi_int i);
+const char* panda_plane_kern_free_name_out(casadi_int i);
+const casadi_int* panda_plane_kern_free_sparsity_in(casadi_int i);
+const casadi_int* panda_plane_kern_free_sparsity_out(casadi_int i);
+int panda_plane_kern_free_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int panda_plane_kern_free_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define panda_plane_kern_free_SZ_ARG 13
+#define panda_plane_kern_free_SZ_RES 3
+#define panda_plane_kern_free_SZ_IW 0
+#define panda_plane_kern_free_SZ_W 0
 void panda_plane_kernels_casadi_version(int* major, int* minor, int* patch);
 int panda_plane_kernels_casadi_int_size(void);
 int panda_plane_kernels_casadi_real_size(void);

@@ -83,7 +83,7 @@ def run_one(job, pkg) -> dict:
     return {"status": 0 if ok else (r.status or -1), "rms_motion": float(np.max(rms_c)) if rms_c.size else 0.0,
             "rms_force": m["rms_force"], "rms_torque_rate": m["rms_torque_rate"],
             "torque_ratio": float(np.max(ratio)), "rms_coord": rms_c.tolist(), "peak_joint": peak_j.tolist(),
-            "substeps": int(r.substeps), "verdict": v.passed, "failed_criteria": v.failed_criteria}
+            "verdict": v.passed, "failed_criteria": v.failed_criteria, "substeps": int(r.substeps)}
 
 
 def misses(run: dict, thresholds: dict, margin: float = 1.0) -> bool:
@@ -304,8 +304,9 @@ def validate(folder: str, n: int, gains: dict, *, box: dict, limits, req, seed: 
     task's) and ``integrator`` the plant integrator (``rk4`` or ``rosenbrock``; default the plant's).
     ``sequential``: stop at the first plant that misses ``margin`` times a bound (module docstring);
     ``prior``: a sweep of the same gains whose runs count towards ``n`` when every one of them met the
-    bounds at a margin at most ``margin``; ``runner``: the job runner of :func:`runner` to use (default: a new one);
-    ``progress`` and ``budget``: as :meth:`hybridgen.study.jobs.Runner.run` (``progress`` counts the new runs).
+    bounds at a margin at most ``margin``; ``runner``: the job runner of :func:`runner` to use (default: a
+    new one); ``progress`` and ``budget``: as :meth:`hybridgen.study.jobs.Runner.run` (``progress`` counts
+    the new runs).
     """
     pkg = load(folder)
     T = float(pkg.spec["duration"] if duration is None else duration)

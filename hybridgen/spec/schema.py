@@ -214,6 +214,23 @@ def _items_keys(types: dict, has_m: bool) -> tuple:
     return tuple(out.values())
 
 
+# ----------------------------------------------------------------------------- identified model (issue 24)
+#: ``[robot.identified]``: what ``hybridgen identify --write`` writes; the controller's model (and the nominal
+#: plant, tune's box and the reuse hash with it) is the robot description plus these terms.
+IDENTIFIED = (
+    Key("armature", "numbers", "rotor inertia reflected at each joint, added to the diagonal of the mass matrix",
+        "n", "kg m^2", 0.0, minimum=0.0),
+    Key("viscous", "numbers", "viscous friction of each joint, compensated by the laws", "n", "N m s/rad", 0.0,
+        minimum=0.0),
+    Key("coulomb", "numbers", "Coulomb friction of each joint (coulomb tanh(qdot / coulomb_vel)), compensated by "
+        "the laws", "n", "N m", 0.0, minimum=0.0),
+    Key("coulomb_vel", "number", "velocity scale of the Coulomb friction's tanh", "", "rad/s", 0.05, minimum=0.0,
+        exclusive_minimum=True),
+    Key("inertial", "numbers", "identified inertial parameters replacing the description's: 10 per joint "
+        "(m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz about the joint frame, Pinocchio's "
+        "dynamic parameters), joints in order; none: the description's", "10 n", "kg, kg m, kg m^2", None),
+)
+
 ROBOT = (
     Key("name", "string", "a shipped arm (panda ur3 ur5 ur10 kinova z1 so_arm xarm double_pendulum), 'planar', "
         "or with urdf the robot's short name", default=None),
@@ -230,10 +247,12 @@ ROBOT = (
     Key("coms", "numbers", "planar arm: distance of each centre of mass from its joint (default l / 2)", "n", "m",
         None),
     Key("gravity", "number", "planar arm: magnitude of gravity, along -y", "", "m/s^2", 9.81),
+    Key("identified", "table", "identified model terms (armature, joint friction, inertial parameters) the "
+        "controller's model adds to the description; written by `hybridgen identify --write`", keys=IDENTIFIED),
 )
-_PLANAR_KEYS = ("name", "n", "lengths", "masses", "inertias", "coms", "gravity")
-_URDF_KEYS = ("name", "urdf", "lock", "joints", "tool_frame")
-_SHIPPED_KEYS = ("name", "lock", "joints")
+_PLANAR_KEYS = ("name", "n", "lengths", "masses", "inertias", "coms", "gravity", "identified")
+_URDF_KEYS = ("name", "urdf", "lock", "joints", "tool_frame", "identified")
+_SHIPPED_KEYS = ("name", "lock", "joints", "identified")
 
 _GAIN_KEYS = tuple(
     Key(f.name, "gain", f.doc, "x".join(f.shape), f.unit,
@@ -292,6 +311,33 @@ SECTIONS = {
     ),
 }
 
+# task phases (issue 22, docs/phases.md): every key optional; none = derived from the task
+SECTIONS["approach"] = (
+    Key("clearance", "number", "a --start free run starts at rest this far from the surface along its normal, "
+        "above the first reference point", "", "m", 0.01, minimum=0.0, exclusive_minimum=True, maximum=10.0),
+    Key("stiffness", "number", "contact stiffness k the approach speed is chosen for", "", "N/m", 1e6,
+        minimum=0.0, exclusive_minimum=True),
+    Key("impact", "number", "bound of the expected impact force v sqrt(k m_eff) as a multiple of |lamd(0)|", "",
+        "1", 0.5, minimum=0.0, exclusive_minimum=True),
+    Key("speed", "number", "approach speed along the normal; none: min(0.05 m/s, impact |lamd(0)| / sqrt(k m_eff)), "
+        "m_eff = 1 / (J D^-1 J^T) at the start", "", "m/s", None, minimum=0.0, exclusive_minimum=True),
+    Key("threshold", "number", "first touch: a contact's measured force exceeds this in two consecutive periods; "
+        "none: 0.1 |lamd(0)|", "",
+        "N", None, minimum=0.0, exclusive_minimum=True),
+    Key("search", "number", "the approach ends in FAULT (PHASE_MISSED) when its target is this far past the "
+        "surface without a touch; none: the clearance", "", "m", None, minimum=0.0, exclusive_minimum=True),
+    Key("engage_time", "number", "ramp of the force reference from the touch force to lamd (and of the motion "
+        "reference in)", "", "s", 0.05, minimum=0.0, exclusive_minimum=True),
+)
+SECTIONS["release"] = (
+    Key("time", "number", "ramp of the force reference down to zero", "", "s", 0.2, minimum=0.0,
+        exclusive_minimum=True),
+    Key("retract", "number", "distance moved away from the surface along its normal; none: the approach clearance",
+        "", "m", None, minimum=0.0, exclusive_minimum=True),
+    Key("retract_speed", "number", "speed of the retract move; none: min(0.05 m/s, 4 approach speed)", "", "m/s",
+        None, minimum=0.0, exclusive_minimum=True),
+)
+
 TOP = (
     Key("name", "name", "task name; prefixes every C symbol and names the header (rule: see Task names)",
         default="the file's stem"),
@@ -309,6 +355,8 @@ TOP = (
     Key("simulation", "table", "simulation settings", keys=SECTIONS["simulation"]),
     Key("requirements", "table", "bounds every run of the task is judged against (PASS / FAIL, "
         "hybridgen.interface.REQUIREMENTS)", keys=SECTIONS["requirements"]),
+    Key("approach", "table", "task phases: from free space into contact (docs/phases.md)", keys=SECTIONS["approach"]),
+    Key("release", "table", "task phases: release and retract (docs/phases.md)", keys=SECTIONS["release"]),
 )
 
 
@@ -592,6 +640,12 @@ def markdown() -> str:
             "positive finite masses, positive definite inertias that satisfy the triangle inequality, finite joint "
             "origins, unit (normalisable) joint axes and finite gravity.", "", head]
     out += [_row(f"robot.{k.name}", k) for k in ROBOT]
+    out += ["", "### [robot.identified]", "", "The identified model (`hybridgen identify TASK LOG... --write` writes "
+            "it): the controller's mass matrix is the description's plus `diag(armature)`, its bias forces add "
+            "`viscous qdot + coulomb tanh(qdot / coulomb_vel)`; every law compensates them.  Generation, the reuse "
+            "hash, the nominal plant and `tune`'s box use this model.  All zero (the default) leaves the generated "
+            "kernels as they are.", "", head]
+    out += [_row(f"robot.identified.{k.name}", k) for k in IDENTIFIED]
     for title, key, types in (("constraint", "constraint", CONSTRAINT_TYPES),
                               ("coordinate", "coordinate", COORDINATE_TYPES)):
         out += ["", f"## [[{title}]]", "", f"Each `[[{key}]]` table has a `type` and an optional `frame`; one "
@@ -604,7 +658,7 @@ def markdown() -> str:
             out += [_row(f"{key}[k].{p.name}", p) for p in params]
             out.append("")
     out += ANGLES_GUIDE
-    for section in ("reference", "initial", "gains", "control", "simulation", "requirements"):
+    for section in ("reference", "initial", "gains", "control", "simulation", "requirements", "approach", "release"):
         out += ["", f"## [{section}]", ""]
         if section == "reference":
             out += ["Expressions of `t` in the language of README.md (numbers, `+ - * / **`, whitelisted "
@@ -635,6 +689,9 @@ def markdown() -> str:
         if section == "simulation":
             out += [f"`duration / period` may not exceed {MAX_STEPS:,} control steps: the closed-loop log holds "
                     f"one row per step (448 bytes for a 7-DoF arm with m = 1, so at most about 0.5 GB).", ""]
+        if section == "approach":
+            out += ["The phases of `hybridgen simulate --start free` and of `<p>_task_step` (docs/phases.md). "
+                    "Every key is optional; the defaults are derived from the task as stated.", ""]
         out += [head] + [_row(f"{section}.{k.name}", k) for k in SECTIONS[section]]
     return "\n".join(out).rstrip() + "\n"
 

@@ -85,6 +85,17 @@ class Settings:
     baumgarte_beta: float = 20.0
     plant: str = "nominal"
     vsc_start: str = "surface"
+    # task phases ([approach], [release]; issue 22): None = derived from the task (hybridgen.symbolic.phases)
+    approach_clearance: float = 0.01
+    approach_stiffness: float = 1e6
+    approach_impact: float = 0.5
+    approach_speed: float | None = None
+    approach_threshold: float | None = None
+    approach_search: float | None = None
+    approach_engage_time: float = 0.05
+    release_time: float = 0.2
+    release_retract: float | None = None
+    release_retract_speed: float | None = None
 
     @property
     def steps(self) -> int:
@@ -111,6 +122,7 @@ class RobotSpec:
     inertias: Any = None
     coms: Any = None
     gravity: float | None = None
+    identified: Any = None
 
     def as_dict(self) -> dict:
         """The table accepted by :func:`hybridgen.symbolic.robot.load_robot`."""
@@ -262,12 +274,22 @@ def _robot(data: dict, base: str) -> RobotSpec:
     if kind == "planar":
         n = check_value(tbl.get("n", keys["n"].default), "robot.n", keys["n"])
     for k, v in tbl.items():
+        if k == "identified":
+            values[k] = _identified(v)
+            continue
         values[k] = check_value(v, f"robot.{k}", keys[k], {"n": n})
     if kind == "urdf" and not os.path.isabs(values["urdf"]):
         values["urdf"] = os.path.join(base, values["urdf"])
     if isinstance(values.get("lock"), dict):
         values["lock"] = MappingProxyType(values["lock"])
     return RobotSpec(kind=kind, **values)
+
+
+def _identified(tbl) -> MappingProxyType:
+    """The validated ``[robot.identified]`` table (sizes are checked against the robot in build_task)."""
+    check_table(tbl, "robot.identified", schema.IDENTIFIED)
+    keys = {k.name: k for k in schema.IDENTIFIED}
+    return MappingProxyType({k: check_value(v, f"robot.identified.{k}", keys[k]) for k, v in tbl.items()})
 
 
 def _items(data: dict, key: str, types: dict) -> tuple:
@@ -344,6 +366,11 @@ def _settings(data: dict) -> Settings:
         keys = {k.name: k for k in schema.SECTIONS[section]}
         for k, v in tbl.items():
             out[k] = check_value(v, f"{section}.{k}", keys[k])
+    for section in ("approach", "release"):
+        tbl = _section(data, section)
+        keys = {k.name: k for k in schema.SECTIONS[section]}
+        for k, v in tbl.items():
+            out[f"{section}_{k}"] = check_value(v, f"{section}.{k}", keys[k])
     settings = Settings(**out)
     steps = settings.duration / settings.period
     if settings.duration < settings.period:

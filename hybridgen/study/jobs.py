@@ -234,9 +234,10 @@ class Runner:
         chunk : int, optional
             Jobs per chunk (default: the Dask executor's, else about a quarter of the jobs per worker).
         progress : callable, optional
-            Called as ``progress(done, total)`` after every chunk.
+            Called with the number of results after every chunk (e.g. a
+            :class:`hybridgen.study.progress.Progress`, which writes a line with an ETA).
         budget : hybridgen.study.progress.Budget, optional
-            Checked after every chunk: when it is spent the other chunks are cancelled and
+            Checked after every chunk: when it is spent the other runs are cancelled and
             :class:`~hybridgen.errors.BudgetError` is raised.
 
         Returns
@@ -262,7 +263,7 @@ class Runner:
             part = futures[i].result() if futures is not None else [self.fn(j, pkg) for j in c]
             out.extend(part)
             if progress is not None:
-                progress(len(out), len(jobs))
+                progress(len(out))
             if stop is not None and any(stop(r) for r in part):
                 if futures is not None and i + 1 < len(futures):
                     self._cancel(futures[i + 1:])
@@ -311,7 +312,7 @@ def run_jobs(folder: str, jobs: list, executor=None, workers: int | None = None,
     fn : callable
         The job function, e.g. :func:`hybridgen.study.sweep.run_sweep_job`.
     progress : callable, optional
-        Called as ``progress(done, total)`` after every chunk.
+        Called with the number of results after every chunk (:meth:`Runner.run`).
 
     Returns
     -------

@@ -190,9 +190,8 @@ def sweep(folder: str, n: int = 200, *, laws=None, duration: float = 3.0, seed: 
     same ``seed`` whichever runs them.  ``params``: run-time gains for every run (a dict of
     gain values, or ``{law: {gain: value}}``); ``requirements``: bounds of the runs' verdicts over the
     package's (:func:`hybridgen.study.verdict.judge`).  ``laws``: default the paper's laws
-    (``LawDecl.paper`` of :data:`hybridgen.interface.LAWS`).
-    ``progress``: called with the plants done (a :class:`hybridgen.study.progress.Progress` writes a
-    line with an ETA).
+    (``LawDecl.paper`` of :data:`hybridgen.interface.LAWS`).  ``progress``: called with the
+    plants done (a :class:`hybridgen.study.progress.Progress` writes a line with an ETA).
     """
     pkg = load(folder)
     laws = tuple(laws) if laws else tuple(d.name for d in interface.LAWS if d.paper and d.name in pkg.laws)

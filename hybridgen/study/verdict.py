@@ -164,7 +164,12 @@ class Criterion:
     measure: Callable = field(repr=False, compare=False)
 
 
-_MEASURES = {"motion_error": _motion_error, "peak_motion_error": _peak_motion_error, "force_error": _force_rms,
+def _cycle_only(r):
+    return None                                       # measured by judge() from the cycle's figures
+
+
+_MEASURES = {name: _cycle_only for name in interface.names(interface.CYCLE_REQUIREMENTS)}
+_MEASURES |= {"motion_error": _motion_error, "peak_motion_error": _peak_motion_error, "force_error": _force_rms,
              "peak_force_error": _force_peak, "torque_rate": _torque_rate, "peak_torque_rate": _peak_torque_rate,
              "torque_ratio": _torque_ratio, "saturated_time": _saturated_time, "gap": _gap, "lift_off": _lift_off,
              "stopped": _stopped}
@@ -270,7 +275,7 @@ def _check_value(name: str, value, where: str):
     for v in vals:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or \
                 (v == 0 and interface.REQUIREMENTS[list(CRITERIA).index(name)].rule == "positive"):
-            rule = ">= 0" if name in ("saturated_time", "lift_off", "stopped") else "> 0"
+            rule = ">= 0" if interface.REQUIREMENTS[list(CRITERIA).index(name)].rule == "nonnegative" else "> 0"
             raise ArgumentError(f"{where}: {name}: expected a finite number {rule}"
                                 f"{' (or one per coordinate)' if c.per_coordinate else ''}, got {value!r}")
     return [float(v) for v in value] if isinstance(value, list) else float(value)
@@ -290,6 +295,11 @@ def thresholds(*layers) -> dict:
 def judge(result, requirements: dict | None = None) -> Verdict:
     """The verdict of one run.
 
+    A run through the phase supervisor (``--start free``: its ``phase`` log leaves HYBRID) is judged
+    on the figures of its cycle (:data:`hybridgen.interface.CYCLE_REQUIREMENTS`: impact, settling,
+    bounces, the torque step after RELEASE, ending in DONE) and on the other requirements over its
+    HYBRID phase; any other run on the latter only.
+
     Parameters
     ----------
     result : hybridgen.runtime.result.SimResult
@@ -305,8 +315,15 @@ def judge(result, requirements: dict | None = None) -> Verdict:
     req = thresholds(result.meta.get("requirements"), requirements)
     coords = result.meta.get("coordinates") or []
     checks = []
+    cycle = _cycle_figures(result)
+    base = _hybrid_part(result) if cycle is not None else result
     for name, c in CRITERIA.items():
-        value = c.measure(result)
+        if name in _CYCLE:
+            value = cycle.get(name) if cycle is not None else None
+        elif name == "stopped":
+            value = c.measure(result)
+        else:
+            value = c.measure(base) if base is not None else None
         if value is None:
             continue
         if c.per_coordinate:
@@ -319,6 +336,48 @@ def judge(result, requirements: dict | None = None) -> Verdict:
         else:
             checks.append(Check(name, None, float(value), float(req[name]), c.unit))
     return Verdict(checks, message=result.message if result.status != 0 else "")
+
+
+_CYCLE = frozenset(interface.names(interface.CYCLE_REQUIREMENTS))
+_HYBRID = interface.phase_id("HYBRID")
+
+
+def _phases(result):
+    ph = result.arrays.get("phase") if isinstance(result.arrays, dict) else None
+    return None if ph is None or not np.size(ph) else np.asarray(ph)
+
+
+def _cycle_figures(result):
+    """The cycle figures of a run through the phase supervisor (None for a run that stays in HYBRID)."""
+    ph = _phases(result)
+    if ph is None or np.all(ph == _HYBRID):
+        return None
+    from hybridgen.study.phases import cycle_metrics
+    lim = np.asarray(result.meta.get("effort_limits") or [], dtype=float)
+    u_max = lim if lim.size == result.u.shape[1] and np.all(lim > 0) else None
+    rows = result.meta.get("contact_rows")
+    m = cycle_metrics(result, contact_rows=np.asarray(rows, dtype=bool) if rows else None, u_max=u_max)
+    done = bool(m["phases"]) and m["phases"][-1] == "DONE"
+    touched = np.isfinite(m["t_touch"])
+    return {"impact_ratio": m["impact_ratio"] if touched else None,
+            "settling_time": m["settling_time"] if touched else None,
+            "bounces": float(m["bounces"]) if touched else None,
+            "release_torque_step": m["release_torque_step"] if "RELEASE" in m["phases"] else None,
+            "cycle_incomplete": 0.0 if done else 1.0}
+
+
+def _hybrid_part(result):
+    """The HYBRID steps of a cycle run as a run of their own (time from the phase's start), or None."""
+    ph = _phases(result)
+    mask = ph == _HYBRID
+    if not mask.any():
+        return None
+    import dataclasses
+    arrays = {k: (v[mask] if hasattr(v, "__len__") and len(v) == len(mask) else v) for k, v in result.arrays.items()}
+    arrays["t"] = arrays["t"] - arrays["t"][0]
+    return dataclasses.replace(result, arrays=arrays, steps=int(mask.sum()),
+                               status_log=None if result.status_log is None else np.asarray(result.status_log)[mask],
+                               flags=None if result.flags is None else np.asarray(result.flags)[mask])
 
 
 def summary_line(label: str, verdict: Verdict) -> str:
