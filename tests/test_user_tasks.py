@@ -55,11 +55,21 @@ def test_example_carries_what_tune_wrote(path):
     assert sim["integrator"] == "rosenbrock" and isinstance(sim["substeps"], int) and sim["substeps"] >= 1
 
 
+#: The plant each example's committed gains were validated for.  tiago_table was tuned before issue 24
+#: put 0.02 kg m^2 of rotor inertia into standard-mismatch and the box; on its 4e-6 kg m^2 wrist roll
+#: that is a 5000x inertia error the VSC was not designed for (tune no longer converges on that box:
+#: bench/README.md, "User tasks"), so it is held on standard-mismatch without the armature.
+NO_ARMATURE = ("examples/tasks/tiago_table.toml",)
+
+
 @pytest.mark.parametrize("path", EXAMPLES)
 def test_tuned_vsc_meets_the_bounds_on_the_mismatched_plant(path, tmp_path_factory):
     task, pkg = package(path, tmp_path_factory)
     sim = tomllib.load(open(os.path.join(ROOT, path), "rb"))["simulation"]
-    r = pkg.simulate("vsc", 1.5, plant="standard-mismatch")
+    plant = "standard-mismatch"
+    if path in NO_ARMATURE:
+        plant = dict(interface.scenario(plant, pkg.spec["robot"]), armature=0.0)
+    r = pkg.simulate("vsc", 1.5, plant=plant)
     assert (r.integrator, r.substeps) == (sim["integrator"], sim["substeps"])   # as tune validated it
     assert r.success and r.steps == int(round(1.5 / pkg.spec["period"])), r.message
     e = r.e[r.t >= 1.0]
@@ -71,15 +81,16 @@ def test_tuned_vsc_meets_the_bounds_on_the_mismatched_plant(path, tmp_path_facto
 
 
 def test_auto_substeps_follow_the_simulated_plant(tmp_path_factory):
-    """The TIAGo arm's light wrist: 'auto' gives 1 substep on the nominal plant and many on the
-    mismatched one (its friction is a fast mode), for each integrator by its own rule."""
+    """The TIAGo arm's light wrist: 'auto' gives 1 substep on the nominal plant and many with joint
+    friction and no rotor inertia (a fast mode), for each integrator by its own rule."""
     _, pkg = package("examples/tasks/tiago_table.toml", tmp_path_factory)
+    friction = {"viscous": 0.5, "coulomb": 0.2}                  # the joint friction of standard-mismatch
     for integrator in ("rk4", "rosenbrock"):
-        for plant in ("nominal", "standard-mismatch"):
+        for plant in ("nominal", "standard-mismatch", friction):
             r = pkg.simulate("vsc", 0.01, plant=plant, integrator=integrator, substeps="auto")
             want = substeps_for(pkg.friction_rate(plant), pkg.spec["period"], integrator)
             assert (r.integrator, r.substeps) == (integrator, want)
-    assert substeps_for(pkg.friction_rate("standard-mismatch"), 1e-3, "rk4") > 50   # a guess of 1 fails there
+    assert substeps_for(pkg.friction_rate(friction), 1e-3, "rk4") > 50   # a guess of 1 fails there
 
 
 def test_substeps_setting_is_checked():
