@@ -782,7 +782,7 @@ REQUIREMENTS = (
     Field("gap", (), "m", "largest constraint residual |F(q)|: the tool off (lift-off, bounce) or into the "
           "surface", 1e-3, "positive"),
     Field("lift_off", (), "1", "fraction of the steps in which a contact whose desired force presses (lamd > 0) "
-          "carries no force (lam <= 0)", 0.05, "nonnegative"),
+          "carries no force (its 10 ms moving average lam <= 0)", 0.05, "nonnegative"),
     Field("stopped", (), "1", "the run did not complete with status OK (divergence, a non-finite value, a "
           "singularity, a contact loss): 1, else 0", 0.0, "nonnegative"),
 )

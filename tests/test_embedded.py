@@ -173,6 +173,7 @@ class Raw:
         with open(os.path.join(folder, "spec.json")) as fh:
             self.spec = spec = json.load(fh)
         self.prefix = P = spec["prefix"]
+        self.folder = folder
         self.lib = C.CDLL(runtime_build(folder))
         R = self.real = C.c_double if spec["real"] == "double" else C.c_float
         self.dtype = np.float64 if spec["real"] == "double" else np.float32
@@ -483,7 +484,8 @@ def simulation_input(pkg, path, law, steps, plant="standard-mismatch"):
     fields = pkg.spec["plant_params"]
     vals = [float(x) for f in fields if f["ctype"] == "real" for x in getattr(pp, f["name"])]
     vals += [float(getattr(pp, f["name"])) for f in fields if f["ctype"] == "ulong"]
-    row = [pkg.law_id(law), steps, pkg.spec["period"], pkg.plant_substeps(plant), *pkg.q0, *pkg.qdot0, 0,
+    from hybridgen.runtime import load                   # the default substeps of the plant (the auto rule)
+    row = [pkg.law_id(law), steps, pkg.spec["period"], load(pkg.folder).plant_substeps(plant), *pkg.q0, *pkg.qdot0, 0,
            *np.zeros(pkg.nsigma), *vals]
     with open(path, "w") as fh:
         fh.write(" ".join("%d" % v if isinstance(v, int) else "%.17g" % v for v in row) + "\n")

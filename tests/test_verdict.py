@@ -65,7 +65,8 @@ def test_criteria_on_a_synthetic_log_equal_hand_computed_values():
     assert got["torque_ratio"] == pytest.approx(5.0 * r.t[-1] / 10.0, rel=1e-12)
     assert got["saturated_time"] == pytest.approx(0.25)
     assert got["gap"] == pytest.approx(2.5e-3)
-    assert got["lift_off"] == pytest.approx(40 / n)
+    # lift-off: the steps whose trailing 10-step force average is zero (the last 31 of the 40 zero steps)
+    assert got["lift_off"] == pytest.approx((40 - 9) / n)
     assert got["stopped"] == 0.0
 
 

@@ -129,6 +129,9 @@ def _lift_off(r):
     pressing = lamd > 0
     if not pressing.any():
         return None
+    # off the surface: the force's 10 ms average (FORCE_WINDOW, as the force errors) carries nothing, so a
+    # stiff sliding contact's sub-period flicker (MuJoCo's) is not a lift-off, a 10 ms bounce is
+    lam = _moving_average(lam, _window(r))
     return float(np.mean(np.any(pressing & ~(lam > 0), axis=1)))
 
 
