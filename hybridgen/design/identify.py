@@ -475,22 +475,8 @@ def rewrite_identified(text: str, table: dict, comment: str | None = None) -> st
 
 def write_identified(path: str, table: dict, comment: str | None = None) -> str:
     """Rewrite the ``[robot.identified]`` table of the task file ``path`` (atomically); returns ``path``."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            text = fh.read()
-    except OSError as exc:
-        raise TaskError(f"cannot read {path}: {exc.strerror or exc}", "--write") from None
-    result = rewrite_identified(text, table, comment)
-    tmp = f"{path}.tmp-{os.getpid()}"
-    try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(result)
-        os.replace(tmp, path)
-    except OSError as exc:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise TaskError(f"cannot write {path}: {exc.strerror or exc}", "--write") from None
-    return path
+    from hybridgen.design.taskfile import rewrite_file
+    return rewrite_file(path, lambda text: rewrite_identified(text, table, comment))
 
 
 # ----------------------------------------------------------------------------- excitation

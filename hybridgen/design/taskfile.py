@@ -18,7 +18,7 @@ import tomllib
 
 from hybridgen.errors import TaskError
 
-__all__ = ["format_value", "rewrite_gains", "rewrite_table", "write_gains", "write_tuned"]
+__all__ = ["format_value", "rewrite_gains", "rewrite_table", "rewrite_file", "write_gains", "write_tuned"]
 
 _HEADER = re.compile(r"^\s*\[\s*([A-Za-z0-9_.\-\" ]+?)\s*\]\s*(#.*)?$")
 _ARRAY_HEADER = re.compile(r"^\s*\[\[")
@@ -169,14 +169,38 @@ def write_tuned(path: str, gains: dict, simulation: dict | None, comment: str | 
     str
         ``path``.
     """
+    def rewrite(text):
+        result = rewrite_gains(text, gains, comment)
+        return rewrite_table(result, "simulation", simulation, comment) if simulation else result
+    return rewrite_file(path, rewrite)
+
+
+def rewrite_file(path: str, rewrite) -> str:
+    """Replace the task file ``path`` atomically by ``rewrite(its text)`` (nothing written on an error).
+
+    Parameters
+    ----------
+    path : str
+        The task file.
+    rewrite : callable
+        ``rewrite(text) -> text``; a :class:`~hybridgen.errors.TaskError` it raises leaves the file as it is.
+
+    Returns
+    -------
+    str
+        ``path``.
+
+    Raises
+    ------
+    hybridgen.errors.TaskError
+        When the file cannot be read or written (naming ``--write``).
+    """
     try:
         with open(path, encoding="utf-8") as fh:
             text = fh.read()
     except OSError as exc:
         raise TaskError(f"cannot read {path}: {exc.strerror or exc}", "--write") from None
-    result = rewrite_gains(text, gains, comment)
-    if simulation:
-        result = rewrite_table(result, "simulation", simulation, comment)
+    result = rewrite(text)
     tmp = f"{path}.tmp-{os.getpid()}"
     try:
         with open(tmp, "w", encoding="utf-8") as fh:

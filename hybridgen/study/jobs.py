@@ -31,7 +31,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 from hybridgen.runtime import load
 
-__all__ = ["Runner", "LocalExecutor", "DaskExecutor", "make_executor", "run_jobs", "package_blob",
+__all__ = ["Runner", "Executor", "LocalExecutor", "DaskExecutor", "make_executor", "run_jobs", "package_blob",
            "remote_package"]
 
 _PKG = None
@@ -52,19 +52,8 @@ def _dask_chunk(fn, blob, jobs):
 
 
 # --------------------------------------------------------------------------- where jobs run
-class LocalExecutor:
-    """Jobs on a local process pool (``workers`` processes, default all cores; 1: in this process).
-
-    Parameters
-    ----------
-    workers : int, optional
-        Processes of the pool.
-    """
-
-    name = "local"
-
-    def __init__(self, workers: int | None = None):
-        self.workers = workers or os.cpu_count() or 1
+class Executor:
+    """Where jobs run (:class:`LocalExecutor`, :class:`DaskExecutor`); a :class:`Runner` runs them."""
 
     def map(self, folder: str, jobs: list, fn) -> list:
         """Results of ``jobs`` on the package in ``folder``, in order.
@@ -85,11 +74,26 @@ class LocalExecutor:
         """
         return run_jobs(folder, jobs, self, fn=fn)
 
+
+class LocalExecutor(Executor):
+    """Jobs on a local process pool (``workers`` processes, default all cores; 1: in this process).
+
+    Parameters
+    ----------
+    workers : int, optional
+        Processes of the pool.
+    """
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None):
+        self.workers = workers or os.cpu_count() or 1
+
     def close(self) -> None:
         """Nothing to release."""
 
 
-class DaskExecutor:
+class DaskExecutor(Executor):
     """Jobs on a Dask distributed cluster: ``address`` of a scheduler, or a new local cluster.
 
     The package folder is scattered to every worker once; jobs go in chunks of ``chunk``.
@@ -132,25 +136,6 @@ class DaskExecutor:
     def workers(self) -> int:
         """Workers the scheduler knows (at least 1)."""
         return len(self.client.scheduler_info().get("workers", {})) or 1
-
-    def map(self, folder: str, jobs: list, fn) -> list:
-        """Results of ``jobs`` on the package in ``folder``, in order (see :meth:`LocalExecutor.map`).
-
-        Parameters
-        ----------
-        folder : str
-            The generated and built package.
-        jobs : list
-            The jobs.
-        fn : callable
-            The job function, e.g. :func:`hybridgen.study.sweep.run_sweep_job`.
-
-        Returns
-        -------
-        list
-            One result per job.
-        """
-        return run_jobs(folder, jobs, self, fn=fn)
 
     def close(self) -> None:
         """Close the client (and the local cluster this executor started)."""
