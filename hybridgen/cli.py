@@ -167,6 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--sampling", choices=("average", "instantaneous"), default=None,
                    help="--plant mujoco: force fed to the controller, the period average (default) or the "
                    "instantaneous contact force")
+    s.add_argument("--velocity", choices=("average", "instantaneous"), default=None,
+                   help="--plant mujoco: joint velocity fed to the controller, the mean over the period (the "
+                   "encoder difference a joint drive reports; default) or MuJoCo's instantaneous velocity")
     _mjcf_options(s)
     s.add_argument("--duration", type=_positive_float, default=None, help="seconds (default: the task's)")
     s.add_argument("--out", default=None, help="output .npz, .csv or .json (joint names and units in the file); "
@@ -521,7 +524,8 @@ def _cmd_simulate(args) -> int:
         raise TaskError("the MuJoCo plant is built from the task (its robot and surfaces): give the task, "
                         "not a package folder", "--plant")
     for flag, value in (("--friction", args.friction), ("--contact-time", args.contact_time),
-                        ("--sampling", args.sampling), ("--mjcf", args.mjcf), ("--joint-map", args.joint_map)):
+                        ("--sampling", args.sampling), ("--velocity", args.velocity), ("--mjcf", args.mjcf),
+                        ("--joint-map", args.joint_map)):
         if value is not None and args.plant != "mujoco":
             raise TaskError("applies to the MuJoCo plant only: needs --plant mujoco (the project's plant takes "
                             "--set surface_mu=..., sensor_average=... instead)", flag)
@@ -533,7 +537,7 @@ def _cmd_simulate(args) -> int:
     gains, plant_set = _split_set(pkg, args.set)
     if plant_set and plant == "mujoco":
         raise TaskError(f"{', '.join(plant_set)}: plant parameters of the project's plant do not apply to the MuJoCo "
-                        f"plant (it takes --friction, --contact-time, --sampling)", "--set")
+                        f"plant (it takes --friction, --contact-time, --sampling, --velocity)", "--set")
     params = pkg.params(**_gain_overrides(pkg, gains)) if gains else None
     start = {}
     if args.start == "free" or args.phase:
@@ -546,6 +550,7 @@ def _cmd_simulate(args) -> int:
         from hybridgen.mujoco.plant import simulate_mujoco
         friction = args.friction or 0.0
         res = simulate_mujoco(pkg, xml, args.law, args.duration, sampling=args.sampling or "average",
+                              velocity=args.velocity or "average",
                               params=params, sigma0=_sigma0(pkg, args.law), **start)
         res.provenance.update(mujoco_friction=friction, mujoco_contact_time=args.contact_time or 0.002,
                               mujoco_mjcf=os.path.abspath(args.mjcf) if args.mjcf else None)

@@ -34,7 +34,8 @@ from dataclasses import dataclass
 
 __all__ = ["ABI_VERSION", "Field", "Option", "LawDecl", "LAWS", "DEFAULT_LAW", "DESIGN_LAW", "CTC_FUNCTION_LAWS",
            "law", "law_id", "Dims", "GAINS", "MEASURED", "REFERENCE", "LAW_COMMON_INPUTS", "LAW_OUTPUTS",
-           "INIT_COMMON_INPUTS", "COORDINATE_OUTPUTS", "PLANT_PARAMS", "LOG_FIELDS", "STATUS", "FLAGS",
+           "INIT_COMMON_INPUTS", "LAW_FRICTION_INPUTS", "COORDINATE_OUTPUTS", "PLANT_PARAMS", "LOG_FIELDS", "STATUS",
+           "FLAGS",
            "WARNING_STATUS", "KERNEL_GAINS", "WRAPPER_KERNELS", "WRAPPER_OFF", "STATE_FIELDS", "NOISE_SEEDS", "flag",
            "RCOND_MIN", "SCENARIOS", "RULES", "UNCERTAINTY_BOX", "C_FUNCTIONS", "kernel_name", "size", "names", "gain",
            "plant_param", "scenario", "status_code", "PARAMS_TAIL", "LOG_TAIL", "PLANT_LIN_OUTPUTS",
@@ -195,7 +196,8 @@ GAINS = (
     Field("D_imp", ("m",), "N s/m or N m s/rad", "imp: target damping", 200.0, "positive"),
     Field("K_imp", ("m",), "N/m or N m/rad", "imp: target stiffness; set-point offset lamd / K_imp into the surface",
           1000.0, "positive"),
-    # applied by the C wrapper around every law (docs/real-contact.md), not inputs of the kernels
+    # applied by the C wrapper around every law (docs/real-contact.md), not the laws' own gains; mu_hat and
+    # mu_slip_vel (LAW_FRICTION_INPUTS) are inputs of every law kernel
     Field("lam_cutoff", ("m",), "Hz", "cut-off of the first-order low-pass filter of the measured force "
           "(0 = pass-through); default: the task's (SAFE_DEFAULTS)", None, "nonnegative", kernel=False,
           setting="safe_lam_cutoff"),
@@ -406,8 +408,13 @@ STATE_FIELDS = (
           ctype="int"),
 )
 
+#: Gains every law kernel reads after :data:`LAW_STATE`: the surface-friction compensation
+#: ``u += Jp^T mu_hat |lamd| v_t / sqrt(|v_t|^2 + mu_slip_vel^2)`` is part of every law's graph, so that
+#: its kinematics are the law's own (one model evaluation per control step; 0 at ``mu_hat = 0``).
+LAW_FRICTION_INPUTS = ("mu_hat", "mu_slip_vel")
+
 #: Names of the inputs every law kernel starts with (then the law's own gains, :attr:`LawDecl.inputs`).
-LAW_COMMON_INPUTS = tuple(f.name for f in MEASURED + REFERENCE + LAW_STATE)
+LAW_COMMON_INPUTS = tuple(f.name for f in MEASURED + REFERENCE + LAW_STATE) + LAW_FRICTION_INPUTS
 
 #: Outputs of every law kernel, in order.
 LAW_OUTPUTS = (
@@ -438,7 +445,6 @@ INIT_COMMON_INPUTS = ("q", "qdot", "lam", "sigma0")
 #: Kernels the C wrapper calls around the laws: name -> (inputs, outputs).
 WRAPPER_KERNELS = {
     "grav": (("q",), ("g",)),                                   # gravity torques g(q) (safe output)
-    "fric": (("q", "qdot", "lamd", "mu_hat", "mu_slip_vel"), ("tau",)),   # friction compensation
 }
 
 #: Outputs of the task-coordinates kernel.

@@ -85,17 +85,21 @@ def test_simulate_on_the_mujoco_plant(tmp_path, capsys):
     out = tmp_path / "m.npz"
     args = ["simulate", "planar2_wall", "--law", "vsc", "--plant", "mujoco", "--friction", "0.3", "--duration", "1",
             "--build-dir", str(tmp_path / "b"), "--out", str(out)]
-    # the switching law's torque rate on MuJoCo's micro-bouncing frictional contact is above tune's 1e3 N m/s
-    assert cli.main(args) == 3
+    # a bound the switching law cannot meet on MuJoCo's frictional contact: FAIL, exit 3
+    assert cli.main(args + ["--require", "torque_rate=1"]) == 3
     assert "FAIL: torque_rate" in capsys.readouterr().out
-    assert cli.main(args + ["--require", "torque_rate=5e3"]) == 0
+    # the default requirements (tune's bounds): the period-average force and velocity, the physics step
+    # of a sliding contact (hybridgen.mujoco.plant.default_substeps): PASS
+    assert cli.main(args) == 0
+    assert "verdict: PASS" in capsys.readouterr().out
     import numpy as np
     data = np.load(out)
     assert str(data["plant"]) == "mujoco" and int(data["status"]) == 0 and data["q"].shape[0] == 1000
     verdict = json.loads(str(data["verdict"]))
     assert bool(data["verdict_passed"]) and verdict["verdict"] == "PASS"
-    assert {c["criterion"]: c["threshold"] for c in verdict["checks"]}["torque_rate"] == 5e3
-    assert json.loads(str(data["provenance"]))["mujoco_friction"] == 0.3
+    assert {c["criterion"]: c["threshold"] for c in verdict["checks"]}["torque_rate"] == 1e3
+    prov = json.loads(str(data["provenance"]))
+    assert prov["mujoco_friction"] == 0.3 and prov["velocity_sampling"] == "average" and int(data["substeps"]) == 128
     capsys.readouterr()
     pkg = tmp_path / "b" / "planar2_wall"
     assert cli.main(["simulate", str(pkg), "--plant", "mujoco"]) == 2          # needs the task, not a package

@@ -213,3 +213,41 @@ def test_any_urdf_arm_end_to_end_kinova_continuous_joints(tmp_path):
         assert res.metrics["max_F"] < 1e-8
         assert res.metrics["rms_motion"] < 1e-3  # the 5 mm initial error decays (K1 = 20, K2 = 100)
     assert np.max(np.abs(pkg.simulate("ctc", 2.0).lam - pkg.simulate("ctc", 2.0).lamd)) < 1e-3
+
+
+def test_compact_printing_computes_bitwise_what_casadi_printed(tmp_path, rng):
+    """:func:`hybridgen.codegen.ctext.compact` (shortest exact constants, no parentheses around a whole
+    right-hand side) changes bytes, never a value: CasADi's C and the compacted C of the panda's VSC law,
+    compiled alike, give bitwise the same outputs on random inputs."""
+    import ctypes as C
+    from hybridgen.codegen.ctext import compact
+    from hybridgen.symbolic.laws import LAWS
+    from hybridgen.symbolic.projection import TaskModel
+    f = LAWS["vsc"](TaskModel(load_task("panda_plane"))).functions()["vsc"]
+    f = ca.Function("k", f.sx_in(), ca.cse(f.call(f.sx_in())))
+    gen = ca.CodeGenerator("k.c")
+    gen.add(f)
+    raw = gen.dump()
+    small = compact(raw)
+    assert len(small) < 0.93 * len(raw) and "0.0825" in small
+    libs = []
+    for tag, text in (("raw", raw), ("compact", small)):
+        src = tmp_path / f"{tag}.c"
+        src.write_text(text)
+        subprocess.run(["cc", "-O2", "-std=c99", "-shared", "-fPIC", "-o", str(tmp_path / f"{tag}.so"), str(src),
+                        "-lm"], check=True)
+        libs.append(C.CDLL(str(tmp_path / f"{tag}.so")))
+    n_in, n_out = f.n_in(), f.n_out()
+    sz_arg, sz_res, sz_iw, sz_w = f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w()
+    for _ in range(20):
+        ins = [rng.standard_normal(f.nnz_in(i)) for i in range(n_in)]
+        outs = []
+        for lib in libs:
+            arg = (C.POINTER(C.c_double) * sz_arg)(*[np.ctypeslib.as_ctypes(a) for a in ins])
+            res_arrays = [np.zeros(f.nnz_out(i)) for i in range(n_out)]
+            res = (C.POINTER(C.c_double) * sz_res)(*[np.ctypeslib.as_ctypes(r) if r.size else None
+                                                     for r in res_arrays])
+            iw, w = (C.c_longlong * max(sz_iw, 1))(), (C.c_double * max(sz_w, 1))()
+            assert lib.k(arg, res, iw, w, 0) == 0
+            outs.append(np.concatenate(res_arrays))
+        assert np.array_equal(outs[0], outs[1], equal_nan=True)

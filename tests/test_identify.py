@@ -261,7 +261,8 @@ def test_identified_model_laws_match_the_oracle(tmp_path):
             ctrl.reset(q, qdot, lam, None)
             x = ORACLE[law][1](oracle, q=q, qdot=qdot, lam=lam, sigma0=None, **gains)
             out = ORACLE[law][0](oracle, q=q, qdot=qdot, lam=lam, x=x, dt=1e-3,
-                                 **{f: ref[f] for f in ("z1d", "z1d_dot", "z1d_ddot", "lamd", "lamd_dot")}, **gains)
+                                 **{f: ref[f] for f in ("z1d", "z1d_dot", "z1d_ddot", "lamd", "lamd_dot")}, **gains,
+                                 **{k: c_gains[k] for k in interface.LAW_FRICTION_INPUTS})
             assert relerr(out["u"], ctrl.step(q, qdot, lam, ref, dt=1e-3)) < 1e-9, law
 
 

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from hybridgen import interface
 from hybridgen.interface import KERNEL_GAINS
 from hybridgen.errors import GainError
 from hybridgen.spec.gains import Gains
@@ -39,6 +40,8 @@ def random_inputs(nt, rng, t, q, qdot):
     args = dict(q=q, qdot=qdot, lam=np.zeros(m), z1d=z1d + 0.01 * rng.normal(size=nz),
                 z1d_dot=z1d_dot + 0.1 * rng.normal(size=nz), z1d_ddot=z1d_ddot, lamd=lamd, lamd_dot=lamd_dot, dt=1e-3)
     args.update({k: getattr(gains, k) for k in KERNEL_GAINS})
+    # no friction compensation: the closed loops below are the laws' own (it has its own tests)
+    args.update({k: interface.gain(k).default if k != "mu_hat" else 0.0 for k in interface.LAW_FRICTION_INPUTS})
     return args
 
 

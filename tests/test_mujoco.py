@@ -208,8 +208,10 @@ def test_closed_loop_frictionless_matches_rigid_plant(wall):
     pkg, task, rigid = wall
     assert rigid.success
     xml = build_mjcf(task, friction=0.0, solref=STIFF)
+    # the rigid plant feeds the exact velocity: so does MuJoCo here (velocity="instantaneous"); the
+    # default, the period-average velocity (the encoder difference), is held below
     for sampling in ("average", "instantaneous"):
-        res = simulate_mujoco(pkg, xml, "vsc", 3.0, sampling=sampling)
+        res = simulate_mujoco(pkg, xml, "vsc", 3.0, sampling=sampling, velocity="instantaneous")
         assert res.success, res.message
         assert res.steps == 3000 and res.plant == "mujoco"
         assert all(np.all(np.isfinite(v)) for v in res.arrays.values())
@@ -224,6 +226,13 @@ def test_closed_loop_frictionless_matches_rigid_plant(wall):
         assert mm["rms_force"] < 1.1 * mr["rms_force"] + 0.01, (mm, mr)
         # F logged is the package's F(q); the gap is MuJoCo's: equal for a plane
         assert np.allclose(res.F, res.gap, atol=1e-12)
+    # the period-average velocity lags the state by half a period: the same trajectory to 0.1 mm, the
+    # motion RMS within 10x the rigid plant's (VSC's boundary layer sees the lag), the force within 10 %
+    res = simulate_mujoco(pkg, xml, "vsc", 3.0)
+    assert res.success and res.provenance["velocity_sampling"] == "average"
+    assert np.abs(res.z1 - rigid.z1).max() < 1e-4
+    assert res.metrics["rms_motion"] < 10 * rigid.metrics["rms_motion"] + 1e-6
+    assert res.metrics["rms_force"] < 1.1 * rigid.metrics["rms_force"] + 0.01
 
 
 def test_closed_loop_with_friction_period_average(wall):

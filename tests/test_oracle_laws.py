@@ -52,6 +52,8 @@ def random_gains(decl, nz, m, rng):
             c[name] = kernel[name] = rng.uniform(0.05, 0.5, k) * (rng.random(k) < 0.5)   # some sgn, some sat
         else:
             c[name] = kernel[name] = (f.default if f.default else 1.0) * rng.uniform(0.5, 2.0, k)
+    # the friction compensation every law kernel adds: on, with a slip velocity near the tool speeds
+    c["mu_hat"], c["mu_slip_vel"] = rng.uniform(0.1, 0.5), rng.uniform(1e-2, 0.1)
     return c, kernel
 
 
@@ -84,7 +86,7 @@ def test_oracle_law_matches_generated_kernel(name, law):
         sigma0 = rng.normal(size=nz + m) if decl.sliding and k % 2 else None
         # the initial state, by the init kernel's input names
         ctrl.reset(q, qdot, lam, sigma0)
-        x0 = init(oracle, q=q, qdot=qdot, lam=lam, sigma0=sigma0, **gains)
+        x0 = init(oracle, q=q, qdot=qdot, lam=lam, sigma0=sigma0, **{k: gains[k] for k in decl.gains})
         assert x0.shape == (nx,)
         assert relerr(x0, ctrl.x) < TOL_C, k
         # one step from a random law state, by the law kernel's input names
@@ -95,7 +97,8 @@ def test_oracle_law_matches_generated_kernel(name, law):
             ctrl.state.x[i] = xi
         dt = rng.uniform(1e-4, 2e-3)
         inputs = dict(q=q, qdot=qdot, lam=lam, x=x, dt=dt, **{f: ref[f] for f in ("z1d", "z1d_dot", "z1d_ddot",
-                                                                                     "lamd", "lamd_dot")}, **gains)
+                                                                                     "lamd", "lamd_dot")},
+                      **{k: gains[k] for k in decl.gains}, **{k: c_gains[k] for k in interface.LAW_FRICTION_INPUTS})
         assert tuple(sorted(inputs)) == tuple(sorted(decl.inputs))
         out = step(oracle, **inputs)
         u_c = ctrl.step(q, qdot, lam, ref, dt=dt)

@@ -163,3 +163,43 @@ def test_a_shared_model_package_simulates_bitwise_as_the_default_one(tmp_path):
         assert a.status == b.status == 0
         for k in ("q", "u", "lam", "sigma"):
             assert np.array_equal(getattr(a, k), getattr(b, k)), (law, k)
+
+
+# ----------------------------------------------------------------------------- the model once per step
+@pytest.mark.parametrize("name", ["panda_plane", "ur5_table"])
+def test_the_friction_compensation_reuses_the_laws_kinematics(name):
+    """Every law kernel adds the friction compensation from its own frame kinematics: after cse it
+    costs at most 10 n operations per contact row (a second kinematics would cost hundreds)."""
+    task = load_task(name)
+    M = TaskModel(task)
+    rows = sum(part.m for part in task.constraint.parts if part.type in ("plane", "sphere", "cylinder"))
+    assert rows >= 1
+    for law_name, cls in LAWS.items():
+        law = cls(M)
+        f = law.functions()[law_name]
+        e = law.expressions()
+        u_law = e["u"] if not e.get("compensated") else None
+        if u_law is None:
+            continue                               # ctc_desired: ctc's compensated torque plus a term
+        ins = [law.sym[k] for k in interface.law(law_name).inputs]
+        bare = ca.Function("bare", ins, ca.cse([u_law]))
+        full = ca.Function("full", ins, ca.cse([f.call(ins)[0]]))
+        extra = full.n_instructions() - bare.n_instructions()
+        assert 0 < extra <= 10 * task.n * rows, (law_name, extra)
+
+
+@pytest.mark.parametrize("name", ["panda_plane", "planar2_wall"])
+def test_law_step_evaluates_one_model_kernel_per_path(name):
+    """In the generated ``<p>_law_step`` every path runs one kernel that evaluates the model: the law
+    (through ``law_eval``, friction compensation included) or the safe output's ``grav`` instead of it;
+    the two together only on the step where the residual supervision (``lost_residual``) finds a loss."""
+    text = open(os.path.join(ROOT, "generated", name, f"{name}.c")).read()
+    body = text[text.index(f"int {name}_law_step("):]
+    body = body[:body.index("\n}\n")]
+    calls = re.findall(r"\b(law_eval|safe_output|call_\w+|friction_compensation)\(", body)
+    assert calls == ["safe_output", "law_eval", "safe_output"], calls
+    # the first safe output returns (a latched loss), the law runs only when the force supervision found none
+    first = body.index("safe_output(")
+    assert "return" in body[first:body.index("}", first)]
+    assert re.search(r"if \(!lost\) \{\s*for [^\n]*\n\s*st = law_eval\(", body)
+    assert "fric" not in interface.WRAPPER_KERNELS

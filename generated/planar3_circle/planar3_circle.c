@@ -400,12 +400,6 @@ static int call_grav(const real** arg, real** res) {
   return planar3_circle_kern_grav(arg, res, iw, w, 0) ? PLANAR3_CIRCLE_ERR_KERNEL : PLANAR3_CIRCLE_OK;
 }
 
-static int call_fric(const real** arg, real** res) {
-  int iw[planar3_circle_kern_fric_SZ_IW + 1];
-  real w[planar3_circle_kern_fric_SZ_W + 1];
-  return planar3_circle_kern_fric(arg, res, iw, w, 0) ? PLANAR3_CIRCLE_ERR_KERNEL : PLANAR3_CIRCLE_OK;
-}
-
 static int call_free(const real** arg, real** res) {
   int iw[planar3_circle_kern_free_SZ_IW + 1];
   real w[planar3_circle_kern_free_SZ_W + 1];
@@ -477,8 +471,10 @@ static int law_ctc(const planar3_circle_params* p, const real* x, const real* q,
   arg[7] = ref->lamd_dot;
   arg[8] = x;
   arg[9] = &dt;
-  arg[10] = p->K1;
-  arg[11] = p->K2;
+  arg[10] = p->mu_hat;
+  arg[11] = p->mu_slip_vel;
+  arg[12] = p->K1;
+  arg[13] = p->K2;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -510,8 +506,10 @@ static int law_ctc_desired(const planar3_circle_params* p, const real* x, const 
   arg[7] = ref->lamd_dot;
   arg[8] = x;
   arg[9] = &dt;
-  arg[10] = p->K1;
-  arg[11] = p->K2;
+  arg[10] = p->mu_hat;
+  arg[11] = p->mu_slip_vel;
+  arg[12] = p->K1;
+  arg[13] = p->K2;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -543,15 +541,17 @@ static int law_vsc(const planar3_circle_params* p, const real* x, const real* q,
   arg[7] = ref->lamd_dot;
   arg[8] = x;
   arg[9] = &dt;
-  arg[10] = p->K1;
-  arg[11] = p->K2;
-  arg[12] = p->K3;
-  arg[13] = p->As1;
-  arg[14] = p->As2;
-  arg[15] = p->Ks1;
-  arg[16] = p->Ks2;
-  arg[17] = p->phi1;
-  arg[18] = p->phi2;
+  arg[10] = p->mu_hat;
+  arg[11] = p->mu_slip_vel;
+  arg[12] = p->K1;
+  arg[13] = p->K2;
+  arg[14] = p->K3;
+  arg[15] = p->As1;
+  arg[16] = p->As2;
+  arg[17] = p->Ks1;
+  arg[18] = p->Ks2;
+  arg[19] = p->phi1;
+  arg[20] = p->phi2;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -583,10 +583,12 @@ static int law_rc(const planar3_circle_params* p, const real* x, const real* q, 
   arg[7] = ref->lamd_dot;
   arg[8] = x;
   arg[9] = &dt;
-  arg[10] = p->Kp_rc;
-  arg[11] = p->Kd_rc;
-  arg[12] = p->Kf_rc;
-  arg[13] = p->Ki_rc;
+  arg[10] = p->mu_hat;
+  arg[11] = p->mu_slip_vel;
+  arg[12] = p->Kp_rc;
+  arg[13] = p->Kd_rc;
+  arg[14] = p->Kf_rc;
+  arg[15] = p->Ki_rc;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -618,11 +620,13 @@ static int law_osc(const planar3_circle_params* p, const real* x, const real* q,
   arg[7] = ref->lamd_dot;
   arg[8] = x;
   arg[9] = &dt;
-  arg[10] = p->Kp_os;
-  arg[11] = p->Kd_os;
-  arg[12] = p->Kf_os;
-  arg[13] = p->Ki_os;
-  arg[14] = p->Kn_os;
+  arg[10] = p->mu_hat;
+  arg[11] = p->mu_slip_vel;
+  arg[12] = p->Kp_os;
+  arg[13] = p->Kd_os;
+  arg[14] = p->Kf_os;
+  arg[15] = p->Ki_os;
+  arg[16] = p->Kn_os;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -654,11 +658,13 @@ static int law_imp(const planar3_circle_params* p, const real* x, const real* q,
   arg[7] = ref->lamd_dot;
   arg[8] = x;
   arg[9] = &dt;
-  arg[10] = p->K1;
-  arg[11] = p->K2;
-  arg[12] = p->M_imp;
-  arg[13] = p->D_imp;
-  arg[14] = p->K_imp;
+  arg[10] = p->mu_hat;
+  arg[11] = p->mu_slip_vel;
+  arg[12] = p->K1;
+  arg[13] = p->K2;
+  arg[14] = p->M_imp;
+  arg[15] = p->D_imp;
+  arg[16] = p->K_imp;
   res[0] = u;
   res[1] = 0;
   res[2] = x_next;
@@ -742,26 +748,6 @@ static int safe_output(const planar3_circle_params* p, const real* q, const real
   return PLANAR3_CIRCLE_OK;
 }
 
-/* u += the torque cancelling the surface friction mu_hat |lamd| (kernel fric). */
-static int friction_compensation(const planar3_circle_params* p, const real* q, const real* qdot,
-                                 const real* model, const planar3_circle_ref* ref, real* u) {
-  const real* arg[planar3_circle_kern_fric_SZ_ARG];
-  real* res[planar3_circle_kern_fric_SZ_RES];
-  real tau[NQ];
-  int st, i;
-  (void)model;
-  arg[0] = q;
-  arg[1] = qdot;
-  arg[2] = ref->lamd;
-  arg[3] = p->mu_hat;
-  arg[4] = p->mu_slip_vel;
-  res[0] = tau;
-  st = call_fric(arg, res);
-  if (st) return st;
-  for (i = 0; i < NQ; ++i) u[i] += tau[i];
-  return PLANAR3_CIRCLE_OK;
-}
-
 /* Flags of the joints beyond their URDF position or velocity limits. */
 static int limit_flags(const real* q, const real* qdot) {   /* in the package's real type (float: no double) */
   int flags = 0;
@@ -799,15 +785,7 @@ int planar3_circle_law_step(const planar3_circle_params* p, planar3_circle_state
     real w = (real)6.283185307179586 * p->lam_cutoff[i] * dt;
     lf[i] = !lam ? s->lam_f[i] : (p->lam_cutoff[i] > 0 ? s->lam_f[i] + w / (1 + w) * (lam[i] - s->lam_f[i]) : lam[i]);
   }
-  for (i = 0; i < NSIGMA + 1; ++i) sig_[i] = 0;
-  st = law_eval(s->law, p, s->x, q, qdot, model, lam ? lf : 0, ref, dt, u_, x_, sig_, F_);
-  if (st) return st;
-  /* 2. friction compensation */
-  if (p->mu_hat[0] > 0) {
-    st = friction_compensation(p, q, qdot, model, ref, u_);
-    if (st) return st;
-  }
-  /* 3. contact supervision */
+  /* 2. contact supervision on the filtered force, before the law: a loss runs the safe output alone */
   lost_time = s->lost_time;
   if (lam) {
     for (i = 0; i < NLAM; ++i) {
@@ -827,8 +805,14 @@ int planar3_circle_law_step(const planar3_circle_params* p, planar3_circle_state
       lost_time = 0;
     }
   }
-  for (i = 0; i < NLAM; ++i)
-    if (p->lost_residual[i] > 0 && !(fabs(F_[i]) <= p->lost_residual[i])) lost = 1;
+  /* 3. the law (its kernel adds the friction compensation, zero at mu_hat = 0), and the residual supervision */
+  if (!lost) {
+    for (i = 0; i < NSIGMA + 1; ++i) sig_[i] = 0;
+    st = law_eval(s->law, p, s->x, q, qdot, model, lam ? lf : 0, ref, dt, u_, x_, sig_, F_);
+    if (st) return st;
+    for (i = 0; i < NLAM; ++i)
+      if (p->lost_residual[i] > 0 && !(fabs(F_[i]) <= p->lost_residual[i])) lost = 1;
+  }
   if (lost) {
     st = safe_output(p, q, qdot, model, u_);
     if (st) return st;

@@ -31,7 +31,7 @@ const casadi_int* ur5_table_normal_kern_ctc_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_ctc_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_ctc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_ctc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_ctc_SZ_ARG 12
+#define ur5_table_normal_kern_ctc_SZ_ARG 14
 #define ur5_table_normal_kern_ctc_SZ_RES 6
 #define ur5_table_normal_kern_ctc_SZ_IW 0
 #define ur5_table_normal_kern_ctc_SZ_W 0
@@ -67,7 +67,7 @@ const casadi_int* ur5_table_normal_kern_ctc_desired_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_ctc_desired_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_ctc_desired_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_ctc_desired_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_ctc_desired_SZ_ARG 12
+#define ur5_table_normal_kern_ctc_desired_SZ_ARG 14
 #define ur5_table_normal_kern_ctc_desired_SZ_RES 6
 #define ur5_table_normal_kern_ctc_desired_SZ_IW 0
 #define ur5_table_normal_kern_ctc_desired_SZ_W 0
@@ -103,7 +103,7 @@ const casadi_int* ur5_table_normal_kern_vsc_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_vsc_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_vsc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_vsc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_vsc_SZ_ARG 19
+#define ur5_table_normal_kern_vsc_SZ_ARG 21
 #define ur5_table_normal_kern_vsc_SZ_RES 6
 #define ur5_table_normal_kern_vsc_SZ_IW 0
 #define ur5_table_normal_kern_vsc_SZ_W 0
@@ -139,7 +139,7 @@ const casadi_int* ur5_table_normal_kern_rc_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_rc_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_rc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_rc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_rc_SZ_ARG 14
+#define ur5_table_normal_kern_rc_SZ_ARG 16
 #define ur5_table_normal_kern_rc_SZ_RES 6
 #define ur5_table_normal_kern_rc_SZ_IW 0
 #define ur5_table_normal_kern_rc_SZ_W 0
@@ -175,7 +175,7 @@ const casadi_int* ur5_table_normal_kern_osc_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_osc_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_osc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_osc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_osc_SZ_ARG 15
+#define ur5_table_normal_kern_osc_SZ_ARG 17
 #define ur5_table_normal_kern_osc_SZ_RES 6
 #define ur5_table_normal_kern_osc_SZ_IW 0
 #define ur5_table_normal_kern_osc_SZ_W 0
@@ -211,7 +211,7 @@ const casadi_int* ur5_table_normal_kern_imp_sparsity_in(casadi_int i);
 const casadi_int* ur5_table_normal_kern_imp_sparsity_out(casadi_int i);
 int ur5_table_normal_kern_imp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ur5_table_normal_kern_imp_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_imp_SZ_ARG 15
+#define ur5_table_normal_kern_imp_SZ_ARG 17
 #define ur5_table_normal_kern_imp_SZ_RES 6
 #define ur5_table_normal_kern_imp_SZ_IW 0
 #define ur5_table_normal_kern_imp_SZ_W 0
@@ -341,24 +341,6 @@ int ur5_table_normal_kern_grav_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
 #define ur5_table_normal_kern_grav_SZ_RES 1
 #define ur5_table_normal_kern_grav_SZ_IW 0
 #define ur5_table_normal_kern_grav_SZ_W 0
-int ur5_table_normal_kern_fric(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int ur5_table_normal_kern_fric_checkout(void);
-void ur5_table_normal_kern_fric_release(int mem);
-void ur5_table_normal_kern_fric_incref(void);
-void ur5_table_normal_kern_fric_decref(void);
-casadi_int ur5_table_normal_kern_fric_n_in(void);
-casadi_int ur5_table_normal_kern_fric_n_out(void);
-casadi_real ur5_table_normal_kern_fric_default_in(casadi_int i);
-const char* ur5_table_normal_kern_fric_name_in(casadi_int i);
-const char* ur5_table_normal_kern_fric_name_out(casadi_int i);
-const casadi_int* ur5_table_normal_kern_fric_sparsity_in(casadi_int i);
-const casadi_int* ur5_table_normal_kern_fric_sparsity_out(casadi_int i);
-int ur5_table_normal_kern_fric_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int ur5_table_normal_kern_fric_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ur5_table_normal_kern_fric_SZ_ARG 5
-#define ur5_table_normal_kern_fric_SZ_RES 1
-#define ur5_table_normal_kern_fric_SZ_IW 0
-#define ur5_table_normal_kern_fric_SZ_W 0
 int ur5_table_normal_kern_free(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int ur5_table_normal_kern_free_checkout(void);
 void ur5_table_normal_kern_free_release(int mem);

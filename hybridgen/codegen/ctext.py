@@ -13,7 +13,7 @@ import re
 from hybridgen.codegen.schedule import schedule_kernels
 from hybridgen.interface import kernel_name
 
-__all__ = ["postprocess", "trust_model_pointers"]
+__all__ = ["postprocess", "trust_model_pointers", "compact"]
 
 
 _EXPORT = re.compile(r"^(?:CASADI_SYMBOL_EXPORT )?int (\w+)\(const casadi_real\*\* arg.*\)\{\n  return (casadi_f\d+)\(",
@@ -51,6 +51,46 @@ _FUNC_DEF = re.compile(r"^((?:static |CASADI_SYMBOL_EXPORT )?"
                        r" \w+\()([^)]*)\) \{\s*$")
 
 
+#: A statement of a kernel body whose right-hand side CasADi wrapped in one pair of parentheses.
+_WRAPPED = re.compile(r"^(\s+[aw]\d+(?:\[\d+\])?=)\((.*)\);$")
+#: A numeric constant as CasADi prints it (17 significant digits).
+_CONST = re.compile(r"(?<![\w.])(\d\.\d{16}e[-+]\d{2,3})(?![\w.])")
+
+
+def _outer_parens(inner: str) -> bool:
+    """True when ``(inner)`` is one parenthesised group (its first parenthesis closes at its end)."""
+    depth = 0
+    for ch in inner:
+        depth += ch == "("
+        depth -= ch == ")"
+        if depth < 0:
+            return False
+    return depth == 0
+
+
+def _shortest(m) -> str:
+    """The shortest decimal that reads back as the same double (Python's ``repr``), as a C literal."""
+    x = float(m.group(1))
+    r = repr(x)
+    return r if ("." in r or "e" in r) else r + ".0"
+
+
+def compact(text: str) -> str:
+    """CasADi's kernel text, the same C in fewer bytes: every constant in the shortest decimal that
+    reads back as the same double (``8.2500000000000004e-02`` -> ``0.0825``), and no parentheses
+    around a whole right-hand side (``a1=(a2*a3);`` -> ``a1=a2*a3;``).  The operations, their order
+    and every value are unchanged (``tests/test_codegen.py`` compiles both and compares bitwise)."""
+    out = []
+    for line in text.split("\n"):
+        m = _WRAPPED.match(line)
+        if m and _outer_parens(m.group(2)):
+            line = f"{m.group(1)}{m.group(2)};"
+        if "e" in line and line.startswith("  "):
+            line = _CONST.sub(_shortest, line)
+        out.append(line)
+    return "\n".join(out)
+
+
 _MATH = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp", "log", "sqrt",
          "fabs", "fmin", "fmax", "pow", "floor", "ceil", "fmod", "erf")
 _MATH_CALL = re.compile(r"\b(" + "|".join(_MATH) + r")\(")
@@ -60,7 +100,8 @@ def postprocess(text: str, real: str = "double", schedule: bool = False) -> str:
     """Make CasADi's output warning-free under ``-Wall -Wextra -pedantic``, and single precision for float.
 
     With ``schedule``, the kernel bodies are first put in the order of
-    :func:`hybridgen.codegen.schedule.schedule_kernels`.
+    :func:`hybridgen.codegen.schedule.schedule_kernels`; then :func:`compact` prints the
+    constants and statements in fewer bytes.
 
     Adds ``(void)param;`` for every parameter of every function definition (CasADi
     leaves ``iw``, ``w`` and ``mem`` unused) and drops trailing whitespace.  For
@@ -69,6 +110,7 @@ def postprocess(text: str, real: str = "double", schedule: bool = False) -> str:
     """
     if schedule:
         text = schedule_kernels(text)
+    text = compact(text)
     # CasADi's casadi_fmin/fmax call libm's fmin/fmax, which GCC does not inline without
     # -ffinite-math-only: a call in the middle of straight-line code, and every live
     # register spilled around it.  The same C99 semantics inline (the non-NaN operand if one

@@ -173,7 +173,7 @@ def written_functions(task, model=None) -> dict:
 
     The generated kernels compute the same (``share`` splits the graphs, it does not change an
     operation); these are the references the tests hold the C to: the laws and their initial
-    states, ``refs``, ``coords``, ``plant``, ``plant_lin``, ``grav`` and ``fric``, by short name.
+    states, ``refs``, ``coords``, ``plant``, ``plant_lin``, ``grav`` and ``free``, by short name.
 
     Parameters
     ----------

@@ -22,6 +22,13 @@ instantaneous contact force flickers while the tool slides (many substeps read z
 the instantaneous sample is a poor measurement; the average is what a force sensor with
 a low-pass filter at the control rate would report.
 
+The joint velocity is sampled the same way: ``velocity="average"`` (default) feeds the mean
+joint velocity over the last period, which is the encoder difference ``(q(t) - q(t - dt)) / dt``
+that a joint drive reports; ``velocity="instantaneous"`` feeds MuJoCo's velocity at ``t``.  While
+the tool slides with friction, the instantaneous velocity carries the contact's sub-period
+jitter, and a law's velocity feedback turns it into torque chatter at the control rate
+(README, "On a real contact").  The first step reads the initial velocity.
+
 The result is a :class:`hybridgen.runtime.package.SimResult` (``plant = "mujoco"``) with the
 arrays of :data:`hybridgen.interface.LOG_FIELDS` (``lam`` is the period-average force of the
 period starting at ``t``) plus
@@ -48,7 +55,7 @@ from hybridgen.runtime.package import SimResult
 
 __all__ = ["simulate_mujoco", "contact_forces", "compile_model", "SAMPLING", "default_substeps"]
 
-#: Force sampling modes of :func:`simulate_mujoco`.
+#: Force and velocity sampling modes of :func:`simulate_mujoco`.
 SAMPLING = ("average", "instantaneous")
 
 
@@ -68,17 +75,22 @@ def compile_model(mjcf_or_model):
 
 
 def default_substeps(model, dt: float) -> int:
-    """Physics substeps per control period: a step of at most 1/32 of the stiffest contact
-    time constant (``solref[0]``) and at most 0.25 ms.
+    """Physics substeps per control period, from the stiffest contact time constant ``tc`` (``solref[0]``).
 
-    With friction, a tool sliding on a stiff MuJoCo contact micro-bounces (the contact
-    force is zero in most substeps).  Measured by ``bench/real_contact.py`` (table 1b): with a
-    step of tc/4 the 10 ms force error exceeds 2 N on ur5 and panda (and the panda's
-    supervision reports the contact lost), at tc/8 on ur5 (panda at the margin); from tc/16
-    on every target is met; tc/32 keeps a margin.
+    A step of at most ``tc / 32`` for frictionless contacts and ``tc / 256`` where a tool-surface
+    pair has sliding friction, and at most 0.25 ms.
+
+    With friction, a tool sliding on a stiff MuJoCo contact micro-bounces: the contact force
+    flickers at 200-500 Hz, a numerical artefact that shrinks with the physics step (the RMS of
+    the period-average force error of the five user tasks of ``bench/user_tasks.py`` falls as
+    about ``h^0.6``: 6.2, 3.4, 2.0, 1.4 N on the Panda sphere at ``tc/32 ... tc/256``).  Its 10 ms
+    average, the verdict's force error (:data:`hybridgen.interface.REQUIREMENTS`), is below 0.5 N
+    on every one of them from ``tc/256``; ``tc/128`` misses it on the UR5 heading task (0.555 N),
+    ``tc/32`` on three.  Without friction the force converges at ``tc/32``.
     """
     tc = [float(x) for x in model.pair_solref[:, 0] if x > 0] if model.npair else []
-    h = min([2.5e-4] + [t / 32 for t in tc])
+    sliding = bool(model.npair) and bool(np.any((model.pair_dim > 1) & (model.pair_friction[:, 0] > 0)))
+    h = min([2.5e-4] + [t / (256 if sliding else 32) for t in tc])
     return max(1, int(math.ceil(dt / h - 1e-9)))
 
 
@@ -109,7 +121,7 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
                     dt: float | None = None,
                     substeps: int | None = None, sampling: str = "average", friction: float | None = None,
                     params=None, sigma0=None, q0=None, qdot0=None, start: str = "surface",
-                    phase=None) -> SimResult:
+                    phase=None, velocity: str = "average") -> SimResult:
     """Closed loop of ``pkg``'s controller ``law`` with MuJoCo as the plant.
 
     Parameters
@@ -129,6 +141,9 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
         step is ``dt / substeps``.
     sampling : {'average', 'instantaneous'}
         How the measured force is sampled (module docstring).
+    velocity : {'average', 'instantaneous'}
+        How the measured joint velocity is sampled: the mean over the last period (the
+        encoder difference, default) or MuJoCo's velocity at the sample (module docstring).
     friction : float, optional
         Overrides the sliding friction of every tool-surface pair (0: frictionless,
         ``condim = 1``; else ``condim = 3``).  None keeps the model's.
@@ -153,6 +168,8 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
     """
     if sampling not in SAMPLING:
         raise UnknownNameError(f"sampling must be one of {', '.join(SAMPLING)}, got {sampling!r}")
+    if velocity not in SAMPLING:
+        raise UnknownNameError(f"velocity must be one of {', '.join(SAMPLING)}, got {velocity!r}")
     m = compile_model(mjcf_or_model)
     dt = float(pkg.spec["period"] if dt is None else dt)
     duration = float(pkg.spec["duration"] if duration is None else duration)
@@ -169,15 +186,15 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
         steps = int(round(pkg.cycle_time(duration, ph) / dt))
         q0 = pkg.free_start(float(ph.clearance[0])) if q0 is None else q0
         qdot0 = np.zeros(pkg.nq) if qdot0 is None else qdot0
-    substeps = default_substeps(m, dt) if substeps is None else int(substeps)
-    if substeps <= 0:
-        raise ArgumentError(f"substeps must be positive, got {substeps}")
     if friction is not None:
         mu = float(friction)
         if not (mu >= 0 and math.isfinite(mu)):
             raise ArgumentError(f"friction must be >= 0, got {friction!r}")
         m.pair_friction[:, :2] = mu
         m.pair_dim[:] = 1 if mu == 0 else 3
+    substeps = default_substeps(m, dt) if substeps is None else int(substeps)
+    if substeps <= 0:
+        raise ArgumentError(f"substeps must be positive, got {substeps}")
     m.opt.timestep = dt / substeps
 
     names = list(pkg.spec.get("joints") or model_joints(m))
@@ -221,9 +238,12 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
                          arrays={kk: v[:0] if kk != "t" else v[:0, 0] for kk, v in arrays.items()},
                          status_log=status_log[:0], meta=pkg.result_meta)
     bad = mujoco.mjtWarning.mjWARN_BADQACC
+    v_avg = qdot0.copy()       # the first step reads the initial velocity
     for k in range(steps):
         t = k * dt
         q, qdot = d.qpos[qa].copy(), d.qvel[va].copy()
+        if velocity == "average":
+            qdot = v_avg       # the mean velocity over the last period (the encoder difference)
         try:
             z1, z1_dot, F = pkg.coordinates(q, qdot)
             if free:
@@ -247,11 +267,14 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
         d.qfrc_applied[:] = 0.0
         d.qfrc_applied[va] = u
         acc = np.zeros(nl)
+        v_sum = np.zeros(len(va))
         for _ in range(substeps):
             mujoco.mj_step(m, d)
             inst = contact_forces(m, d, surf)
             acc += inst
+            v_sum += d.qvel[va]
         avg = acc / substeps
+        v_avg = v_sum / substeps
         row = dict(t=t, q=q, qdot=qdot, u=u, lam=avg, lamd=ref["lamd"], z1=z1, z1d=ref["z1d"], z1_dot=z1_dot,
                    z1d_dot=ref["z1d_dot"], F=F, sigma=ctrl.sigma, lam_meas=lam_meas, lam_f=ctrl.lam_f, lam_inst=inst,
                    gap=gap)
@@ -280,4 +303,5 @@ def simulate_mujoco(pkg, mjcf_or_model, law: str = interface.DESIGN_LAW, duratio
                      substeps=substeps, meta=pkg.result_meta,
                      provenance=pkg.run_provenance(law, ctrl.params, pkg.plant_params(), integrator="mujoco",
                                                    substeps=substeps, duration=steps * dt, dt=dt, sampling=sampling,
+                                                   velocity_sampling=velocity,
                                                    mujoco_friction=friction))

@@ -505,6 +505,44 @@ class TaskGeometry:
         h_w = self._constraint_drift(ev.pq, ev.frames, ev.q, w)
         return 0.5 * (h_sum - ev.geo.Jdot_qdot - h_w)
 
+    def friction_compensation(self, ev: "Evaluation", lamd, mu_hat, mu_slip_vel) -> np.ndarray:
+        """The laws' surface-friction compensation at an evaluated state (docs/real-contact.md).
+
+        ``sum_i Jp_i^T mu_hat |lamd_i| v_t / sqrt(|v_t|^2 + mu_slip_vel^2)`` over the contact
+        equations (plane, sphere, cylinder), ``Jp`` the tool point's Jacobian (Pinocchio), ``v_t``
+        its velocity less the part along the surface normal; zero at ``mu_hat = 0``.
+
+        Parameters
+        ----------
+        ev : Evaluation
+            Made by :meth:`evaluate` of this object.
+        lamd : array_like (m,)
+            Desired constraint force.
+        mu_hat, mu_slip_vel : float
+            Friction coefficient estimate and regularising slip velocity (m/s).
+
+        Returns
+        -------
+        ndarray (n,)
+        """
+        lamd = np.asarray(lamd, dtype=float).reshape(-1)
+        tau = np.zeros(self.n)
+        k = 0
+        for part in self.task.constraint.parts:
+            fr = ev.frames[part.frame or self.task.frame]
+            if part.type in ("plane", "sphere", "cylinder"):
+                if part.type == "plane":
+                    nrm = np.asarray(part.n, dtype=float)
+                else:
+                    P = np.eye(3) if part.type == "sphere" else np.eye(3) - np.outer(part.a, part.a)
+                    nrm = P @ (fr.p - np.asarray(part.c, dtype=float))
+                nrm = nrm / np.sqrt(nrm @ nrm)
+                v = fr.Jv @ ev.qdot
+                vt = v - nrm * (nrm @ v)
+                tau += fr.Jv.T @ (float(mu_hat) * abs(lamd[k]) * vt / np.sqrt(vt @ vt + float(mu_slip_vel) ** 2))
+            k += part.m
+        return tau
+
     def coordinates(self, q, qdot):
         """``(z1, z1', F)`` at a state, like ``hybridgen.runtime.Package.coordinates``.
 

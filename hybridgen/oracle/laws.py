@@ -3,7 +3,8 @@
 For every law of :data:`hybridgen.interface.LAWS` there is a step function and an init
 function whose keyword arguments are the inputs of the generated kernels, by name:
 
-* ``law(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, <gains>) -> dict``
+* ``law(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt,
+        mu_hat=0.0, mu_slip_vel=1e-3, <gains>) -> dict``
   (``LawDecl.inputs``), returning the kernel's outputs
   (:data:`hybridgen.interface.LAW_OUTPUTS`): ``u``, ``xdot``, ``x_next = x + dt xdot``,
   ``sigma`` (empty for a law that does not slide), ``rcond`` (a reciprocal condition
@@ -50,8 +51,14 @@ def _square(A, k):
     return a.reshape(k, k, order="F") if a.ndim == 1 else a
 
 
-def _outputs(ev, u, x, dt, xdot=_EMPTY, sigma=_EMPTY):
-    """The kernel's outputs (``interface.LAW_OUTPUTS``), the state advanced by one Euler step."""
+def _outputs(ev, u, x, dt, xdot=_EMPTY, sigma=_EMPTY, fric=None):
+    """The kernel's outputs (``interface.LAW_OUTPUTS``), the state advanced by one Euler step.
+
+    ``fric = (lamd, mu_hat, mu_slip_vel)`` adds the surface-friction compensation that every law
+    kernel adds (:meth:`hybridgen.oracle.geometry.TaskGeometry.friction_compensation`).
+    """
+    if fric is not None and fric[1] != 0:
+        u = u + ev.owner.friction_compensation(ev, *fric)
     return {"u": u, "xdot": xdot, "x_next": _vec(x) + float(dt) * xdot, "sigma": sigma, "rcond": ev.rcond(),
             "F": ev.geo.F}
 
@@ -86,14 +93,15 @@ def _switch(sigma, K, phi):
     return out
 
 
-def _ctc(ev, x, dt, z1d, z1d_dot, z1d_ddot, lamd, K1, K2):
+def _ctc(ev, x, dt, z1d, z1d_dot, z1d_ddot, lamd, K1, K2, fric):
     a = _motion_pd(ev, z1d, z1d_dot, z1d_ddot, K1, K2)
     u = ev.rnea(_accel(ev.geo, a)) - ev.geo.J.T @ _vec(lamd)
-    return _outputs(ev, u, x, dt)
+    return _outputs(ev, u, x, dt, fric=fric)
 
 
 # ============================================================================ laws
-def ctc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, K1, K2) -> dict:
+def ctc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt,
+        mu_hat=0.0, mu_slip_vel=1e-3, K1, K2) -> dict:
     """Computed-torque law with the measured-velocity force feed-forward.
 
     ``a = z1d'' - K1 e' - K2 e``, ``qddot* = S^-1 [a - S1dot q'; -Jdot q']``,
@@ -114,6 +122,8 @@ def ctc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, 
         Law state (empty).
     dt : float
         Control period.
+    mu_hat, mu_slip_vel : float
+        The surface-friction compensation every law adds (``mu_hat = 0``: none; docs/real-contact.md).
     K1, K2 : array_like (nz,)
         Damping and stiffness of the motion error.
 
@@ -122,10 +132,12 @@ def ctc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, 
     dict
         ``u, xdot, x_next, sigma, rcond, F`` (``xdot``, ``x_next``, ``sigma`` empty).
     """
-    return _ctc(oracle.evaluate(q, qdot), x, dt, z1d, z1d_dot, z1d_ddot, lamd, K1, K2)
+    return _ctc(oracle.evaluate(q, qdot), x, dt, z1d, z1d_dot, z1d_ddot, lamd, K1, K2,
+                (lamd, mu_hat, mu_slip_vel))
 
 
-def ctc_desired(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, K1, K2) -> dict:
+def ctc_desired(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt,
+        mu_hat=0.0, mu_slip_vel=1e-3, K1, K2) -> dict:
     """Computed-torque law with the paper's desired-velocity force feed-forward (31).
 
     :func:`ctc` plus ``J^T A^-1 (Jdot q' - Jdot(q, q') q'_d)`` with ``q'_d = Q1 z1d'``,
@@ -134,7 +146,7 @@ def ctc_desired(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot,
     Parameters
     ----------
     oracle : hybridgen.oracle.geometry.TaskGeometry
-    q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, K1, K2
+    q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, mu_hat, mu_slip_vel, K1, K2
         As for :func:`ctc`.
 
     Returns
@@ -143,7 +155,7 @@ def ctc_desired(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot,
         ``u, xdot, x_next, sigma, rcond, F`` (``xdot``, ``x_next``, ``sigma`` empty).
     """
     ev = oracle.evaluate(q, qdot)
-    out = _ctc(ev, x, dt, z1d, z1d_dot, z1d_ddot, lamd, K1, K2)
+    out = _ctc(ev, x, dt, z1d, z1d_dot, z1d_ddot, lamd, K1, K2, (lamd, mu_hat, mu_slip_vel))
     geo = ev.geo
     qdot_des = np.linalg.solve(geo.S, np.concatenate([_vec(z1d_dot), np.zeros(geo.J.shape[0])]))
     w = geo.Jdot_qdot - ev.jdot_times(qdot_des)
@@ -152,7 +164,8 @@ def ctc_desired(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot,
     return out
 
 
-def vsc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, K1, K2, K3, As1, As2, Ks1, Ks2,
+def vsc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt,
+        mu_hat=0.0, mu_slip_vel=1e-3, K1, K2, K3, As1, As2, Ks1, Ks2,
         phi1, phi2) -> dict:
     """Dynamic-compensator variable-structure law (42)-(54), reaching law (51).
 
@@ -206,10 +219,12 @@ def vsc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, 
     a1 = _square(As1, nz) @ sigma1 - _switch(sigma1, Ks1, phi1) - y1_dot
     lamc_dot = K3 * (y2_dot - _square(As2, m) @ sigma2 + _switch(sigma2, Ks2, phi2))
     u = ev.rnea(_accel(geo, a1)) - geo.J.T @ lamc
-    return _outputs(ev, u, x, dt, np.concatenate([y1_dot, y2_dot, lamc_dot]), np.concatenate([sigma1, sigma2]))
+    return _outputs(ev, u, x, dt, np.concatenate([y1_dot, y2_dot, lamc_dot]), np.concatenate([sigma1, sigma2]),
+                    fric=(lamd, mu_hat, mu_slip_vel))
 
 
-def rc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, Kp_rc, Kd_rc, Kf_rc, Ki_rc) -> dict:
+def rc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt,
+        mu_hat=0.0, mu_slip_vel=1e-3, Kp_rc, Kd_rc, Kf_rc, Ki_rc) -> dict:
     """Raibert-Craig hybrid law (Jacobian-transpose form, gravity and velocity terms compensated).
 
     ``w1 = -Kp_rc e - Kd_rc e'``, ``lamc = lamd + Kf_rc (lamd - lam) + Ki_rc xi``,
@@ -244,10 +259,11 @@ def rc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, K
     arm = np.asarray(getattr(oracle.robot, "armature", 0.0), dtype=float)
     if np.any(arm != 0):  # an identified model's rotor inertia at the desired acceleration (issue 24)
         u = u + arm * _accel(geo, _vec(z1d_ddot))
-    return _outputs(ev, u, xi, dt, xi_dot)
+    return _outputs(ev, u, xi, dt, xi_dot, fric=(lamd, mu_hat, mu_slip_vel))
 
 
-def osc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, Kp_os, Kd_os, Kf_os, Ki_os,
+def osc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt,
+        mu_hat=0.0, mu_slip_vel=1e-3, Kp_os, Kd_os, Kf_os, Ki_os,
         Kn_os) -> dict:
     """Khatib operational-space hybrid law in the constraint frame.
 
@@ -291,10 +307,11 @@ def osc(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, 
     Lam = Sinv.T @ D @ Sinv
     mu_p = Sinv.T @ c - Lam @ np.concatenate([geo.S1dot_qdot, geo.Jdot_qdot])
     u = geo.S.T @ (Lam @ np.concatenate([a1, np.zeros(geo.J.shape[0])]) + mu_p) - geo.J.T @ lamc
-    return _outputs(ev, u, xi, dt, xi_dot)
+    return _outputs(ev, u, xi, dt, xi_dot, fric=(lamd, mu_hat, mu_slip_vel))
 
 
-def imp(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, K1, K2, M_imp, D_imp,
+def imp(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt,
+        mu_hat=0.0, mu_slip_vel=1e-3, K1, K2, M_imp, D_imp,
         K_imp) -> dict:
     """Admittance (impedance) law: target mass-damper-spring in the force directions.
 
@@ -333,7 +350,7 @@ def imp(oracle, *, q, qdot, lam, z1d, z1d_dot, z1d_ddot, lamd, lamd_dot, x, dt, 
     a_F = v_c_dot + D_imp / M_imp * (v_c - geo.J @ ev.qdot) + K_imp / M_imp * (x_c - geo.F)
     a1 = _motion_pd(ev, z1d, z1d_dot, z1d_ddot, K1, K2)
     u = ev.inertia() @ _accel(geo, a1, a_F) + ev.bias() - geo.J.T @ lam
-    return _outputs(ev, u, x, dt, np.concatenate([v_c, v_c_dot]))
+    return _outputs(ev, u, x, dt, np.concatenate([v_c, v_c_dot]), fric=(lamd, mu_hat, mu_slip_vel))
 
 
 # ============================================================================ initial states

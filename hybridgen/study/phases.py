@@ -18,7 +18,9 @@ every row).  :func:`cycle_metrics` gathers them; the run verdict can use them as
   10 ms force error reaches 2 N on a run started on the surface, docs/real-contact.md; over 20 ms it stays
   below 10 % of lamd);
 * **bounces**: the times the ``window`` (10 ms) average of the force falls below ``ratio |lamd|`` (0.3)
-  between the touch and RELEASE: losses of the contact, counted as runs;
+  between the touch and RELEASE: losses of the contact, counted as runs, with a 10 % hysteresis: a fall
+  counts once the average has been above ``1.1 ratio |lamd|`` (a ramp-up that wavers by a few hundredths
+  of a newton around ``ratio |lamd|`` while ENGAGE raises the force is not a loss of contact);
 * **torque step after RELEASE**: the largest change of a torque between two periods from RELEASE on,
   relative to ``u_max`` (or to the largest torque of the run where ``u_max`` is 0);
 * **retract**: the final residual ``F`` of the contact rows (the distance to the surface).
@@ -158,15 +160,22 @@ def settling_time(res, band: float = 0.1, window: float = 0.02, contact_rows=Non
 
 def bounces(res, ratio: float = 0.3, window: float = 0.01, contact_rows=None) -> int:
     """Times the ``window`` average of the contact force falls below ``ratio |lamd|`` between the
-    contact's establishment (:func:`established`) and RELEASE."""
+    contact's establishment (:func:`established`) and RELEASE, after it has been above ``1.1 ratio |lamd|``
+    (first or again since the last fall: a hysteresis)."""
     k = established(res, ratio, window, contact_rows)
     if k is None:
         return 0
     n = _window_steps(res, window)
     lam, _ = _force(res, contact_rows)
-    avg = moving_average(lam, n)[k:_until_release(res)]
-    off = np.min(avg, axis=1) < ratio * _lamd_scale(res, contact_rows)
-    return int(np.sum(off[1:] & ~off[:-1]) + (1 if off.size and off[0] else 0))
+    low = np.min(moving_average(lam, n)[k:_until_release(res)], axis=1)
+    scale = _lamd_scale(res, contact_rows)
+    count, armed = 0, False
+    for v in low:                       # hysteresis: armed above 1.1 ratio |lamd|, a loss below ratio |lamd|
+        if armed and v < ratio * scale:
+            count, armed = count + 1, False
+        elif not armed and v >= 1.1 * ratio * scale:
+            armed = True
+    return count
 
 
 def release_torque_step(res, u_max=None) -> float:

@@ -1,9 +1,11 @@
-"""Symbolic kernels of the C wrapper's stages around every law (gravity, friction compensation).
+"""Symbolic kernels of the C wrapper's stages around the laws (the safe output, the free-space control).
 
 The wrapper (``templates/api.c.j2``) applies the gains that are not law-kernel inputs
-(:data:`hybridgen.interface.KERNEL_GAINS`): force filter, contact supervision, torque
-saturation and friction compensation.  Two of them need the model; their kernels are
-declared in :data:`hybridgen.interface.WRAPPER_KERNELS` and built here.
+(:data:`hybridgen.interface.KERNEL_GAINS`): force filter, contact supervision and torque
+saturation.  The safe output after a contact loss and the phase supervisor's free-space
+control need the model; they run instead of a law (never beside it), and their kernels are
+declared in :data:`hybridgen.interface.WRAPPER_KERNELS` and built here.  The friction
+compensation is part of every law's kernel (:func:`hybridgen.symbolic.laws.base.friction_compensation`).
 """
 
 from __future__ import annotations
@@ -12,7 +14,6 @@ import casadi as ca
 
 from hybridgen import interface
 from hybridgen.symbolic.linalg import qr_solve
-from hybridgen.symbolic.plant import contact_geometry, friction_torque
 
 __all__ = ["wrapper_expressions"]
 
@@ -20,10 +21,7 @@ __all__ = ["wrapper_expressions"]
 def wrapper_expressions(model, name: str) -> tuple[dict, dict]:
     """Inputs and outputs of the wrapper kernel ``name`` (:data:`hybridgen.interface.WRAPPER_KERNELS`).
 
-    ``grav``: the nominal gravity torques ``g(q)`` of the safe output.  ``fric``: the
-    torque that cancels the surface friction of the plant model (:func:`friction_torque`)
-    with coefficient ``mu_hat`` at the desired normal force ``|lamd|``, regularised below
-    ``mu_slip_vel``: ``-Jp^T (-mu_hat |lamd| v_t / sqrt(|v_t|^2 + v_eps^2))``.  ``free``: the
+    ``grav``: the nominal gravity torques ``g(q)`` of the safe output.  ``free``: the
     free-space control of the phase supervisor, ``u = D q'' + c - J^T fn`` with
     ``q'' = S^-1 [a1 - S1' q'; aF - J' q']``, the motion channels
     ``a1 = z1d'' - K1 (z1' - z1d') - K2 (z1 - z1d)`` and the normal channel
@@ -34,10 +32,6 @@ def wrapper_expressions(model, name: str) -> tuple[dict, dict]:
     if name == "grav":
         sym = {"q": M.q}
         out = [M.sym.gravity_torque(M.q)]
-    elif name == "fric":
-        sym = {"q": M.q, "qdot": M.qdot, "lamd": ca.SX.sym("lamd", M.m), "mu_hat": ca.SX.sym("mu_hat"),
-               "mu_slip_vel": ca.SX.sym("mu_slip_vel")}
-        out = [-friction_torque(contact_geometry(M), sym["lamd"], M.qdot, sym["mu_hat"], 0, sym["mu_slip_vel"])]
     elif name == "free":
         # the free-space control of the phase supervisor (docs/phases.md): computed torque in (z1, F)
         nz = M.n - M.m

@@ -7,9 +7,10 @@ implements :meth:`Law.expressions`.  Each law builds two CasADi Functions:
 
 ``<law>`` (one control evaluation)
     inputs  :data:`hybridgen.interface.LAW_COMMON_INPUTS` -- measured ``q, qdot, lam``, the
-    references, the law state ``x`` and the control period ``dt`` -- then the law's own
-    gains (``LawDecl.gains``, matrices column-major);
-    outputs :data:`LAW_OUTPUTS` -- torques ``u``, state derivative ``xdot``, next state
+    references, the law state ``x``, the control period ``dt`` and the friction compensation's
+    ``mu_hat, mu_slip_vel`` -- then the law's own gains (``LawDecl.gains``, matrices column-major);
+    outputs :data:`LAW_OUTPUTS` -- torques ``u`` (the law's, plus the surface-friction compensation
+    :func:`friction_compensation`, zero at ``mu_hat = 0``), state derivative ``xdot``, next state
     ``x_next = x + dt xdot`` (forward Euler), switching functions ``sigma``,
     ``rcond`` (reciprocal condition estimate of ``S``, checked by the C wrapper) and the
     constraint residual ``F`` (for the wrapper's contact supervision).
@@ -17,8 +18,10 @@ implements :meth:`Law.expressions`.  Each law builds two CasADi Functions:
 ``<law>_init`` (initial law state)
     inputs ``q, qdot, lam, sigma0`` and the law's gains; output ``x0``.
 
-The gains that are not kernel inputs (force filter, contact supervision, torque limits,
-friction compensation) are applied by the C wrapper around every law, the same for all.
+The gains that are not kernel inputs (force filter, contact supervision, torque limits) are
+applied by the C wrapper around every law, the same for all.  The friction compensation is in
+every law's own graph (:data:`hybridgen.interface.LAW_FRICTION_INPUTS`), so that it reuses the
+law's kinematics: a control step evaluates the model once.
 The generator moves what every law computes from ``(q, q')`` alone into one shared model
 kernel (:mod:`hybridgen.codegen.sharing`); a law is written as if it computed everything.
 
@@ -34,7 +37,8 @@ from hybridgen.errors import UnknownLawError
 from hybridgen.interface import GAINS, MEASURED, REFERENCE, names
 from hybridgen.symbolic.coordinates import wrap_error
 
-__all__ = ["Law", "LAWS", "LAW_OUTPUTS", "GAIN_NAMES", "register", "get_law", "switch", "ForcePILaw"]
+__all__ = ["Law", "LAWS", "LAW_OUTPUTS", "GAIN_NAMES", "register", "get_law", "switch", "ForcePILaw",
+           "friction_compensation"]
 
 GAIN_NAMES = names(GAINS)
 LAW_OUTPUTS = names(interface.LAW_OUTPUTS)
@@ -74,7 +78,7 @@ class Law:
             return ca.SX.sym(f.name, *shape)
 
         self.sym = {f.name: sym(f) for f in MEASURED[2:] + REFERENCE}
-        self.sym.update({f.name: sym(f) for f in GAINS if f.name in self.decl.gains})
+        self.sym.update({f.name: sym(f) for f in GAINS if f.name in self.decl.gains + interface.LAW_FRICTION_INPUTS})
         self.sym.update(q=M.q, qdot=M.qdot, x=ca.SX.sym("x", dims.nx), dt=ca.SX.sym("dt"),
                         sigma0=ca.SX.sym("sigma0", dims.nsigma))
 
@@ -100,7 +104,8 @@ class Law:
 
     # -- to implement -----------------------------------------------------------------
     def expressions(self) -> dict:
-        """Return SX for ``u``, ``xdot``, ``sigma``, ``rcond`` in terms of :attr:`sym`."""
+        """Return SX for ``u``, ``xdot``, ``sigma``, ``rcond`` in terms of :attr:`sym` (and ``compensated=True``
+        when ``u`` already holds the friction compensation, :meth:`compensated`)."""
         raise NotImplementedError
 
     def init_expression(self):
@@ -112,7 +117,8 @@ class Law:
         """The two named CasADi Functions ``{prefix}{name}`` and ``{prefix}{name}_init``."""
         e = self.expressions()
         x, dt = self.sym["x"], self.sym["dt"]
-        outs = {"u": e["u"], "xdot": e["xdot"], "x_next": x + dt * e["xdot"],
+        u = e["u"] if e.get("compensated") else self.compensated(e["u"])
+        outs = {"u": u, "xdot": e["xdot"], "x_next": x + dt * e["xdot"],
                 "sigma": e["sigma"], "rcond": e["rcond"], "F": self.model.F}
         ins, init_ins = self.decl.inputs, self.decl.init_inputs
         f = ca.Function(f"{prefix}{self.name}", [self.sym[k] for k in ins],
@@ -120,6 +126,16 @@ class Law:
         g = ca.Function(f"{prefix}{self.name}_init", [self.sym[k] for k in init_ins],
                         [self.init_expression()], list(init_ins), ["x0"])
         return {self.name: f, f"{self.name}_init": g}
+
+    def compensated(self, u):
+        """``u`` plus the surface-friction compensation (:func:`friction_compensation`).
+
+        :meth:`functions` adds it to every law's torque; a law whose torque is another law's
+        plus a term (``ctc_desired``) adds it to that law's torque itself, so that its graph
+        holds the other law's outputs as they are (and returns ``compensated=True``).
+        """
+        s = self.sym
+        return u + friction_compensation(self.model, s["lamd"], s["mu_hat"], s["mu_slip_vel"])
 
     def tracking_error(self):
         """``(e, e_dot)`` motion error in task coordinates; an angle's error wrapped to (-pi, pi]
@@ -155,6 +171,39 @@ class ForcePILaw(Law):
     def init_expression(self):
         """``xi(0) = 0``."""
         return ca.SX.zeros(self.model.m, 1)
+
+
+def friction_compensation(model, lamd, mu_hat, mu_slip_vel):
+    """The torque that cancels the plant model's surface friction at the desired normal force.
+
+    ``-tau_s`` of :func:`hybridgen.symbolic.plant.friction_torque` with coefficient ``mu_hat`` at
+    ``|lamd|``, regularised below ``mu_slip_vel``:
+    ``Jp^T mu_hat |lamd| v_t / sqrt(|v_t|^2 + mu_slip_vel^2)`` for every contact equation
+    (docs/real-contact.md; zero at ``mu_hat = 0`` and for a task without a surface contact).
+    The tool point's velocity ``v`` and Jacobian ``Jp`` are those of the model's own frame
+    recursion (:meth:`hybridgen.symbolic.dynamics.SymbolicModel.frame_motion`), which the law's
+    ``J`` and ``S1`` are built from: after ``cse`` the compensation adds about ``6 n`` operations
+    per contact to the law's kernel, not a second kinematics.
+    """
+    from hybridgen.symbolic.constraint import FrameSymbols
+    from hybridgen.symbolic.plant import CONTACT_TYPES
+    M, task = model, model.task
+    sym = FrameSymbols(task.robot, M.q, task.frame)
+    tau = ca.SX.zeros(M.n, 1)
+    row = 0
+    for part in task.constraint.parts:
+        if part.type in CONTACT_TYPES:
+            mo = M.sym.frame_motion(part.frame or task.frame, M.q, M.qdot)
+            Rs, ps = sym.placement(part.frame)
+            grad = ca.substitute(ca.jacobian(part.expr(sym), ps).T, ca.vertcat(ca.vec(Rs), ps),
+                                 ca.vertcat(ca.vec(mo["R"]), mo["p"]))
+            nhat = grad / ca.norm_2(grad)
+            v = mo["v"]
+            vt = v - nhat * ca.dot(nhat, v)
+            f = mu_hat * ca.fabs(lamd[row]) * vt / ca.sqrt(ca.dot(vt, vt) + mu_slip_vel ** 2)
+            tau += ca.mtimes(mo["Jlin"].T, f)
+        row += part.m
+    return tau
 
 
 def switch(sigma, K, phi):

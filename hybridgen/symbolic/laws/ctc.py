@@ -56,5 +56,6 @@ class ComputedTorqueDesired(ComputedTorque):
         qddot, qdot_des, rcond = M.accel_from_task(self.command(), ca.vertcat(s["z1d_dot"], ca.SX.zeros(M.m)))
         w = M.Jdot_qdot - M.jdot_times(qdot_des)
         # J^T A^-1 w with A = J D^-1 J^T (LDL^T solves only)
-        u = M.torque(qddot, s["lamd"]) + ca.mtimes(M.J.T, spd_solve(M.A, w))
-        return {"u": u, "xdot": ca.SX.zeros(0, 1), "sigma": ca.SX.zeros(0, 1), "rcond": rcond}
+        # ctc's torque (friction compensation included) plus the term: the graph holds ctc's outputs
+        u = self.compensated(M.torque(qddot, s["lamd"])) + ca.mtimes(M.J.T, spd_solve(M.A, w))
+        return {"u": u, "xdot": ca.SX.zeros(0, 1), "sigma": ca.SX.zeros(0, 1), "rcond": rcond, "compensated": True}
