@@ -229,7 +229,8 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--uncertainty", default=None, metavar="NAME=LO..HI,...",
                     help="uncertainty box, e.g. mass=0.8..1.5,payload=0..1,viscous=0..1,coulomb=0..0.4,noise=0..0.1,"
                     "armature=0..0.02 "
-                    "(parameters not named keep the standard box)")
+                    "(parameters not named keep the standard box, whose armature is capped per joint by the "
+                    "joint's own inertia)")
     tu.add_argument("--motion-bandwidth", type=_positive_float, default=10.0,
                     help="wn of the motion error, K1 = 2 wn, K2 = wn^2, rad/s (default 10; lowered to keep the "
                     "sampled-loop phase margin and the effort limits)")
@@ -555,7 +556,8 @@ def _cmd_simulate(args) -> int:
         res.provenance.update(mujoco_friction=friction, mujoco_contact_time=args.contact_time or 0.002,
                               mujoco_mjcf=os.path.abspath(args.mjcf) if args.mjcf else None)
     else:
-        pp = dict(_interface().scenario(plant, pkg.spec["robot"]), **plant_set) if plant_set else plant
+        pp = (dict(_interface().scenario(plant, pkg.spec["robot"], pkg.spec.get("joint_inertia")), **plant_set)
+              if plant_set else plant)
         res = pkg.simulate(args.law, args.duration, plant=pp, sigma0=_sigma0(pkg, args.law), params=params,
                            **start)
         res.plant = plant + ("+" + ",".join(plant_set) if plant_set else "")
@@ -807,7 +809,7 @@ def _cmd_tune(args) -> int:
                         "task")
     path = _task_path(args.task)
     from hybridgen.design.tune import Requirements, parse_uncertainty
-    box = parse_uncertainty(args.uncertainty)
+    box = parse_uncertainty(args.uncertainty, base={})   # what the user named; tune adds the standard box
     if args.write and not os.access(path, os.W_OK):
         raise TaskError(f"{path} cannot be written", "--write")
     _output_dir(args.out, "--out")

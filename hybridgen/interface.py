@@ -37,7 +37,8 @@ __all__ = ["ABI_VERSION", "Field", "Option", "LawDecl", "LAWS", "DEFAULT_LAW", "
            "INIT_COMMON_INPUTS", "LAW_FRICTION_INPUTS", "COORDINATE_OUTPUTS", "PLANT_PARAMS", "LOG_FIELDS", "STATUS",
            "FLAGS",
            "WARNING_STATUS", "KERNEL_GAINS", "WRAPPER_KERNELS", "WRAPPER_OFF", "STATE_FIELDS", "NOISE_SEEDS", "flag",
-           "RCOND_MIN", "SCENARIOS", "RULES", "UNCERTAINTY_BOX", "C_FUNCTIONS", "kernel_name", "size", "names", "gain",
+           "RCOND_MIN", "SCENARIOS", "RULES", "UNCERTAINTY_BOX", "uncertainty_box", "JOINT_INERTIA_CAPPED",
+           "C_FUNCTIONS", "kernel_name", "size", "names", "gain",
            "plant_param", "scenario", "status_code", "PARAMS_TAIL", "LOG_TAIL", "PLANT_LIN_OUTPUTS",
            "INTEGRATORS", "INTEGRATOR_PARAM", "field_values", "SAFE_DEFAULTS",
            "REQUIREMENTS", "FORCE_WINDOW"]
@@ -650,8 +651,26 @@ UNCERTAINTY_BOX = {"mass_scale": (0.8, 1.5), "payload": (0.0, 1.0), "viscous": (
                    "armature": (0.0, 0.02)}  # issue 24: rotor inertia per joint (joint damping: viscous)
 
 
-def scenario(name: str, robot: str = "") -> dict:
+#: Parameters of the standard scenarios and box capped per joint by the joint's own inertia (the
+#: diagonal of the nominal ``D(q0)``, ``spec.json`` ``joint_inertia``): an unmodelled rotor inertia
+#: of 0.02 kg m^2 is 0.2 % of a UR10 shoulder's inertia but 30 times a TIAGo wrist's; capped, the
+#: standard mismatch adds at most 100 % to any joint's inertia (the mass scale adds 30-50 %).
+#: A value given explicitly (``--set``, ``--uncertainty``, a dict) is never capped.
+JOINT_INERTIA_CAPPED = ("armature",)
+
+
+def _capped(name: str, value, joint_inertia):
+    if joint_inertia is None or name not in JOINT_INERTIA_CAPPED:
+        return value
+    cap = [float(x) for x in joint_inertia]
+    return [min(float(v), c) for v, c in zip([float(value)] * len(cap) if not isinstance(value, (list, tuple))
+                                             else value, cap)]
+
+
+def scenario(name: str, robot: str = "", joint_inertia=None) -> dict:
     """Plant parameters of scenario ``name`` for a package of robot ``robot``.
+
+    ``joint_inertia`` (per joint, ``spec.json``): caps the parameters of :data:`JOINT_INERTIA_CAPPED`.
 
     Raises
     ------
@@ -661,7 +680,14 @@ def scenario(name: str, robot: str = "") -> dict:
     if name not in SCENARIOS:
         raise KeyError(f"unknown plant scenario {name!r}; known: {', '.join(SCENARIOS)}")
     kind = "planar" if str(robot).startswith("planar") else "other"
-    return {k: (v[kind] if isinstance(v, dict) else v) for k, v in SCENARIOS[name].items()}
+    return {k: _capped(k, v[kind] if isinstance(v, dict) else v, joint_inertia) for k, v in SCENARIOS[name].items()}
+
+
+def uncertainty_box(joint_inertia=None) -> dict:
+    """The standard uncertainty box (:data:`UNCERTAINTY_BOX`), the upper bound of each parameter of
+    :data:`JOINT_INERTIA_CAPPED` capped per joint by ``joint_inertia`` (a list then; none given: as declared)."""
+    return {k: (lo, _capped(k, hi, joint_inertia)) if joint_inertia is not None and k in JOINT_INERTIA_CAPPED
+            else (lo, hi) for k, (lo, hi) in UNCERTAINTY_BOX.items()}
 
 
 # ----------------------------------------------------------------------------- helpers

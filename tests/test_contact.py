@@ -112,7 +112,7 @@ def test_compliant_plant_and_mujoco_agree_on_the_frictionless_closed_loop(pkg):
     # pure sgn switching (no boundary layer): its force chattering, K3 K dt per sample, dominates the
     # force error on both plants, so the comparison is of the plants and not of sampling details
     gains = pkg.params(Ks1=2.0, Ks2=2.0, phi1=0.0, phi2=0.0)
-    mj = simulate_mujoco(pkg, xml, "vsc", 3.0, params=gains)
+    mj = simulate_mujoco(pkg, xml, "vsc", 3.0, params=gains, velocity="instantaneous")   # as the compliant plant
     after = mj.t > 1.0
     k = float(np.mean(mj.lam[after, 0]) / np.mean(-mj.gap[after]))      # MuJoCo's effective stiffness
     assert 1e5 < k < 1e9

@@ -8,7 +8,9 @@ runs in full (tune --write, the mismatched plant and MuJoCo for 5 s) is measured
 * ``substeps = "auto"`` (the default) picks the substeps per run from the simulated plant's fastest
   mode, and every result records them;
 * the committed tuned VSC of each example runs 1.5 s on the standard mismatched plant within tune's
-  bounds.
+  bounds;
+* the standard mismatch's and box's rotor inertia is capped per joint by the joint's own inertia at the
+  start (Pinocchio's mass matrix), a value given explicitly is not.
 """
 
 import os
@@ -55,21 +57,13 @@ def test_example_carries_what_tune_wrote(path):
     assert sim["integrator"] == "rosenbrock" and isinstance(sim["substeps"], int) and sim["substeps"] >= 1
 
 
-#: The plant each example's committed gains were validated for.  tiago_table was tuned before issue 24
-#: put 0.02 kg m^2 of rotor inertia into standard-mismatch and the box; on its 4e-6 kg m^2 wrist roll
-#: that is a 5000x inertia error the VSC was not designed for (tune no longer converges on that box:
-#: bench/README.md, "User tasks"), so it is held on standard-mismatch without the armature.
-NO_ARMATURE = ("examples/tasks/tiago_table.toml",)
 
 
 @pytest.mark.parametrize("path", EXAMPLES)
 def test_tuned_vsc_meets_the_bounds_on_the_mismatched_plant(path, tmp_path_factory):
     task, pkg = package(path, tmp_path_factory)
     sim = tomllib.load(open(os.path.join(ROOT, path), "rb"))["simulation"]
-    plant = "standard-mismatch"
-    if path in NO_ARMATURE:
-        plant = dict(interface.scenario(plant, pkg.spec["robot"]), armature=0.0)
-    r = pkg.simulate("vsc", 1.5, plant=plant)
+    r = pkg.simulate("vsc", 1.5, plant="standard-mismatch")   # its rotor inertia capped by the joint inertia
     assert (r.integrator, r.substeps) == (sim["integrator"], sim["substeps"])   # as tune validated it
     assert r.success and r.steps == int(round(1.5 / pkg.spec["period"])), r.message
     e = r.e[r.t >= 1.0]
@@ -103,3 +97,24 @@ def test_substeps_setting_is_checked():
     for bad in ("fast", 0, 2.5):
         with pytest.raises(TaskError, match="simulation.substeps"):
             load_task(dict(base, simulation={"substeps": bad}))
+
+
+def test_standard_rotor_inertia_is_capped_by_the_joint_inertia(tmp_path_factory):
+    """TIAGo's wrist: 0.02 kg m^2 of unmodelled rotor inertia would be 30 times its inertia; the standard
+    scenario and box cap it by ``joint_inertia`` (the diagonal of Pinocchio's D(q0)); --set and
+    --uncertainty values are kept."""
+    from hybridgen.design.tune import parse_uncertainty, standard_box
+    from hybridgen.oracle.geometry import TaskGeometry
+    from hybridgen.symbolic.manifold import NumericTask
+    task, pkg = package("examples/tasks/tiago_table.toml", tmp_path_factory)
+    diag = np.diag(TaskGeometry(task).evaluate(pkg.q0, np.zeros(pkg.nq)).inertia())   # Pinocchio's crba
+    jin = np.asarray(pkg.spec["joint_inertia"])
+    np.testing.assert_allclose(jin, diag, rtol=5e-4, atol=1e-12)            # 4 significant digits
+    std = interface.SCENARIOS["standard-mismatch"]["armature"]
+    assert jin.min() < std < jin.max()                                      # a light wrist, a heavy shoulder
+    capped = np.minimum(std, jin)
+    np.testing.assert_allclose(pkg.plant_params("standard-mismatch").armature[:pkg.nq], capped, rtol=1e-15)
+    np.testing.assert_array_equal(pkg.plant_params({"armature": std}).armature[:pkg.nq], np.full(pkg.nq, std))
+    box = standard_box(NumericTask(task))
+    np.testing.assert_allclose(box["armature"][1], np.minimum(interface.UNCERTAINTY_BOX["armature"][1], jin))
+    assert parse_uncertainty("armature=0..0.05", base={})["armature"] == (0.0, 0.05)   # named: as given

@@ -270,6 +270,7 @@ def generate(task, out_dir: str, *, real: str = "double", check: bool = True, pr
     q0, qdot0 = initial_state(numeric)
     spec = spec_dict(task, ctx, laws, real)
     spec["q0"], spec["qdot0"] = [float(v) for v in q0], [float(v) for v in qdot0]
+    spec["joint_inertia"] = numeric.joint_inertia(q0)   # caps the standard box's rotor inertia
     spec["phase_params"] = phase_fields(task, model, q0)
     spec["source_hash"] = source_hash
     spec["kernel_order"] = "scheduled" if schedule else "casadi"

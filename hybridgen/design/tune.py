@@ -57,8 +57,8 @@ from hybridgen.errors import TaskError
 from hybridgen.interface import PLANT_PARAMS, UNCERTAINTY_BOX, plant_param
 
 __all__ = ["Requirements", "Design", "parse_uncertainty", "box_points", "zoh_phase_margin", "max_bandwidth",
-           "disturbance", "design", "tune", "format_design", "gains_for_file", "ALIASES", "failure_reason",
-           "baseline_gains"]
+           "disturbance", "design", "tune", "standard_box", "format_design", "gains_for_file", "ALIASES",
+           "failure_reason", "baseline_gains"]
 
 #: Short names accepted by ``--uncertainty`` (besides the plant parameter names).
 ALIASES = {"mass": "mass_scale", "noise": "lam_noise", "force_noise": "lam_noise"}
@@ -156,6 +156,32 @@ def parse_uncertainty(text: str | None, *, base: dict | None = None, key: str = 
             raise TaskError(f"{name}: must be >= 0, got {lo:g}..{hi:g}", key)
         box[name] = (lo, hi)
     return box
+
+
+def _bound(v) -> str:
+    """A bound of the box as text: a number, or ``[a, b, ...]`` per joint."""
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(f"{float(x):g}" for x in v) + "]"
+    return f"{float(v):g}"
+
+
+def standard_box(nt) -> dict:
+    """The standard uncertainty box of a task: :func:`hybridgen.interface.uncertainty_box` with the rotor
+    inertia capped by the joint inertia at the task's start (``spec.json`` ``joint_inertia``).
+
+    Parameters
+    ----------
+    nt : hybridgen.symbolic.manifold.NumericTask
+
+    Returns
+    -------
+    dict
+        Plant parameter -> ``(low, high)``; a capped high bound is a list (one per joint).
+    """
+    from hybridgen.symbolic.consistency import initial_state
+    if getattr(nt, "_standard_box", None) is None:
+        nt._standard_box = interface.uncertainty_box(nt.joint_inertia(initial_state(nt)[0]))
+    return dict(nt._standard_box)
 
 
 def box_points(box: dict, n: int, random_points: int = 32, seed: int = 0) -> list[dict]:
@@ -382,7 +408,7 @@ def design(task, *, box: dict | None = None, req: Requirements = Requirements(),
     """
     from hybridgen.symbolic.consistency import NumericTask, initial_state, start_offset
     nt = nt or NumericTask(task)
-    box = dict(UNCERTAINTY_BOX if box is None else box)
+    box = dict(standard_box(nt) if box is None else box)
     scale = dict(scale or {})
     cache = {} if cache is None else cache
     s = task.settings
@@ -647,7 +673,7 @@ def failure_reason(d: Design, final, n: int) -> str:
 def format_design(d: Design) -> str:
     """The design printed gain by gain with the bound each satisfies."""
     head = f"{d.task}: gains designed at dt = {d.period:g} s over the box " + \
-        ", ".join(f"{k}={lo:g}..{hi:g}" for k, (lo, hi) in d.box.items())
+        ", ".join(f"{k}={_bound(lo)}..{_bound(hi)}" for k, (lo, hi) in d.box.items())
     lines = [head]
     w = max(len(r[1]) for r in d.rows)
     for g, v, b in d.rows:
@@ -697,7 +723,7 @@ def tune(task_path: str, *, box: dict | None = None, req: Requirements = Require
     task_path = find_task(task_path)
     task = load_task(task_path)
     nt = NumericTask(task)
-    box = dict(UNCERTAINTY_BOX if box is None else box)
+    box = dict(standard_box(nt), **(box or {}))     # the entries ``box`` names, the standard box for the rest
     say(f"{task.name}: disturbance bound along the trajectory over the box")
     cache, scale = {}, {}
     d = design(task, box=box, req=req, nt=nt, cache=cache)

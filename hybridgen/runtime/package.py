@@ -250,7 +250,7 @@ class Package:
         values = {}
         if isinstance(plant, str) or plant is None:
             try:
-                values = interface.scenario(plant or "nominal", self.spec["robot"])
+                values = interface.scenario(plant or "nominal", self.spec["robot"], self.spec.get("joint_inertia"))
             except KeyError as exc:
                 raise UnknownNameError(exc.args[0]) from None
         elif isinstance(plant, dict):

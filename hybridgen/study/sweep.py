@@ -195,13 +195,15 @@ def sweep(folder: str, n: int = 200, *, laws=None, duration: float = 3.0, seed: 
     """
     pkg = load(folder)
     laws = tuple(laws) if laws else tuple(d.name for d in interface.LAWS if d.paper and d.name in pkg.laws)
+    # the standard box, its rotor inertia capped by the package's joint inertia, then the given ranges
+    ranges = dict(interface.uncertainty_box(pkg.spec.get("joint_inertia")), **(ranges or {}))
     plants = sample_plants(n, pkg.nq, seed, ranges)
     jobs = [(p, tuple(laws), duration, params, requirements) for p in plants]
     results = run_jobs(pkg.folder, jobs, executor, workers, fn=run_sweep_job, progress=progress)
     metrics = {law: {name: (np.array([r[law][name] for r in results]) if name != "failed_criteria" else
                             [r[law][name] for r in results]) for name in results[0][law]}
                for law in laws}
-    return SweepResult(pkg.prefix, plants, metrics, dict(SWEEP_RANGES, **(ranges or {})))
+    return SweepResult(pkg.prefix, plants, metrics, ranges)
 
 
 def chattering_study(folder: str, *, plant: str = "standard-mismatch", duration: float = 3.0,

@@ -57,6 +57,19 @@ class NumericTask:
         self._start = None
         self._charts = None
 
+    def joint_inertia(self, q) -> list:
+        """The diagonal of the nominal mass matrix ``D(q)`` (kg m^2 or kg), to 4 significant digits.
+
+        Caps the rotor inertia of the standard uncertainty box and scenarios
+        (:func:`hybridgen.interface.uncertainty_box`); rounded so that the value written to
+        ``spec.json`` does not depend on the last bit of a libm call.
+        """
+        if getattr(self, "_Ddiag", None) is None:
+            M = self.model
+            self._Ddiag = ca.Function("Ddiag", [M.q], [ca.diag(M.D)])
+        d = np.asarray(self._Ddiag(np.asarray(q, dtype=float))).reshape(-1)
+        return [float(f"{max(float(v), 0.0):.4g}") for v in d]
+
     def trajectory_functions(self):
         """``(drift, torque)``: ``[S1dot q'; Jdot q'](q, q')`` and ``u = D q'' + c - J^T lam`` (q, q', q'', lam)."""
         if self._traj is None:
