@@ -140,6 +140,12 @@ def test_law_reset_clears_a_contact_loss(pkg):
     ref, dt = pkg.references(0.0), 1e-3
     ctrl.reset(pkg.q0, pkg.qdot0, ref["lamd"])
     ctrl.step(pkg.q0, pkg.qdot0, ref["lamd"], ref, dt)
+    assert ctrl.status == 0 and not ctrl.flags & FLAG["CONTACT_ARMED"]      # one period of force: not yet
+    x = ctrl.x
+    ctrl.step(pkg.q0, pkg.qdot0, [0.0], ref, dt)
+    assert ctrl.status == 0 and not ctrl.flags & FLAG["CONTACT_ARMED"]      # a low force before: no loss
+    for _ in range(2):                             # the force held for lost_window = 2 periods: armed
+        ctrl.step(pkg.q0, pkg.qdot0, ref["lamd"], ref, dt)
     assert ctrl.status == 0 and ctrl.flags & FLAG["CONTACT_ARMED"]
     statuses = []
     for _ in range(4):                             # zero force: lost after lost_window = 2 periods
@@ -173,7 +179,9 @@ def test_residual_supervision(pkg):
 def test_no_false_contact_loss_with_the_shipped_supervision(pkg, law, plant):
     res = pkg.simulate(law, 5.0, plant=plant)
     assert res.success, res.message
-    assert np.all(res.flags & FLAG["CONTACT_ARMED"]) or law == "ctc"
+    window = float(pkg.params().lost_window[0])
+    armed = res.flags[res.t >= window + 1e-9] & FLAG["CONTACT_ARMED"]
+    assert np.all(armed) or law == "ctc"              # armed once the force has held for lost_window
 
 
 # ----------------------------------------------------------------------------- saturation

@@ -906,8 +906,10 @@ int panda_plane_law_step(const panda_plane_params* p, panda_plane_state* s, cons
   }
   if (supervised) {
     if (!(flags & PANDA_PLANE_FLAG_CONTACT_ARMED)) {
-      if (high) flags |= PANDA_PLANE_FLAG_CONTACT_ARMED;
-      lost_time = 0;
+      /* armed once the contact is established: every supervised force high for lost_window
+       * (a start-up transient is not a loss; lost_time counts the high time until then) */
+      lost_time = high ? lost_time + dt : 0;
+      if (lost_time >= p->lost_window[0]) { flags |= PANDA_PLANE_FLAG_CONTACT_ARMED; lost_time = 0; }
     } else if (low) {
       lost_time += dt;
       if (lost_time >= p->lost_window[0]) lost = 1;

@@ -777,8 +777,10 @@ int planar2_wall_law_step(const planar2_wall_params* p, planar2_wall_state* s, c
   }
   if (supervised) {
     if (!(flags & PLANAR2_WALL_FLAG_CONTACT_ARMED)) {
-      if (high) flags |= PLANAR2_WALL_FLAG_CONTACT_ARMED;
-      lost_time = 0;
+      /* armed once the contact is established: every supervised force high for lost_window
+       * (a start-up transient is not a loss; lost_time counts the high time until then) */
+      lost_time = high ? lost_time + dt : 0;
+      if (lost_time >= p->lost_window[0]) { flags |= PLANAR2_WALL_FLAG_CONTACT_ARMED; lost_time = 0; }
     } else if (low) {
       lost_time += dt;
       if (lost_time >= p->lost_window[0]) lost = 1;

@@ -796,8 +796,10 @@ int planar3_circle_law_step(const planar3_circle_params* p, planar3_circle_state
   }
   if (supervised) {
     if (!(flags & PLANAR3_CIRCLE_FLAG_CONTACT_ARMED)) {
-      if (high) flags |= PLANAR3_CIRCLE_FLAG_CONTACT_ARMED;
-      lost_time = 0;
+      /* armed once the contact is established: every supervised force high for lost_window
+       * (a start-up transient is not a loss; lost_time counts the high time until then) */
+      lost_time = high ? lost_time + dt : 0;
+      if (lost_time >= p->lost_window[0]) { flags |= PLANAR3_CIRCLE_FLAG_CONTACT_ARMED; lost_time = 0; }
     } else if (low) {
       lost_time += dt;
       if (lost_time >= p->lost_window[0]) lost = 1;

@@ -877,8 +877,10 @@ int ur5_table_law_step(const ur5_table_params* p, ur5_table_state* s, const real
   }
   if (supervised) {
     if (!(flags & UR5_TABLE_FLAG_CONTACT_ARMED)) {
-      if (high) flags |= UR5_TABLE_FLAG_CONTACT_ARMED;
-      lost_time = 0;
+      /* armed once the contact is established: every supervised force high for lost_window
+       * (a start-up transient is not a loss; lost_time counts the high time until then) */
+      lost_time = high ? lost_time + dt : 0;
+      if (lost_time >= p->lost_window[0]) { flags |= UR5_TABLE_FLAG_CONTACT_ARMED; lost_time = 0; }
     } else if (low) {
       lost_time += dt;
       if (lost_time >= p->lost_window[0]) lost = 1;

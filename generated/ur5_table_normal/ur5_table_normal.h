@@ -212,11 +212,12 @@ int ur5_table_normal_law_reset(int law, const ur5_table_normal_params* p, ur5_ta
  * Around every law, in this order (gains in ur5_table_normal_params, docs/real-contact.md):
  *  1. force filter: lam_f += a (lam - lam_f), a = w / (1 + w), w = 2 pi lam_cutoff dt
  *     (lam_cutoff = 0: lam_f = lam); the law sees lam_f;
- *  2. friction compensation (mu_hat > 0): u += the torque cancelling surface friction
- *     mu_hat |lamd| at the tool's slip velocity;
- *  3. contact supervision: once every supervised contact (lost_ratio > 0) has had
- *     lam_f >= lost_ratio lamd (flag CONTACT_ARMED), a force below that for lost_window,
- *     or |F(q)| > lost_residual (> 0), is a contact loss;
+ *  2. contact supervision: once every supervised contact (lost_ratio > 0) has had
+ *     lam_f >= lost_ratio lamd for lost_window (flag CONTACT_ARMED), a force below that for
+ *     lost_window is a contact loss: the safe output instead of the law;
+ *  3. the law; its kernel adds the friction compensation (mu_hat > 0: the torque cancelling
+ *     surface friction mu_hat |lamd| at the tool's slip velocity); then |F(q)| > lost_residual
+ *     (> 0) is a contact loss too;
  *  4. saturation: |u_i| <= u_max_i (> 0); while clipped the law state is not advanced
  *     (anti-windup) and the flag SATURATED is set.
  * Every step also sets the flags POSITION_LIMIT / VELOCITY_LIMIT when a joint of (q, qdot)

@@ -742,25 +742,9 @@ def tune(task_path: str, *, box: dict | None = None, req: Requirements = Require
             return "; ".join(f"round {k} missed {', '.join(v.failures(req.tune_margin)) or 'nothing'}"
                              for k, _, v in history) or "no round finished"
 
-        for r in range(rounds):
-            say(f"{task.name}: round {r + 1}: validating on {n_tune} plants")
-            try:
-                budget.check(f"before round {r + 1}")
-                v = validate(pkg.folder, n_tune, d.gains, box=box, limits=limits, req=req, seed=1000 + r, law=law,
-                             substeps=d.bounds["substeps"], integrator=d.bounds["integrator"], sequential=True,
-                             margin=req.tune_margin, runner=runner, budget=budget,
-                             progress=Progress(f"{task.name}: round {r + 1}", n_tune, progress))
-            except BudgetError as exc:
-                raise BudgetError(f"tune {task.name}: {exc} in round {r + 1}: the design did not converge in "
-                                  f"time ({missed()}); raise --time-budget, lower --n-tune or widen the "
-                                  f"bounds") from None
-            history.append((r + 1, d, v))
-            fails = v.failures(margin=req.tune_margin)
-            if not fails:
-                break
-            if r == rounds - 1:
-                break
-            # iterate: what each failed bound asks for
+        def iterate(fails, r, stopped_after):
+            """The next design from what each failed bound asks for; None when it cannot change any more."""
+            nonlocal d
             if "failed" in fails or "torque_rate" in fails:
                 scale["motion_layer"] = scale.get("motion_layer", 1.0) * 0.5
                 scale["force_layer"] = scale.get("force_layer", 1.0) * 0.5
@@ -773,32 +757,59 @@ def tune(task_path: str, *, box: dict | None = None, req: Requirements = Require
                 scale["Ks2"] = np.asarray(scale.get("Ks2", 1.0)) * 2.0
             if "torque" in fails:
                 scale["wn"] = scale.get("wn", 1.0) * 0.7
-            d.notes.append(f"round {r + 1} missed {', '.join(fails)}"
-                           f"{f' (stopped after {len(v.runs)} plants)' if v.stopped else ''}: iterating")
-            notes = d.notes
-            previous = d
+            d.notes.append(f"{r} missed {', '.join(fails)}"
+                           f"{f' (stopped after {stopped_after} plants)' if stopped_after else ''}: iterating")
+            notes, previous = d.notes, d
             d = design(task, box=box, req=req, nt=nt, cache=cache, scale=scale)
             d.notes = notes + d.notes
             if all(np.array_equal(np.asarray(previous.gains[k]), np.asarray(d.gains[k])) for k in d.gains):
                 # every iteration factor is at its cap (bandwidth, layers): another round would rerun the
                 # same gains; stop, and say what limits the design
                 d = previous
-                d.notes.append(f"round {r + 1}: the iteration cannot change the design any more (the bandwidth and "
+                d.notes.append(f"{r}: the iteration cannot change the design any more (the bandwidth and "
                                f"the boundary layers are at their limits at dt = {d.period:g} s): stopped")
+                return False
+            return True
+
+        r = 0
+        while True:
+            while r < rounds:
+                r += 1
+                say(f"{task.name}: round {r}: validating on {n_tune} plants")
+                try:
+                    budget.check(f"before round {r}")
+                    v = validate(pkg.folder, n_tune, d.gains, box=box, limits=limits, req=req, seed=1000 + r - 1,
+                                 law=law, substeps=d.bounds["substeps"], integrator=d.bounds["integrator"],
+                                 sequential=True, margin=req.tune_margin, runner=runner, budget=budget,
+                                 progress=Progress(f"{task.name}: round {r}", n_tune, progress))
+                except BudgetError as exc:
+                    raise BudgetError(f"tune {task.name}: {exc} in round {r}: the design did not converge in "
+                                      f"time ({missed()}); raise --time-budget, lower --n-tune or widen the "
+                                      f"bounds") from None
+                history.append((r, d, v))
+                fails = v.failures(margin=req.tune_margin)
+                if not fails or r == rounds or not iterate(fails, f"round {r}", len(v.runs) if v.stopped else 0):
+                    break
+            # the last round's plants count when that round met every bound (at the stricter tuning margin)
+            prior = history[-1][2] if history and history[-1][1] is d and not history[-1][2].failures(
+                margin=req.tune_margin) else None
+            say(f"{task.name}: final validation on {n} plants" +
+                (f" ({len(prior.runs)} of them from round {history[-1][0]})" if prior is not None else ""))
+            try:
+                budget.check("before the final validation")
+                final = validate(pkg.folder, n, d.gains, box=box, limits=limits, req=req, seed=0, law=law,
+                                 substeps=d.bounds["substeps"], integrator=d.bounds["integrator"], sequential=True,
+                                 margin=1.0, prior=prior, runner=runner, budget=budget,
+                                 progress=Progress(f"{task.name}: final validation", n - (len(prior.runs) if prior
+                                                                                          else 0), progress))
+            except BudgetError as exc:
+                raise BudgetError(f"tune {task.name}: {exc} in the final validation on {n} plants ({missed()}); "
+                                  f"raise --time-budget or lower --n") from None
+            fails = final.failures()
+            # a miss of the final sweep, after a round that met every bound on fewer plants, is one more
+            # round's result: iterate while rounds remain (its plants are drawn afresh in the next round)
+            if not fails or r >= rounds or history[-1][1] is not d or \
+                    not iterate(fails, f"the final validation after round {r}", len(final.runs) if final.stopped
+                                else 0):
                 break
-        # the last round's plants count when that round met every bound (at the stricter tuning margin)
-        prior = history[-1][2] if history and history[-1][1] is d and not history[-1][2].failures(
-            margin=req.tune_margin) else None
-        say(f"{task.name}: final validation on {n} plants" +
-            (f" ({len(prior.runs)} of them from round {history[-1][0]})" if prior is not None else ""))
-        try:
-            budget.check("before the final validation")
-            final = validate(pkg.folder, n, d.gains, box=box, limits=limits, req=req, seed=0, law=law,
-                             substeps=d.bounds["substeps"], integrator=d.bounds["integrator"], sequential=True,
-                             margin=1.0, prior=prior, runner=runner, budget=budget,
-                             progress=Progress(f"{task.name}: final validation", n - (len(prior.runs) if prior
-                                                                                      else 0), progress))
-        except BudgetError as exc:
-            raise BudgetError(f"tune {task.name}: {exc} in the final validation on {n} plants ({missed()}); "
-                              f"raise --time-budget or lower --n") from None
     return d, final, history
