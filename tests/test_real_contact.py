@@ -141,7 +141,6 @@ def test_law_reset_clears_a_contact_loss(pkg):
     ctrl.reset(pkg.q0, pkg.qdot0, ref["lamd"])
     ctrl.step(pkg.q0, pkg.qdot0, ref["lamd"], ref, dt)
     assert ctrl.status == 0 and not ctrl.flags & FLAG["CONTACT_ARMED"]      # one period of force: not yet
-    x = ctrl.x
     ctrl.step(pkg.q0, pkg.qdot0, [0.0], ref, dt)
     assert ctrl.status == 0 and not ctrl.flags & FLAG["CONTACT_ARMED"]      # a low force before: no loss
     for _ in range(2):                             # the force held for lost_window = 2 periods: armed

@@ -179,9 +179,7 @@ def standard_box(nt) -> dict:
         Plant parameter -> ``(low, high)``; a capped high bound is a list (one per joint).
     """
     from hybridgen.symbolic.consistency import initial_state
-    if getattr(nt, "_standard_box", None) is None:
-        nt._standard_box = interface.uncertainty_box(nt.joint_inertia(initial_state(nt)[0]))
-    return dict(nt._standard_box)
+    return interface.uncertainty_box(nt.joint_inertia(initial_state(nt)[0]))
 
 
 def box_points(box: dict, n: int, random_points: int = 32, seed: int = 0) -> list[dict]:

@@ -12,7 +12,7 @@ import numpy as np
 from hybridgen.interface import PLANT_KERNEL_PARAMS, PLANT_LIN_OUTPUTS, PLANT_OUTPUTS, names, plant_param, size
 from hybridgen.symbolic.linalg import ldl, ldl_solve, spd_solve
 
-__all__ = ["plant_expressions", "joint_friction_slope"]
+__all__ = ["plant_expressions", "joint_friction_slope", "surface_gradient"]
 
 
 #: constraint types whose equation is a contact with a surface (one-sided when compliant)
@@ -35,12 +35,20 @@ def contact_geometry(model) -> list:
         if part.type not in CONTACT_TYPES:
             rows += [(False, None, None)] * part.m
             continue
-        Fs = part.expr(sym)
-        Rs, ps = sym.placement(part.frame)
         R, pq = kin.placement(part.frame)
-        grad = ca.substitute(ca.jacobian(Fs, ps).T, ca.vertcat(ca.vec(Rs), ps), ca.vertcat(ca.vec(R), pq))
-        rows.append((True, grad, ca.jacobian(pq, q)))
+        rows.append((True, surface_gradient(part, sym, R, pq), ca.jacobian(pq, q)))
     return rows
+
+
+def surface_gradient(part, sym, R, p):
+    """``dF/dp`` of the contact equation ``part`` at the frame placement ``(R, p)`` (SX).
+
+    ``sym`` is a :class:`hybridgen.symbolic.constraint.FrameSymbols`: the equation is
+    differentiated in its free placement symbols, then evaluated at ``(R, p)``; the gradient
+    points to the free side.
+    """
+    Rs, ps = sym.placement(part.frame)
+    return ca.substitute(ca.jacobian(part.expr(sym), ps).T, ca.vertcat(ca.vec(Rs), ps), ca.vertcat(ca.vec(R), p))
 
 
 def friction_torque(rows, lam, qdot, mu, viscous, v_eps):

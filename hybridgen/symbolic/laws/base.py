@@ -186,7 +186,7 @@ def friction_compensation(model, lamd, mu_hat, mu_slip_vel):
     per contact to the law's kernel, not a second kinematics.
     """
     from hybridgen.symbolic.constraint import FrameSymbols
-    from hybridgen.symbolic.plant import CONTACT_TYPES
+    from hybridgen.symbolic.plant import CONTACT_TYPES, surface_gradient
     M, task = model, model.task
     sym = FrameSymbols(task.robot, M.q, task.frame)
     tau = ca.SX.zeros(M.n, 1)
@@ -194,9 +194,7 @@ def friction_compensation(model, lamd, mu_hat, mu_slip_vel):
     for part in task.constraint.parts:
         if part.type in CONTACT_TYPES:
             mo = M.sym.frame_motion(part.frame or task.frame, M.q, M.qdot)
-            Rs, ps = sym.placement(part.frame)
-            grad = ca.substitute(ca.jacobian(part.expr(sym), ps).T, ca.vertcat(ca.vec(Rs), ps),
-                                 ca.vertcat(ca.vec(mo["R"]), mo["p"]))
+            grad = surface_gradient(part, sym, mo["R"], mo["p"])
             nhat = grad / ca.norm_2(grad)
             v = mo["v"]
             vt = v - nhat * ca.dot(nhat, v)
